@@ -1,0 +1,11 @@
+# AIM-MT as in the authors' Seq-DeepIPC baseline: ResNet-34, seg + depth U-Nets, GRU waypoints;
+# control comes from the PID half of the controller (no learned control head).
+name: aim_mt
+net:
+  _target_: seqdeepipc.nets.build_net
+  name: aim_mt
+  control_dim: ${control_dim}
+  n_waypoints: ${data.n_waypoints}
+  pretrained: false
+  rgb_order: ${variant.rgb_order}
+  rgb_scale: ${variant.rgb_scale}

@@ -1,0 +1,7 @@
+# Huang et al. as in the authors' Seq-DeepIPC baseline: ResNet-50 on early-fused RGB-D (trained from
+# scratch), seg U-Net, 3 command-specific control heads.
+name: huang
+net:
+  _target_: seqdeepipc.nets.build_net
+  name: huang
+  control_dim: ${control_dim}

@@ -1,0 +1,14 @@
+# Seq-DeepIPC (the authors' rb15): EfficientNet-B0 RGB encoder, seg + depth heads, BEV from GT points
+# and predicted seg, EfficientNet-B0 BEV encoder, GRU planner, 3 command-specific control heads.
+name: seq_deepipc
+net:
+  _target_: seqdeepipc.nets.build_net
+  name: seq_deepipc
+  control_dim: ${control_dim}
+  n_waypoints: ${data.n_waypoints}
+  pretrained: false        # true: torchvision ImageNet weights (needs internet once) or a local weights file path
+  rgb_order: ${variant.rgb_order}
+  rgb_scale: ${variant.rgb_scale}
+  bev_grid: ${variant.bev_grid}
+  temporal_fusion: ${variant.temporal_fusion}
+  ema_alpha: ${variant.ema_alpha}

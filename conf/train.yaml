@@ -1,0 +1,22 @@
+# python -m seqdeepipc.train model=aim_mt seq=3 [seed=1] [variant=authors] [profile=quick] [data.root=...]
+defaults:
+  - _self_
+  - paths: default
+  - data: synthetic
+  - model: seq_deepipc
+  - variant: paper
+  - weighting: mgn
+  - trainer: default
+  - callbacks: default
+  - logger: mlflow
+  - profile: paper
+  - hydra: default
+  - experiment: null
+
+task_name: train
+seq: 3             # K, the number of input frames (1, 2 or 3); the last is the current frame
+seed: 0
+control_dim: 3     # 3 = (x, y, theta) as the released code trains; 4 = (lx, ly, rx, ry), Table 2's counts
+train: true
+test: true
+ckpt_path: null    # a .ckpt path, or "last" to resume the newest run of this model/K/seed/variant

@@ -1,0 +1,3 @@
+# Fixed, equal task weights.
+_target_: seqdeepipc.weighting.FixedWeights
+_partial_: true   # the LightningModule passes the net's tasks

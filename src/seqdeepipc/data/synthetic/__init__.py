@@ -1,0 +1,1 @@
+"""seqdeepipc.data.synthetic."""

@@ -1,0 +1,68 @@
+"""Evaluate a checkpoint on the held-out routes: ``python -m seqdeepipc.evaluate ckpt_path=... [data.root=...]``.
+
+The network, K and the input layout come from the checkpoint itself, so a checkpoint is tested exactly
+as it was trained; the test runs in frame order with the PID state reset per route (variant=paper).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import hydra
+import lightning as L
+from hydra.utils import instantiate
+from omegaconf import DictConfig, open_dict
+
+from . import tracking
+from .config import CONF_DIR
+from .nets import build_net
+from .train import build_module, build_trainer, read_bundle
+
+
+def evaluate(cfg: DictConfig) -> dict[str, float]:
+    L.seed_everything(int(cfg.seed), workers=True)
+    ckpt_path = str(cfg.ckpt_path)
+    if not Path(ckpt_path).is_file():
+        raise FileNotFoundError(f"ckpt_path={ckpt_path}: no such checkpoint file")
+    bundle = read_bundle(ckpt_path)
+    out_dir = Path(cfg.paths.output_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    with open_dict(cfg):
+        for key, value in bundle["input_spec"].items():
+            if key in cfg.data:
+                cfg.data[key] = value
+        cfg.model.name = bundle["net_name"]
+        trained = bundle.get("config", {})
+        cfg.seq = bundle["input_spec"]["seq_len"]
+        if "variant" in trained:
+            cfg.variant = trained["variant"]
+    net = build_net(bundle["net_name"], **bundle["net_config"])
+    module = build_module(cfg, net, out_dir)
+    datamodule = instantiate(cfg.data)
+    logger = tracking.make_logger(cfg)
+    trainer = build_trainer(cfg, logger)
+    try:
+        if logger is not None:
+            logger.log_hyperparams({"ckpt_path": ckpt_path, "model": cfg.model.name, "seq": cfg.seq})
+        trainer.test(module, datamodule=datamodule, ckpt_path=ckpt_path)
+        metrics = {k: float(v) for k, v in trainer.callback_metrics.items()}
+        (out_dir / "metrics.json").write_text(json.dumps(metrics, indent=2, sort_keys=True))
+        tracking.log_artifacts(logger, [out_dir / "metrics.json", out_dir / "test_frames.csv"])
+        tracking.log_artifacts(logger, sorted((out_dir / "figures").glob("*.png")), "figures")
+        tracking.end_run(logger, "FINISHED")
+    except BaseException:
+        tracking.end_run(logger, "FAILED")
+        raise
+    return metrics
+
+
+@hydra.main(version_base="1.3", config_path=str(CONF_DIR), config_name="evaluate")
+def main(cfg: DictConfig) -> None:
+    metrics = evaluate(cfg)
+    for key in sorted(k for k in metrics if k.startswith("test/")):
+        print(f"{key:28s} {metrics[key]:.4f}")
+
+
+if __name__ == "__main__":
+    main()

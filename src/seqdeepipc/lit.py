@@ -1,0 +1,242 @@
+"""One LightningModule for all four networks.
+
+The tasks a network declares decide its losses and metrics: there are no per-model branches here.
+Optimisation is manual because the authors' MGN steps the task weights on the last batch of every epoch
+with a second backward pass; the fixed and GradNorm weightings use the same path.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from collections.abc import Callable
+from pathlib import Path
+
+import lightning as L
+import torch
+from torch import Tensor, nn
+
+from .control import ControlPolicy
+from .losses import task_losses
+from .metrics import metric_collection, per_frame_metrics
+from .weighting import TaskWeighting
+
+LOSS_TASKS = ("seg", "depth", "waypoints", "control")
+METRIC_COLUMNS = ("seg_iou", "seg_miou", "depth_mae", "wp_mae", "ctrl_mae", "ctrl_mae_blended")
+
+
+def tensors_of(batch: dict) -> dict[str, Tensor]:
+    """The tensor part of a batch (what a scripted network accepts); ``meta`` stays behind."""
+    return {k: v for k, v in batch.items() if isinstance(v, Tensor)}
+
+
+class NavModule(L.LightningModule):
+    """Trains, validates and tests any network of ``seqdeepipc.nets``.
+
+    Args:
+        net: a network from ``seqdeepipc.nets.build_net`` (declares ``tasks`` and ``mgn_params``).
+        weighting: builds the task weighting from the list of loss tasks (a Hydra partial).
+        protocol: the variant's training protocol and control switches (lr, weight_decay, lr_patience,
+            lr_factor, min_lr, blend_policy, turn_sign, pid_reset_per_route).
+        figures: how many qualitative test figures to draw.
+        out_dir: where test artefacts (per-frame CSV, figures) go.
+    """
+
+    def __init__(
+        self,
+        net: nn.Module,
+        weighting: Callable[..., TaskWeighting],
+        protocol: dict,
+        figures: int = 0,
+        out_dir: str | None = None,
+    ) -> None:
+        super().__init__()
+        self.automatic_optimization = False
+        self.net = net
+        self.protocol = dict(protocol)
+        self.loss_tasks = [t for t in LOSS_TASKS if t in net.tasks]
+        self.weighting = weighting(tasks=self.loss_tasks)
+        self.val_metrics = metric_collection(net.tasks)
+        self.test_metrics = metric_collection(net.tasks)
+        self.figures = figures
+        self.out_dir = Path(out_dir) if out_dir else None
+        self.policy = ControlPolicy(
+            variant=self.protocol["blend_policy"],
+            control_dim=getattr(net, "control_dim", 3),
+            turn_sign=float(self.protocol["turn_sign"]),
+            has_mlp="control" in net.tasks,
+        )
+        self._val_sums: dict[str, float] = {}
+        self._val_count = 0
+        self._test_rows: list[dict] = []
+        self._figure_samples: list[tuple[dict, dict, Tensor]] = []
+        self._last_route: str | None = None
+
+    # ----------------------------------------------------------------------------------------- training
+    def forward(self, batch: dict) -> dict[str, Tensor]:
+        return self.net(tensors_of(batch))
+
+    def _losses(self, batch: dict) -> tuple[dict[str, Tensor], dict[str, Tensor]]:
+        outputs = self(batch)
+        return outputs, task_losses(outputs, batch, self.loss_tasks)
+
+    def on_train_epoch_start(self) -> None:
+        self.weighting.on_epoch_start()
+
+    def training_step(self, batch: dict, batch_idx: int) -> Tensor:
+        optimizer = self.optimizers()
+        _, losses = self._losses(batch)
+        last = batch_idx == self.trainer.num_training_batches - 1
+        if batch_idx == 0:
+            self.weighting.on_first_batch(losses)
+        total = self.weighting.total(losses)
+        optimizer.zero_grad()
+        self.manual_backward(total, retain_graph=last and self.weighting.adaptive)
+        if last and self.weighting.adaptive:
+            shared = {task: self.net.get_parameter(name) for task, name in self.net.mgn_params.items()}
+            diagnostics = self.weighting.on_last_batch(losses, shared, total, lr=self._lr())
+            self.log_dict({f"train/{k}": float(v) for k, v in diagnostics.items()}, on_epoch=True)
+        optimizer.step()
+        bs = batch["rgb"].shape[0]
+        self.log("train/total", total.detach(), on_step=True, on_epoch=True, prog_bar=True, batch_size=bs)
+        for task, loss in losses.items():
+            self.log(f"train/{task}", loss.detach(), on_epoch=True, batch_size=bs)
+        return total.detach()
+
+    def on_train_epoch_end(self) -> None:
+        # The weights in use this epoch are logged, then renormalised for the next one (authors' order).
+        for task, w in zip(self.weighting.tasks, self.weighting.weights().tolist()):
+            self.log(f"weight/{task}", w)
+        self.weighting.on_epoch_end()
+        self.log("lr", self._lr())
+
+    def _lr(self) -> float:
+        return float(self.optimizers().param_groups[0]["lr"])
+
+    # --------------------------------------------------------------------------------------- validation
+    def validation_step(self, batch: dict, batch_idx: int) -> None:
+        outputs, losses = self._losses(batch)
+        bs = batch["rgb"].shape[0]
+        for task, loss in losses.items():
+            self.log(f"val/{task}", loss, on_epoch=True, batch_size=bs)
+        # The unweighted total drives the checkpoint, the LR schedule and early stopping (paper and code).
+        self.log("val/total", sum(losses.values()), on_epoch=True, prog_bar=True, batch_size=bs)
+        self.val_metrics.update(outputs, batch)
+
+    def on_validation_epoch_end(self) -> None:
+        self.log_dict({f"val/{k}": v for k, v in self.val_metrics.compute().items()})
+        self.val_metrics.reset()
+        if self.trainer.sanity_checking:
+            return
+        val_total = self.trainer.callback_metrics.get("val/total")
+        scheduler = self.lr_schedulers()
+        if scheduler is not None and val_total is not None:
+            scheduler.step(float(val_total))
+
+    # --------------------------------------------------------------------------------------------- test
+    def on_test_epoch_start(self) -> None:
+        self._test_rows, self._figure_samples, self._last_route = [], [], None
+        self.policy.reset()
+
+    def test_step(self, batch: dict, batch_idx: int) -> None:
+        outputs = self(batch)
+        frame = per_frame_metrics(outputs, batch)
+        blended = self._blended_control(outputs, batch)
+        if blended is not None:
+            frame["ctrl_mae_blended"] = (blended - batch["control"]).abs().mean(dim=1)
+        self.test_metrics.update(outputs, batch)
+        for i, meta in enumerate(batch["meta"]):
+            row = {"route": meta["route"], "stem": meta["stem"]}
+            row.update({k: float(v[i]) for k, v in frame.items()})
+            self._test_rows.append(row)
+        if len(self._figure_samples) < self.figures:
+            keep = {k: (v[:1].detach().cpu() if isinstance(v, Tensor) else v[:1]) for k, v in batch.items()}
+            pred = {k: v[:1].detach().cpu() for k, v in outputs.items()}
+            self._figure_samples.append((keep, pred, None if blended is None else blended[:1].cpu()))
+
+    def _blended_control(self, outputs: dict[str, Tensor], batch: dict) -> Tensor | None:
+        """PID (+ MLP) control, stepped frame by frame in test order; PID state reset per route if asked."""
+        if "waypoints" not in outputs or "control" not in batch:
+            return None
+        rows = []
+        for i, meta in enumerate(batch["meta"]):
+            if self.protocol["pid_reset_per_route"] and meta["route"] != self._last_route:
+                self.policy.reset()
+            self._last_route = meta["route"]
+            mlp = outputs["control"][i : i + 1] if "control" in outputs else None
+            u, _ = self.policy.step(outputs["waypoints"][i : i + 1], mlp, batch["speed"][i : i + 1, 0])
+            rows.append(u)
+        return torch.cat(rows, dim=0)
+
+    def on_test_epoch_end(self) -> None:
+        metrics = {f"test/{k}": v for k, v in self.test_metrics.compute().items()}
+        if self._test_rows and "ctrl_mae_blended" in self._test_rows[0]:
+            values = [r["ctrl_mae_blended"] for r in self._test_rows]
+            metrics["test/ctrl_mae_blended"] = torch.tensor(sum(values) / len(values))
+        self.log_dict(metrics)
+        self.test_metrics.reset()
+        if self.out_dir is not None:
+            self.write_frame_csv(self.out_dir / "test_frames.csv")
+            if self._figure_samples:
+                from .figures import save_test_figures
+
+                save_test_figures(self._figure_samples, self.out_dir / "figures", self.net)
+
+    def write_frame_csv(self, path: Path) -> Path:
+        """One row per test frame, then ``avg`` and ``stddev`` rows (population std, like the authors)."""
+        path.parent.mkdir(parents=True, exist_ok=True)
+        columns = [c for c in METRIC_COLUMNS if self._test_rows and c in self._test_rows[0]]
+        with open(path, "w", newline="") as f:
+            writer = csv.DictWriter(f, fieldnames=["route", "stem", *columns])
+            writer.writeheader()
+            writer.writerows({k: r[k] for k in ["route", "stem", *columns]} for r in self._test_rows)
+            for name, stat in (("avg", _mean), ("stddev", _pstd)):
+                row = {"route": name, "stem": ""}
+                row.update({c: stat([r[c] for r in self._test_rows if not math.isnan(r[c])]) for c in columns})
+                writer.writerow(row)
+        return path
+
+    # ------------------------------------------------------------------------------------- optimisation
+    def configure_optimizers(self):
+        p = self.protocol
+        optimizer = torch.optim.AdamW(self.net.parameters(), lr=p["lr"], weight_decay=p["weight_decay"])
+        scheduler = torch.optim.lr_scheduler.ReduceLROnPlateau(
+            optimizer, mode="min", factor=p["lr_factor"], patience=p["lr_patience"], min_lr=p["min_lr"]
+        )
+        return {"optimizer": optimizer, "lr_scheduler": {"scheduler": scheduler, "monitor": "val/total"}}
+
+    # ------------------------------------------------------------------------------------ checkpointing
+    def on_save_checkpoint(self, checkpoint: dict) -> None:
+        # Self-describing: the network can be rebuilt from the checkpoint alone; RNG state makes resume exact.
+        checkpoint["seqdeepipc"] = {
+            "net_name": self.net.name,
+            "net_config": dict(self.net.config),
+            "protocol": self.protocol,
+            "tasks": list(self.net.tasks),
+            "rng": {"torch": torch.get_rng_state()},
+            **getattr(self, "bundle_extra", {}),
+        }
+
+    def on_load_checkpoint(self, checkpoint: dict) -> None:
+        info = checkpoint.get("seqdeepipc")
+        if info is None:
+            raise ValueError("not a seqdeepipc checkpoint: the 'seqdeepipc' section is missing")
+        if info["net_name"] != self.net.name:
+            raise ValueError(
+                f"checkpoint holds model {info['net_name']!r} but the config builds {self.net.name!r}; "
+                f"pass model={info['net_name']}"
+            )
+        rng = info.get("rng", {}).get("torch")
+        if rng is not None:
+            torch.set_rng_state(rng)
+
+
+def _mean(values: list[float]) -> float:
+    return sum(values) / len(values) if values else float("nan")
+
+
+def _pstd(values: list[float]) -> float:
+    if not values:
+        return float("nan")
+    m = _mean(values)
+    return math.sqrt(sum((v - m) ** 2 for v in values) / len(values))

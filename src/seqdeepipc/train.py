@@ -1,0 +1,122 @@
+"""Train one configuration: ``python -m seqdeepipc.train model=aim_mt seq=3 [seed=..] [variant=..]``.
+
+Compose the config, instantiate data, network, module, logger and trainer, fit, test the best
+checkpoint, and leave everything in the run folder and in MLflow.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import hydra
+import lightning as L
+import torch
+from hydra.utils import instantiate
+from omegaconf import DictConfig, OmegaConf
+
+from . import tracking
+from .config import CONF_DIR
+from .lit import NavModule
+
+PROTOCOL_KEYS = (
+    "lr", "weight_decay", "lr_patience", "lr_factor", "min_lr", "blend_policy", "turn_sign", "pid_reset_per_route",
+)  # fmt: skip
+INPUT_SPEC_KEYS = ("seq_len", "seq_gap", "wp_gap", "n_waypoints", "bearing_gap", "input_size", "control_dim")
+
+
+def build_module(cfg: DictConfig, net: torch.nn.Module, out_dir: Path) -> NavModule:
+    protocol = {k: cfg.variant[k] for k in PROTOCOL_KEYS}
+    figures = int(cfg.logger.get("figures", 0) or 0)
+    return NavModule(net, weighting=instantiate(cfg.weighting), protocol=protocol, figures=figures, out_dir=out_dir)
+
+
+def build_trainer(cfg: DictConfig, logger) -> L.Trainer:
+    callbacks = [instantiate(c) for c in cfg.callbacks.values() if c is not None and "_target_" in c]
+    return instantiate(cfg.trainer, callbacks=callbacks, logger=logger if logger is not None else False)
+
+
+def input_spec(cfg: DictConfig) -> dict:
+    """What a checkpoint needs to be fed correctly later: K, frame gaps, input size, control layout."""
+    data = OmegaConf.to_container(cfg.data, resolve=True)
+    return {k: data[k] for k in INPUT_SPEC_KEYS} | {"channel_order": "rgb", "rgb_dtype": "uint8 0..255"}
+
+
+def read_bundle(path: str | Path) -> dict:
+    """The ``seqdeepipc`` section of a training checkpoint (loaded without pickle)."""
+    ckpt = torch.load(path, map_location="cpu", weights_only=True)
+    if "seqdeepipc" not in ckpt:
+        raise ValueError(f"{path}: not a seqdeepipc checkpoint (no 'seqdeepipc' section)")
+    return ckpt["seqdeepipc"]
+
+
+def resolve_ckpt_path(cfg: DictConfig) -> str | None:
+    """``ckpt_path=last``: the newest ``last.ckpt`` of an earlier run of this model/K/seed/variant."""
+    if cfg.ckpt_path in (None, "", "null"):
+        return None
+    if cfg.ckpt_path != "last":
+        if not Path(cfg.ckpt_path).is_file():
+            raise FileNotFoundError(f"ckpt_path={cfg.ckpt_path}: no such checkpoint file")
+        return str(cfg.ckpt_path)
+    family = Path(cfg.paths.output_dir).parent
+    here = Path(cfg.paths.output_dir).resolve()
+    found = sorted(
+        (p for p in family.glob("*/checkpoints/last.ckpt") if p.parent.parent.resolve() != here),
+        key=lambda p: p.stat().st_mtime,
+    )
+    if not found:
+        raise FileNotFoundError(f"ckpt_path=last: no earlier run with checkpoints/last.ckpt under {family}")
+    return str(found[-1])
+
+
+def train(cfg: DictConfig) -> dict[str, float]:
+    """Fit and test one configuration; returns the final metrics (also written to metrics.json)."""
+    L.seed_everything(int(cfg.seed), workers=True)
+    out_dir = Path(cfg.paths.output_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    ckpt_path = resolve_ckpt_path(cfg)
+    resume_run_id = read_bundle(ckpt_path).get("mlflow_run_id") if ckpt_path else None
+
+    datamodule = instantiate(cfg.data)
+    net = instantiate(cfg.model.net)
+    module = build_module(cfg, net, out_dir)
+    logger = tracking.make_logger(cfg, run_id=resume_run_id)
+    n_params = sum(p.numel() for p in net.parameters() if p.requires_grad)
+    module.bundle_extra = {
+        "input_spec": input_spec(cfg),
+        "dataset": datamodule.fingerprint(),
+        "mlflow_run_id": logger.run_id if logger is not None else None,
+        "config": OmegaConf.to_container(cfg, resolve=True),
+    }
+    trainer = build_trainer(cfg, logger)
+    (out_dir / "config.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))
+    try:
+        if logger is not None and resume_run_id is None:
+            logger.log_hyperparams(tracking.run_params(cfg, n_params))
+        if cfg.train:
+            trainer.fit(module, datamodule=datamodule, ckpt_path=ckpt_path)
+        if cfg.test:
+            best = trainer.checkpoint_callback.best_model_path if trainer.checkpoint_callback else ""
+            trainer.test(module, datamodule=datamodule, ckpt_path=best or None)
+        metrics = {k: float(v) for k, v in trainer.callback_metrics.items()}
+        metrics["n_params"] = n_params
+        (out_dir / "metrics.json").write_text(json.dumps(metrics, indent=2, sort_keys=True))
+        best = trainer.checkpoint_callback.best_model_path if trainer.checkpoint_callback else ""
+        tracking.log_artifacts(logger, [out_dir / "config.yaml", out_dir / "metrics.json", out_dir / "test_frames.csv"])
+        tracking.log_artifacts(logger, sorted((out_dir / "figures").glob("*.png")), "figures")
+        tracking.log_artifacts(logger, [Path(best)] if best else [], "checkpoints")
+        tracking.end_run(logger, "FINISHED")
+    except BaseException:
+        tracking.end_run(logger, "FAILED")
+        raise
+    return metrics
+
+
+@hydra.main(version_base="1.3", config_path=str(CONF_DIR), config_name="train")
+def main(cfg: DictConfig) -> float | None:
+    metrics = train(cfg)
+    return metrics.get("val/total")
+
+
+if __name__ == "__main__":
+    main()
