@@ -4,7 +4,10 @@ PIP     := .venv/bin/pip
 DATA    ?= data/synthetic
 STAMP   := .venv/.install-stamp
 
-.PHONY: help install test test-full lint format data check-data demo bench clean
+.PHONY: help install test test-full lint format data demo learn sweep compare ui bench clean
+PROFILE ?= paper
+ARGS    ?=
+MODELS  ?= seq_deepipc,deepipc,aim_mt,huang
 
 help:  ## list the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | sed 's/:.*## /\t/'
@@ -34,9 +37,23 @@ data: $(STAMP)  ## write the default synthetic dataset to $(DATA) and check it
 	$(PY) -m seqdeepipc.data.synthetic --out $(DATA)
 	$(PY) -m seqdeepipc.data.check $(DATA)
 
-demo: $(STAMP)  ## the main job on the embedded default
+demo: $(STAMP)  ## the main job: synthetic data if missing, train seq_deepipc K=3 (quick), test, MLflow
 	@test -f $(DATA)/dataset.yml || $(MAKE) --no-print-directory data
-	$(PY) -m seqdeepipc.data.check $(DATA) --stats
+	$(PY) -m seqdeepipc.demo $(ARGS)
+
+learn: $(STAMP)  ## learning check: every model with profile=quick vs trivial baselines
+	@test -f $(DATA)/dataset.yml || $(MAKE) --no-print-directory data
+	$(PY) -m seqdeepipc.learning_check $(ARGS)
+
+sweep: $(STAMP)  ## 4 models x K=1,2,3 x seeds 0,1,2 (PROFILE=paper|quick, ARGS=extra overrides), then the tables
+	@test -f $(DATA)/dataset.yml || $(MAKE) --no-print-directory data
+	@id=$$(date +%Y%m%d-%H%M%S)-$$$$; export SEQDEEPIPC_SWEEP_ID=$$id; \
+	$(PY) -m seqdeepipc.train -m model=$(MODELS) seq=1,2,3 seed=0,1,2 profile=$(PROFILE) $(ARGS); rc=$$?; \
+	if [ $$rc -ne 0 ]; then $(PY) -m seqdeepipc.compare sweep_dir=logs/sweeps/$$id; fi; exit $$rc
+
+ui: $(STAMP)  ## the MLflow UI on the project's store, bound to 127.0.0.1
+	@mkdir -p logs/mlflow
+	$(PY) -m mlflow ui --backend-store-uri sqlite:///$(CURDIR)/logs/mlflow/mlflow.db --host 127.0.0.1 --port 5000
 
 bench: $(STAMP)  ## speed benchmarks (results in bench/)
 	$(PY) -m seqdeepipc.bench out=bench

@@ -37,7 +37,9 @@ def test_bearing_matches_textbook_formula():
     lat1, lat2 = rng.uniform(-80, 80, 50), rng.uniform(-80, 80, 50)
     lon1, lon2 = rng.uniform(-180, 180, 50), rng.uniform(-180, 180, 50)
     p1, p2, dl = np.radians(lat1), np.radians(lat2), np.radians(lon2 - lon1)
-    textbook = np.arctan2(np.sin(dl) * np.cos(p2), np.cos(p1) * np.sin(p2) - np.sin(p1) * np.cos(p2) * np.cos(dl))
+    textbook = np.arctan2(
+        np.sin(dl) * np.cos(p2), np.cos(p1) * np.sin(p2) - np.sin(p1) * np.cos(p2) * np.cos(dl)
+    )
     np.testing.assert_allclose(geo.bearing(lat1, lon1, lat2, lon2), textbook, atol=1e-12)
 
 
@@ -104,16 +106,18 @@ def test_wgs84_radii_textbook_values():
 def test_enu_offset_wgs84_and_authors():
     east, north = geo.enu_offset(LAT0 + 1e-4, LON0 + 1e-4, LAT0, LON0, "wgs84")
     c_m, c_e = geo.wgs84_radii(LAT0)
-    assert north == pytest.approx(c_m * 1e-4 * DEG, rel=1e-12)
-    assert east == pytest.approx(c_e * math.cos(LAT0 * DEG) * 1e-4 * DEG, rel=1e-12)
+    # rel 1e-9: (LAT0 + 1e-4) - LAT0 is 1e-4 only to about 1e-11 relative in float64
+    assert north == pytest.approx(c_m * 1e-4 * DEG, rel=1e-9)
+    assert east == pytest.approx(c_e * math.cos(LAT0 * DEG) * 1e-4 * DEG, rel=1e-9)
     east_a, north_a = geo.enu_offset(LAT0 + 1e-4, LON0 + 1e-4, LAT0, LON0, "authors")
-    assert north_a == pytest.approx(1e-4 * 40008000 / 360, rel=1e-12)
-    assert east_a == pytest.approx(1e-4 * 40075000 * math.cos(LAT0 * DEG) / 360, rel=1e-12)
+    assert north_a == pytest.approx(1e-4 * 40008000 / 360, rel=1e-9)
+    assert east_a == pytest.approx(1e-4 * 40075000 * math.cos(LAT0 * DEG) / 360, rel=1e-9)
     # The constants differ by the expected tiny amount: at 34.7 deg the authors' metre per
-    # degree of latitude is 0.17 % long and of longitude 0.06 % short (about 1.7 mm / 0.6 mm per m).
-    assert north_a / north - 1 == pytest.approx(40008000 / 360 / (c_m * DEG) - 1, rel=1e-9)
-    assert 1.6e-3 < north_a / north - 1 < 1.8e-3
-    assert -7e-4 < east_a / east - 1 < -5e-4
+    # degree of latitude is 0.18 % long and of longitude 0.11 % short (1.8 mm / 1.1 mm per metre).
+    assert north_a / north - 1 == pytest.approx(40008000 / (2 * math.pi) / c_m - 1, rel=1e-6)
+    assert east_a / east - 1 == pytest.approx(40075000 / (2 * math.pi) / c_e - 1, rel=1e-6)
+    assert 1.7e-3 < north_a / north - 1 < 1.9e-3
+    assert -1.2e-3 < east_a / east - 1 < -1.0e-3
 
 
 def test_enu_offset_wraps_antimeridian():
@@ -141,7 +145,8 @@ def test_to_local_ahead_right_left_behind(constants, convention):
         b = geo.to_convention(math.radians(heading), convention)
         for (la, lo), exp in zip(pts, (ahead, right, behind, left)):
             x, y = geo.to_local(la, lo, LAT0, LON0, b, constants, convention)
-            assert (x, y) == pytest.approx(exp, abs=1e-9), (heading, exp)
+            # 1e-8 m: a longitude near 137 deg is stored to about 3e-9 m in float64
+            assert (x, y) == pytest.approx(exp, abs=1e-8), (heading, exp)
 
 
 def test_both_rotations_agree_given_matching_convention():
@@ -258,15 +263,18 @@ def test_series_input_errors():
 def test_speed_from_fixes_both_units():
     lats, lons = _walk([0.0] * 9, 1.0)  # 1 m per frame north, 10 fixes
     v = geo.speed_from_fixes(lats, lons, gap=5, frame_rate_hz=1.0, unit="mps")
-    np.testing.assert_allclose(v, 1.0, rtol=1e-9)  # frames < gap copy frame 5
-    np.testing.assert_allclose(geo.speed_from_fixes(lats, lons, 5, 1.0, unit="kmh"), 3.6, rtol=1e-9)
+    # rtol 1e-7: the walk was built from 1 m steps, each with the radii at its own latitude
+    np.testing.assert_allclose(v, 1.0, rtol=1e-7)
+    assert np.all(v[:5] == v[5])  # frames < gap copy frame 5
+    np.testing.assert_allclose(geo.speed_from_fixes(lats, lons, 5, 1.0, unit="kmh"), 3.6, rtol=1e-7)
     v_auth = geo.speed_from_fixes(lats, lons, gap=5, frame_rate_hz=1.0, unit="authors_kmh_x25")
-    np.testing.assert_allclose(v_auth, 5.0 * 1.0 * 5 * 3.6, rtol=1e-9)  # 90 = 25 x 3.6 km/h
+    np.testing.assert_allclose(v_auth, 5.0 * 1.0 * 5 * 3.6, rtol=1e-7)  # 90 = 25 x 3.6 km/h
+    np.testing.assert_allclose(v_auth / (v * 3.6), 25.0, rtol=1e-12)
     # at 4 Hz, 1 m per frame over a gap of 2 frames: 4 m/s; authors: 2 m * 4 * 2 * 3.6
     v4 = geo.speed_from_fixes(lats, lons, gap=2, frame_rate_hz=4.0)
-    np.testing.assert_allclose(v4, 4.0, rtol=1e-9)
+    np.testing.assert_allclose(v4, 4.0, rtol=1e-7)
     np.testing.assert_allclose(
-        geo.speed_from_fixes(lats, lons, 2, 4.0, unit="authors_kmh_x25"), 2 * 4 * 2 * 3.6, rtol=1e-9
+        geo.speed_from_fixes(lats, lons, 2, 4.0, unit="authors_kmh_x25"), 2 * 4 * 2 * 3.6, rtol=1e-7
     )
 
 
@@ -355,6 +363,7 @@ def test_infer_command_truth_table():
     np.testing.assert_array_equal(left_first, [s, left, right, left, right, s, s, left, left])
     np.testing.assert_array_equal(right_first, [s, left, right, left, right, s, s, right, right])
     assert left_first.dtype == np.int64
+    assert geo.infer_command(-1.5, 3.0) == left  # the default is the paper's order
     assert geo.infer_command(0.0, 0.0) == 0 and isinstance(geo.infer_command(-5.0, 0.0), np.integer)
     assert geo.infer_command(-3.0, 0.0, tau1=4.0, tau2=8.0) == s  # DeepIPCv2 / huang rp1_close = 4 m
 
@@ -365,7 +374,9 @@ def test_infer_command_truth_table():
 def test_quaternion_yaw():
     half = np.radians([0.0, 90.0, -45.0, 180.0]) / 2
     q = np.stack([np.zeros(4), np.zeros(4), np.sin(half), np.cos(half)], axis=1)
-    np.testing.assert_allclose(np.abs(geo.quaternion_yaw(q)), np.radians([0.0, 90.0, 45.0, 180.0]), atol=1e-12)
+    np.testing.assert_allclose(
+        np.abs(geo.quaternion_yaw(q)), np.radians([0.0, 90.0, 45.0, 180.0]), atol=1e-12
+    )
     assert geo.quaternion_yaw(q[2]) == pytest.approx(-math.pi / 4)
     # roll by 90 deg about x: no yaw
     assert geo.quaternion_yaw([math.sin(math.pi / 4), 0, 0, math.cos(math.pi / 4)]) == pytest.approx(0.0)

@@ -6,3 +6,6 @@ sweep:
   subdir: ${model.name}-K${seq}-s${seed}
 job:
   chdir: false
+callbacks:
+  sweep:
+    _target_: seqdeepipc.sweep.SweepCallback

@@ -149,9 +149,13 @@ class PIDController(nn.Module):
     ) -> None:
         super().__init__()
         if control_dim not in (3, 4):
-            raise ValueError(f"PIDController: control_dim must be 3 (x, y, theta) or 4 (lx, ly, rx, ry), got {control_dim}")
+            raise ValueError(
+                f"PIDController: control_dim must be 3 (x, y, theta) or 4 (lx, ly, rx, ry), got {control_dim}"
+            )
         if turn_sign not in (-1.0, 1.0):
-            raise ValueError(f"PIDController: turn_sign must be -1.0 (paper) or +1.0 (authors), got {turn_sign}")
+            raise ValueError(
+                f"PIDController: turn_sign must be -1.0 (paper) or +1.0 (authors), got {turn_sign}"
+            )
         self.control_dim: int = int(control_dim)
         self.turn_sign: float = float(turn_sign)
         self.err_angle_mul: float = float(err_angle_mul)
@@ -332,7 +336,10 @@ class Blender(nn.Module):
 def _check_control(name: str, u: Tensor) -> None:
     if u.dim() != 2 or (u.shape[1] != 3 and u.shape[1] != 4):
         raise ValueError(
-            "Blender: " + name + " must be B x 3 (x, y, theta) or B x 4 (lx, ly, rx, ry), got " + str(list(u.shape))
+            "Blender: "
+            + name
+            + " must be B x 3 (x, y, theta) or B x 4 (lx, ly, rx, ry), got "
+            + str(list(u.shape))
         )
 
 

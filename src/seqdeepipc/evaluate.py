@@ -47,8 +47,8 @@ def evaluate(cfg: DictConfig) -> dict[str, float]:
             logger.log_hyperparams({"ckpt_path": ckpt_path, "model": cfg.model.name, "seq": cfg.seq})
         trainer.test(module, datamodule=datamodule, ckpt_path=ckpt_path)
         metrics = {k: float(v) for k, v in trainer.callback_metrics.items()}
-        (out_dir / "metrics.json").write_text(json.dumps(metrics, indent=2, sort_keys=True))
-        tracking.log_artifacts(logger, [out_dir / "metrics.json", out_dir / "test_frames.csv"])
+        (out_dir / "result.json").write_text(json.dumps({"ckpt_path": ckpt_path, "metrics": metrics}, indent=2))
+        tracking.log_artifacts(logger, [out_dir / "result.json", out_dir / "test_frames.csv"])
         tracking.log_artifacts(logger, sorted((out_dir / "figures").glob("*.png")), "figures")
         tracking.end_run(logger, "FINISHED")
     except BaseException:

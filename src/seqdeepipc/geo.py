@@ -108,7 +108,9 @@ def bearing(lat1: ArrayLike, lon1: ArrayLike, lat2: ArrayLike, lon2: ArrayLike) 
     return _out(np.where(b <= -np.pi, b + 2.0 * np.pi, b))  # atan2(-0., -y) = -pi -> +pi
 
 
-def authors_bearing(lat_prev: ArrayLike, lon_prev: ArrayLike, lat_curr: ArrayLike, lon_curr: ArrayLike):
+def authors_bearing(
+    lat_prev: ArrayLike, lon_prev: ArrayLike, lat_curr: ArrayLike, lon_curr: ArrayLike
+) -> np.ndarray:
     """The authors' bearing: the negated forward azimuth, counter-clockwise-positive (§10.3).
 
     Their ``latlon_to_yaw`` adds and removes a pi/2 offset, so their raw value lies in

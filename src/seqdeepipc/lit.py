@@ -64,7 +64,7 @@ class NavModule(L.LightningModule):
             variant=self.protocol["blend_policy"],
             control_dim=getattr(net, "control_dim", 3),
             turn_sign=float(self.protocol["turn_sign"]),
-            has_mlp="control" in net.tasks,
+            controller="blend" if "control" in net.tasks else "pid_only",
         )
         self._val_sums: dict[str, float] = {}
         self._val_count = 0

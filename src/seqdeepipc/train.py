@@ -6,6 +6,7 @@ checkpoint, and leave everything in the run folder and in MLflow.
 
 from __future__ import annotations
 
+import io
 import json
 from pathlib import Path
 
@@ -69,6 +70,35 @@ def resolve_ckpt_path(cfg: DictConfig) -> str | None:
     return str(found[-1])
 
 
+def count_params(net: torch.nn.Module) -> int:
+    return sum(p.numel() for p in net.parameters() if p.requires_grad)
+
+
+def state_dict_bytes(net: torch.nn.Module) -> int:
+    """Size of ``torch.save(net.state_dict())``: the paper's Table 2 "model size"."""
+    buffer = io.BytesIO()
+    torch.save(net.state_dict(), buffer)
+    return buffer.tell()
+
+
+def write_result(out_dir: Path, cfg: DictConfig, net: torch.nn.Module, metrics: dict, logger) -> Path:
+    """``result.json``: one job's record for the comparison tables (read without MLflow)."""
+    result = {
+        "model": cfg.model.name,
+        "seq": int(cfg.seq),
+        "seed": int(cfg.seed),
+        "variant": cfg.variant.name,
+        "n_params": count_params(net),
+        "state_dict_bytes": state_dict_bytes(net),
+        "tasks": list(net.tasks),
+        "mlflow_run_id": logger.run_id if logger is not None else None,
+        "metrics": metrics,
+    }
+    path = out_dir / "result.json"
+    path.write_text(json.dumps(result, indent=2, sort_keys=True))
+    return path
+
+
 def train(cfg: DictConfig) -> dict[str, float]:
     """Fit and test one configuration; returns the final metrics (also written to metrics.json)."""
     L.seed_everything(int(cfg.seed), workers=True)
@@ -81,7 +111,7 @@ def train(cfg: DictConfig) -> dict[str, float]:
     net = instantiate(cfg.model.net)
     module = build_module(cfg, net, out_dir)
     logger = tracking.make_logger(cfg, run_id=resume_run_id)
-    n_params = sum(p.numel() for p in net.parameters() if p.requires_grad)
+    n_params = count_params(net)
     module.bundle_extra = {
         "input_spec": input_spec(cfg),
         "dataset": datamodule.fingerprint(),
@@ -99,10 +129,9 @@ def train(cfg: DictConfig) -> dict[str, float]:
             best = trainer.checkpoint_callback.best_model_path if trainer.checkpoint_callback else ""
             trainer.test(module, datamodule=datamodule, ckpt_path=best or None)
         metrics = {k: float(v) for k, v in trainer.callback_metrics.items()}
-        metrics["n_params"] = n_params
-        (out_dir / "metrics.json").write_text(json.dumps(metrics, indent=2, sort_keys=True))
+        write_result(out_dir, cfg, net, metrics, logger)
         best = trainer.checkpoint_callback.best_model_path if trainer.checkpoint_callback else ""
-        tracking.log_artifacts(logger, [out_dir / "config.yaml", out_dir / "metrics.json", out_dir / "test_frames.csv"])
+        tracking.log_artifacts(logger, [out_dir / "config.yaml", out_dir / "result.json", out_dir / "test_frames.csv"])
         tracking.log_artifacts(logger, sorted((out_dir / "figures").glob("*.png")), "figures")
         tracking.log_artifacts(logger, [Path(best)] if best else [], "checkpoints")
         tracking.end_run(logger, "FINISHED")

@@ -80,36 +80,52 @@ def read_seg(path: Path) -> np.ndarray:
     _require_file(path, "seg")
     img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
     if img is None:
-        raise ValueError(f"{path}: seg: cannot decode; expected an 8-bit PNG of trainIds (corrupt or truncated?)")
+        raise ValueError(
+            f"{path}: seg: cannot decode; expected an 8-bit PNG of trainIds (corrupt or truncated?)"
+        )
     if img.dtype != np.uint8 or img.ndim not in (2, 3):
         raise ValueError(
-            f"{path}: seg: expected an 8-bit single- or 3-channel PNG, got dtype {img.dtype} shape {img.shape}"
+            f"{path}: seg: expected an 8-bit single- or 3-channel PNG, "
+            f"got dtype {img.dtype} shape {img.shape}"
         )
     ids = img if img.ndim == 2 else img[:, :, 0]
     counts = np.bincount(ids.ravel(), minlength=256)
     bad = np.flatnonzero(counts[19:255]) + 19
     if bad.size:
         raise ValueError(
-            f"{path}: seg: class ids {bad[:10].tolist()} found; expected Cityscapes trainIds 0..18 or 255 (ignore)"
+            f"{path}: seg: class ids {bad[:10].tolist()} found; "
+            "expected Cityscapes trainIds 0..18 or 255 (ignore)"
         )
     return np.ascontiguousarray(ids)
 
 
-def read_cloud(path: Path, rows: np.ndarray | None = None, cols: np.ndarray | None = None) -> np.ndarray:
+def read_cloud(
+    path: Path,
+    rows: np.ndarray | None = None,
+    cols: np.ndarray | None = None,
+    expected_hw: tuple[int, int] | None = None,
+) -> np.ndarray:
     """The ZED point cloud (x forward, y left, z up; metres) as float32 H x W x 3.
 
     ``rows``/``cols`` pick pixels (a nearest resize) straight from a memory map, so only the rows
-    needed are read from disk. Non-finite values are returned as stored.
+    needed are read from disk. ``expected_hw`` is the frame's image size the cloud must match.
+    Non-finite values are returned as stored.
     """
     path = Path(path)
     _require_file(path, "cloud")
     try:
         arr = np.load(path, mmap_mode="r", allow_pickle=False)
     except Exception as e:  # numpy raises ValueError/OSError/EOFError for truncated or foreign files
-        raise ValueError(f"{path}: cloud: cannot read as .npy ({e}); expected an H x W x 3 float array") from None
+        raise ValueError(
+            f"{path}: cloud: cannot read as .npy ({e}); expected an H x W x 3 float array"
+        ) from None
     if arr.ndim != 3 or arr.shape[2] < 3 or arr.dtype.kind != "f":
         raise ValueError(
             f"{path}: cloud: expected an H x W x 3 float array (XYZ), got dtype {arr.dtype} shape {arr.shape}"
+        )
+    if expected_hw is not None and tuple(arr.shape[:2]) != tuple(expected_hw):
+        raise ValueError(
+            f"{path}: cloud: shape {arr.shape}; expected {tuple(expected_hw)} x 3 like the frame's rgb image"
         )
     try:
         if rows is not None and cols is not None:
@@ -128,7 +144,9 @@ def cloud_shape(path: Path) -> tuple[int, ...]:
     try:
         return tuple(np.load(path, mmap_mode="r", allow_pickle=False).shape)
     except Exception as e:
-        raise ValueError(f"{path}: cloud: cannot read as .npy ({e}); expected an H x W x 3 float array") from None
+        raise ValueError(
+            f"{path}: cloud: cannot read as .npy ({e}); expected an H x W x 3 float array"
+        ) from None
 
 
 # ---------------------------------------------------------------------------------------------
@@ -248,7 +266,9 @@ class Route:
         assert route is not None
         return route
 
-    def bearing(self, gap: int = geo.GO2_GAP_BEARING, hold: bool = True, constants: str = "wgs84") -> np.ndarray:
+    def bearing(
+        self, gap: int = geo.GO2_GAP_BEARING, hold: bool = True, constants: str = "wgs84"
+    ) -> np.ndarray:
         """GNSS bearing at each frame from fix i-gap to fix i (rad, clockwise from north).
 
         ``hold=True`` keeps the last valid bearing where the two fixes coincide (robot standing);
@@ -270,7 +290,10 @@ class Route:
         unit: str = "mps",
         constants: str = "wgs84",
     ) -> np.ndarray:
-        """GNSS speed at each frame from fix i-gap to fix i (``unit`` "mps" or the authors' "authors_kmh_x25")."""
+        """GNSS speed at each frame from fix i-gap to fix i.
+
+        ``unit`` "mps" (correct) or "authors_kmh_x25" (the released loader's value, §9.6).
+        """
         if self.n_frames <= gap:
             return np.zeros(self.n_frames)
         return geo.speed_from_fixes(self.latlon[:, 0], self.latlon[:, 1], gap, frame_rate_hz, constants, unit)
@@ -308,7 +331,9 @@ class Route:
                 rp_close,
                 geo_constants,
             )
-            command[start:] = geo.infer_command(rp[start:, 0, 0], rp[start:, 1, 0], tau1, tau2, command_priority)
+            command[start:] = geo.infer_command(
+                rp[start:, 0, 0], rp[start:, 1, 0], tau1, tau2, command_priority
+            )
         return FrameTargets(bearing, speed, rp, command)
 
 
@@ -360,7 +385,9 @@ def inspect_route(
         try:
             meta = layout.read_yaml(path)
         except Exception as e:
-            problems.append(Problem(path, "yaml", f"expected a YAML mapping of meta keys ({e.__class__.__name__})"))
+            problems.append(
+                Problem(path, "yaml", f"expected a YAML mapping of meta keys ({e.__class__.__name__})")
+            )
             continue
         for key, length in layout.META_KEYS.items():
             if key not in meta:
@@ -394,10 +421,16 @@ def _check_ranges(path: Path, arrays: dict[str, np.ndarray], i: int) -> list[Pro
     out = []
     q = arrays["local_orientation_xyzw"][i]
     if np.isfinite(q).all() and abs(float(np.linalg.norm(q)) - 1.0) > QUATERNION_NORM_TOL:
-        out.append(Problem(path, "local_orientation_xyzw", f"expected a unit quaternion, norm {np.linalg.norm(q):.4g}"))
+        out.append(
+            Problem(
+                path, "local_orientation_xyzw", f"expected a unit quaternion, norm {np.linalg.norm(q):.4g}"
+            )
+        )
     lat, lon = arrays["global_position_latlon"][i]
     if np.isfinite(lat) and not (-90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0):
-        out.append(Problem(path, "global_position_latlon", f"expected [lat, lon] in degrees, got [{lat}, {lon}]"))
+        out.append(
+            Problem(path, "global_position_latlon", f"expected [lat, lon] in degrees, got [{lat}, {lon}]")
+        )
     c = arrays["ctrl_lxy_rxy"][i]
     if np.isfinite(c).all() and np.abs(c).max() > CTRL_LIMIT:
         out.append(Problem(path, "ctrl_lxy_rxy", f"expected values in [-1, 1], got {c.tolist()}"))
@@ -407,7 +440,11 @@ def _check_ranges(path: Path, arrays: dict[str, np.ndarray], i: int) -> list[Pro
 def _check_frame_files(route_dir: Path, stems: list[str]) -> list[Problem]:
     """Every frame has its three camera files (existence only; one listdir per folder)."""
     problems = []
-    for modality, path_of in (("rgb", layout.rgb_file), ("cloud", layout.cloud_file), ("seg", layout.seg_file)):
+    for modality, path_of in (
+        ("rgb", layout.rgb_file),
+        ("cloud", layout.cloud_file),
+        ("seg", layout.seg_file),
+    ):
         folder = path_of(route_dir, "x").parent
         present = _file_names(folder)
         missing = [s for s in stems if path_of(route_dir, s).name not in present]
@@ -417,7 +454,8 @@ def _check_frame_files(route_dir: Path, stems: list[str]) -> list[Problem]:
                 Problem(
                     folder,
                     modality,
-                    f"missing for frames {shown}; expected one {path_of(route_dir, 'x').suffix} per meta/<stem>.yml",
+                    f"missing for frames {shown}; "
+                    f"expected one {path_of(route_dir, 'x').suffix} per meta/<stem>.yml",
                 )
             )
     return problems

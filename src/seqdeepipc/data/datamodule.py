@@ -1,0 +1,242 @@
+"""The one LightningDataModule for every net: route-level splits of a Go2 dataset root.
+
+Constructor arguments are flat (Hydra instantiates it from YAML). Splits are the folders
+``train_routes``, ``val_routes``, ``test_routes``; never by frame. Training order is a function of
+``seed`` and the epoch alone (a seeded sampler Lightning advances with ``set_epoch``); validation and
+test run in frame order.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import random
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any, Literal
+
+import lightning as L
+import numpy as np
+import torch
+from torch.utils.data import DataLoader, Sampler
+
+from seqdeepipc import geo
+from seqdeepipc.data import layout
+from seqdeepipc.data.windows import DEPTH_RANGE_M, WindowDataset, WindowParams, collate, resolve_frame_rate
+
+
+class EpochShuffleSampler(Sampler[int]):
+    """A permutation of ``range(n)`` drawn from ``seed + epoch``: the same order for the same pair."""
+
+    def __init__(self, n: int, seed: int = 0) -> None:
+        self.n = int(n)
+        self.seed = int(seed)
+        self.epoch = 0
+
+    def set_epoch(self, epoch: int) -> None:
+        self.epoch = int(epoch)
+
+    def __len__(self) -> int:
+        return self.n
+
+    def __iter__(self) -> Iterator[int]:
+        g = torch.Generator().manual_seed(self.seed * 1_000_003 + self.epoch)
+        return iter(torch.randperm(self.n, generator=g).tolist())
+
+
+def seed_worker(worker_id: int) -> None:
+    """Seed numpy and random in a loader worker from torch's per-worker seed.
+
+    That seed comes from the loader's seeded generator, so workers are reproducible.
+    """
+    import cv2
+
+    cv2.setNumThreads(0)  # one process per worker already; cv2's own pool only contends
+    s = torch.initial_seed() % 2**32
+    np.random.seed(s)  # noqa: NPY002 (seeds the legacy global state third-party code may use)
+    random.seed(s)
+
+
+def authors_drop_last(n_samples: int, batch_size: int) -> bool:
+    """The authors' rule (§5): drop the last batch only when it would hold a single sample."""
+    return n_samples % batch_size == 1
+
+
+class Go2DataModule(L.LightningDataModule):
+    """Train/val/test windows of a Go2 dataset root (DESIGN.md batch schema)."""
+
+    def __init__(
+        self,
+        root: str | Path,
+        seq_len: int = 3,
+        seq_gap: int = 3,
+        wp_gap: int = 5,
+        n_waypoints: int = 5,
+        bearing_gap: int = 5,
+        input_size: tuple[int, int] | list[int] = (128, 256),
+        batch_size: int = 5,
+        num_workers: int = 0,
+        pin_memory: bool = False,
+        control_dim: int = 3,
+        rp_close: float = geo.GO2_RP_CLOSE_M,
+        tau1: float = geo.GO2_TAU1_M,
+        tau2: float = geo.GO2_TAU2_M,
+        command_priority: Literal["left_first", "right_first"] = "left_first",
+        invalid_points: Literal["nan", "authors"] = "nan",
+        speed_unit: Literal["mps", "authors_kmh_x25"] = "mps",
+        geo_constants: Literal["wgs84", "authors"] = "wgs84",
+        frame_rate_hz: float | None = None,
+        drop_last: Literal["authors"] | bool = "authors",
+        seed: int = 0,
+        limit_routes: int | None = None,
+        depth_range_m: float = DEPTH_RANGE_M,
+        bearing_hold: bool = True,
+        rp_track_from: Literal["route_start", "first_window"] = "route_start",
+        cache: bool = True,
+        cache_dir: str | Path | None = None,
+    ) -> None:
+        super().__init__()
+        if drop_last != "authors" and not isinstance(drop_last, bool):
+            raise ValueError(f"drop_last must be 'authors', True or False, got {drop_last!r}")
+        if batch_size < 1:
+            raise ValueError(f"batch_size must be >= 1, got {batch_size!r}")
+        self.root = Path(root)
+        if not self.root.is_dir():
+            raise FileNotFoundError(
+                f"{self.root}: dataset root not found (expected {{train,val,test}}_routes/)"
+            )
+        self.frame_rate_hz = resolve_frame_rate(self.root, frame_rate_hz)
+        self.params = WindowParams(
+            seq_len=int(seq_len),
+            seq_gap=int(seq_gap),
+            wp_gap=int(wp_gap),
+            n_waypoints=int(n_waypoints),
+            bearing_gap=int(bearing_gap),
+            rp_close=float(rp_close),
+            tau1=float(tau1),
+            tau2=float(tau2),
+            command_priority=command_priority,
+            speed_unit=speed_unit,
+            geo_constants=geo_constants,
+            frame_rate_hz=self.frame_rate_hz,
+            bearing_hold=bool(bearing_hold),
+            rp_track_from=rp_track_from,
+        )
+        self.input_size = tuple(int(v) for v in input_size)
+        self.batch_size = int(batch_size)
+        self.num_workers = int(num_workers)
+        self.pin_memory = bool(pin_memory)
+        self.control_dim = int(control_dim)
+        self.invalid_points = invalid_points
+        self.depth_range_m = float(depth_range_m)
+        self.drop_last = drop_last
+        self.seed = int(seed)
+        self.limit_routes = limit_routes
+        self.cache = cache
+        self.cache_dir = cache_dir
+        self.datasets: dict[str, WindowDataset] = {}
+
+    # -- splits ---------------------------------------------------------------------------------
+
+    def route_names(self, split: str) -> list[str]:
+        names = layout.route_names(self.root, split)
+        return names if self.limit_routes is None else names[: int(self.limit_routes)]
+
+    def dataset(self, split: str) -> WindowDataset:
+        """The split's dataset, built (and its index cached) on first use."""
+        if split not in self.datasets:
+            self.datasets[split] = WindowDataset(
+                self.root,
+                split,
+                self.params,
+                input_size=self.input_size,
+                control_dim=self.control_dim,
+                invalid_points=self.invalid_points,
+                depth_range_m=self.depth_range_m,
+                route_names=self.route_names(split),
+                cache=self.cache,
+                cache_dir=self.cache_dir,
+            )
+        return self.datasets[split]
+
+    def setup(self, stage: str | None = None) -> None:
+        splits = {"fit": ("train", "val"), "validate": ("val",), "test": ("test",), "predict": ("test",)}
+        for split in splits.get(stage, layout.SPLITS) if stage else layout.SPLITS:
+            self.dataset(split)
+
+    # -- loaders --------------------------------------------------------------------------------
+
+    def _loader(self, split: str, shuffle: bool) -> DataLoader:
+        ds = self.dataset(split)
+        if shuffle:
+            drop = (
+                authors_drop_last(len(ds), self.batch_size) if self.drop_last == "authors" else self.drop_last
+            )
+            sampler = EpochShuffleSampler(len(ds), self.seed)
+        else:
+            drop, sampler = False, None
+        return DataLoader(
+            ds,
+            batch_size=self.batch_size,
+            sampler=sampler,
+            shuffle=False,
+            drop_last=bool(drop),
+            num_workers=self.num_workers,
+            pin_memory=self.pin_memory,
+            collate_fn=collate,
+            worker_init_fn=seed_worker,
+            generator=torch.Generator().manual_seed(self.seed),
+            persistent_workers=self.num_workers > 0,
+        )
+
+    def train_dataloader(self) -> DataLoader:
+        return self._loader("train", shuffle=True)
+
+    def val_dataloader(self) -> DataLoader:
+        return self._loader("val", shuffle=False)
+
+    def test_dataloader(self) -> DataLoader:
+        return self._loader("test", shuffle=False)
+
+    def predict_dataloader(self) -> DataLoader:
+        return self._loader("test", shuffle=False)
+
+    # -- description ----------------------------------------------------------------------------
+
+    def describe(self) -> dict[str, Any]:
+        """Statistics of every split (routes, frames, windows, skipped routes) and the settings."""
+        out: dict[str, Any] = {
+            "root": str(self.root),
+            "fingerprint": self.fingerprint(),
+            "frame_rate_hz": self.frame_rate_hz,
+            "params": {**self.params.__dict__},
+            "input_size": list(self.input_size),
+            "batch_size": self.batch_size,
+            "control_dim": self.control_dim,
+            "invalid_points": self.invalid_points,
+            "splits": {},
+        }
+        for split in layout.SPLITS:
+            ds = self.dataset(split)
+            ix = ds.index
+            per_route = ix.per_route()
+            out["splits"][split] = {
+                "routes": len(ix.routes),
+                "frames": int(sum(len(s) for s in ix.stems)),
+                "windows": len(ds),
+                "windows_per_route": per_route,
+                "skipped_routes": [{"route": n, "frames": f} for n, f in ix.skipped],
+                "commands": {
+                    c: int((ix.command == v).sum()) for v, c in enumerate(("straight", "left", "right"))
+                },
+            }
+        return out
+
+    def fingerprint(self) -> str:
+        """Short hash of dataset.yml and the split route names (stored in checkpoints)."""
+        h = hashlib.sha256()
+        meta = self.root / layout.METADATA_FILE
+        h.update(meta.read_bytes() if meta.is_file() else b"no dataset.yml")
+        names = {split: self.route_names(split) for split in layout.SPLITS}
+        h.update(json.dumps(names, sort_keys=True).encode())
+        return h.hexdigest()[:12]

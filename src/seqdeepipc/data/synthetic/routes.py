@@ -1,0 +1,160 @@
+"""Routes: a polyline over walkable ground, with sparse route points at the turns.
+
+World frame: x east, y north (metres). A route starts at ``points[0]``, turns at ``points[1:-1]`` and
+ends at ``points[-1]``; each segment carries the surface it runs on (road, sidewalk, grass).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+SURFACES = ("road", "sidewalk", "grass")
+
+
+def distance_to_polyline(points: np.ndarray, polyline: np.ndarray) -> np.ndarray:
+    """Euclidean distance from each of ``points`` (M x 2) to the polyline (N x 2)."""
+    p = np.asarray(points, dtype=float).reshape(-1, 2)
+    a, b = polyline[:-1], polyline[1:]
+    ab = b - a
+    denom = np.maximum((ab**2).sum(-1), 1e-12)
+    t = np.clip(((p[:, None, :] - a[None]) * ab[None]).sum(-1) / denom[None], 0.0, 1.0)
+    closest = a[None] + t[..., None] * ab[None]
+    return np.sqrt(((p[:, None, :] - closest) ** 2).sum(-1)).min(axis=1)
+
+
+class Route:
+    """A polyline with arclength queries (point, heading, left normal, projection)."""
+
+    def __init__(self, points, surfaces: list[str] | tuple[str, ...] | None = None, spacing: float = 0.05) -> None:
+        pts = np.asarray(points, dtype=float)
+        if pts.ndim != 2 or pts.shape[1] != 2 or len(pts) < 2:
+            raise ValueError(f"route points must be an N x 2 array with N >= 2, got shape {pts.shape}")
+        seg = np.diff(pts, axis=0)
+        lengths = np.hypot(seg[:, 0], seg[:, 1])
+        if np.any(lengths < 1e-6):
+            raise ValueError("route points must be distinct (a segment has zero length)")
+        surfaces = list(surfaces) if surfaces is not None else ["sidewalk"] * (len(pts) - 1)
+        if len(surfaces) != len(pts) - 1 or any(s not in SURFACES for s in surfaces):
+            raise ValueError(f"route needs one surface per segment from {SURFACES}, got {surfaces}")
+        self.points = pts
+        self.surfaces = surfaces
+        self.vertex_s = np.concatenate([[0.0], np.cumsum(lengths)])  # arclength of each point
+        self.length = float(self.vertex_s[-1])
+        n = max(2, int(math.ceil(self.length / spacing)) + 1)
+        self.s = np.linspace(0.0, self.length, n)
+        self.dense = np.stack([np.interp(self.s, self.vertex_s, pts[:, 0]), np.interp(self.s, self.vertex_s, pts[:, 1])], 1)
+        self._seg_heading = np.arctan2(seg[:, 1], seg[:, 0])
+
+    @property
+    def turn_points(self) -> np.ndarray:
+        return self.points[1:-1]
+
+    @property
+    def turn_s(self) -> np.ndarray:
+        return self.vertex_s[1:-1]
+
+    def segment_index(self, s) -> np.ndarray:
+        return np.clip(np.searchsorted(self.vertex_s, s, side="right") - 1, 0, len(self.points) - 2)
+
+    def point_at(self, s) -> np.ndarray:
+        s = np.clip(np.asarray(s, dtype=float), 0.0, self.length)
+        return np.stack([np.interp(s, self.vertex_s, self.points[:, 0]), np.interp(s, self.vertex_s, self.points[:, 1])], -1)
+
+    def heading_at(self, s) -> np.ndarray:
+        return self._seg_heading[self.segment_index(np.asarray(s, dtype=float))]
+
+    def normal_at(self, s) -> np.ndarray:
+        """Unit LEFT normal of the route at arclength ``s``."""
+        h = self.heading_at(s)
+        return np.stack([-np.sin(h), np.cos(h)], -1)
+
+    def surface_at(self, s: float) -> str:
+        return self.surfaces[int(self.segment_index(s))]
+
+    def project(self, xy, s_lo: float = 0.0, s_hi: float | None = None) -> float:
+        """Arclength of the closest dense route sample to ``xy`` within [s_lo, s_hi]."""
+        s_hi = self.length if s_hi is None else s_hi
+        i0 = int(np.searchsorted(self.s, max(0.0, s_lo)))
+        i1 = max(i0 + 1, int(np.searchsorted(self.s, min(self.length, s_hi), side="right")))
+        d = self.dense[i0:i1] - np.asarray(xy, dtype=float)
+        return float(self.s[i0 + int(np.argmin((d**2).sum(-1)))])
+
+    def distance(self, points) -> np.ndarray:
+        return distance_to_polyline(points, self.points)
+
+    def truncated(self, s_end: float) -> Route:
+        """The route up to arclength ``s_end`` (turns beyond it dropped, the goal at ``s_end``)."""
+        s_end = float(np.clip(s_end, 1e-3, self.length))
+        keep = [i for i, s in enumerate(self.vertex_s) if s < s_end - 1e-6]
+        pts = np.vstack([self.points[keep], self.point_at(s_end)[None]])
+        return Route(pts, [self.surfaces[i] for i in keep], spacing=float(self.s[1] - self.s[0]))
+
+
+@dataclass(frozen=True)
+class RouteConfig:
+    """Random route shapes: segments tens of metres apart, left and right turns."""
+
+    first_segment_m: tuple[float, float] = (7.0, 12.0)
+    segment_m: tuple[float, float] = (10.0, 20.0)
+    right_angle_prob: float = 0.6  # the rest are oblique (30-75 deg) or sharp (100-135 deg) turns
+    oblique_prob: float = 0.3
+    oblique_deg: tuple[float, float] = (30.0, 75.0)
+    sharp_deg: tuple[float, float] = (100.0, 135.0)
+    surface_probs: tuple[float, float, float] = (0.25, 0.45, 0.30)  # road, sidewalk, grass
+    min_separation_m: float = 14.0  # between non-adjacent segments (no loops back onto itself)
+    max_tries: int = 200
+
+
+def _segments_distance(p0, p1, q0, q1) -> float:
+    """Minimum distance between two 2-D segments."""
+    pts = np.array([p0, p1])
+    d1 = distance_to_polyline(pts, np.array([q0, q1])).min()
+    d2 = distance_to_polyline(np.array([q0, q1]), np.array([p0, p1])).min()
+    # crossing segments have distance 0
+    def cross(a, b, c):
+        return (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0])
+
+    if cross(p0, p1, q0) * cross(p0, p1, q1) < 0 and cross(q0, q1, p0) * cross(q0, q1, p1) < 0:
+        return 0.0
+    return float(min(d1, d2))
+
+
+def make_route(rng: np.random.Generator, length_m: float, cfg: RouteConfig | None = None) -> Route:
+    """A random route from (0, 0) of at least ``length_m`` metres with turns both ways."""
+    cfg = cfg or RouteConfig()
+    if length_m <= 0:
+        raise ValueError(f"route length must be positive, got {length_m}")
+    for _ in range(cfg.max_tries):
+        heading = rng.uniform(-math.pi, math.pi)
+        pts = [np.zeros(2)]
+        total, last_sign, ok = 0.0, 0.0, True
+        seg_len = rng.uniform(*cfg.first_segment_m)
+        while total < length_m:
+            nxt = pts[-1] + seg_len * np.array([math.cos(heading), math.sin(heading)])
+            for i in range(len(pts) - 2):
+                if _segments_distance(pts[i], pts[i + 1], pts[-1], nxt) < cfg.min_separation_m:
+                    ok = False
+                    break
+            if not ok:
+                break
+            pts.append(nxt)
+            total += seg_len
+            u = rng.random()
+            if u < cfg.right_angle_prob:
+                ang = math.pi / 2
+            elif u < cfg.right_angle_prob + cfg.oblique_prob:
+                ang = math.radians(rng.uniform(*cfg.oblique_deg))
+            else:
+                ang = math.radians(rng.uniform(*cfg.sharp_deg))
+            # alternate more often than not, so routes wander instead of circling
+            sign = -last_sign if (last_sign != 0 and rng.random() < 0.6) else rng.choice([-1.0, 1.0])
+            heading += sign * ang
+            last_sign = sign
+            seg_len = rng.uniform(*cfg.segment_m)
+        if ok:
+            surfaces = list(rng.choice(SURFACES, size=len(pts) - 1, p=np.asarray(cfg.surface_probs)))
+            return Route(np.array(pts), [str(s) for s in surfaces])
+    raise RuntimeError(f"could not draw a non-self-intersecting route of {length_m:.0f} m in {cfg.max_tries} tries")

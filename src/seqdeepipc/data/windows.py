@@ -1,0 +1,545 @@
+"""K-frame windows over routes: the authors' sampling, a pickle-free index cache and the Dataset.
+
+Sampling (authors-code-deepipc.md §9.6, ``Go2_Data``): for a route of N sorted frames the loader runs
+``for i in range(bearing_gap, N - (K-1)*seq_gap - n_waypoints*wp_gap)``; the upper bound is
+**exclusive** (Python ``range``), so the last start is N - (K-1)*seq_gap - n_waypoints*wp_gap - 1 and
+its last waypoint frame is exactly N - 1. A window starting at i has input frames
+i, i+seq_gap, ..., current = i + (K-1)*seq_gap, and waypoint frames current + k*wp_gap, k = 1..N.
+The start at ``bearing_gap`` is the authors' (it does not depend on K). Windows never cross routes.
+
+The index (targets of every window) is cached as JSON under ``<root>/.seqdeepipc_cache/``, keyed by the
+sampling parameters (file name) and by the names, sizes and mtimes of the route files (inside), so
+editing, touching or adding a file rebuilds it.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import warnings
+from dataclasses import asdict, dataclass, field
+from functools import lru_cache
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+import torch
+from torch.utils.data import Dataset
+
+from seqdeepipc import geo
+from seqdeepipc.data import layout
+from seqdeepipc.data.route import DataError, Problem, Route, inspect_route, read_cloud, read_rgb, read_seg
+
+# Depth target = range / DEPTH_RANGE_M clipped to [0, 1] (DESIGN.md: "/40"). The authors divide by
+# 39.99999 (AUTHORS_DEPTH_RANGE_M), the same number they substitute for +inf; the difference is 2.5e-7
+# relative. ``depth_range_m`` selects it.
+DEPTH_RANGE_M = 40.0
+AUTHORS_DEPTH_RANGE_M = 39.99999
+# The authors' nan_to_num of the cloud (§9.3): nan -> 0, +inf -> 39.99999 m, -inf -> 0.2 m.
+AUTHORS_NAN_M = 0.0
+AUTHORS_POSINF_M = 39.99999
+AUTHORS_NEGINF_M = 0.2
+
+INVALID_POINTS = ("nan", "authors")
+SPEED_UNITS = ("mps", "authors_kmh_x25")
+RP_TRACK_FROM = ("route_start", "first_window")
+CACHE_DIR_NAME = ".seqdeepipc_cache"
+CACHE_VERSION = 1
+
+# Raw trainId -> class id: trainId + 1, 255 (ignore) wraps to 0 = none, as the authors' uint8 "+ 1".
+SEG_LUT = ((np.arange(256) + 1) % 256).astype(np.int64)
+
+
+class SkippedRouteWarning(UserWarning):
+    """A route too short for a single window: counted in ``skipped`` and not an error."""
+
+
+# ---------------------------------------------------------------------------------------------
+# sampling
+# ---------------------------------------------------------------------------------------------
+
+
+def window_starts(
+    n_frames: int,
+    seq_len: int = 3,
+    seq_gap: int = 3,
+    wp_gap: int = 5,
+    n_waypoints: int = 5,
+    bearing_gap: int = 5,
+) -> range:
+    """Start frames of the windows of a route with ``n_frames`` frames (authors' exclusive bound)."""
+    return range(bearing_gap, n_frames - (seq_len - 1) * seq_gap - n_waypoints * wp_gap)
+
+
+@dataclass(frozen=True)
+class WindowParams:
+    """Everything that decides which windows exist and their targets (the cache key)."""
+
+    seq_len: int = 3
+    seq_gap: int = 3
+    wp_gap: int = 5
+    n_waypoints: int = 5
+    bearing_gap: int = 5
+    rp_close: float = geo.GO2_RP_CLOSE_M
+    tau1: float = geo.GO2_TAU1_M
+    tau2: float = geo.GO2_TAU2_M
+    command_priority: str = "left_first"
+    speed_unit: str = "mps"
+    geo_constants: str = "wgs84"
+    frame_rate_hz: float = geo.GO2_FRAME_RATE_HZ
+    bearing_hold: bool = True
+    rp_track_from: str = "route_start"
+
+    def __post_init__(self) -> None:
+        for name in ("seq_len", "seq_gap", "wp_gap", "n_waypoints", "bearing_gap"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int | np.integer) or v < 1:
+                raise ValueError(f"{name} must be an integer >= 1, got {v!r}")
+        choices = {
+            "command_priority": ("left_first", "right_first"),
+            "speed_unit": SPEED_UNITS,
+            "geo_constants": ("wgs84", "authors"),
+            "rp_track_from": RP_TRACK_FROM,
+        }
+        for name, allowed in choices.items():
+            if getattr(self, name) not in allowed:
+                raise ValueError(f"{name} must be one of {allowed}, got {getattr(self, name)!r}")
+        if not self.frame_rate_hz > 0 or not self.rp_close > 0:
+            raise ValueError(
+                f"frame_rate_hz and rp_close must be > 0, got {self.frame_rate_hz}, {self.rp_close}"
+            )
+
+    @property
+    def min_frames(self) -> int:
+        """Frames a route needs for one window."""
+        return self.bearing_gap + (self.seq_len - 1) * self.seq_gap + self.n_waypoints * self.wp_gap + 1
+
+    def starts(self, n_frames: int) -> range:
+        return window_starts(
+            n_frames, self.seq_len, self.seq_gap, self.wp_gap, self.n_waypoints, self.bearing_gap
+        )
+
+    def input_frames(self, start: int) -> list[int]:
+        return [start + k * self.seq_gap for k in range(self.seq_len)]
+
+    def current_frame(self, start: int) -> int:
+        return start + (self.seq_len - 1) * self.seq_gap
+
+    def waypoint_frames(self, start: int) -> list[int]:
+        c = self.current_frame(start)
+        return [c + k * self.wp_gap for k in range(1, self.n_waypoints + 1)]
+
+    def track_from(self) -> int:
+        """First frame the route tracker sees: 0, or the first window's current frame (authors)."""
+        return 0 if self.rp_track_from == "route_start" else self.current_frame(self.bearing_gap)
+
+    def digest(self) -> str:
+        blob = json.dumps(asdict(self), sort_keys=True, default=float)
+        return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+
+# ---------------------------------------------------------------------------------------------
+# the index
+# ---------------------------------------------------------------------------------------------
+
+_ARRAY_FIELDS = {
+    "route": np.int64,
+    "start": np.int64,
+    "current": np.int64,
+    "waypoints": np.float64,
+    "route_points": np.float64,
+    "speed": np.float64,
+    "command": np.int64,
+    "control": np.float64,
+    "bearing": np.float64,
+    "lat": np.float64,
+    "lon": np.float64,
+}
+
+
+@dataclass
+class WindowIndex:
+    """All windows of a split as arrays (M windows); ``routes``/``stems`` name their frames."""
+
+    routes: list[str]
+    stems: list[list[str]]
+    route: np.ndarray  # M, index into routes
+    start: np.ndarray  # M
+    current: np.ndarray  # M
+    waypoints: np.ndarray  # M x N x 2, local frame of the current frame
+    route_points: np.ndarray  # M x 2 x 2
+    speed: np.ndarray  # M
+    command: np.ndarray  # M
+    control: np.ndarray  # M x 4, [lx, ly, rx, ry]
+    bearing: np.ndarray  # M, rad clockwise from north
+    lat: np.ndarray  # M
+    lon: np.ndarray  # M
+    skipped: list[tuple[str, int]] = field(default_factory=list)  # (route, frames) too short for a window
+
+    def __len__(self) -> int:
+        return int(self.route.shape[0])
+
+    def per_route(self) -> dict[str, int]:
+        counts = np.bincount(self.route, minlength=len(self.routes))
+        return {name: int(c) for name, c in zip(self.routes, counts)}
+
+    def to_json(self) -> dict[str, Any]:
+        out: dict[str, Any] = {"routes": self.routes, "stems": self.stems, "skipped": self.skipped}
+        out.update({k: getattr(self, k).tolist() for k in _ARRAY_FIELDS})
+        return out
+
+    @classmethod
+    def from_json(cls, data: dict[str, Any], params: WindowParams) -> WindowIndex:
+        shapes = {"waypoints": (-1, params.n_waypoints, 2), "route_points": (-1, 2, 2), "control": (-1, 4)}
+        arrays = {}
+        for k, dtype in _ARRAY_FIELDS.items():
+            a = np.asarray(data[k], dtype=dtype)
+            arrays[k] = a.reshape(shapes[k]) if k in shapes else a.reshape(-1)
+        return cls(
+            routes=list(data["routes"]),
+            stems=[list(s) for s in data["stems"]],
+            skipped=[(str(n), int(f)) for n, f in data["skipped"]],
+            **arrays,
+        )
+
+
+def build_index(routes: list[Route], params: WindowParams) -> WindowIndex:
+    """Windows and their targets for already loaded routes (no file reads)."""
+    cols: dict[str, list] = {k: [] for k in _ARRAY_FIELDS}
+    skipped: list[tuple[str, int]] = []
+    for r_idx, route in enumerate(routes):
+        starts = np.asarray(params.starts(route.n_frames), dtype=np.int64)
+        if starts.size == 0:
+            skipped.append((route.name, route.n_frames))
+            continue
+        t = route.targets(
+            bearing_gap=params.bearing_gap,
+            frame_rate_hz=params.frame_rate_hz,
+            speed_unit=params.speed_unit,
+            geo_constants=params.geo_constants,
+            rp_close=params.rp_close,
+            tau1=params.tau1,
+            tau2=params.tau2,
+            command_priority=params.command_priority,
+            bearing_hold=params.bearing_hold,
+            track_from=params.track_from(),
+        )
+        current = starts + (params.seq_len - 1) * params.seq_gap
+        offsets = params.wp_gap * np.arange(1, params.n_waypoints + 1)
+        yaw = route.yaw
+        xy = route.positions[:, :2]
+        waypoints = np.stack([geo.odometry_to_local(xy, yaw, int(c), c + offsets) for c in current])
+        cols["route"].append(np.full(starts.size, r_idx))
+        cols["start"].append(starts)
+        cols["current"].append(current)
+        cols["waypoints"].append(waypoints)
+        cols["route_points"].append(t.route_points[current])
+        cols["speed"].append(t.speed[current])
+        cols["command"].append(t.command[current])
+        cols["control"].append(route.ctrl[current])
+        cols["bearing"].append(t.bearing[current])
+        cols["lat"].append(route.latlon[current, 0])
+        cols["lon"].append(route.latlon[current, 1])
+    empty_shapes = {
+        "waypoints": (0, params.n_waypoints, 2),
+        "route_points": (0, 2, 2),
+        "control": (0, 4),
+    }
+    arrays = {
+        k: (np.concatenate(v) if v else np.zeros(empty_shapes.get(k, (0,)))).astype(_ARRAY_FIELDS[k])
+        for k, v in cols.items()
+    }
+    return WindowIndex(
+        routes=[r.name for r in routes], stems=[list(r.stems) for r in routes], skipped=skipped, **arrays
+    )
+
+
+def load_routes(
+    root: str | Path, split: str, route_names: list[str] | None = None, check_files: bool = True
+) -> tuple[list[Route], list[Problem]]:
+    """Load every route of a split (or the named ones); problems of all routes are collected."""
+    names = layout.route_names(root, split) if route_names is None else list(route_names)
+    routes, problems = [], []
+    for name in names:
+        route, found = inspect_route(layout.split_dir(root, split) / name, split, check_files)
+        problems += found
+        if route is not None and not found:
+            routes.append(route)
+    return routes, problems
+
+
+def _route_signature(root: Path, split: str, names: list[str]) -> str:
+    """Hash of (relative path, size, mtime_ns) of every file the index or the samples depend on."""
+    h = hashlib.sha256()
+    meta_file = root / layout.METADATA_FILE
+    if meta_file.is_file():
+        st = meta_file.stat()
+        h.update(f"{layout.METADATA_FILE}\0{st.st_size}\0{st.st_mtime_ns}\n".encode())
+    base = layout.split_dir(root, split)
+    for name in names:
+        route_dir = base / name
+        h.update(f"route\0{name}\n".encode())
+        folders = [
+            route_dir,
+            route_dir / "meta",
+            layout.rgb_file(route_dir, "x").parent,
+            layout.cloud_file(route_dir, "x").parent,
+            layout.seg_file(route_dir, "x").parent,
+        ]
+        for folder in folders:
+            try:
+                entries = sorted(os.scandir(folder), key=lambda e: e.name)
+            except OSError:
+                h.update(f"missing\0{folder.relative_to(root)}\n".encode())
+                continue
+            for e in entries:
+                if e.is_file():
+                    st = e.stat()
+                    rel = os.path.relpath(e.path, root)
+                    h.update(f"{rel}\0{st.st_size}\0{st.st_mtime_ns}\n".encode())
+    return h.hexdigest()
+
+
+def cache_path(root: str | Path, split: str, params: WindowParams, names: list[str], cache_dir=None) -> Path:
+    key = hashlib.sha256((params.digest() + "\0" + "\0".join(names)).encode()).hexdigest()[:16]
+    folder = Path(cache_dir) if cache_dir is not None else Path(root) / CACHE_DIR_NAME
+    return folder / f"{split}-{key}.json"
+
+
+def load_index(
+    root: str | Path,
+    split: str,
+    params: WindowParams,
+    route_names: list[str] | None = None,
+    cache: bool = True,
+    cache_dir: str | Path | None = None,
+) -> tuple[WindowIndex, bool]:
+    """The window index of a split, from the cache when its files are unchanged; (index, cache_hit).
+
+    Raises :class:`DataError` listing every problem of every route when a route is unusable. A route
+    with too few frames is skipped with a :class:`SkippedRouteWarning` (also on a cache hit).
+    """
+    root = Path(root)
+    names = layout.route_names(root, split) if route_names is None else list(route_names)
+    path = cache_path(root, split, params, names, cache_dir)
+    signature = _route_signature(root, split, names) if cache else ""
+    index, hit = None, False
+    if cache and path.is_file():
+        try:
+            data = json.loads(path.read_text())
+            if data.get("version") == CACHE_VERSION and data.get("signature") == signature:
+                index, hit = WindowIndex.from_json(data["index"], params), True
+        except (OSError, ValueError, KeyError, TypeError):
+            index = None  # unreadable cache: rebuild it
+    if index is None:
+        routes, problems = load_routes(root, split, names)
+        if problems:
+            raise DataError(problems, f"{layout.split_dir(root, split)}: routes have problems")
+        index = build_index(routes, params)
+        if cache:
+            _write_cache(path, {"version": CACHE_VERSION, "params": asdict(params), "signature": signature,
+                                "index": index.to_json()})  # fmt: skip
+    for name, n in index.skipped:
+        warnings.warn(
+            f"{split}/{name}: {n} frames, fewer than the {params.min_frames} one window needs "
+            f"(seq_len={params.seq_len}, seq_gap={params.seq_gap}, wp_gap={params.wp_gap}, "
+            f"n_waypoints={params.n_waypoints}, bearing_gap={params.bearing_gap}); route skipped",
+            SkippedRouteWarning,
+            stacklevel=2,
+        )
+    return index, hit
+
+
+def _write_cache(path: Path, data: dict) -> None:
+    """Atomic write (parallel builders never see half a file); an unwritable root only warns."""
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(f".{os.getpid()}.tmp")
+        tmp.write_text(json.dumps(data))
+        os.replace(tmp, path)
+    except OSError as e:
+        warnings.warn(
+            f"{path}: cannot write the window index cache ({e}); continuing without it", stacklevel=3
+        )
+
+
+# ---------------------------------------------------------------------------------------------
+# per-sample conversions
+# ---------------------------------------------------------------------------------------------
+
+
+@lru_cache(maxsize=64)
+def nearest_indices(src: int, dst: int) -> np.ndarray:
+    """Source indices cv2.INTER_NEAREST picks when resizing a length-``src`` axis to ``dst``."""
+    line = np.arange(src, dtype=np.float32)[None, :]
+    return cv2.resize(line, (dst, 1), interpolation=cv2.INTER_NEAREST)[0].astype(np.int64)
+
+
+def resize_nearest(img: np.ndarray, size_hw: tuple[int, int]) -> np.ndarray:
+    h, w = size_hw
+    if img.shape[:2] == (h, w):
+        return img
+    return cv2.resize(img, (w, h), interpolation=cv2.INTER_NEAREST)
+
+
+def cloud_to_points_depth(
+    cloud: np.ndarray, invalid_points: str = "nan", depth_range_m: float = DEPTH_RANGE_M
+) -> tuple[np.ndarray, np.ndarray]:
+    """ZED cloud H x W x 3 (x fwd, y left, z up) -> points 2 x H x W, depth 1 x H x W.
+
+    points = (x lateral right = -y_zed, z forward = x_zed).
+
+    ``invalid_points="nan"``: a pixel with any non-finite coordinate is invalid: NaN in points and
+    depth, so losses, metrics and the BEV can mask it. ``"authors"``: nan_to_num per coordinate
+    first (nan -> 0, +inf -> 39.99999, -inf -> 0.2), as the released loader (§9.3).
+    Depth = clip(||xyz|| / depth_range_m, 0, 1).
+    """
+    xyz = np.asarray(cloud, dtype=np.float32)
+    if invalid_points == "authors":
+        xyz = np.nan_to_num(xyz, nan=AUTHORS_NAN_M, posinf=AUTHORS_POSINF_M, neginf=AUTHORS_NEGINF_M)
+    elif invalid_points == "nan":
+        invalid = ~np.isfinite(xyz).all(axis=2)
+        if invalid.any():
+            xyz = xyz.copy()
+            xyz[invalid] = np.nan
+    else:
+        raise ValueError(f"invalid_points must be one of {INVALID_POINTS}, got {invalid_points!r}")
+    points = np.stack([-xyz[:, :, 1], xyz[:, :, 0]])
+    rng = np.sqrt(np.sum(xyz.astype(np.float64) ** 2, axis=2))
+    depth = np.clip(rng / depth_range_m, 0.0, 1.0).astype(np.float32)[None]
+    return points.astype(np.float32), depth
+
+
+def seg_to_classes(seg: np.ndarray) -> np.ndarray:
+    """Raw trainIds -> class ids 0..19 (trainId + 1, 255 -> 0) as int64."""
+    return SEG_LUT[seg]
+
+
+# ---------------------------------------------------------------------------------------------
+# the Dataset
+# ---------------------------------------------------------------------------------------------
+
+
+def resolve_frame_rate(root: str | Path, frame_rate_hz: float | None) -> float:
+    """Frame rate: dataset.yml's ``frame_rate_hz`` if present, else the given value, else 1 Hz
+    (the authors' ``hz = 1`` for the real recordings, which carry no dataset.yml)."""
+    meta = layout.read_metadata(root)
+    stored = meta.get("frame_rate_hz")
+    if stored is not None:
+        stored = float(stored)
+        if frame_rate_hz is not None and float(frame_rate_hz) != stored:
+            warnings.warn(
+                f"{Path(root) / layout.METADATA_FILE}: frame_rate_hz {stored} overrides the given "
+                f"{frame_rate_hz}",
+                stacklevel=2,
+            )
+        return stored
+    return float(frame_rate_hz) if frame_rate_hz is not None else geo.GO2_FRAME_RATE_HZ
+
+
+class WindowDataset(Dataset):
+    """The windows of one split; ``__getitem__`` returns the DESIGN.md batch schema without the B axis.
+
+    Keys: rgb K x 3 x H x W uint8 (RGB), points K x 2 x H x W float32, depth K x 1 x H x W float32,
+    seg K x H x W int64, route_points 2 x 2, speed (1,), command () int64, waypoints N x 2,
+    control (control_dim,), meta dict. Every modality is resized to ``input_size`` with INTER_NEAREST.
+    """
+
+    def __init__(
+        self,
+        root: str | Path,
+        split: str,
+        params: WindowParams | None = None,
+        input_size: tuple[int, int] = (128, 256),
+        control_dim: int = 3,
+        invalid_points: str = "nan",
+        depth_range_m: float = DEPTH_RANGE_M,
+        route_names: list[str] | None = None,
+        cache: bool = True,
+        cache_dir: str | Path | None = None,
+    ) -> None:
+        if control_dim not in (3, 4):
+            raise ValueError(f"control_dim must be 3 (lx, ly, rx) or 4 (lx, ly, rx, ry), got {control_dim!r}")
+        if invalid_points not in INVALID_POINTS:
+            raise ValueError(f"invalid_points must be one of {INVALID_POINTS}, got {invalid_points!r}")
+        h, w = (int(v) for v in input_size)
+        if h < 1 or w < 1:
+            raise ValueError(f"input_size must be (H, W) with positive sizes, got {input_size!r}")
+        self.root = Path(root)
+        self.split = split
+        self.params = params or WindowParams()
+        self.input_size = (h, w)
+        self.control_dim = control_dim
+        self.invalid_points = invalid_points
+        self.depth_range_m = float(depth_range_m)
+        self.index, self.cache_hit = load_index(self.root, split, self.params, route_names, cache, cache_dir)
+        self._split_dir = layout.split_dir(self.root, split)
+
+    def __len__(self) -> int:
+        return len(self.index)
+
+    @property
+    def skipped(self) -> list[tuple[str, int]]:
+        return self.index.skipped
+
+    def _frame(self, route_dir: Path, stem: str) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        rgb_path = layout.rgb_file(route_dir, stem)
+        rgb = read_rgb(rgb_path)
+        hw = rgb.shape[:2]
+        seg_path = layout.seg_file(route_dir, stem)
+        seg = read_seg(seg_path)
+        if seg.shape != hw:
+            raise ValueError(
+                f"{seg_path}: seg: shape {seg.shape}; expected {hw} like the frame's rgb {rgb_path.name}"
+            )
+        cloud_path = layout.cloud_file(route_dir, stem)
+        rows = nearest_indices(hw[0], self.input_size[0])
+        cols = nearest_indices(hw[1], self.input_size[1])
+        cloud = read_cloud(cloud_path, rows, cols, expected_hw=hw)
+        points, depth = cloud_to_points_depth(cloud, self.invalid_points, self.depth_range_m)
+        rgb = resize_nearest(rgb, self.input_size).transpose(2, 0, 1)
+        seg = seg_to_classes(resize_nearest(seg, self.input_size))
+        return rgb, points, depth, seg
+
+    def __getitem__(self, i: int) -> dict[str, Any]:
+        if not 0 <= i < len(self):
+            raise IndexError(f"window {i} out of range for {len(self)} windows")
+        ix, p = self.index, self.params
+        r = int(ix.route[i])
+        name, stems = ix.routes[r], ix.stems[r]
+        route_dir = self._split_dir / name
+        frames = [self._frame(route_dir, stems[f]) for f in p.input_frames(int(ix.start[i]))]
+        rgb, points, depth, seg = (np.stack(parts) for parts in zip(*frames))
+        current = int(ix.current[i])
+        return {
+            "rgb": torch.from_numpy(np.ascontiguousarray(rgb)),
+            "points": torch.from_numpy(points),
+            "depth": torch.from_numpy(depth),
+            "seg": torch.from_numpy(seg),
+            "route_points": torch.from_numpy(ix.route_points[i].astype(np.float32)),
+            "speed": torch.tensor([ix.speed[i]], dtype=torch.float32),
+            "command": torch.tensor(int(ix.command[i]), dtype=torch.int64),
+            "waypoints": torch.from_numpy(ix.waypoints[i].astype(np.float32)),
+            "control": torch.from_numpy(ix.control[i, : self.control_dim].astype(np.float32)),
+            "meta": {
+                "route": name,
+                "stem": stems[current],
+                "frame": current,
+                "frames": [stems[f] for f in p.input_frames(int(ix.start[i]))],
+                "lat": float(ix.lat[i]),
+                "lon": float(ix.lon[i]),
+                "bearing": float(ix.bearing[i]),
+                "split": self.split,
+            },
+        }
+
+
+def collate(samples: list[dict[str, Any]]) -> dict[str, Any]:
+    """Stack every tensor along a new batch axis; ``meta`` stays a list of dicts."""
+    if not samples:
+        raise ValueError("collate: expected at least one sample")
+    batch: dict[str, Any] = {k: torch.stack([s[k] for s in samples]) for k in samples[0] if k != "meta"}
+    batch["meta"] = [s["meta"] for s in samples]
+    return batch

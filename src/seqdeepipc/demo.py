@@ -1,0 +1,48 @@
+"""``make demo``: the main job on the embedded default.
+
+Trains seq_deepipc with K = 3 under ``profile=quick`` on the synthetic dataset, tests it on the held-out
+routes, and prints the metrics and where the run is in MLflow. Extra ``key=value`` arguments are passed
+to ``seqdeepipc.train`` (e.g. ``python -m seqdeepipc.demo model=aim_mt``).
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+DEFAULTS = ["model=seq_deepipc", "seq=3", "profile=quick"]
+
+
+def newest_result(log_dir: Path, since: float) -> Path:
+    results = [p for p in log_dir.glob("runs/*/*/result.json") if p.stat().st_mtime >= since]
+    if not results:
+        raise FileNotFoundError(f"no result.json under {log_dir}/runs written by this demo")
+    return max(results, key=lambda p: p.stat().st_mtime)
+
+
+def main(argv: list[str]) -> int:
+    keys = {a.split("=", 1)[0] for a in argv}
+    overrides = [d for d in DEFAULTS if d.split("=", 1)[0] not in keys] + argv
+    started = time.time()
+    cmd = [sys.executable, "-m", "seqdeepipc.train", *overrides]
+    print("$", " ".join(cmd), flush=True)
+    rc = subprocess.call(cmd)
+    if rc != 0:
+        return rc
+    result_path = newest_result(Path("logs"), started)
+    result = json.loads(result_path.read_text())
+    print(f"\n{result['model']} K={result['seq']} seed={result['seed']} variant={result['variant']}"
+          f"  ({result['n_params']:,} parameters)")  # fmt: skip
+    for key in sorted(k for k in result["metrics"] if k.startswith("test/")):
+        print(f"  {key:26s} {result['metrics'][key]:.4f}")
+    print(f"\nrun folder: {result_path.parent}")
+    if result.get("mlflow_run_id"):
+        print(f"MLflow run: {result['mlflow_run_id']} (experiment 'seqdeepipc'); browse with `make ui`")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main(sys.argv[1:]))

@@ -1,0 +1,69 @@
+"""Hydra composition: every model × K composes, bad choices fail at compose time with the allowed values."""
+
+from __future__ import annotations
+
+import pytest
+from hydra import compose, initialize_config_dir
+from hydra.errors import ConfigCompositionException
+from omegaconf import OmegaConf
+
+from seqdeepipc.config import CONF_DIR, check_seq
+
+MODELS = ("seq_deepipc", "deepipc", "aim_mt", "huang")
+
+
+def compose_train(*overrides: str):
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+        cfg = compose(config_name="train", overrides=["paths.root_dir=/tmp/seqdeepipc", *overrides])
+    return cfg
+
+
+@pytest.mark.parametrize("model", MODELS)
+@pytest.mark.parametrize("seq", [1, 2, 3])
+def test_every_model_and_k_composes(model, seq):
+    cfg = compose_train(f"model={model}", f"seq={seq}")
+    data = OmegaConf.to_container(cfg.data, resolve=True)
+    net = OmegaConf.to_container(cfg.model.net, resolve=True)
+    assert data["seq_len"] == seq
+    assert net["name"] == model == cfg.model.name
+    assert net["control_dim"] == data["control_dim"] == 3
+
+
+def test_k_outside_range_fails_with_allowed_values():
+    cfg = compose_train("seq=4")
+    with pytest.raises(Exception, match=r"seq=4 is not allowed.*one of 1, 2, 3"):
+        OmegaConf.to_container(cfg.data, resolve=True)
+    with pytest.raises(ValueError, match="one of 1, 2, 3"):
+        check_seq("2.5")
+
+
+def test_unknown_model_lists_the_options():
+    with pytest.raises(ConfigCompositionException) as err:
+        compose_train("model=transfuser")
+    text = str(err.value) + str(err.value.__cause__)
+    for name in MODELS:
+        assert name in text
+
+
+@pytest.mark.parametrize("variant", ["paper", "authors"])
+def test_variants_define_the_same_switches(variant):
+    paper = OmegaConf.to_container(compose_train("variant=paper").variant)
+    other = OmegaConf.to_container(compose_train(f"variant={variant}").variant)
+    assert paper.keys() == other.keys()
+    assert other["name"] == variant
+
+
+def test_authors_variant_reaches_data_and_model():
+    cfg = compose_train("variant=authors", "model=seq_deepipc")
+    assert cfg.data.invalid_points == "authors"
+    assert cfg.data.speed_unit == "authors_kmh_x25"
+    assert cfg.model.net.bev_grid == "authors"
+    assert cfg.model.net.temporal_fusion == "sum"
+    assert cfg.model.net.rgb_order == "bgr"
+
+
+@pytest.mark.parametrize("profile", ["paper", "quick", "smoke"])
+def test_profiles_compose(profile):
+    cfg = compose_train(f"profile={profile}")
+    assert cfg.data.batch_size >= 1
+    assert "max_epochs" in cfg.trainer
