@@ -12,6 +12,7 @@ ema_alpha: 0.5            # unused with sum
 blend_policy: authors     # mlp_pid_control: throttle gating 0.1, fixed 0.5/0.5, lateral from the MLP
 turn_sign: 1              # PID turn blended into the orientation channel without a sign change
 pid_reset_per_route: false  # the PID state carries over all test frames and routes
+weighting_groups: null    # one MGN weight per task (ss, de, wp, ctrl)
 lr: 1.0e-4
 weight_decay: 1.0e-3
 lr_patience: 5

@@ -17,6 +17,10 @@ blend_policy: paper       # eq. blend: gate on ||u|| >= epsilon, beta-weighted m
 turn_sign: -1             # PID turn mapped to the joystick convention (negative rx = left)
 pid_reset_per_route: true # the PID state starts fresh on every test route
 # --- training protocol (paper, "Training") -----------------------------------------------------------------
+weighting_groups:         # L_total = a_percep (L_seg + L_depth) + a_wp L_wp + a_ctrl L_ctrl
+  percep: [seg, depth]
+  waypoints: [waypoints]
+  control: [control]
 lr: 1.0e-4
 weight_decay: 1.0e-4
 lr_patience: 5

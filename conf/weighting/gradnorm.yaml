@@ -3,3 +3,5 @@ _target_: seqdeepipc.weighting.GradNorm
 alpha: 1.5
 lr: 0.1
 _partial_: true   # the LightningModule passes the net's tasks
+_convert_: all
+groups: ${variant.weighting_groups}

@@ -2,3 +2,5 @@
 _target_: seqdeepipc.weighting.MGNAsCoded
 alpha: 1.5
 _partial_: true   # the LightningModule passes the net's tasks
+_convert_: all
+groups: ${variant.weighting_groups}

@@ -5,3 +5,10 @@ lightning, hydra or mlflow, so the onboard runtime needs torch and numpy alone.
 """
 
 __version__ = "0.1.0"
+
+
+def load(path):
+    """Rebuild a trained network from a checkpoint alone (see :func:`seqdeepipc.bundle.load`)."""
+    from .bundle import load as _load
+
+    return _load(path)

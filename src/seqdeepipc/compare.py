@@ -4,7 +4,22 @@
 Results come from the ``result.json`` each job writes (a failed job leaves none: its cells are named as
 missing) or from MLflow runs (a sweep's parent run, an experiment, a filter).
 
-    python -m seqdeepipc.compare sweep_dir=logs/sweeps/<id>
+Statistics (:mod:`seqdeepipc.stats`), from the ``test_frames.csv`` beside each ``result.json``:
+
+- every cell gets a bootstrap interval of its mean (table3.csv ``<metric>_ci_low/_ci_high``): seeds and
+  test frames resampled when the cell has >= 3 seeds, test frames alone when fewer, seeds alone when
+  there are no per-frame values (MLflow) and >= 3 seeds;
+- every row is compared with a reference row (``reference=model:K``, default ``seq_deepipc:3``) by a
+  paired sign-flip permutation test on the test frames both share (the intersection of (route, stem);
+  each frame's value averaged over the cell's seeds first). The family for Holm's correction is one
+  metric: all rows against the reference in that column. A cell whose difference survives gets ``†``;
+  the full numbers go to stats.csv.
+
+Only metrics whose test value is the mean of the per-frame values (``FRAME_MEAN_METRICS``) get
+per-frame statistics: ``seg_miou`` pools intersections and unions over the test set, so its per-frame
+values estimate a different quantity.
+
+    python -m seqdeepipc.compare sweep_dir=logs/sweeps/<id> [reference=deepipc:3] [n_boot=10000] [seed=0]
     python -m seqdeepipc.compare experiment=seqdeepipc filter="tags.sweep_id = '<id>'"
 """
 
@@ -14,13 +29,16 @@ import csv
 import json
 import math
 import statistics
-from dataclasses import dataclass
+import zlib
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import hydra
+import numpy as np
 import yaml
 from omegaconf import DictConfig
 
+from . import stats
 from .config import CONF_DIR
 
 MODEL_ORDER = ("huang", "aim_mt", "deepipc", "seq_deepipc")  # the paper's row order
@@ -51,13 +69,96 @@ INPUTS = {
     "deepipc": "RGB-D, GNSS",
     "seq_deepipc": "RGB-D, GNSS",
 }
-OUTPUTS = {"seg": "Segmentation", "depth": "Depth", "bev": "BEV semantic", "waypoints": "Waypoints", "control": "Controls"}
+OUTPUTS = {
+    "seg": "Segmentation",
+    "depth": "Depth",
+    "bev": "BEV semantic",
+    "waypoints": "Waypoints",
+    "control": "Controls",
+}
+# Test metrics that are the mean of the per-frame values in test_frames.csv (see metrics.py): only these
+# get per-frame intervals and paired tests.
+FRAME_MEAN_METRICS = ("seg_iou", "depth_mae", "wp_mae", "ctrl_mae", "ctrl_mae_blended")
+FRAME_CSV = "test_frames.csv"
+SUMMARY_ROUTES = ("avg", "stddev")  # the summary rows lit.write_frame_csv appends
+DEFAULT_REFERENCE = ("seq_deepipc", 3)
+SIGNIFICANT = "†"
 
 
 # ----------------------------------------------------------------------------------------------- loading
 def load_sweep(sweep_dir: str | Path) -> list[dict]:
     """Every ``result.json`` under a sweep folder."""
     return [json.loads(p.read_text()) for p in sorted(Path(sweep_dir).glob("*/result.json"))]
+
+
+@dataclass(frozen=True)
+class FrameTable:
+    """One job's per-frame test metrics: ``values[metric][i]`` is frame ``keys[i]`` = (route, stem)."""
+
+    path: Path
+    keys: tuple[tuple[str, str], ...]
+    values: dict[str, np.ndarray]
+
+
+def read_frame_csv(path: str | Path) -> FrameTable:
+    """A job's ``test_frames.csv`` (route, stem, per-frame metrics), without its ``avg``/``stddev`` rows.
+
+    Empty cells read as NaN (a frame without a valid target for that metric).
+    """
+    path = Path(path)
+    with open(path, newline="") as f:
+        reader = csv.DictReader(f)
+        header = reader.fieldnames or []
+        for needed in ("route", "stem"):
+            if needed not in header:
+                raise ValueError(
+                    f"{path}: missing column {needed!r} "
+                    f"(expected route, stem, then per-frame metrics; got {header})"
+                )
+        metrics = [c for c in header if c not in ("route", "stem")]
+        keys: list[tuple[str, str]] = []
+        columns: dict[str, list[float]] = {m: [] for m in metrics}
+        seen: dict[tuple[str, str], int] = {}
+        for line, row in enumerate(reader, start=2):
+            if row["route"] in SUMMARY_ROUTES and not row["stem"]:
+                continue
+            key = (row["route"], row["stem"])
+            if key in seen:
+                raise ValueError(
+                    f"{path}, line {line}: frame route={key[0]!r} stem={key[1]!r} repeats line {seen[key]}"
+                )
+            seen[key] = line
+            keys.append(key)
+            for m in metrics:
+                text = (row[m] or "").strip()
+                try:
+                    columns[m].append(float(text) if text else math.nan)
+                except ValueError:
+                    raise ValueError(
+                        f"{path}, line {line}, column {m!r}: expected a number, got {row[m]!r}"
+                    ) from None
+    return FrameTable(path, tuple(keys), {m: np.asarray(v, dtype=np.float64) for m, v in columns.items()})
+
+
+def load_frames(sweep_dir: str | Path) -> dict[tuple[str, int, int], FrameTable]:
+    """The ``test_frames.csv`` of every job of a sweep, by (model, K, seed); jobs without one are absent."""
+    tables = {}
+    for result in sorted(Path(sweep_dir).glob("*/result.json")):
+        frame_csv = result.parent / FRAME_CSV
+        if frame_csv.exists():
+            r = json.loads(result.read_text())
+            tables[(r["model"], int(r["seq"]), int(r["seed"]))] = read_frame_csv(frame_csv)
+    return tables
+
+
+def parse_reference(text: str | tuple[str, int]) -> tuple[str, int]:
+    """``"seq_deepipc:3"`` -> ("seq_deepipc", 3)."""
+    if isinstance(text, tuple):
+        return text[0], int(text[1])
+    model, sep, k = str(text).partition(":")
+    if not sep or not model or not k.strip().isdigit():
+        raise ValueError(f"reference={text!r}: expected model:K, e.g. seq_deepipc:3")
+    return model.strip(), int(k)
 
 
 def expected_grid(sweep_dir: str | Path) -> list[tuple[str, int, int]]:
@@ -74,7 +175,9 @@ def expected_grid(sweep_dir: str | Path) -> list[tuple[str, int, int]]:
     return [(m, int(k), int(s)) for m in axes["model"] for k in axes["seq"] for s in axes["seed"]]
 
 
-def load_mlflow(tracking_uri: str, experiment: str, filter_string: str = "", parent_run_id: str | None = None):
+def load_mlflow(
+    tracking_uri: str, experiment: str, filter_string: str = "", parent_run_id: str | None = None
+):
     """Finished child runs of an experiment as result records (params are strings in MLflow)."""
     import mlflow
 
@@ -82,7 +185,9 @@ def load_mlflow(tracking_uri: str, experiment: str, filter_string: str = "", par
     clauses = [c for c in [filter_string, "attributes.status = 'FINISHED'"] if c]
     if parent_run_id:
         clauses.append(f"tags.`mlflow.parentRunId` = '{parent_run_id}'")
-    runs = mlflow.search_runs(experiment_names=[experiment], filter_string=" and ".join(clauses), output_format="list")
+    runs = mlflow.search_runs(
+        experiment_names=[experiment], filter_string=" and ".join(clauses), output_format="list"
+    )
     results = []
     for run in runs:
         p = run.data.params
@@ -144,11 +249,253 @@ def missing_cells(results: list[dict], grid: list[tuple[str, int, int]]) -> list
     return [cell for cell in grid if cell not in done]
 
 
+# ------------------------------------------------------------------------------------------- statistics
+@dataclass
+class Comparison:
+    """One row against the reference in one metric (difference = row - reference, over paired frames)."""
+
+    n_pairs: int = 0
+    mean_diff: float = math.nan
+    p_value: float = math.nan
+    p_adjusted: float = math.nan
+    significant: bool = False
+    family_size: int = 0
+    note: str = ""
+
+
+@dataclass
+class Analysis:
+    """Intervals and reference comparisons of every (model, K, metric) cell, with notes for the reader."""
+
+    reference: tuple[str, int]
+    level: float
+    alpha: float
+    n_boot: int
+    n_perm: int
+    intervals: dict[tuple[str, int, str], stats.Interval] = field(default_factory=dict)
+    comparisons: dict[tuple[str, int, str], Comparison] = field(default_factory=dict)
+    untested: dict[tuple[str, int, str], str] = field(default_factory=dict)  # cell -> why it has no test
+    notes: list[str] = field(default_factory=list)
+    tested: bool = False  # some comparison was made: the markers mean something
+
+    def marker(self, model: str, k: int, metric: str) -> str:
+        c = self.comparisons.get((model, k, metric))
+        return f" {SIGNIFICANT}" if c is not None and c.significant else ""
+
+    def is_reference(self, model: str, k: int) -> bool:
+        return self.tested and (model, k) == self.reference
+
+
+def _cell_rng(seed: int, *parts) -> np.random.Generator:
+    """A generator per cell: a cell's numbers do not change when rows are added or removed."""
+    return np.random.default_rng([int(seed), zlib.crc32("|".join(map(str, parts)).encode())])
+
+
+def _seed_frames(frames, model: str, k: int, seeds: list[int], metric: str) -> list[FrameTable] | str:
+    """The frame tables of a cell's seeds, or why they cannot be used."""
+    absent = [s for s in seeds if (model, k, s) not in frames]
+    if absent:
+        return f"no {FRAME_CSV} for seed(s) {', '.join(map(str, absent))}"
+    tables = [frames[(model, k, s)] for s in seeds]
+    lacking = [s for s, t in zip(seeds, tables) if metric not in t.values]
+    if lacking:
+        return f"{FRAME_CSV} of seed(s) {', '.join(map(str, lacking))} has no column {metric}"
+    return tables
+
+
+def _seed_averaged(tables: list[FrameTable], metric: str) -> dict[tuple[str, str], float]:
+    """Per-frame value averaged over seeds, on the frames every seed has (NaN if any seed's is NaN)."""
+    maps = [dict(zip(t.keys, t.values[metric])) for t in tables]
+    common = set(maps[0]).intersection(*maps[1:])
+    return {key: float(np.mean([m[key] for m in maps])) for key in tables[0].keys if key in common}
+
+
+def analyse(
+    results: list[dict],
+    frames: dict[tuple[str, int, int], FrameTable] | None,
+    reference: str | tuple[str, int] = DEFAULT_REFERENCE,
+    columns=TABLE3 + EXTRA,
+    n_boot: int = 10_000,
+    n_perm: int = 10_000,
+    level: float = 0.95,
+    alpha: float = 0.05,
+    seed: int = 0,
+) -> Analysis:
+    """Bootstrap intervals per cell and Holm-corrected paired tests against ``reference`` per metric.
+
+    ``frames=None`` means the results carry no per-frame values (MLflow): intervals over seeds only, no
+    tests. The Holm family is one metric: every row with a test against the reference in that column.
+    """
+    ref = parse_reference(reference)
+    out = Analysis(ref, level, alpha, n_boot, n_perm)
+    cells: dict[tuple[str, int], dict[int, dict]] = {}
+    for r in results:
+        cells.setdefault((r["model"], int(r["seq"])), {})[int(r["seed"])] = r["metrics"]
+    if frames is None:
+        out.notes.append(
+            f"No significance markers: the results carry no per-frame test values ({FRAME_CSV}; results read "
+            "from MLflow). Intervals in table3.csv are over seeds, for cells with >= 3 seeds."
+        )
+    elif ref not in cells:
+        out.notes.append(
+            f"No significance markers: the reference {ref[0]} K={ref[1]} is not among the results "
+            "(choose another with reference=model:K)."
+        )
+    unusable: dict[tuple[str, int], str] = {}
+    for col in columns:
+        metric = col.key
+        averaged: dict[tuple[str, int], dict[tuple[str, str], float]] = {}
+        for (model, k), by_seed in cells.items():
+            seeds = sorted(by_seed)
+            values = [by_seed[s][f"test/{metric}"] for s in seeds if f"test/{metric}" in by_seed[s]]
+            values = [v for v in values if not math.isnan(v)]
+            if not values:
+                continue
+            per_seed = None
+            if frames is None:
+                out.untested[(model, k, metric)] = f"no per-frame values ({FRAME_CSV})"
+            elif metric not in FRAME_MEAN_METRICS:
+                out.untested[(model, k, metric)] = f"{metric} is not a mean of per-frame values"
+            else:
+                tables = _seed_frames(frames, model, k, seeds, metric)
+                if isinstance(tables, str):
+                    unusable.setdefault((model, k), tables)
+                    out.untested[(model, k, metric)] = tables
+                else:
+                    per_seed = [t.values[metric][np.isfinite(t.values[metric])] for t in tables]
+                    per_seed = per_seed if all(v.size for v in per_seed) else None
+                    averaged[(model, k)] = _seed_averaged(tables, metric)
+            interval = stats.cell_interval(
+                values, per_seed, n_boot, level, _cell_rng(seed, "ci", metric, model, k)
+            )
+            if interval is not None:
+                out.intervals[(model, k, metric)] = interval
+        if ref in averaged:
+            _compare_to_reference(out, averaged, metric, seed)
+        elif frames is not None and metric in FRAME_MEAN_METRICS:
+            if ref not in cells:
+                why = "reference not among the results"
+            elif (ref[0], ref[1], metric) in out.untested:
+                why = f"reference has {out.untested[(ref[0], ref[1], metric)]}"
+            else:
+                why = f"reference has no {metric}"
+            for model, k in averaged:
+                out.untested[(model, k, metric)] = why
+    if frames is not None and ref in cells:
+        if not out.tested and ref in unusable:
+            out.notes.append(
+                f"No significance markers: the reference {ref[0]} K={ref[1]} has {unusable[ref]}."
+            )
+        rest = {cell: why for cell, why in unusable.items() if cell != ref}
+        if rest:
+            listed = "; ".join(f"{DISPLAY.get(m, m)} K={k}: {why}" for (m, k), why in rest.items())
+            out.notes.append(f"Not tested (no markers): {listed}.")
+    return out
+
+
+def _compare_to_reference(out: Analysis, averaged: dict, metric: str, seed: int) -> None:
+    """Paired tests of every row against the reference in one metric, then Holm over that family."""
+    ref_values = averaged[out.reference]
+    tested = []
+    for (model, k), values in averaged.items():
+        if (model, k) == out.reference:
+            continue
+        common = [key for key in ref_values if key in values]
+        a = np.array([values[key] for key in common])
+        b = np.array([ref_values[key] for key in common])
+        finite = np.isfinite(a) & np.isfinite(b)
+        c = Comparison(n_pairs=int(finite.sum()))
+        if c.n_pairs == 0:
+            c.note = "no test frame in common with the reference"
+        else:
+            result = stats.paired_test(a, b, out.n_perm, _cell_rng(seed, "test", metric, model, k))
+            c.mean_diff, c.p_value = result.mean_diff, result.p_value
+            tested.append((model, k))
+        out.comparisons[(model, k, metric)] = c
+    if tested:
+        adjusted, reject = stats.holm([out.comparisons[(m, k, metric)].p_value for m, k in tested], out.alpha)
+        for (m, k), p_adj, rej in zip(tested, adjusted, reject):
+            c = out.comparisons[(m, k, metric)]
+            c.p_adjusted, c.significant, c.family_size = float(p_adj), bool(rej), len(tested)
+        out.tested = True
+
+
+def legend(analysis: Analysis | None, columns=TABLE3 + EXTRA) -> str:
+    """The lines under Table 3 that say what the markers mean (or why there are none)."""
+    if analysis is None:
+        return ""
+    lines = []
+    if analysis.tested:
+        m, k = analysis.reference
+        untested = [c.title for c in columns if c.key not in FRAME_MEAN_METRICS]
+        lines.append(
+            f"{SIGNIFICANT}: differs from the reference row ({DISPLAY.get(m, m)} K={k}, marked ref) with "
+            f"Holm-adjusted p <= {analysis.alpha:g}: two-sided paired sign-flip permutation test "
+            f"({analysis.n_perm:,} flips) on the test frames both rows share, each frame's value averaged "
+            "over the row's seeds; Holm family = all rows of one column."
+            + (f" Not tested (not per-frame means): {', '.join(untested)}." if untested else "")
+            + f" Bootstrap {analysis.level:.0%} intervals in table3.csv; every test in stats.csv."
+        )
+    lines += analysis.notes
+    return "".join(f"\n{line}\n" for line in lines)
+
+
+def write_stats_csv(rows: list[dict], analysis: Analysis, path: Path, columns=TABLE3 + EXTRA) -> None:
+    """One line per (metric, model, K): the cell's mean and interval, and its test against the reference."""
+    ref = f"{analysis.reference[0]}:{analysis.reference[1]}"
+    with open(path, "w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow(
+            ["metric", "model", "seq", "seeds", "reference", "mean", "ci_low", "ci_high", "ci_method",
+             "ci_level", "n_pairs", "mean_diff", "p_value", "p_adjusted", "significant", "row_vs_ref",
+             "family_size", "note"]
+        )  # fmt: skip
+        for col in columns:
+            for row in rows:
+                stat = row[col.key]
+                if stat is None:
+                    continue
+                key = (row["model"], row["seq"], col.key)
+                ci = analysis.intervals.get(key)
+                c = analysis.comparisons.get(key)
+                if (row["model"], row["seq"]) == analysis.reference:
+                    test, note = ["", "", "", "", "", "", ""], "reference"
+                elif c is None:
+                    test, note = ["", "", "", "", "", "", ""], analysis.untested.get(key, "")
+                else:
+                    significant = c.significant if c.family_size else ""
+                    test = [c.n_pairs, _num(c.mean_diff), _num(c.p_value), _num(c.p_adjusted), significant,
+                            _direction(c.mean_diff, col), c.family_size]  # fmt: skip
+                    note = c.note
+                writer.writerow(
+                    [col.key, row["model"], row["seq"], " ".join(map(str, row["seeds"])), ref, stat["mean"]]
+                    + (["", "", "", ""] if ci is None else [ci.low, ci.high, ci.method, ci.level])
+                    + test
+                    + [note]
+                )
+
+
+def _num(x: float) -> float | str:
+    return "" if math.isnan(x) else x
+
+
+def _direction(diff: float, col: Column) -> str:
+    if math.isnan(diff) or diff == 0:
+        return "" if math.isnan(diff) else "equal"
+    return "better" if (diff > 0) == col.higher_is_better else "worse"
+
+
 def _cell(stat: dict | None, digits: int = 3) -> str:
     return "–" if stat is None else f"{stat['mean']:.{digits}f} ± {stat['std']:.{digits}f}"
 
 
-def markdown_table3(rows: list[dict], columns=TABLE3 + EXTRA) -> str:
+def _seq_label(row: dict, analysis: Analysis | None) -> str:
+    ref = analysis is not None and analysis.is_reference(row["model"], row["seq"])
+    return f"{row['seq']} (ref)" if ref else str(row["seq"])
+
+
+def markdown_table3(rows: list[dict], columns=TABLE3 + EXTRA, analysis: Analysis | None = None) -> str:
+    """Table 3 in Markdown; with ``analysis``, ``†`` after cells that differ from the reference row."""
     best = best_rows(rows, columns)
     lines = [
         "| Model | Seq Input | " + " | ".join(c.title for c in columns) + " |",
@@ -161,12 +508,14 @@ def markdown_table3(rows: list[dict], columns=TABLE3 + EXTRA) -> str:
         cells = []
         for col in columns:
             text = _cell(row[col.key])
-            cells.append(f"**{text}**" if best.get(col.key) == i else text)
-        lines.append(f"| {name} | {row['seq']} | " + " | ".join(cells) + " |")
+            text = f"**{text}**" if best.get(col.key) == i else text
+            cells.append(text + (analysis.marker(row["model"], row["seq"], col.key) if analysis else ""))
+        lines.append(f"| {name} | {_seq_label(row, analysis)} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
 
-def latex_table3(rows: list[dict], columns=TABLE3) -> str:
+def latex_table3(rows: list[dict], columns=TABLE3, analysis: Analysis | None = None) -> str:
+    """Table 3 in LaTeX (booktabs); with ``analysis``, ``$^\\dagger$`` marks as in the Markdown table."""
     best = best_rows(rows, columns)
     head = " & ".join(c.title.replace("↑", r"$\uparrow$").replace("↓", r"$\downarrow$") for c in columns)
     lines = [
@@ -184,22 +533,34 @@ def latex_table3(rows: list[dict], columns=TABLE3) -> str:
         cells = []
         for col in columns:
             text = _cell(row[col.key]).replace("±", r"$\pm$").replace("–", "--")
-            cells.append(rf"\textbf{{{text}}}" if best.get(col.key) == i else text)
-        lines.append(f"{name} & {row['seq']} & " + " & ".join(cells) + r" \\")
+            text = rf"\textbf{{{text}}}" if best.get(col.key) == i else text
+            marked = analysis is not None and analysis.marker(row["model"], row["seq"], col.key)
+            cells.append(text + (r"$^\dagger$" if marked else ""))
+        lines.append(f"{name} & {_seq_label(row, analysis)} & " + " & ".join(cells) + r" \\")
     lines += [r"\bottomrule", r"\end{tabular}"]
+    if analysis is not None and analysis.tested:
+        m, k = analysis.reference
+        lines.append(
+            rf"% $^\dagger$: differs from {DISPLAY.get(m, m)} K={k} (ref), "
+            f"Holm-adjusted p <= {analysis.alpha:g}, paired sign-flip permutation test, shared test frames"
+        )
     return "\n".join(lines) + "\n"
 
 
-def write_csv(rows: list[dict], path: Path, columns=TABLE3 + EXTRA) -> None:
+def write_csv(rows: list[dict], path: Path, columns=TABLE3 + EXTRA, analysis: Analysis | None = None) -> None:
+    """table3.csv: per metric mean, std, n and the bootstrap interval (empty where there is none)."""
+    parts = ("mean", "std", "n", "ci_low", "ci_high")
     with open(path, "w", newline="") as f:
         writer = csv.writer(f)
-        writer.writerow(["model", "seq", "seeds"] + [f"{c.key}_{s}" for c in columns for s in ("mean", "std", "n")])
+        writer.writerow(["model", "seq", "seeds"] + [f"{c.key}_{s}" for c in columns for s in parts])
         for row in rows:
-            stats = []
+            cells = []
             for c in columns:
                 st = row[c.key]
-                stats += ["", "", 0] if st is None else [st["mean"], st["std"], st["n"]]
-            writer.writerow([row["model"], row["seq"], " ".join(map(str, row["seeds"]))] + stats)
+                ci = None if analysis is None else analysis.intervals.get((row["model"], row["seq"], c.key))
+                cells += ["", "", 0] if st is None else [st["mean"], st["std"], st["n"]]
+                cells += ["", ""] if ci is None else [ci.low, ci.high]
+            writer.writerow([row["model"], row["seq"], " ".join(map(str, row["seeds"]))] + cells)
 
 
 def table2(results: list[dict]) -> list[dict]:
@@ -228,7 +589,8 @@ def markdown_table2(rows: list[dict]) -> str:
     lines = ["| Model | Total parameters | Model size | Input/Sensor | Output |", "|---|---:|---:|---|---|"]
     for r in rows:
         size = "–" if r["size_mb"] is None else f"{r['size_mb']:.1f} MB ({r['size_mib']:.1f} MiB)"
-        lines.append(f"| {DISPLAY.get(r['model'], r['model'])} | {r['n_params']:,} | {size} | {r['inputs']} | {r['outputs']} |")
+        name = DISPLAY.get(r["model"], r["model"])
+        lines.append(f"| {name} | {r['n_params']:,} | {size} | {r['inputs']} | {r['outputs']} |")
     return "\n".join(lines) + "\n"
 
 
@@ -258,25 +620,47 @@ def figure(rows: list[dict], path: Path, columns=TABLE3) -> Path:
     return path
 
 
-def write_tables(results: list[dict], out_dir: str | Path, missing: list[tuple[str, int, int]] = ()) -> list[Path]:
-    """All artefacts of a comparison; returns their paths."""
+def write_tables(
+    results: list[dict],
+    out_dir: str | Path,
+    missing: list[tuple[str, int, int]] = (),
+    frames: dict[tuple[str, int, int], FrameTable] | None = None,
+    reference: str | tuple[str, int] = DEFAULT_REFERENCE,
+    n_boot: int = 10_000,
+    n_perm: int = 10_000,
+    level: float = 0.95,
+    alpha: float = 0.05,
+    seed: int = 0,
+) -> list[Path]:
+    """All artefacts of a comparison; returns their paths.
+
+    ``frames`` (from :func:`load_frames`) enables per-frame intervals, the tests against ``reference``
+    and stats.csv; without it (MLflow results) the tables carry no markers and say why.
+    """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     rows = summarize(results)
+    analysis = analyse(results, frames, reference, TABLE3 + EXTRA, n_boot, n_perm, level, alpha, seed)
     note = ""
     if missing:
         cells = ", ".join(f"{m} K={k} seed={s}" for m, k, s in missing)
         note = f"\n**Missing ({len(missing)} jobs did not finish):** {cells}\n"
-    md = "## Table 3: test metrics, mean ± std over seeds (best in bold)\n\n" + markdown_table3(rows) + note
+    md = "## Table 3: test metrics, mean ± std over seeds (best in bold)\n\n" + markdown_table3(
+        rows, analysis=analysis
+    )
+    md += legend(analysis) + note
     md += "\n## Table 2: models\n\n" + markdown_table2(table2(results))
     paths = [out / "comparison.md", out / "table3.tex", out / "table3.csv", out / "table3.png"]
     paths[0].write_text(md)
-    paths[1].write_text(latex_table3(rows))
-    write_csv(rows, paths[2])
+    paths[1].write_text(latex_table3(rows, analysis=analysis))
+    write_csv(rows, paths[2], analysis=analysis)
     if rows:
         figure(rows, paths[3])
     else:
         paths.pop()
+    if frames is not None:
+        paths.append(out / "stats.csv")
+        write_stats_csv(rows, analysis, paths[-1])
     return paths
 
 
@@ -292,18 +676,34 @@ def log_to_parent(paths: list[Path], tracking_uri: str, parent_run_id: str, fini
 
 
 def compare(cfg: DictConfig) -> list[Path]:
+    """Tables (from a sweep folder also statistics) from a sweep or MLflow, attached to the parent run."""
     if cfg.sweep_dir:
         sweep = Path(cfg.sweep_dir)
         results = load_sweep(sweep)
+        frames = load_frames(sweep)
         missing = missing_cells(results, expected_grid(sweep))
         out_dir = Path(cfg.out_dir or sweep / "comparison")
         parent = cfg.parent_run_id or _parent_of(sweep)
     else:
         results = load_mlflow(cfg.tracking_uri, cfg.experiment, cfg.filter or "", cfg.parent_run_id)
+        frames = None  # per-frame CSVs are run artifacts, not read back from MLflow
         missing = []
-        out_dir = Path(cfg.out_dir or Path(cfg.paths.log_dir) / "comparisons" / (cfg.parent_run_id or cfg.experiment))
+        out_dir = Path(
+            cfg.out_dir or Path(cfg.paths.log_dir) / "comparisons" / (cfg.parent_run_id or cfg.experiment)
+        )
         parent = cfg.parent_run_id
-    paths = write_tables(results, out_dir, missing)
+    paths = write_tables(
+        results,
+        out_dir,
+        missing,
+        frames,
+        reference=cfg.get("reference") or DEFAULT_REFERENCE,
+        n_boot=int(cfg.get("n_boot", 10_000)),
+        n_perm=int(cfg.get("n_perm", 10_000)),
+        level=float(cfg.get("ci_level", 0.95)),
+        alpha=float(cfg.get("alpha", 0.05)),
+        seed=int(cfg.get("seed", 0)),
+    )
     if parent and cfg.tracking_uri:
         log_to_parent(paths, cfg.tracking_uri, parent)
     print((out_dir / "comparison.md").read_text())

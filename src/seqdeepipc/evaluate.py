@@ -17,7 +17,8 @@ from omegaconf import DictConfig, open_dict
 from . import tracking
 from .config import CONF_DIR
 from .nets import build_net
-from .train import build_module, build_trainer, read_bundle
+from .bundle import read_bundle
+from .train import build_module, build_trainer
 
 
 def evaluate(cfg: DictConfig) -> dict[str, float]:

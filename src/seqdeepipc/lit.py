@@ -22,7 +22,7 @@ from .metrics import metric_collection, per_frame_metrics
 from .weighting import TaskWeighting
 
 LOSS_TASKS = ("seg", "depth", "waypoints", "control")
-METRIC_COLUMNS = ("seg_iou", "seg_miou", "depth_mae", "wp_mae", "ctrl_mae", "ctrl_mae_blended")
+METRIC_COLUMNS = ("seg_iou", "seg_miou", "depth_mae", "wp_mae", "wp_mae_paper", "ctrl_mae", "ctrl_mae_blended")
 
 
 def tensors_of(batch: dict) -> dict[str, Tensor]:
@@ -93,7 +93,11 @@ class NavModule(L.LightningModule):
         optimizer.zero_grad()
         self.manual_backward(total, retain_graph=last and self.weighting.adaptive)
         if last and self.weighting.adaptive:
-            shared = {task: self.net.get_parameter(name) for task, name in self.net.mgn_params.items()}
+            # One shared parameter per weight: a group (paper: seg + depth = perception) uses its first task's.
+            shared = {
+                name: self.net.get_parameter(self.net.mgn_params[members[0]])
+                for name, members in self.weighting.members.items()
+            }
             diagnostics = self.weighting.on_last_batch(losses, shared, total, lr=self._lr())
             self.log_dict({f"train/{k}": float(v) for k, v in diagnostics.items()}, on_epoch=True)
         optimizer.step()
@@ -104,9 +108,9 @@ class NavModule(L.LightningModule):
         return total.detach()
 
     def on_train_epoch_end(self) -> None:
-        # The weights in use this epoch are logged, then renormalised for the next one (authors' order).
-        for task, w in zip(self.weighting.tasks, self.weighting.weights().tolist()):
-            self.log(f"weight/{task}", w)
+        # The weights in use this epoch are logged (authors' order), then renormalised for the next one.
+        for name, w in zip(self.weighting.members, self.weighting.weights_at_epoch_start().tolist()):
+            self.log(f"weight/{name}", w)
         self.weighting.on_epoch_end()
         self.log("lr", self._lr())
 
@@ -209,6 +213,7 @@ class NavModule(L.LightningModule):
     def on_save_checkpoint(self, checkpoint: dict) -> None:
         # Self-describing: the network can be rebuilt from the checkpoint alone; RNG state makes resume exact.
         checkpoint["seqdeepipc"] = {
+            "version": 1,
             "net_name": self.net.name,
             "net_config": dict(self.net.config),
             "protocol": self.protocol,

@@ -17,6 +17,7 @@ from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
 from . import tracking
+from .bundle import read_bundle
 from .config import CONF_DIR
 from .lit import NavModule
 
@@ -41,14 +42,6 @@ def input_spec(cfg: DictConfig) -> dict:
     """What a checkpoint needs to be fed correctly later: K, frame gaps, input size, control layout."""
     data = OmegaConf.to_container(cfg.data, resolve=True)
     return {k: data[k] for k in INPUT_SPEC_KEYS} | {"channel_order": "rgb", "rgb_dtype": "uint8 0..255"}
-
-
-def read_bundle(path: str | Path) -> dict:
-    """The ``seqdeepipc`` section of a training checkpoint (loaded without pickle)."""
-    ckpt = torch.load(path, map_location="cpu", weights_only=True)
-    if "seqdeepipc" not in ckpt:
-        raise ValueError(f"{path}: not a seqdeepipc checkpoint (no 'seqdeepipc' section)")
-    return ckpt["seqdeepipc"]
 
 
 def resolve_ckpt_path(cfg: DictConfig) -> str | None:

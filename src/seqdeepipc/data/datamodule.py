@@ -96,6 +96,7 @@ class Go2DataModule(L.LightningDataModule):
         cache_dir: str | Path | None = None,
     ) -> None:
         super().__init__()
+        self.save_hyperparameters()  # stored in checkpoints with the dataset fingerprint
         if drop_last != "authors" and not isinstance(drop_last, bool):
             raise ValueError(f"drop_last must be 'authors', True or False, got {drop_last!r}")
         if batch_size < 1:

@@ -194,14 +194,27 @@ def check_stems(route_dir: Path, stems: list[str]) -> list[Problem]:
             )
         )
     numbers = [int(m.group(2)) for m in parsed]
+    seen: dict[int, str] = {}
+    duplicates = []
+    for number, stem in zip(numbers, stems):
+        if number in seen:
+            duplicates.append(f"{seen[number]!r} and {stem!r}")
+        seen.setdefault(number, stem)
+    if duplicates:
+        problems.append(
+            Problem(
+                meta_dir,
+                "frame names",
+                f"duplicate frame numbers: {', '.join(duplicates[:5])}; expected unique",
+            )
+        )
     for a, b, sa, sb in zip(numbers, numbers[1:], stems, stems[1:]):
-        if b <= a:
-            kind = "duplicate" if a == b else "non-monotonic"
+        if b < a:
             problems.append(
                 Problem(
                     meta_dir,
                     "frame names",
-                    f"{kind} frame numbers in sorted order: {sa!r} then {sb!r}; expected strictly increasing",
+                    f"non-monotonic frame numbers in sorted order: {sa!r} then {sb!r}; expected increasing",
                 )
             )
             break

@@ -62,7 +62,7 @@ class DrivingNet(nn.Module):
         """One frame: B x 3 x H x W with H, W multiples of 32."""
         if rgb.dim() != 4 or rgb.shape[1] != 3:
             raise ValueError(self.name + ": rgb frame must be B x 3 x H x W, got " + str(list(rgb.shape)))
-        if rgb.shape[2] % INPUT_MULTIPLE != 0 or rgb.shape[3] % INPUT_MULTIPLE != 0:
+        if rgb.shape[2] % 32 != 0 or rgb.shape[3] % 32 != 0:  # INPUT_MULTIPLE (TorchScript takes no globals)
             raise ValueError(
                 self.name
                 + ": rgb height and width must be multiples of 32 (e.g. 128 x 256), got "

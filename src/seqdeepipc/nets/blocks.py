@@ -251,7 +251,7 @@ class CommandHeads(nn.Module):
         index = command.to(torch.int64)
         if bool((index < 0).any()) or bool((index >= self.n_commands).any()):
             raise ValueError(
-                "command values must be in 0.." + str(self.n_commands - 1) + ", got " + str(index.tolist())
+                "command values must be in 0.." + str(self.n_commands - 1) + ", got " + str(index)
             )
         index = index.view(-1, 1, 1).expand(-1, 1, stacked.shape[2])
         return stacked.gather(1, index).squeeze(1)

@@ -61,7 +61,9 @@ class DeepIPC(DrivingNet):
         control_heads, control_denorm: the head(s) on the final hidden state and their de-normalisation.
         pretrained: the RGB encoder's weights (the BEV encoder is always kaiming-initialised).
         rgb_order, rgb_scale: input preprocessing (``RgbPreprocess``).
-        bev_grid: ``BevProjector`` grid; temporal_fusion: ``"ema"`` or ``"sum"``; ema_alpha: EMA factor.
+        bev_grid: ``BevProjector`` grid; bev_rows, bev_cols: its size (None = the grid's preset; the BEV
+            must have the input image's H x W so both encoders end at the same feature size);
+            temporal_fusion: ``"ema"`` or ``"sum"``; ema_alpha: EMA factor.
     """
 
     def __init__(
@@ -86,6 +88,8 @@ class DeepIPC(DrivingNet):
         rgb_order: str,
         rgb_scale: str,
         bev_grid: str,
+        bev_rows: Optional[int],
+        bev_cols: Optional[int],
         temporal_fusion: str,
         ema_alpha: float,
     ) -> None:
@@ -102,7 +106,7 @@ class DeepIPC(DrivingNet):
         self.depth_decoder: Optional[UNetDecoder] = None
         if depth_widths is not None:
             self.depth_decoder = UNetDecoder(c[8], skips, depth_widths, 1, activation="relu")
-        self.bev_projector = BevProjector(grid=bev_grid, n_classes=N_CLASSES)
+        self.bev_projector = BevProjector(grid=bev_grid, n_classes=N_CLASSES, rows=bev_rows, cols=bev_cols)
         self.bev_encoder = EfficientNetEncoder(bev_variant, in_channels=N_CLASSES, kaiming_reinit=True)
         fused_in = c[8] + self.bev_encoder.channels[8]
         self.fusion = nn.Sequential(
@@ -149,6 +153,17 @@ class DeepIPC(DrivingNet):
             bev_features = sum_frames(frames, "bev_features")
         else:
             bev_features = self.bev_encoder(ema_fuse(bevs, self.ema_alpha))[-1]
+        if rgb_features.shape[2:] != bev_features.shape[2:]:
+            raise ValueError(
+                self.name
+                + ": RGB features "
+                + str(list(rgb_features.shape[2:]))
+                + " and BEV features "
+                + str(list(bev_features.shape[2:]))
+                + " differ: the BEV grid (bev_rows x bev_cols = "
+                + str([self.bev_projector.rows, self.bev_projector.cols])
+                + ") must equal the image H x W"
+            )
         hidden = self.fusion(torch.cat([rgb_features, bev_features], dim=1))
         if route_points.dim() != 3 or route_points.shape[1] != 2 or route_points.shape[2] != 2:
             raise ValueError(self.name + ": route_points must be B x 2 x 2, got " + str(list(route_points.shape)))
@@ -185,6 +200,8 @@ def deepipc(
     rgb_order: str = "rgb",
     rgb_scale: str = "imagenet",
     bev_grid: Optional[str] = None,
+    bev_rows: Optional[int] = None,
+    bev_cols: Optional[int] = None,
     temporal_fusion: str = "ema",
     ema_alpha: float = 0.5,
     max_throttle: float = 1.0,
@@ -197,6 +214,8 @@ def deepipc(
             controller, n_waypoints 3, bev_grid "xr14", speed = two wheel speeds).
         control_dim: 3 (x, y, theta) or 4 (lx, ly, rx, ry) for "legged"; must be 2 (or None) for "xr14".
         n_commands: command heads for "legged"; must be 1 (or None) for "xr14".
+        bev_rows, bev_cols: BEV size, None = the grid's (128 x 256; xr14 256 x 512); must equal the
+            input image size.
         max_throttle: xr14's throttle scale (unused by "legged").
         Others: see ``DeepIPC``.
     """
@@ -235,6 +254,8 @@ def deepipc(
         "rgb_order": rgb_order,
         "rgb_scale": rgb_scale,
         "bev_grid": bev_grid,
+        "bev_rows": bev_rows,
+        "bev_cols": bev_cols,
         "temporal_fusion": temporal_fusion,
         "ema_alpha": float(ema_alpha),
         "max_throttle": float(max_throttle),
@@ -261,6 +282,8 @@ def deepipc(
         rgb_order=rgb_order,
         rgb_scale=rgb_scale,
         bev_grid=bev_grid,
+        bev_rows=bev_rows,
+        bev_cols=bev_cols,
         temporal_fusion=temporal_fusion,
         ema_alpha=ema_alpha,
     )

@@ -10,6 +10,8 @@ de-normalisation ``u0*2-1, u1, u2*2-1`` (and ``u3*2-1`` for C = 4).
 
 from __future__ import annotations
 
+from typing import Optional
+
 from seqdeepipc.nets.blocks import RGB_ORDERS, RGB_SCALES, check_choice, joystick_denorm
 from seqdeepipc.nets.deepipc import DeepIPC, command_heads
 from seqdeepipc.nets.encoders import Pretrained
@@ -30,6 +32,8 @@ def seq_deepipc(
     rgb_order: str = "rgb",
     rgb_scale: str = "imagenet",
     bev_grid: str = "paper",
+    bev_rows: Optional[int] = None,
+    bev_cols: Optional[int] = None,
     temporal_fusion: str = "ema",
     ema_alpha: float = 0.5,
     mgn_bottleneck: str = "conv",
@@ -44,6 +48,7 @@ def seq_deepipc(
         rgb_order: "rgb" (paper) or "bgr" (authors: cv2 images).
         rgb_scale: "imagenet" (paper: /255 then ImageNet) or "imagenet_255" (authors: no /255).
         bev_grid: "paper" (+-16 m, floor) or "authors" (+-8 m, round).
+        bev_rows, bev_cols: BEV size, None = 128 x 256; must equal the input image size.
         temporal_fusion: "ema" (paper: EMA of the BEV maps, encoded once) or "sum" (authors: sum of the
             per-frame BEV features).
         ema_alpha: the EMA factor in (0, 1] (the paper gives no value).
@@ -62,6 +67,8 @@ def seq_deepipc(
         "rgb_order": rgb_order,
         "rgb_scale": rgb_scale,
         "bev_grid": bev_grid,
+        "bev_rows": bev_rows,
+        "bev_cols": bev_cols,
         "temporal_fusion": temporal_fusion,
         "ema_alpha": float(ema_alpha),
         "mgn_bottleneck": mgn_bottleneck,
@@ -91,6 +98,8 @@ def seq_deepipc(
         rgb_order=rgb_order,
         rgb_scale=rgb_scale,
         bev_grid=bev_grid,
+        bev_rows=bev_rows,
+        bev_cols=bev_cols,
         temporal_fusion=temporal_fusion,
         ema_alpha=ema_alpha,
     )

@@ -67,13 +67,21 @@ class CameraPose:
     rotation: np.ndarray
 
     @staticmethod
-    def from_euler(x: float, y: float, z: float, yaw: float = 0.0, pitch: float = 0.0, roll: float = 0.0) -> CameraPose:
+    def from_euler(
+        x: float, y: float, z: float, yaw: float = 0.0, pitch: float = 0.0, roll: float = 0.0
+    ) -> CameraPose:
         """A camera at (x, y, z) looking along ``yaw`` (CCW from east), ``pitch`` down, ``roll``."""
         return CameraPose(np.array([x, y, z], dtype=float), euler_zyx(yaw, pitch, roll))
 
 
 def mounted_camera_pose(
-    cfg: CameraConfig, x: float, y: float, yaw: float, bob_m: float = 0.0, pitch: float = 0.0, roll: float = 0.0
+    cfg: CameraConfig,
+    x: float,
+    y: float,
+    yaw: float,
+    bob_m: float = 0.0,
+    pitch: float = 0.0,
+    roll: float = 0.0,
 ) -> CameraPose:
     """The camera pose for the robot at (x, y, yaw) with the gait's body offsets (bob, pitch, roll)."""
     r_body = euler_zyx(yaw, pitch, roll)
@@ -135,7 +143,7 @@ class Camera:
             shadow = np.zeros_like(holes)
             shadow[:, :-1] = edge
             for k in range(1, cfg.occlusion_width_px):
-                shadow[:, :-k - 1] |= edge[:, k:]
+                shadow[:, : -k - 1] |= edge[:, k:]
             holes |= shadow & finite
         if rng is not None and cfg.dropout_fraction > 0:
             holes |= rng.random(r.shape) < cfg.dropout_fraction

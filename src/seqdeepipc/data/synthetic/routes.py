@@ -28,7 +28,9 @@ def distance_to_polyline(points: np.ndarray, polyline: np.ndarray) -> np.ndarray
 class Route:
     """A polyline with arclength queries (point, heading, left normal, projection)."""
 
-    def __init__(self, points, surfaces: list[str] | tuple[str, ...] | None = None, spacing: float = 0.05) -> None:
+    def __init__(
+        self, points, surfaces: list[str] | tuple[str, ...] | None = None, spacing: float = 0.05
+    ) -> None:
         pts = np.asarray(points, dtype=float)
         if pts.ndim != 2 or pts.shape[1] != 2 or len(pts) < 2:
             raise ValueError(f"route points must be an N x 2 array with N >= 2, got shape {pts.shape}")
@@ -45,7 +47,9 @@ class Route:
         self.length = float(self.vertex_s[-1])
         n = max(2, int(math.ceil(self.length / spacing)) + 1)
         self.s = np.linspace(0.0, self.length, n)
-        self.dense = np.stack([np.interp(self.s, self.vertex_s, pts[:, 0]), np.interp(self.s, self.vertex_s, pts[:, 1])], 1)
+        self.dense = np.stack(
+            [np.interp(self.s, self.vertex_s, pts[:, 0]), np.interp(self.s, self.vertex_s, pts[:, 1])], 1
+        )
         self._seg_heading = np.arctan2(seg[:, 1], seg[:, 0])
 
     @property
@@ -61,7 +65,10 @@ class Route:
 
     def point_at(self, s) -> np.ndarray:
         s = np.clip(np.asarray(s, dtype=float), 0.0, self.length)
-        return np.stack([np.interp(s, self.vertex_s, self.points[:, 0]), np.interp(s, self.vertex_s, self.points[:, 1])], -1)
+        return np.stack(
+            [np.interp(s, self.vertex_s, self.points[:, 0]), np.interp(s, self.vertex_s, self.points[:, 1])],
+            -1,
+        )
 
     def heading_at(self, s) -> np.ndarray:
         return self._seg_heading[self.segment_index(np.asarray(s, dtype=float))]
@@ -113,6 +120,7 @@ def _segments_distance(p0, p1, q0, q1) -> float:
     pts = np.array([p0, p1])
     d1 = distance_to_polyline(pts, np.array([q0, q1])).min()
     d2 = distance_to_polyline(np.array([q0, q1]), np.array([p0, p1])).min()
+
     # crossing segments have distance 0
     def cross(a, b, c):
         return (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0])
@@ -157,4 +165,6 @@ def make_route(rng: np.random.Generator, length_m: float, cfg: RouteConfig | Non
         if ok:
             surfaces = list(rng.choice(SURFACES, size=len(pts) - 1, p=np.asarray(cfg.surface_probs)))
             return Route(np.array(pts), [str(s) for s in surfaces])
-    raise RuntimeError(f"could not draw a non-self-intersecting route of {length_m:.0f} m in {cfg.max_tries} tries")
+    raise RuntimeError(
+        f"could not draw a non-self-intersecting route of {length_m:.0f} m in {cfg.max_tries} tries"
+    )

@@ -36,11 +36,15 @@ class LocalTangentPlane:
 
     def to_latlon(self, east, north):
         """East/north metres -> (lat, lon) degrees (scalars or arrays)."""
-        return self.lat0 + np.asarray(north) / self._m_per_deg_lat, self.lon0 + np.asarray(east) / self._m_per_deg_lon
+        return self.lat0 + np.asarray(north) / self._m_per_deg_lat, self.lon0 + np.asarray(
+            east
+        ) / self._m_per_deg_lon
 
     def to_east_north(self, lat, lon):
         """(lat, lon) degrees -> east/north metres."""
-        return (np.asarray(lon) - self.lon0) * self._m_per_deg_lon, (np.asarray(lat) - self.lat0) * self._m_per_deg_lat
+        return (np.asarray(lon) - self.lon0) * self._m_per_deg_lon, (
+            np.asarray(lat) - self.lat0
+        ) * self._m_per_deg_lat
 
 
 def _gauss_markov(e: np.ndarray, sigma: float, tau: float, dt: float, rng: np.random.Generator) -> np.ndarray:
@@ -107,7 +111,10 @@ class VioModel:
         if ds > 0:
             root = math.sqrt(ds)
             self.position[2] += self.cfg.z_random_walk_m_per_sqrt_m * root * self.rng.standard_normal()
-            self.yaw += self.yaw_bias * ds + self.cfg.yaw_random_walk_rad_per_sqrt_m * root * self.rng.standard_normal()
+            self.yaw += (
+                self.yaw_bias * ds
+                + self.cfg.yaw_random_walk_rad_per_sqrt_m * root * self.rng.standard_normal()
+            )
         self.yaw += dyaw
         self.distance += ds
         self._last = (x, y, yaw)
@@ -122,7 +129,7 @@ class VioModel:
 
 @dataclass(frozen=True)
 class GnssConfig:
-    """u-blox ZED-F9P with RTK corrections: cm fix in the open, float episodes, multipath near tall buildings."""
+    """u-blox ZED-F9P with RTK: cm fix in the open, float episodes, multipath near tall buildings."""
 
     rate_hz: float = 0.0  # fix update rate; 0 = a fresh fix every frame (the paper's receiver logs 1 Hz)
     rtk_sigma_m: float = 0.012  # white noise per axis with an RTK fix

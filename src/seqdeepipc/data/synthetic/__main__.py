@@ -1,0 +1,63 @@
+"""``python -m seqdeepipc.data.synthetic --out DIR``: write a synthetic Go2 dataset root."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+
+
+def _routes(text: str) -> tuple[int, int, int]:
+    try:
+        parts = tuple(int(v) for v in text.split(","))
+    except ValueError:
+        parts = ()
+    if len(parts) != 3 or min(parts) < 0:
+        raise argparse.ArgumentTypeError(
+            f"--routes expects TRAIN,VAL,TEST non-negative integers, got {text!r}"
+        )
+    return parts  # type: ignore[return-value]
+
+
+def _size(text: str) -> tuple[int, int]:
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--size expects WIDTHxHEIGHT, e.g. 256x144, got {text!r}") from None
+    if w < 2 or h < 2:
+        raise argparse.ArgumentTypeError(f"--size must be at least 2x2, got {text!r}")
+    return w, h
+
+
+def main(argv: list[str] | None = None) -> int:
+    from .writer import generate
+
+    ap = argparse.ArgumentParser(prog="python -m seqdeepipc.data.synthetic", description=__doc__)
+    ap.add_argument("--out", required=True, help="dataset root to write")
+    ap.add_argument("--routes", type=_routes, default=(16, 5, 5), help="TRAIN,VAL,TEST route counts (16,5,5)")
+    ap.add_argument("--frames", type=int, default=160, help="frames per route (160 = 40 s at 4 Hz)")
+    ap.add_argument("--size", type=_size, default=(256, 144), help="raw image WIDTHxHEIGHT (256x144)")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="processes (default: all cores)")
+    ap.add_argument("--overwrite", action="store_true", help="replace an existing dataset at --out")
+    ap.add_argument("--no-progress", action="store_true")
+    a = ap.parse_args(argv)
+    if a.frames < 1:
+        ap.error(f"--frames must be at least 1, got {a.frames}")
+    stats = generate(
+        a.out,
+        a.routes,
+        a.frames,
+        a.size,
+        a.seed,
+        a.workers,
+        progress=not a.no_progress,
+        overwrite=a.overwrite,
+    )
+    print(json.dumps(stats))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,596 @@
+"""Procedural campus around a route: roads, sidewalks, grass, buildings, trees, hedges, poles, parked
+cars, bicycles, fences, walls and people, all kept clear of the route line (except people who stand
+or walk in the way on purpose, so the operator has to slow down or step aside).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .camera import Camera
+from .routes import Route, distance_to_polyline
+from .scene import (
+    BICYCLE,
+    BUILDING,
+    CAR,
+    FENCE,
+    POLE,
+    ROAD,
+    SIDEWALK,
+    TERRAIN,
+    TEX_BARK,
+    TEX_BUILDING,
+    TEX_FOLIAGE,
+    TEX_GLASS,
+    TEX_METAL,
+    TRAFFIC_LIGHT,
+    TRAFFIC_SIGN,
+    VEGETATION,
+    WALL,
+    PrimitiveBuilder,
+    Primitives,
+)
+from .world import (
+    PATTERN_ASPHALT,
+    PATTERN_PAVERS,
+    GroundMap,
+    GroundStrip,
+    Lighting,
+    RenderConfig,
+    Walker,
+    World,
+    add_person,
+)
+
+R = tuple[float, float]
+
+
+@dataclass(frozen=True)
+class CampusConfig:
+    """Counts, sizes and clearances of the procedural campus (ranges are drawn per route)."""
+
+    margin_m: float = 45.0  # content is placed within the route's bounding box grown by this
+    road_width_m: R = (5.0, 7.0)
+    sidewalk_width_m: R = (2.0, 3.2)
+    road_beside_sidewalk_prob: float = 0.7
+    sidewalk_beside_road_prob: float = 0.6
+    road_edge_offset_m: R = (0.9, 1.5)  # on a road the robot walks this far inside the edge
+    strip_extension_m: R = (4.0, 30.0)  # strips run on past the route's turns
+    grass_road_crossing_prob: float = 0.35
+    extra_roads: tuple[int, int] = (1, 3)
+    buildings: tuple[int, int] = (6, 12)
+    building_size_m: R = (8.0, 28.0)
+    building_low_height_m: R = (4.0, 10.0)
+    building_tall_height_m: R = (14.0, 32.0)
+    tall_prob: float = 0.35
+    near_route_tall_prob: float = 0.6  # chance of a tall building within a few metres of the route
+    building_clearance_m: float = 3.0
+    avenue_prob: float = 0.6
+    tree_spacing_m: R = (6.0, 11.0)
+    grass_trees: tuple[int, int] = (6, 18)
+    trunk_radius_m: R = (0.12, 0.25)
+    trunk_height_m: R = (1.8, 3.5)
+    crown_radius_m: R = (1.2, 2.8)
+    hedges: tuple[int, int] = (1, 4)
+    hedge_height_m: R = (0.7, 1.3)
+    hedge_width_m: R = (0.6, 1.2)
+    hedge_length_m: R = (3.0, 10.0)
+    pole_spacing_m: R = (15.0, 28.0)
+    sign_prob: float = 0.35
+    traffic_light_prob: float = 0.15
+    parked_cars: tuple[int, int] = (2, 7)
+    bicycle_racks: tuple[int, int] = (0, 2)
+    bikes_per_rack: tuple[int, int] = (3, 7)
+    loose_bicycles: tuple[int, int] = (0, 3)
+    fences: tuple[int, int] = (0, 3)
+    walls: tuple[int, int] = (0, 2)
+    people_in_path: tuple[int, int] = (0, 2)  # standing on the route: the operator steps around them
+    people_aside: tuple[int, int] = (1, 5)
+    walkers_crossing: tuple[int, int] = (0, 2)
+    walkers_oncoming: tuple[int, int] = (0, 2)
+    object_clearance_m: float = 1.0  # static objects keep this ground distance from the route line
+    in_path_keepout_m: float = 5.0  # people in the path stay this far from the start and the turns
+    placement_tries: int = 30
+
+
+FACADES = ((0.62, 0.62, 0.60), (0.72, 0.66, 0.55), (0.80, 0.80, 0.78), (0.55, 0.33, 0.26), (0.55, 0.60, 0.65))
+CAR_COLORS = (
+    (0.85, 0.85, 0.85),
+    (0.6, 0.62, 0.65),
+    (0.08, 0.08, 0.09),
+    (0.6, 0.08, 0.08),
+    (0.1, 0.2, 0.5),
+    (0.35, 0.35, 0.37),
+)
+PAVERS = ((0.60, 0.58, 0.55), (0.62, 0.42, 0.36), (0.70, 0.66, 0.56))
+SHIRTS = (
+    (0.8, 0.15, 0.15),
+    (0.15, 0.3, 0.7),
+    (0.9, 0.9, 0.9),
+    (0.1, 0.1, 0.1),
+    (0.9, 0.7, 0.1),
+    (0.3, 0.55, 0.3),
+)
+TROUSERS = ((0.1, 0.1, 0.15), (0.2, 0.25, 0.4), (0.35, 0.3, 0.25), (0.05, 0.05, 0.05))
+
+
+def _jitter(rng, color, amount=0.06):
+    return tuple(float(np.clip(c + rng.uniform(-amount, amount), 0.0, 1.0)) for c in color)
+
+
+def _pick(rng, options):
+    return options[int(rng.integers(len(options)))]
+
+
+def _count(rng, lo_hi) -> int:
+    return int(rng.integers(lo_hi[0], lo_hi[1] + 1))
+
+
+def _rect_points(x, y, yaw, length, width, grow=0.0, step=1.0) -> np.ndarray:
+    """Sample points covering a rectangle (grown by ``grow``), spacing at most ``step``."""
+    hl, hw = length / 2 + grow, width / 2 + grow
+    nu, nv = max(2, int(math.ceil(2 * hl / step)) + 1), max(2, int(math.ceil(2 * hw / step)) + 1)
+    u, v = np.meshgrid(np.linspace(-hl, hl, nu), np.linspace(-hw, hw, nv))
+    c, s = math.cos(yaw), math.sin(yaw)
+    return np.stack([x + c * u.ravel() - s * v.ravel(), y + s * u.ravel() + c * v.ravel()], -1)
+
+
+class _Placer:
+    """Accumulates primitives and answers 'is this spot free?'."""
+
+    def __init__(self, route: Route, ground: GroundMap, rng: np.random.Generator) -> None:
+        self.route, self.ground, self.rng = route, ground, rng
+        self.pb = PrimitiveBuilder()
+        self._cache: Primitives | None = None
+
+    def prims(self) -> Primitives:
+        if self._cache is None or len(self._cache) != len(self.pb.rows):
+            self._cache = self.pb.build()
+        return self._cache
+
+    def free(
+        self, pts: np.ndarray, route_clear: float, gap: float = 0.3, ground: tuple[int, ...] | None = None
+    ) -> bool:
+        if route_clear > 0 and self.route.distance(pts).min() < route_clear:
+            return False
+        if ground is not None and not np.isin(self.ground.classify(pts[:, 0], pts[:, 1]), ground).all():
+            return False
+        p = self.prims()
+        return len(p) == 0 or p.footprint_distance(pts).min() >= gap
+
+
+def _route_strips(
+    route: Route, cfg: CampusConfig, rng
+) -> tuple[list[GroundStrip], list[GroundStrip], list[GroundStrip]]:
+    """Road and sidewalk strips along the route's segments, plus roads crossing its grass segments."""
+    roads, walks, crossings = [], [], []
+    asphalt = _jitter(rng, (0.32, 0.32, 0.33), 0.03)
+    paver = _jitter(rng, _pick(rng, PAVERS), 0.04)
+    for i, surface in enumerate(route.surfaces):
+        a, b = route.points[i], route.points[i + 1]
+        u = (b - a) / np.linalg.norm(b - a)
+        n = np.array([-u[1], u[0]])
+        e0, e1 = rng.uniform(*cfg.strip_extension_m), rng.uniform(*cfg.strip_extension_m)
+        if surface == "sidewalk":
+            w = rng.uniform(*cfg.sidewalk_width_m)
+            off = rng.uniform(-1.0, 1.0) * max(0.0, w / 2 - 0.6)
+            c0, c1 = a - u * e0 * 0.3 + n * off, b + u * e1 * 0.3 + n * off
+            walks.append(GroundStrip(tuple(c0), tuple(c1), w / 2, SIDEWALK, paver, PATTERN_PAVERS))
+            if rng.random() < cfg.road_beside_sidewalk_prob:
+                rw = rng.uniform(*cfg.road_width_m)
+                side = rng.choice([-1.0, 1.0])
+                shift = n * (off + side * (w / 2 + rw / 2))
+                roads.append(
+                    GroundStrip(
+                        tuple(a - u * e0 + shift),
+                        tuple(b + u * e1 + shift),
+                        rw / 2,
+                        ROAD,
+                        asphalt,
+                        PATTERN_ASPHALT,
+                        rw > 5.5,
+                    )
+                )
+        elif surface == "road":
+            rw = rng.uniform(*cfg.road_width_m)
+            side = rng.choice([-1.0, 1.0])
+            shift = -n * side * (rw / 2 - rng.uniform(*cfg.road_edge_offset_m))
+            roads.append(
+                GroundStrip(
+                    tuple(a - u * e0 + shift),
+                    tuple(b + u * e1 + shift),
+                    rw / 2,
+                    ROAD,
+                    asphalt,
+                    PATTERN_ASPHALT,
+                    rw > 5.5,
+                )
+            )
+            if rng.random() < cfg.sidewalk_beside_road_prob:
+                w = rng.uniform(*cfg.sidewalk_width_m)
+                s2 = shift + n * side * (rw / 2 + w / 2)
+                walks.append(
+                    GroundStrip(
+                        tuple(a - u * e0 + s2), tuple(b + u * e1 + s2), w / 2, SIDEWALK, paver, PATTERN_PAVERS
+                    )
+                )
+        elif rng.random() < cfg.grass_road_crossing_prob:
+            rw = rng.uniform(*cfg.road_width_m)
+            mid = a + (b - a) * rng.uniform(0.35, 0.65)
+            half = rng.uniform(30.0, 60.0)
+            crossings.append(
+                GroundStrip(
+                    tuple(mid - n * half),
+                    tuple(mid + n * half),
+                    rw / 2,
+                    ROAD,
+                    asphalt,
+                    PATTERN_ASPHALT,
+                    rw > 5.5,
+                )
+            )
+    return roads, walks, crossings
+
+
+def build_campus(
+    route: Route,
+    rng: np.random.Generator,
+    lighting: Lighting,
+    cfg: CampusConfig | None = None,
+    *,
+    travel_m: float | None = None,
+    camera: Camera | None = None,
+    render_cfg: RenderConfig | None = None,
+) -> World:
+    """A campus world around ``route``; people in the path are placed within the first ``travel_m``."""
+    cfg = cfg or CampusConfig()
+    travel = route.length if travel_m is None else min(travel_m, route.length)
+    lo = route.points.min(0) - cfg.margin_m
+    hi = route.points.max(0) + cfg.margin_m
+    roads, walks, crossings = _route_strips(route, cfg, rng)
+    headings = [
+        math.atan2(*(route.points[i + 1] - route.points[i])[::-1]) for i in range(len(route.points) - 1)
+    ]
+    asphalt = roads[0].color if roads else _jitter(rng, (0.32, 0.32, 0.33), 0.03)
+    extra = []
+    for _ in range(_count(rng, cfg.extra_roads)):
+        c = rng.uniform(lo, hi)
+        h = _pick(rng, headings) + _pick(rng, (0.0, math.pi / 2))
+        d = np.array([math.cos(h), math.sin(h)]) * 90.0
+        rw = rng.uniform(*cfg.road_width_m)
+        extra.append(
+            GroundStrip(tuple(c - d), tuple(c + d), rw / 2, ROAD, asphalt, PATTERN_ASPHALT, rw > 5.5)
+        )
+    strips = roads + walks + crossings + extra
+    ground = GroundMap(strips)
+    pl = _Placer(route, ground, rng)
+    pb = pl.pb
+
+    def near_route_heading(x, y):
+        d = [
+            distance_to_polyline(np.array([[x, y]]), route.points[i : i + 2])[0] for i in range(len(headings))
+        ]
+        return headings[int(np.argmin(d))]
+
+    # buildings: first perhaps one tall building close to the route (GNSS multipath), then the rest
+    n_build = _count(rng, cfg.buildings)
+    want_near = rng.random() < cfg.near_route_tall_prob
+    placed = 0
+    for attempt in range(n_build * cfg.placement_tries):
+        if placed >= n_build:
+            break
+        length, width = rng.uniform(*cfg.building_size_m), rng.uniform(*cfg.building_size_m)
+        if want_near:
+            s = rng.uniform(0.0, travel)
+            yaw = float(route.heading_at(s))
+            side = rng.choice([-1.0, 1.0])
+            dist = rng.uniform(cfg.building_clearance_m, cfg.building_clearance_m + 8.0)
+            x, y = route.point_at(s) + route.normal_at(s) * side * (dist + width / 2)
+            tall = True
+        else:
+            x, y = rng.uniform(lo, hi)
+            yaw = near_route_heading(x, y) + _pick(rng, (0.0, math.pi / 2)) + math.radians(rng.uniform(-3, 3))
+            tall = rng.random() < cfg.tall_prob
+        pts = _rect_points(x, y, yaw, length, width, grow=1.0)
+        if not pl.free(pts, cfg.building_clearance_m, gap=2.0, ground=(TERRAIN,)):
+            if want_near and attempt > cfg.placement_tries:
+                want_near = False
+            continue
+        h = rng.uniform(*(cfg.building_tall_height_m if tall else cfg.building_low_height_m))
+        pb.box(x, y, 0.0, h, length, width, yaw, BUILDING, _jitter(rng, _pick(rng, FACADES)), TEX_BUILDING)
+        placed += 1
+        want_near = False
+
+    def tree(x, y):
+        r_t, h_t, r_c = (
+            rng.uniform(*cfg.trunk_radius_m),
+            rng.uniform(*cfg.trunk_height_m),
+            rng.uniform(*cfg.crown_radius_m),
+        )
+        pb.cylinder(
+            x, y, 0.0, h_t + 0.3 * r_c, r_t, VEGETATION, _jitter(rng, (0.36, 0.27, 0.2), 0.04), TEX_BARK
+        )
+        green = _jitter(rng, (0.2, 0.38, 0.13), 0.05)
+        pb.sphere(x, y, h_t + 0.6 * r_c, r_c, VEGETATION, green, TEX_FOLIAGE)
+        if rng.random() < 0.5:
+            a = rng.uniform(0, 2 * math.pi)
+            pb.sphere(
+                x + 0.5 * r_c * math.cos(a),
+                y + 0.5 * r_c * math.sin(a),
+                h_t + 0.9 * r_c,
+                0.7 * r_c,
+                VEGETATION,
+                green,
+                TEX_FOLIAGE,
+            )
+
+    # avenue trees and hedges along sidewalks, poles along roads
+    for st in walks:
+        a, b = np.asarray(st.start), np.asarray(st.end)
+        length = float(np.linalg.norm(b - a))
+        u = (b - a) / length
+        n = np.array([-u[1], u[0]])
+        side = rng.choice([-1.0, 1.0])
+        if rng.random() < cfg.avenue_prob:
+            s = rng.uniform(0, cfg.tree_spacing_m[1])
+            while s < length:
+                x, y = a + u * s + n * side * (st.half_width + 0.9)
+                if pl.free(np.array([[x, y]]), cfg.object_clearance_m + 0.3, gap=1.0, ground=(TERRAIN,)):
+                    tree(x, y)
+                s += rng.uniform(*cfg.tree_spacing_m)
+    for _ in range(_count(rng, cfg.hedges)):
+        if not walks:
+            break
+        st = _pick(rng, walks)
+        a, b = np.asarray(st.start), np.asarray(st.end)
+        length = float(np.linalg.norm(b - a))
+        u = (b - a) / length
+        n = np.array([-u[1], u[0]])
+        hl, hw = rng.uniform(*cfg.hedge_length_m), rng.uniform(*cfg.hedge_width_m)
+        s = rng.uniform(hl / 2, max(hl / 2 + 0.1, length - hl / 2))
+        x, y = a + u * s + n * rng.choice([-1.0, 1.0]) * (st.half_width + 0.4 + hw / 2)
+        yaw = math.atan2(u[1], u[0])
+        if pl.free(
+            _rect_points(x, y, yaw, hl, hw, step=0.5), cfg.object_clearance_m, gap=0.5, ground=(TERRAIN,)
+        ):
+            pb.box(
+                x,
+                y,
+                0.0,
+                rng.uniform(*cfg.hedge_height_m),
+                hl,
+                hw,
+                yaw,
+                VEGETATION,
+                _jitter(rng, (0.18, 0.34, 0.12), 0.04),
+                TEX_FOLIAGE,
+            )
+    for st in roads + crossings + extra:
+        a, b = np.asarray(st.start), np.asarray(st.end)
+        length = float(np.linalg.norm(b - a))
+        u = (b - a) / length
+        n = np.array([-u[1], u[0]])
+        side = rng.choice([-1.0, 1.0])
+        s = rng.uniform(0, cfg.pole_spacing_m[1])
+        while s < length:
+            x, y = a + u * s + n * side * (st.half_width + 0.4)
+            if pl.free(np.array([[x, y]]), cfg.object_clearance_m, gap=0.8, ground=(TERRAIN, SIDEWALK)):
+                h = rng.uniform(5.0, 8.0)
+                pb.cylinder(
+                    x,
+                    y,
+                    0.0,
+                    h,
+                    rng.uniform(0.07, 0.12),
+                    POLE,
+                    _jitter(rng, (0.55, 0.55, 0.57), 0.05),
+                    TEX_METAL,
+                )
+                yaw = math.atan2(u[1], u[0])
+                if rng.random() < cfg.sign_prob:
+                    pb.box(
+                        x,
+                        y,
+                        2.0,
+                        2.6,
+                        0.05,
+                        0.6,
+                        yaw,
+                        TRAFFIC_SIGN,
+                        _pick(rng, ((0.1, 0.3, 0.75), (0.8, 0.1, 0.1), (0.95, 0.8, 0.1))),
+                    )
+                elif rng.random() < cfg.traffic_light_prob:
+                    pb.box(
+                        x, y, h - 1.5, h - 0.6, 0.3, 0.35, yaw, TRAFFIC_LIGHT, (0.12, 0.12, 0.12), TEX_METAL
+                    )
+            s += rng.uniform(*cfg.pole_spacing_m)
+
+    # parked cars at road edges
+    car_roads = roads + crossings + extra
+    n_cars, tries = _count(rng, cfg.parked_cars), 0
+    while n_cars > 0 and car_roads and tries < cfg.placement_tries * 4:
+        tries += 1
+        st = _pick(rng, car_roads)
+        a, b = np.asarray(st.start), np.asarray(st.end)
+        length = float(np.linalg.norm(b - a))
+        u = (b - a) / length
+        n = np.array([-u[1], u[0]])
+        x, y = a + u * rng.uniform(3, length - 3) + n * rng.choice([-1.0, 1.0]) * (st.half_width - 1.15)
+        yaw = math.atan2(u[1], u[0]) + _pick(rng, (0.0, math.pi))
+        if not pl.free(
+            _rect_points(x, y, yaw, 4.4, 1.8, step=0.5), cfg.object_clearance_m + 0.3, gap=0.8, ground=(ROAD,)
+        ):
+            continue
+        col = _jitter(rng, _pick(rng, CAR_COLORS), 0.04)
+        c, s = math.cos(yaw), math.sin(yaw)
+        pb.box(x, y, 0.2, 0.95, 4.3, 1.75, yaw, CAR, col, TEX_METAL)
+        pb.box(x - 0.2 * c, y - 0.2 * s, 0.95, 1.45, 2.3, 1.55, yaw, CAR, (0.12, 0.14, 0.17), TEX_GLASS)
+        for fa in (-1.35, 1.35):
+            for fb in (-0.78, 0.78):
+                pb.box(
+                    x + fa * c - fb * s,
+                    y + fa * s + fb * c,
+                    0.0,
+                    0.6,
+                    0.62,
+                    0.22,
+                    yaw,
+                    CAR,
+                    (0.05, 0.05, 0.05),
+                    TEX_METAL,
+                )
+        n_cars -= 1
+
+    def bicycle(x, y, yaw):
+        frame = _pick(
+            rng, ((0.1, 0.1, 0.1), (0.7, 0.1, 0.1), (0.2, 0.3, 0.6), (0.85, 0.85, 0.85), (0.2, 0.4, 0.2))
+        )
+        c, s = math.cos(yaw), math.sin(yaw)
+        for f in (-0.52, 0.52):
+            pb.box(x + f * c, y + f * s, 0.0, 0.66, 0.66, 0.05, yaw, BICYCLE, (0.08, 0.08, 0.08), TEX_METAL)
+        pb.box(x, y, 0.78, 0.84, 1.0, 0.05, yaw, BICYCLE, frame, TEX_METAL)
+        pb.box(x + 0.45 * c, y + 0.45 * s, 0.95, 1.0, 0.05, 0.5, yaw, BICYCLE, (0.1, 0.1, 0.1), TEX_METAL)
+
+    for _ in range(_count(rng, cfg.bicycle_racks)):
+        for _t in range(cfg.placement_tries):
+            s = rng.uniform(0, route.length)
+            side = rng.choice([-1.0, 1.0])
+            base = route.point_at(s) + route.normal_at(s) * side * rng.uniform(2.5, 5.0)
+            along = np.array([math.cos(route.heading_at(s)), math.sin(route.heading_at(s))])
+            k = _count(rng, cfg.bikes_per_rack)
+            yaw = float(route.heading_at(s)) + math.pi / 2
+            spots = [base + along * 0.65 * (j - (k - 1) / 2) for j in range(k)]
+            pts = np.vstack([_rect_points(px, py, yaw, 1.8, 0.4, step=0.4) for px, py in spots])
+            if pl.free(pts, cfg.object_clearance_m, gap=0.4, ground=(TERRAIN, SIDEWALK)):
+                for px, py in spots:
+                    bicycle(px, py, yaw + rng.uniform(-0.1, 0.1))
+                break
+    for _ in range(_count(rng, cfg.loose_bicycles)):
+        for _t in range(cfg.placement_tries):
+            x, y = rng.uniform(lo, hi)
+            yaw = rng.uniform(-math.pi, math.pi)
+            if pl.free(_rect_points(x, y, yaw, 1.8, 0.4, step=0.4), cfg.object_clearance_m + 0.5, gap=0.5):
+                bicycle(x, y, yaw)
+                break
+
+    # fences and walls beside the route, on grass
+    for cls, count, height, thick in (
+        (FENCE, cfg.fences, (1.0, 1.4), 0.05),
+        (WALL, cfg.walls, (1.0, 2.0), 0.25),
+    ):
+        for _ in range(_count(rng, count)):
+            for _t in range(cfg.placement_tries):
+                s = rng.uniform(0, route.length)
+                yaw = float(route.heading_at(s))
+                length = rng.uniform(6.0, 20.0)
+                x, y = route.point_at(s) + route.normal_at(s) * rng.choice([-1.0, 1.0]) * rng.uniform(
+                    3.0, 7.0
+                )
+                if pl.free(
+                    _rect_points(x, y, yaw, length, thick, step=0.5),
+                    cfg.object_clearance_m + 1.0,
+                    gap=0.5,
+                    ground=(TERRAIN,),
+                ):
+                    color = (0.45, 0.45, 0.42) if cls == FENCE else _jitter(rng, (0.62, 0.6, 0.56))
+                    pb.box(
+                        x,
+                        y,
+                        0.0,
+                        rng.uniform(*height),
+                        length,
+                        thick,
+                        yaw,
+                        cls,
+                        color,
+                        TEX_METAL if cls == FENCE else 0,
+                    )
+                    break
+
+    # grass trees last (fill-in)
+    for _ in range(_count(rng, cfg.grass_trees)):
+        for _t in range(cfg.placement_tries):
+            x, y = rng.uniform(lo, hi)
+            if pl.free(np.array([[x, y]]), cfg.object_clearance_m + 0.5, gap=2.5, ground=(TERRAIN,)):
+                tree(x, y)
+                break
+
+    # people: aside, then in the path (away from the start and the turns)
+    def person(x, y):
+        add_person(
+            pb,
+            x,
+            y,
+            rng.uniform(1.55, 1.85),
+            _jitter(rng, _pick(rng, SHIRTS)),
+            _jitter(rng, _pick(rng, TROUSERS)),
+        )
+
+    for _ in range(_count(rng, cfg.people_aside)):
+        for _t in range(cfg.placement_tries):
+            s = rng.uniform(0, route.length)
+            x, y = route.point_at(s) + route.normal_at(s) * rng.choice([-1.0, 1.0]) * rng.uniform(1.3, 4.0)
+            if pl.free(np.array([[x, y]]), 1.2, gap=0.6):
+                person(x, y)
+                break
+    turns = route.turn_s
+    for _ in range(_count(rng, cfg.people_in_path)):
+        for _t in range(cfg.placement_tries):
+            lo_s, hi_s = cfg.in_path_keepout_m, travel - 2.0
+            if hi_s <= lo_s:
+                break
+            s = rng.uniform(lo_s, hi_s)
+            if len(turns) and np.abs(turns - s).min() < cfg.in_path_keepout_m:
+                continue
+            nrm = route.normal_at(s)
+            x, y = route.point_at(s) + nrm * rng.uniform(-0.25, 0.25)
+            sides = [route.point_at(s) + nrm * o for o in (-1.3, 1.3)]
+            side_free = [pl.free(np.array([p]), 0.0, gap=0.9) for p in sides]
+            if any(side_free) and pl.free(np.array([[x, y]]), 0.0, gap=1.0):
+                person(float(x), float(y))
+                break
+    walkers = []
+    for kind, count in (("crossing", cfg.walkers_crossing), ("oncoming", cfg.walkers_oncoming)):
+        for _ in range(_count(rng, count)):
+            for _t in range(cfg.placement_tries):
+                s = rng.uniform(cfg.in_path_keepout_m, max(cfg.in_path_keepout_m + 0.1, travel))
+                nrm = route.normal_at(s)
+                p0 = route.point_at(s)
+                if kind == "crossing":
+                    half = rng.uniform(4.0, 7.0)
+                    a, b = p0 - nrm * half, p0 + nrm * half
+                else:
+                    seg = int(route.segment_index(s))
+                    s0, s1 = route.vertex_s[seg], route.vertex_s[seg + 1]
+                    off = nrm * rng.choice([-1.0, 1.0]) * rng.uniform(1.0, 1.8)
+                    a, b = route.point_at(s0 + 1.0) + off, route.point_at(s1 - 1.0) + off
+                line = a[None] + (b - a)[None] * np.linspace(0, 1, 25)[:, None]
+                if np.linalg.norm(b - a) > 2.0 and pl.free(line, 0.0, gap=0.6):
+                    walkers.append(
+                        Walker(
+                            tuple(float(v) for v in a),
+                            tuple(float(v) for v in b),
+                            float(rng.uniform(1.0, 1.4)),
+                            float(rng.uniform(0.0, 2 * float(np.linalg.norm(b - a)))),
+                            float(rng.uniform(1.55, 1.85)),
+                            _jitter(rng, _pick(rng, SHIRTS)),
+                            _jitter(rng, _pick(rng, TROUSERS)),
+                        )
+                    )
+                    break
+
+    terrain = _jitter(rng, (0.30, 0.45, 0.17), 0.03)
+    return World(
+        pl.prims(),
+        strips,
+        lighting,
+        walkers,
+        terrain_color=terrain,
+        texture_seed=int(rng.integers(2**31)),
+        shadow_bounds=(float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1])),
+        camera=camera,
+        render_cfg=render_cfg,
+    )

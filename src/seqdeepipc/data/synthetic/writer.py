@@ -1,0 +1,367 @@
+"""Simulate routes through procedural campuses and write them in the authors' Go2 layout.
+
+Each route draws everything from its own sub-seed ``SeedSequence([seed, split, index])``, so the files
+are byte-identical for a seed whatever the number of workers.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+import shutil
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from .. import layout
+from .camera import Camera, CameraConfig, mounted_camera_pose
+from .campus import CampusConfig, build_campus
+from .robot import (
+    Gait,
+    GaitConfig,
+    Go2Kinematics,
+    KinematicsConfig,
+    RobotState,
+    TeleopConfig,
+    Teleoperator,
+    start_state,
+)
+from .routes import Route, RouteConfig, make_route
+from .scene import TERRAIN
+from .sensors import GnssConfig, GnssModel, LocalTangentPlane, VioConfig, VioModel
+from .world import LightingConfig, RenderConfig, World
+
+GENERATOR = "seqdeepipc.data.synthetic"
+GENERATOR_VERSION = 1
+NOTE = (
+    "Synthetic campus for development, tests and method comparison only; "
+    "not for training weights to put on a real robot."
+)
+
+
+@dataclass(frozen=True)
+class SyntheticConfig:
+    """Every parameter of the synthetic world, grouped by part."""
+
+    camera: CameraConfig = field(default_factory=CameraConfig)
+    route: RouteConfig = field(default_factory=RouteConfig)
+    campus: CampusConfig = field(default_factory=CampusConfig)
+    lighting: LightingConfig = field(default_factory=LightingConfig)
+    render: RenderConfig = field(default_factory=RenderConfig)
+    gait: GaitConfig = field(default_factory=GaitConfig)
+    kinematics: KinematicsConfig = field(default_factory=KinematicsConfig)
+    teleop: TeleopConfig = field(default_factory=TeleopConfig)
+    vio: VioConfig = field(default_factory=VioConfig)
+    gnss: GnssConfig = field(default_factory=GnssConfig)
+    frame_rate_hz: float = 4.0  # 0.8 m/s -> 0.2 m per frame; wp_gap 5 frames -> waypoints 1 m apart
+    control_rate_hz: float = 20.0  # operator and kinematics tick (an integer multiple of the frame rate)
+    origin_lat_deg: float = 34.70
+    origin_lon_deg: float = 137.41
+    origin_spread_m: float = 400.0  # each route's campus lies within this of the origin
+    conditions: tuple[str, ...] = ("sunny", "cloudy")  # alternated over the routes of a split
+    route_length_margin: float = 1.4  # planned route length over the expected walk
+    exposure_jitter: float = 0.03  # auto-exposure wander of the RGB
+    exposure_tau_s: float = 3.0
+
+    def substeps(self) -> int:
+        ratio = self.control_rate_hz / self.frame_rate_hz
+        if self.frame_rate_hz <= 0 or abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
+            raise ValueError(
+                f"control_rate_hz ({self.control_rate_hz}) must be a positive integer multiple of "
+                f"frame_rate_hz ({self.frame_rate_hz})"
+            )
+        return int(round(ratio))
+
+
+@dataclass
+class RouteScene:
+    """One route's world, planned route and random streams."""
+
+    name: str
+    split: str
+    index: int
+    condition: str
+    world: World
+    route: Route
+    plane: LocalTangentPlane
+    rngs: dict
+
+
+@dataclass
+class Frame:
+    """The simulated truth and the logged sensors at one frame time."""
+
+    time: float
+    state: RobotState
+    gait: tuple[float, float, float]  # bob m, pitch rad, roll rad
+    joystick: np.ndarray
+    local_xyz: list[float]
+    local_xyzw: list[float]
+    latlon: tuple[float, float]
+    progress_m: float
+    gnss_mode: str
+
+
+def _streams(seed: int, split: str, index: int) -> dict:
+    names = ("route", "lighting", "campus", "gait", "teleop", "vio", "gnss", "render")
+    ss = np.random.SeedSequence([int(seed), layout.SPLITS.index(split), int(index)])
+    return {n: np.random.default_rng(c) for n, c in zip(names, ss.spawn(len(names)))}
+
+
+def make_route_scene(
+    seed: int, split: str, index: int, frames: int, config: SyntheticConfig | None = None
+) -> RouteScene:
+    """Rebuild the world and planned route of route ``index`` of ``split`` (as ``generate`` does)."""
+    cfg = config or SyntheticConfig()
+    rngs = _streams(seed, split, index)
+    condition = cfg.conditions[index % len(cfg.conditions)]
+    travel = frames / cfg.frame_rate_hz * cfg.teleop.cruise_speed_mps[1]
+    route = make_route(rngs["route"], travel * cfg.route_length_margin + 10.0, cfg.route)
+    east, north = rngs["route"].uniform(-cfg.origin_spread_m, cfg.origin_spread_m, 2)
+    lat0, lon0 = LocalTangentPlane(cfg.origin_lat_deg, cfg.origin_lon_deg).to_latlon(east, north)
+    lighting = cfg.lighting.make(condition, rngs["lighting"])
+    world = build_campus(
+        route,
+        rngs["campus"],
+        lighting,
+        cfg.campus,
+        travel_m=travel,
+        camera=Camera(cfg.camera),
+        render_cfg=cfg.render,
+    )
+    return RouteScene(
+        f"r{index:02d}_{condition}",
+        split,
+        index,
+        condition,
+        world,
+        route,
+        LocalTangentPlane(float(lat0), float(lon0)),
+        rngs,
+    )
+
+
+def simulate(scene: RouteScene, frames: int, config: SyntheticConfig | None = None) -> list[Frame]:
+    """Drive the robot along the scene's route with the teleoperator; one ``Frame`` per dataset frame."""
+    cfg = config or SyntheticConfig()
+    sub = cfg.substeps()
+    dt = 1.0 / cfg.control_rate_hz
+    world, route, rngs = scene.world, scene.route, scene.rngs
+    kin = Go2Kinematics(cfg.kinematics)
+    teleop = Teleoperator(world, route, cfg.teleop, cfg.kinematics, rngs["teleop"], dt)
+    gait = Gait(cfg.gait, rngs["gait"])
+    state = start_state(route)
+    vio = VioModel(cfg.vio, rngs["vio"], state.x, state.y, state.yaw)
+    gnss = GnssModel(
+        cfg.gnss, rngs["gnss"], scene.plane, world.tall_buildings(cfg.gnss.multipath_min_height_m)
+    )
+    out = []
+    for k in range(frames):
+        t0 = k * sub * dt
+        for j in range(sub):
+            joy = teleop.step(state, t0 + j * dt)
+            if j == 0:
+                bob, pitch, roll = gait.offsets()
+                xyz, quat = vio.pose(bob, pitch, roll)
+                latlon = gnss.measure(t0, state.x, state.y)
+                out.append(
+                    Frame(t0, state, (bob, pitch, roll), joy, xyz, quat, latlon, teleop.s, gnss.last_mode)
+                )
+            state = kin.step(state, joy, dt)
+            on_grass = bool(world.ground_class(state.x, state.y) == TERRAIN)
+            gait.step(dt, math.hypot(state.v_forward, state.v_left), state.yaw_rate, on_grass)
+            vio.update(state.x, state.y, state.yaw)
+    return out
+
+
+def _meta(f: Frame) -> dict:
+    return {
+        "local_position_xyz": [round(float(v), 5) for v in f.local_xyz],
+        "local_orientation_xyzw": [round(float(v), 7) for v in f.local_xyzw],
+        "global_position_latlon": [round(float(v), 9) for v in f.latlon],
+        "ctrl_lxy_rxy": [round(float(v), 4) for v in f.joystick],
+    }
+
+
+def route_points(scene: RouteScene, frames: list[Frame]) -> tuple[list[float], list[float], Route]:
+    """The walked part of the route: (lats, lons) of the turns passed and the goal, and the route itself."""
+    walked = scene.route.truncated(max(f.progress_m for f in frames))
+    pts = walked.points[1:] if len(walked.points) > 2 else walked.points
+    lat, lon = scene.plane.to_latlon(pts[:, 0], pts[:, 1])
+    return [float(v) for v in np.atleast_1d(lat)], [float(v) for v in np.atleast_1d(lon)], walked
+
+
+def write_route(
+    out: Path,
+    split: str,
+    index: int,
+    frames: int,
+    seed: int,
+    config: SyntheticConfig | None = None,
+    progress=None,
+) -> dict:
+    """Simulate, render and write one route; returns a small summary for dataset.yml."""
+    cfg = config or SyntheticConfig()
+    cv2.setNumThreads(1)
+    scene = make_route_scene(seed, split, index, frames, cfg)
+    traj = simulate(scene, frames, cfg)
+    route_dir = layout.split_dir(out, split) / scene.name
+    stems = [f"{k:06d}" for k in range(frames)]
+    for d in ("meta", "camera/rgb", "camera/depth/cld_interp", "camera/seg/map"):
+        (route_dir / d).mkdir(parents=True, exist_ok=True)
+    rng = scene.rngs["render"]
+    cam_cfg, exposure = cfg.camera, 0.0
+    decay = math.exp(-1.0 / (cfg.frame_rate_hz * cfg.exposure_tau_s))
+    for stem, f in zip(stems, traj):
+        exposure = exposure * decay + math.sqrt(1 - decay * decay) * rng.standard_normal()
+        pose = mounted_camera_pose(cam_cfg, f.state.x, f.state.y, f.state.yaw, *f.gait)
+        rgb, xyz, seg = scene.world.render(
+            pose, time=f.time, rng=rng, exposure=1.0 + cfg.exposure_jitter * exposure
+        )
+        files = layout.frame_files(route_dir, stem)
+        if not cv2.imwrite(str(files["rgb"]), np.ascontiguousarray(rgb[..., ::-1])):
+            raise OSError(f"{files['rgb']}: cv2.imwrite failed")
+        if not cv2.imwrite(str(files["seg"]), seg):
+            raise OSError(f"{files['seg']}: cv2.imwrite failed")
+        np.save(files["cloud"], xyz)
+        layout.write_yaml(files["meta"], _meta(f))
+        if progress is not None:
+            progress(1)
+    lats, lons, walked = route_points(scene, traj)
+    layout.write_routepoints(route_dir, lats, lons)
+    return {
+        "name": scene.name,
+        "split": split,
+        "index": index,
+        "condition": scene.condition,
+        "frames": frames,
+        "distance_m": round(float(walked.length), 2),
+        "route_points": len(lats),
+        "gnss_float_fraction": round(sum(f.gnss_mode == "float" for f in traj) / max(1, len(traj)), 3),
+    }
+
+
+def _plain(v):
+    """Dataclass / tuple trees as YAML-safe lists and dicts."""
+    if dataclasses.is_dataclass(v):
+        return {k: _plain(x) for k, x in dataclasses.asdict(v).items()}
+    if isinstance(v, dict):
+        return {k: _plain(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_plain(x) for x in v]
+    if isinstance(v, (np.floating, np.integer)):
+        return v.item()
+    return v
+
+
+def _clear_previous(out: Path, overwrite: bool) -> None:
+    old = [layout.split_dir(out, s) for s in layout.SPLITS if layout.split_dir(out, s).exists()]
+    meta = out / layout.METADATA_FILE
+    if meta.exists():
+        old.append(meta)
+    if old and not overwrite:
+        raise FileExistsError(
+            f"{out}: already holds a dataset ({', '.join(p.name for p in old)}); "
+            "pass overwrite=True (--overwrite) to replace it"
+        )
+    for p in old:
+        shutil.rmtree(p) if p.is_dir() else p.unlink()
+
+
+def generate(
+    out: str | os.PathLike,
+    routes: tuple[int, int, int] = (16, 5, 5),
+    frames: int = 160,
+    size: tuple[int, int] = (256, 144),
+    seed: int = 0,
+    workers: int = 1,
+    progress: bool = True,
+    config: SyntheticConfig | None = None,
+    overwrite: bool = False,
+) -> dict:
+    """Write a synthetic dataset root at ``out``; returns stats (frames, seconds, frames_per_s, bytes).
+
+    ``routes`` = (train, val, test) route counts, ``frames`` per route, ``size`` = (width, height).
+    """
+    if len(routes) != 3 or any(int(n) < 0 for n in routes):
+        raise ValueError(f"routes must be three non-negative counts (train, val, test), got {routes}")
+    if int(frames) < 1:
+        raise ValueError(f"frames must be at least 1, got {frames}")
+    if len(size) != 2:
+        raise ValueError(f"size must be (width, height), got {size}")
+    cfg = config or SyntheticConfig()
+    cfg = dataclasses.replace(
+        cfg, camera=dataclasses.replace(cfg.camera, width=int(size[0]), height=int(size[1]))
+    )
+    cfg.substeps()
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    _clear_previous(out, overwrite)
+    jobs = [(split, i) for split, n in zip(layout.SPLITS, routes) for i in range(int(n))]
+    total = len(jobs) * int(frames)
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=total, unit="frame", desc="synthetic", dynamic_ncols=True)
+    t0 = time.perf_counter()
+    summaries = []
+    try:
+        if workers <= 1 or len(jobs) <= 1:
+            for split, i in jobs:
+                summaries.append(
+                    write_route(out, split, i, int(frames), seed, cfg, bar.update if bar else None)
+                )
+        else:
+            with ProcessPoolExecutor(max_workers=min(int(workers), len(jobs))) as pool:
+                futs = {
+                    pool.submit(write_route, out, split, i, int(frames), seed, cfg): (split, i)
+                    for split, i in jobs
+                }
+                for fut in as_completed(futs):
+                    summaries.append(fut.result())
+                    if bar:
+                        bar.update(int(frames))
+    finally:
+        if bar:
+            bar.close()
+    seconds = time.perf_counter() - t0
+    order = {job: k for k, job in enumerate(jobs)}
+    summaries.sort(key=lambda s: order[(s["split"], s["index"])])
+    cam = Camera(cfg.camera)
+    layout.write_metadata(
+        out,
+        generator=GENERATOR,
+        generator_version=GENERATOR_VERSION,
+        seed=int(seed),
+        frames_per_route=int(frames),
+        frame_rate_hz=float(cfg.frame_rate_hz),
+        camera={
+            **cam.intrinsics(),
+            "hfov_deg": cfg.camera.hfov_deg,
+            "mount_height_m": cfg.camera.mount_height_m,
+            "mount_pitch_deg": cfg.camera.mount_pitch_deg,
+            "depth_range_m": [cfg.camera.depth_min_m, cfg.camera.depth_max_m],
+            "frame": "x forward, y left, z up (ZED RIGHT_HANDED_Z_UP_X_FWD)",
+        },
+        origin_latlon=[cfg.origin_lat_deg, cfg.origin_lon_deg],
+        routes={s: [m["name"] for m in summaries if m["split"] == s] for s in layout.SPLITS},
+        conditions={f"{m['split']}/{m['name']}": m["condition"] for m in summaries},
+        route_summaries=[{k: v for k, v in m.items()} for m in summaries],
+        note=NOTE,
+        config=_plain(cfg),
+    )
+    nbytes = sum(p.stat().st_size for p in out.rglob("*") if p.is_file())
+    return {
+        "routes": len(jobs),
+        "frames": total,
+        "seconds": round(seconds, 3),
+        "frames_per_s": round(total / seconds, 2) if seconds > 0 else float("inf"),
+        "bytes": int(nbytes),
+        "out": str(out),
+    }

@@ -1,0 +1,56 @@
+"""Shared fixtures: hand-made tiny routes and a tiny synthetic dataset (built once per session)."""
+
+from __future__ import annotations
+
+import warnings
+from pathlib import Path
+
+import pytest
+
+import fake_data
+from seqdeepipc.data.windows import WindowParams
+
+# Sampling small enough for routes of a dozen frames: windows start at 1, current = start + (K-1),
+# waypoints at current + 1, current + 2.
+SMALL = dict(seq_gap=1, wp_gap=1, n_waypoints=2, bearing_gap=1)
+
+
+@pytest.fixture
+def small_params():
+    """WindowParams factory with the SMALL gaps (override any field)."""
+
+    def make(**kw) -> WindowParams:
+        return WindowParams(**{**SMALL, **kw})
+
+    return make
+
+
+@pytest.fixture
+def root(tmp_path: Path) -> Path:
+    """An empty dataset root."""
+    return tmp_path / "data"
+
+
+@pytest.fixture
+def write_route(root: Path):
+    """``write_route(split, name, n_frames, **kw)`` into the test's root (see tests/fake_data.py)."""
+
+    def write(split: str, name: str, n_frames: int, **kw) -> Path:
+        return fake_data.write_route(root, split, name, n_frames, **kw)
+
+    return write
+
+
+SYNTHETIC_KW = dict(routes=(2, 1, 1), frames=45, size=(64, 32), seed=0, workers=1, progress=False)
+
+
+@pytest.fixture(scope="session")
+def synthetic_root(tmp_path_factory) -> Path:
+    """A tiny dataset written by the synthetic generator (2/1/1 routes of 45 frames, 64x32)."""
+    from seqdeepipc.data.synthetic import generate
+
+    out = tmp_path_factory.mktemp("synthetic") / "data"
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        generate(out, **SYNTHETIC_KW)
+    return out
