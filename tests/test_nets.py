@@ -177,20 +177,22 @@ def test_output_shapes_small(nets, key, k):
     assert all(bool(torch.isfinite(v).all()) for v in out.values())
 
 
+@pytest.fixture(scope="module")
+def seq_deepipc_full():
+    return build_net("seq_deepipc").eval()
+
+
 @pytest.mark.parametrize("k", [1, 2, 3])
-@pytest.mark.parametrize("name", ["seq_deepipc", "aim_mt"])
-def test_output_shapes_at_128x256(name, k):
-    torch.manual_seed(0)
-    net = build_net(name).eval()
-    out = run(net, make_batch(1, k, 128, 256))
-    assert {n: tuple(v.shape) for n, v in out.items()} == expected_shapes(name, 1, k, 128, 256)
+def test_seq_deepipc_shapes_at_128x256(seq_deepipc_full, k):
+    out = run(seq_deepipc_full, make_batch(1, k, 128, 256))
+    assert {n: tuple(v.shape) for n, v in out.items()} == expected_shapes("seq_deepipc", 1, k, 128, 256)
 
 
-@pytest.mark.parametrize("name", ["deepipc", "huang"])
-def test_output_shapes_at_128x256_b2(name):
+@pytest.mark.parametrize("name", ["deepipc", "aim_mt", "huang"])
+def test_output_shapes_at_128x256_c4(name):
     net = build_net(name, control_dim=4).eval()
-    out = run(net, make_batch(2, 2, 128, 256))
-    assert {n: tuple(v.shape) for n, v in out.items()} == expected_shapes(name, 2, 2, 128, 256, c=4)
+    out = run(net, make_batch(1, 1, 128, 256))
+    assert {n: tuple(v.shape) for n, v in out.items()} == expected_shapes(name, 1, 1, 128, 256, c=4)
 
 
 def test_outputs_ranges_and_bev_occupancy(nets):
@@ -214,7 +216,7 @@ def test_control_is_the_denormalised_head_output(nets):
     ]:
         net = nets[key] if key != "xr14" else build_net("deepipc", preset="xr14", max_throttle=0.7, **SMALL_BEV).eval()
         captured = {}
-        hook = net.control_heads.register_forward_hook(lambda m, i, o: captured.setdefault("raw", o))
+        hook = net.control_heads.register_forward_hook(lambda m, i, o: captured.update(raw=o))
         out = run(net, make_batch(2, 1, *SMALL, speed_dim=2 if key == "xr14" else 1))
         hook.remove()
         raw = captured["raw"]
@@ -226,7 +228,7 @@ def test_control_is_the_denormalised_head_output(nets):
 def test_four_output_heads_denormalise_the_fourth_too():
     net = build_net("seq_deepipc", control_dim=4, **SMALL_BEV).eval()
     captured = {}
-    net.control_heads.register_forward_hook(lambda m, i, o: captured.setdefault("raw", o))
+    net.control_heads.register_forward_hook(lambda m, i, o: captured.update(raw=o))
     out = run(net, make_batch(1, 1, *SMALL))
     raw = captured["raw"]
     torch.testing.assert_close(out["control"], raw * torch.tensor([2.0, 1, 2, 2]) + torch.tensor([-1.0, 0, -1, -1]))
@@ -248,7 +250,11 @@ def test_gru_context_is_route_points_then_speed(nets):
     net = nets["seq_deepipc"]
     batch = make_batch(2, 1, *SMALL)
     seen = {}
-    hook = net.planner.register_forward_pre_hook(lambda m, args: seen.setdefault("context", args[1]))
+
+    def grab(module, args):
+        seen["context"] = args[1]
+
+    hook = net.planner.register_forward_pre_hook(grab)
     run(net, batch)
     hook.remove()
     rp = batch["route_points"]

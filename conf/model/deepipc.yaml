@@ -13,3 +13,5 @@ net:
   bev_grid: ${variant.bev_grid}
   temporal_fusion: ${variant.temporal_fusion}
   ema_alpha: ${variant.ema_alpha}
+  bev_rows: ${data.input_size[0]}   # the authors' BEV has the image's size (zeros_like(seg))
+  bev_cols: ${data.input_size[1]}

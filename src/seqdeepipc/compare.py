@@ -427,7 +427,8 @@ def legend(analysis: Analysis | None, columns=TABLE3 + EXTRA) -> str:
     lines = []
     if analysis.tested:
         m, k = analysis.reference
-        untested = [c.title for c in columns if c.key not in FRAME_MEAN_METRICS]
+        present = {metric for _, _, metric in analysis.untested}  # columns some row has a value in
+        untested = [c.title for c in columns if c.key not in FRAME_MEAN_METRICS and c.key in present]
         lines.append(
             f"{SIGNIFICANT}: differs from the reference row ({DISPLAY.get(m, m)} K={k}, marked ref) with "
             f"Holm-adjusted p <= {analysis.alpha:g}: two-sided paired sign-flip permutation test "

@@ -25,10 +25,58 @@ def colorize(labels: np.ndarray) -> np.ndarray:
 
 def bev_extent(net) -> tuple[float, float, float, float]:
     """(left, right, near, far) metres covered by the network's BEV grid, for plotting in metres."""
-    bev = getattr(net, "bev", None)
+    bev = getattr(net, "bev_projector", None)
     lateral = float(getattr(bev, "lateral_m", 16.0))
     forward = float(getattr(bev, "forward_m", 16.0))
     return -lateral, lateral, 0.0, forward
+
+
+def bev_labels(occupancy: np.ndarray) -> np.ndarray:
+    """BEV occupancy ``... x C x Hb x Wb`` -> ``... x Hb x Wb`` class ids for display: the first
+    occupied class of a cell (a cell may hold several), 0 = none where no point fell."""
+    occupancy = np.asarray(occupancy)
+    return np.where(occupancy.sum(-3) > 0, occupancy.argmax(-3), 0)
+
+
+def draw_plan(
+    ax: plt.Axes,
+    labels: np.ndarray | None,
+    extent: tuple[float, float, float, float],
+    waypoints: np.ndarray,
+    route_points: np.ndarray,
+    waypoints_pred: np.ndarray | None = None,
+    title: str = "BEV + plan",
+) -> None:
+    """The robot-frame plan (x right, y forward, metres): BEV class ids ``labels`` (row 0 farthest)
+    under the true (and predicted) waypoints and the route points; ``extent`` = (left, right, near, far)."""
+    left, right, near, far = extent
+    if labels is not None:
+        ax.imshow(colorize(labels), extent=(left, right, near, far), origin="upper")
+    ax.plot(waypoints[:, 0], waypoints[:, 1], "o-", color="white", mec="black", label="waypoints (true)")
+    if waypoints_pred is not None:
+        ax.plot(waypoints_pred[:, 0], waypoints_pred[:, 1], "x-", color="cyan", label="waypoints (pred)")
+    ax.plot(
+        route_points[:, 0], route_points[:, 1], "*", color="yellow", ms=12, mec="black", label="route points"
+    )
+    ax.set_xlim(left, right)
+    ax.set_ylim(near, far)
+    ax.set_xlabel("x right (m)")
+    ax.set_ylabel("y forward (m)")
+    ax.set_title(title)
+    ax.legend(fontsize=6, loc="lower left")
+
+
+def draw_control(ax: plt.Axes, series: list[tuple[str, np.ndarray, str]], title: str = "control") -> None:
+    """Horizontal bars, one group per control channel; ``series``: [(name, C values, colour)], truth first."""
+    n = len(series[0][1])
+    width = 0.8 / len(series)
+    for i, (name, values, color) in enumerate(series):
+        ax.barh(np.arange(n) + i * width, values, height=width, color=color, label=name)
+    ax.set_yticks(np.arange(n) + 0.4 - width / 2, CONTROL_NAMES[:n])
+    ax.axvline(0, color="grey", lw=0.5)
+    ax.set_xlim(-1.1, 1.1)
+    ax.set_title(title)
+    ax.legend(fontsize=6)
 
 
 def draw_frame(batch: dict, pred: dict[str, Tensor], blended: Tensor | None, net) -> plt.Figure:
@@ -49,42 +97,22 @@ def draw_frame(batch: dict, pred: dict[str, Tensor], blended: Tensor | None, net
         ax["depth"].imshow(pred["depth"][0, -1, 0].numpy(), cmap="magma", vmin=0, vmax=1)
         ax["depth"].set_title("depth (pred, /40 m)")
 
-    plan = ax["plan"]
-    left, right, near, far = bev_extent(net)
-    if "bev" in pred:
-        occupancy = pred["bev"][0, -1]
-        labels = np.where(occupancy.sum(0).numpy() > 0, occupancy.argmax(0).numpy(), 0)
-        plan.imshow(colorize(labels), extent=(left, right, near, far), origin="upper")
-    wp_true = batch["waypoints"][0].numpy()
-    plan.plot(wp_true[:, 0], wp_true[:, 1], "o-", color="white", mec="black", label="waypoints (true)")
-    if "waypoints" in pred:
-        wp = pred["waypoints"][0].numpy()
-        plan.plot(wp[:, 0], wp[:, 1], "x-", color="cyan", label="waypoints (pred)")
-    rp = batch["route_points"][0].numpy()
-    plan.plot(rp[:, 0], rp[:, 1], "*", color="yellow", ms=12, mec="black", label="route points")
-    plan.set_xlim(left, right)
-    plan.set_ylim(near, far)
-    plan.set_xlabel("x right (m)")
-    plan.set_ylabel("y forward (m)")
-    plan.set_title("BEV + plan")
-    plan.legend(fontsize=6, loc="lower left")
+    labels = bev_labels(pred["bev"][0, -1].numpy()) if "bev" in pred else None
+    draw_plan(
+        ax["plan"],
+        labels,
+        bev_extent(net),
+        batch["waypoints"][0].numpy(),
+        batch["route_points"][0].numpy(),
+        pred["waypoints"][0].numpy() if "waypoints" in pred else None,
+    )
 
-    bars = ax["control"]
-    truth = batch["control"][0].numpy()
-    n = len(truth)
-    series = [("true", truth, "black")]
+    series = [("true", batch["control"][0].numpy(), "black")]
     if "control" in pred:
         series.append(("MLP", pred["control"][0].numpy(), "tab:blue"))
     if blended is not None:
         series.append(("blended", blended[0].numpy(), "tab:orange"))
-    width = 0.8 / len(series)
-    for i, (name, values, color) in enumerate(series):
-        bars.barh(np.arange(n) + i * width, values, height=width, color=color, label=name)
-    bars.set_yticks(np.arange(n) + 0.4 - width / 2, CONTROL_NAMES[:n])
-    bars.axvline(0, color="grey", lw=0.5)
-    bars.set_xlim(-1.1, 1.1)
-    bars.set_title("control")
-    bars.legend(fontsize=6)
+    draw_control(ax["control"], series)
     for a in axes[: len(panels) - 2]:
         a.axis("off")
     fig.tight_layout()

@@ -116,12 +116,14 @@ def train(cfg: DictConfig) -> dict[str, float]:
     try:
         if logger is not None and resume_run_id is None:
             logger.log_hyperparams(tracking.run_params(cfg, n_params))
+        metrics: dict[str, float] = {}
         if cfg.train:
             trainer.fit(module, datamodule=datamodule, ckpt_path=ckpt_path)
+            metrics.update({k: float(v) for k, v in trainer.callback_metrics.items()})
         if cfg.test:
             best = trainer.checkpoint_callback.best_model_path if trainer.checkpoint_callback else ""
             trainer.test(module, datamodule=datamodule, ckpt_path=best or None)
-        metrics = {k: float(v) for k, v in trainer.callback_metrics.items()}
+            metrics.update({k: float(v) for k, v in trainer.callback_metrics.items()})
         write_result(out_dir, cfg, net, metrics, logger)
         best = trainer.checkpoint_callback.best_model_path if trainer.checkpoint_callback else ""
         tracking.log_artifacts(logger, [out_dir / "config.yaml", out_dir / "result.json", out_dir / "test_frames.csv"])

@@ -240,7 +240,7 @@ class FrameTargets:
     command: np.ndarray
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # arrays inside: identity, not element-wise equality
 class Route:
     """One route folder, validated. Arrays are float64, one row per frame in ``stems`` order."""
 

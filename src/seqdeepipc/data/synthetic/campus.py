@@ -66,7 +66,7 @@ class CampusConfig:
     building_low_height_m: R = (4.0, 10.0)
     building_tall_height_m: R = (14.0, 32.0)
     tall_prob: float = 0.35
-    near_route_tall_prob: float = 0.6  # chance of a tall building within a few metres of the route
+    near_route_tall_prob: float = 0.4  # chance of a tall building within a few metres of the route
     building_clearance_m: float = 3.0
     avenue_prob: float = 0.6
     tree_spacing_m: R = (6.0, 11.0)
@@ -121,6 +121,12 @@ def _jitter(rng, color, amount=0.06):
     return tuple(float(np.clip(c + rng.uniform(-amount, amount), 0.0, 1.0)) for c in color)
 
 
+def _shade(rng, color, amount=0.1):
+    """The colour scaled by one random factor (keeps greys grey)."""
+    k = 1.0 + rng.uniform(-amount, amount)
+    return tuple(float(np.clip(c * k, 0.0, 1.0)) for c in color)
+
+
 def _pick(rng, options):
     return options[int(rng.integers(len(options)))]
 
@@ -167,7 +173,7 @@ def _route_strips(
 ) -> tuple[list[GroundStrip], list[GroundStrip], list[GroundStrip]]:
     """Road and sidewalk strips along the route's segments, plus roads crossing its grass segments."""
     roads, walks, crossings = [], [], []
-    asphalt = _jitter(rng, (0.32, 0.32, 0.33), 0.03)
+    asphalt = _shade(rng, (0.32, 0.32, 0.33), 0.12)
     paver = _jitter(rng, _pick(rng, PAVERS), 0.04)
     for i, surface in enumerate(route.surfaces):
         a, b = route.points[i], route.points[i + 1]
@@ -254,7 +260,7 @@ def build_campus(
     headings = [
         math.atan2(*(route.points[i + 1] - route.points[i])[::-1]) for i in range(len(route.points) - 1)
     ]
-    asphalt = roads[0].color if roads else _jitter(rng, (0.32, 0.32, 0.33), 0.03)
+    asphalt = roads[0].color if roads else _shade(rng, (0.32, 0.32, 0.33), 0.12)
     extra = []
     for _ in range(_count(rng, cfg.extra_roads)):
         c = rng.uniform(lo, hi)

@@ -160,7 +160,10 @@ class Gait:
 class TeleopConfig:
     """A human following the route with a joystick: pure pursuit with lag, overshoot and noise."""
 
-    cruise_speed_mps: tuple[float, float] = (0.75, 0.95)  # per route; at 4 Hz about 0.2 m per frame
+    cruise_speed_mps: tuple[float, float] = (
+        0.85,
+        1.1,
+    )  # per route; with slow-downs about 0.2 m per frame at 4 Hz
     grass_speed_factor: float = 0.85
     lookahead_min_m: float = 1.0
     lookahead_per_mps: float = 0.8
@@ -169,19 +172,19 @@ class TeleopConfig:
     turn_slow_deg: float = 75.0  # heading error at which forward speed reaches its floor
     turn_speed_floor: float = 0.12
     anticipate_m: float = 3.0  # slow down when the route turns within this distance
-    anticipate_factor: float = 0.6
+    anticipate_factor: float = 0.7
     lateral_gain: float = 0.8  # strafe per metre of cross-track error
     lateral_max: float = 0.35
     avoid_offsets_m: tuple[float, ...] = (0.0, 0.45, -0.45, 0.9, -0.9, 1.35, -1.35, 1.8, -1.8)
     avoid_behind_m: float = 0.6
-    avoid_horizon_m: float = 5.0
+    avoid_horizon_m: float = 4.0
     avoid_step_m: float = 0.4
     robot_radius_m: float = 0.38
     avoid_margin_m: float = 0.3
     slow_distance_m: float = 4.0
     stop_distance_m: float = 1.2
-    sidestep_speed_factor: float = 0.7
-    offset_rate_mps: float = 0.6  # how fast the operator shifts the line he walks
+    sidestep_speed_factor: float = 0.8
+    offset_rate_mps: float = 0.8  # how fast the operator shifts the line he walks
     reaction_delay_s: float = 0.25
     smoothing_s: float = 0.2
     noise_std: tuple[float, float, float] = (0.03, 0.03, 0.05)  # lx, ly, rx

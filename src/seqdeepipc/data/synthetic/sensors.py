@@ -141,12 +141,12 @@ class GnssConfig:
     float_tau_s: float = 3.0
     multipath_min_height_m: float = 12.0  # buildings at least this tall block and reflect signals
     multipath_reference_height_m: float = 20.0  # full effect at this height
-    multipath_range_m: float = 25.0  # no effect farther than this from the facade
-    multipath_full_m: float = 5.0  # full effect this close
+    multipath_range_m: float = 15.0  # no effect farther than this from the facade
+    multipath_full_m: float = 3.0  # full effect this close
     multipath_bias_m: tuple[float, float] = (1.0, 4.0)  # persistent biased error per building
     multipath_sigma_m: float = 0.8  # correlated wander around the bias
     multipath_tau_s: float = 8.0
-    multipath_float_threshold: float = 0.15  # blockage above which the receiver drops to float
+    multipath_float_threshold: float = 0.3  # blockage above which the receiver drops to float
 
 
 @dataclass(frozen=True)

@@ -106,6 +106,40 @@ class Walker:
 SKIN = (0.78, 0.6, 0.48)
 
 
+@dataclass(frozen=True)
+class CrowdConfig:
+    """How people react to the robot: they wait when it is in their way and turn back after a while."""
+
+    look_ahead_s: float = 0.6  # a walker checks where it will be this far ahead
+    personal_space_m: float = 1.1  # ... and waits if the robot is closer than this to that spot
+    max_wait_s: float = 3.0  # then walks back the way it came
+
+
+class Crowd:
+    """Per-walker clocks; pass ``crowd.clock`` as ``time`` to ``World.render`` / ``clearance``."""
+
+    def __init__(self, walkers: list[Walker] | tuple[Walker, ...], cfg: CrowdConfig | None = None) -> None:
+        self.walkers = list(walkers)
+        self.cfg = cfg or CrowdConfig()
+        self.clock = np.zeros(len(self.walkers))
+        self._dir = np.ones(len(self.walkers))
+        self._wait = np.zeros(len(self.walkers))
+
+    def step(self, dt: float, robot_xy) -> None:
+        c = self.cfg
+        r = np.asarray(robot_xy, dtype=float)
+        for i, w in enumerate(self.walkers):
+            ahead = w.position(self.clock[i] + self._dir[i] * c.look_ahead_s)
+            if float(np.hypot(*(ahead - r))) < c.personal_space_m:
+                self._wait[i] += dt
+                if self._wait[i] > c.max_wait_s:
+                    self._dir[i] = -self._dir[i]
+                    self._wait[i] = 0.0
+                continue
+            self._wait[i] = 0.0
+            self.clock[i] += self._dir[i] * dt
+
+
 def add_person(pb: PrimitiveBuilder, x: float, y: float, height: float, shirt, trousers, skin=SKIN) -> None:
     """A person as legs + torso cylinders and a head sphere (all labelled person)."""
     k = height / 1.7
@@ -234,13 +268,14 @@ class World:
             self._shadow = self._shadow_raster(shadow_bounds)
 
     # ----------------------------------------------------------------------------------- content
-    def primitives_at(self, time: float = 0.0) -> Primitives:
-        """Static primitives plus the walkers at ``time`` (seconds)."""
+    def primitives_at(self, time=0.0) -> Primitives:
+        """Static primitives plus the walkers at ``time``: seconds, or one clock per walker (``Crowd``)."""
         if not self.walkers:
             return self.static
+        clocks = np.broadcast_to(np.asarray(time, dtype=float), (len(self.walkers),))
         pb = PrimitiveBuilder()
-        for w in self.walkers:
-            x, y = w.position(time)
+        for w, t in zip(self.walkers, clocks):
+            x, y = w.position(float(t))
             add_person(pb, float(x), float(y), w.height, w.shirt, w.trousers)
         return Primitives.concat([self.static, pb.build()])
 
@@ -266,7 +301,7 @@ class World:
         """Cityscapes trainId of the ground at (x, y): road 0, sidewalk 1 or terrain 9."""
         return self.ground_info(x, y)[0]
 
-    def clearance(self, points, time: float = 0.0, max_height: float = 0.45) -> np.ndarray:
+    def clearance(self, points, time=0.0, max_height: float = 0.45) -> np.ndarray:
         """Ground distance from each point (M x 2) to the nearest obstacle reaching below ``max_height``."""
         p = self.primitives_at(time)
         low = p.zmin < max_height
@@ -275,12 +310,12 @@ class World:
             return np.full(len(pts), np.inf)
         return p.select(low).footprint_distance(pts).min(axis=1)
 
-    def walkable(self, x, y, time: float = 0.0) -> np.ndarray:
+    def walkable(self, x, y, time=0.0) -> np.ndarray:
         """True where the ground at (x, y) is free of obstacles (roads, sidewalks and grass are walkable)."""
         x, y = np.broadcast_arrays(np.asarray(x, dtype=float), np.asarray(y, dtype=float))
         return (self.clearance(np.stack([x.ravel(), y.ravel()], -1), time) > 0).reshape(x.shape)
 
-    def collides(self, footprint: Footprint, time: float = 0.0, max_height: float = 0.45) -> bool:
+    def collides(self, footprint: Footprint, time=0.0, max_height: float = 0.45) -> bool:
         """True when the robot footprint overlaps an obstacle reaching below ``max_height``."""
         return footprint_collides(footprint, self.primitives_at(time), max_height)
 
@@ -467,7 +502,7 @@ class World:
         ids = ids[np.argsort(dmin[ids], kind="stable")]
         return [(int(i), int(v0[i]), int(v1[i]), int(u0[i]), int(u1[i])) for i in ids], dmin
 
-    def raycast(self, pose: CameraPose, camera: Camera | None = None, time: float = 0.0):
+    def raycast(self, pose: CameraPose, camera: Camera | None = None, time=0.0):
         """Range (H x W float32, inf = sky), primitive id (-1 = ground/sky), world directions, primitives."""
         cam = camera or self.camera
         rot = np.asarray(pose.rotation, dtype=float)
@@ -498,7 +533,7 @@ class World:
         self,
         pose: CameraPose,
         camera: Camera | None = None,
-        time: float = 0.0,
+        time=0.0,
         rng: np.random.Generator | None = None,
         exposure: float = 1.0,
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -506,8 +541,9 @@ class World:
 
         Returns ``rgb`` (H x W x 3 uint8, RGB order), ``xyz`` (H x W x 3 float32 in the camera frame,
         x forward / y left / z up, NaN or +-inf where the depth sensor has no value) and ``seg``
-        (H x W uint8 Cityscapes trainIds, sky = 10). ``rng`` adds sensor noise (RGB and depth);
-        without it the output is the noise-free truth.
+        (H x W uint8 Cityscapes trainIds, sky = 10). ``time`` places the walkers (seconds, or per-walker
+        clocks from a ``Crowd``). ``rng`` adds sensor noise (RGB and depth); without it the output is the
+        noise-free truth.
         """
         cam = camera or self.camera
         t, pid, d, p = self.raycast(pose, cam, time)

@@ -1,0 +1,112 @@
+"""Training end to end on a tiny synthetic dataset: every model × K, MLflow round trip, failure status,
+resume, and refusing a checkpoint of another model."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+from hydra.core.hydra_config import HydraConfig
+from omegaconf import open_dict
+
+from seqdeepipc.config import CONF_DIR
+from seqdeepipc.train import train
+
+MODELS = ("seq_deepipc", "deepipc", "aim_mt", "huang")
+
+
+def make_cfg(root: Path, out: Path, *overrides: str):
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+        cfg = compose(
+            "train",
+            overrides=[f"data.root={root}", f"paths.root_dir={out.parent}", "profile=smoke", *overrides],
+            return_hydra_config=True,
+        )
+    with open_dict(cfg):
+        cfg.hydra.runtime.output_dir = str(out)
+        cfg.hydra.job.num = 0
+        cfg.paths.log_dir = str(out.parent / "logs")
+    HydraConfig.instance().set_config(cfg)
+    return cfg
+
+
+@pytest.mark.parametrize("model", MODELS)
+@pytest.mark.parametrize("seq", [1, 2, 3])
+def test_every_model_and_k_runs(synthetic_root, tmp_path, model, seq):
+    cfg = make_cfg(synthetic_root, tmp_path / "run", f"model={model}", f"seq={seq}", "logger=none",
+                   "+trainer.fast_dev_run=true", "callbacks=none")  # fmt: skip
+    metrics = train(cfg)
+    assert "val/total" in metrics and torch.isfinite(torch.tensor(metrics["val/total"]))
+    result = json.loads((tmp_path / "run" / "result.json").read_text())
+    assert result["model"] == model and result["seq"] == seq
+    expected = {"seq_deepipc": {"seg_iou", "depth_mae", "wp_mae", "ctrl_mae", "ctrl_mae_blended"},
+                "deepipc": {"seg_iou", "wp_mae", "ctrl_mae", "ctrl_mae_blended"},
+                "aim_mt": {"seg_iou", "depth_mae", "wp_mae", "ctrl_mae_blended"},
+                "huang": {"seg_iou", "ctrl_mae"}}[model]  # fmt: skip
+    got = {k.removeprefix("test/") for k in metrics if k.startswith("test/")}
+    assert expected <= got
+    assert not ({"seg_iou", "depth_mae", "wp_mae", "ctrl_mae", "ctrl_mae_blended"} - expected) & got
+    frames = (tmp_path / "run" / "test_frames.csv").read_text().splitlines()
+    assert frames[0].startswith("route,stem,seg_iou")
+    assert frames[-2].startswith("avg,") and frames[-1].startswith("stddev,")
+
+
+def test_mlflow_round_trip(synthetic_root, tmp_path):
+    from mlflow.tracking import MlflowClient
+
+    cfg = make_cfg(synthetic_root, tmp_path / "run", "model=aim_mt", "seq=1", "seed=3")
+    metrics = train(cfg)
+    uri = cfg.logger.tracking_uri
+    assert uri.startswith("sqlite:///") and Path(uri.removeprefix("sqlite:///")).exists()
+    client = MlflowClient(uri)
+    exp = client.get_experiment_by_name("seqdeepipc")
+    (run,) = client.search_runs([exp.experiment_id])
+    assert run.info.status == "FINISHED"
+    p = run.data.params
+    assert (p["model"], p["seq"], p["seed"], p["variant"]) == ("aim_mt", "1", "3", "paper")
+    assert int(p["n_params"]) == 27_967_063
+    for key in ("test/seg_iou", "test/depth_mae", "test/wp_mae", "test/ctrl_mae_blended", "val/total", "lr"):
+        assert key in run.data.metrics, key
+    assert run.data.metrics["test/wp_mae"] == pytest.approx(metrics["test/wp_mae"])
+    names = {a.path for a in client.list_artifacts(run.info.run_id)}
+    assert {"config.yaml", "result.json", "test_frames.csv", "figures", "checkpoints"} <= names
+    assert [a.path for a in client.list_artifacts(run.info.run_id, "checkpoints")] == ["checkpoints/best.ckpt"]
+    assert len(client.list_artifacts(run.info.run_id, "figures")) == 1
+
+
+def test_failed_run_ends_failed(synthetic_root, tmp_path, monkeypatch):
+    from mlflow.tracking import MlflowClient
+
+    from seqdeepipc.lit import NavModule
+
+    def boom(self, batch, batch_idx):
+        raise RuntimeError("injected failure")
+
+    monkeypatch.setattr(NavModule, "training_step", boom)
+    cfg = make_cfg(synthetic_root, tmp_path / "run", "model=aim_mt", "seq=1")
+    with pytest.raises(RuntimeError, match="injected failure"):
+        train(cfg)
+    client = MlflowClient(cfg.logger.tracking_uri)
+    (run,) = client.search_runs([client.get_experiment_by_name("seqdeepipc").experiment_id])
+    assert run.info.status == "FAILED"
+
+
+def test_resume_matches_uninterrupted(synthetic_root, tmp_path):
+    common = ["model=aim_mt", "seq=1", "logger=none", "trainer.limit_train_batches=3", "trainer.limit_test_batches=2"]
+    full = train(make_cfg(synthetic_root, tmp_path / "full" / "a", *common, "trainer.max_epochs=2"))
+    train(make_cfg(synthetic_root, tmp_path / "resumed" / "a", *common, "trainer.max_epochs=1"))
+    resumed = train(make_cfg(synthetic_root, tmp_path / "resumed" / "b", *common, "trainer.max_epochs=2", "ckpt_path=last"))
+    for key in ("test/wp_mae", "test/seg_iou", "test/depth_mae"):
+        assert resumed[key] == pytest.approx(full[key], rel=1e-5, abs=1e-6), key
+
+
+def test_checkpoint_of_another_model_is_refused(synthetic_root, tmp_path):
+    common = ["seq=1", "logger=none", "test=false"]
+    train(make_cfg(synthetic_root, tmp_path / "aim" / "a", "model=aim_mt", *common))
+    ckpt = tmp_path / "aim" / "a" / "checkpoints" / "last.ckpt"
+    cfg = make_cfg(synthetic_root, tmp_path / "huang" / "a", "model=huang", f"ckpt_path={ckpt}", *common)
+    with pytest.raises(ValueError, match="checkpoint holds model 'aim_mt' but the config builds 'huang'"):
+        train(cfg)
