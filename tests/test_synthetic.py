@@ -39,7 +39,7 @@ from seqdeepipc.data.synthetic.sensors import (
     TallBuilding,
     quaternion_xyzw_to_yaw,
 )
-from seqdeepipc.data.synthetic.world import LightingConfig, add_person
+from seqdeepipc.data.synthetic.world import Crowd, CrowdConfig, LightingConfig, Walker, add_person
 
 TINY = dict(routes=(1, 1, 1), frames=6, size=(64, 36), seed=0, progress=False)
 
@@ -407,3 +407,20 @@ def test_vio_follows_the_true_path_with_bounded_drift_and_walks_about_0_2_m_per_
     assert np.abs(yaw_err).max() < math.radians(3.0)
     assert 0.12 < dist[-1] / (len(traj) - 1) < 0.3  # about 0.2 m per 4 Hz frame: 5-frame waypoints ~1 m apart
     assert all(np.all(np.abs(f.joystick) <= 1.0) for f in traj)
+    world = scene.world
+    assert not any(world.collides(Footprint(f.state.x, f.state.y, f.state.yaw), f.walker_clock) for f in traj)
+
+
+def test_people_wait_for_the_robot_then_turn_back():
+    walker = Walker((0.0, -6.0), (0.0, 6.0), speed=1.0, phase_m=0.0)  # walks north through the origin
+    crowd = Crowd([walker], CrowdConfig(max_wait_s=2.0))
+    robot = (0.0, 0.0)
+    ys = []
+    for _ in range(200):  # 10 s at 20 Hz, the robot standing in its way
+        crowd.step(0.05, robot)
+        ys.append(walker.position(crowd.clock[0])[1])
+    ys = np.array(ys)
+    assert ys.max() < -CrowdConfig().personal_space_m  # it stops outside its personal space
+    assert ys[-1] < ys.max() - 1.0  # gave up and walked back
+    world = World(walkers=[walker])
+    assert world.clearance([[0.0, 0.0]], crowd.clock)[0] > 0.5

@@ -33,6 +33,15 @@ from seqdeepipc.nets import build_net
 SIZE = (32, 64)  # H, W: the synthetic fixture's native size, a multiple of 32 for the nets
 
 
+@pytest.fixture(scope="module", autouse=True)
+def one_thread():
+    """The tiny forward passes run faster on one thread than contending for the shared cores."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
 @pytest.fixture(scope="module")
 def small(synthetic_root):
     """The viewer's setup of the synthetic test split at 32 x 64, default (paper) options."""
@@ -227,7 +236,7 @@ def test_checkpoint_sets_the_windows_and_adds_predictions(synthetic_root, checkp
 
 def test_unknown_route_lists_the_available_ones(synthetic_root, small):
     test_route, _ = route_of(small)
-    train_route = layout.route_names(synthetic_root, "train")[0]
+    train_route = next(r for r in layout.route_names(synthetic_root, "train") if r != test_route)
     with pytest.raises(ValueError) as err:
         view(synthetic_root, route=["nope", train_route], input_size=SIZE, progress=False)
     text = str(err.value)

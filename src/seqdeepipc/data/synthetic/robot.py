@@ -223,7 +223,7 @@ class Teleoperator:
         self.last_raw = np.zeros(4)
         self.last_free_m = math.inf
 
-    def _free_distance(self, s: float, time: float) -> np.ndarray:
+    def _free_distance(self, s: float, time) -> np.ndarray:
         """Per candidate offset line, the distance ahead to its first blocked sample (inf: free)."""
         c = self.cfg
         ss = s + self._ahead
@@ -246,7 +246,7 @@ class Teleoperator:
             return float(o[ok][np.argmin(penalty[ok])])
         return float(o[np.argmax(free)])
 
-    def raw_command(self, state: RobotState, time: float) -> np.ndarray:
+    def raw_command(self, state: RobotState, time) -> np.ndarray:
         """The operator's intended joystick before delay, smoothing and noise."""
         c, k, route = self.cfg, self.kin, self.route
         xy = np.array([state.x, state.y])
@@ -294,8 +294,11 @@ class Teleoperator:
         self.last_raw = raw
         return raw
 
-    def step(self, state: RobotState, time: float) -> np.ndarray:
-        """The joystick [lx, ly, rx, ry] the operator holds now (clipped to [-1, 1])."""
+    def step(self, state: RobotState, time) -> np.ndarray:
+        """The joystick [lx, ly, rx, ry] the operator holds now (clipped to [-1, 1]).
+
+        ``time`` places the walkers the operator sees (seconds, or per-walker clocks of a ``Crowd``).
+        """
         c = self.cfg
         self._delay.append(self.raw_command(state, time))
         delayed = self._delay.popleft()

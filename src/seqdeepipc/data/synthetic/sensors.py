@@ -135,8 +135,8 @@ class GnssConfig:
     rtk_sigma_m: float = 0.012  # white noise per axis with an RTK fix
     rtk_correlated_sigma_m: float = 0.006
     rtk_correlated_tau_s: float = 10.0
-    float_rate_per_s: float = 1.0 / 90.0  # how often a float-mode episode starts in the open
-    float_duration_s: tuple[float, float] = (3.0, 15.0)
+    float_rate_per_s: float = 1.0 / 120.0  # how often a float-mode episode starts in the open
+    float_duration_s: tuple[float, float] = (2.0, 10.0)
     float_sigma_m: tuple[float, float] = (0.1, 0.5)  # per-episode std per axis
     float_tau_s: float = 3.0
     multipath_min_height_m: float = 12.0  # buildings at least this tall block and reflect signals

@@ -34,7 +34,7 @@ from .robot import (
 from .routes import Route, RouteConfig, make_route
 from .scene import TERRAIN
 from .sensors import GnssConfig, GnssModel, LocalTangentPlane, VioConfig, VioModel
-from .world import LightingConfig, RenderConfig, World
+from .world import Crowd, CrowdConfig, LightingConfig, RenderConfig, World
 
 GENERATOR = "seqdeepipc.data.synthetic"
 GENERATOR_VERSION = 1
@@ -58,6 +58,7 @@ class SyntheticConfig:
     teleop: TeleopConfig = field(default_factory=TeleopConfig)
     vio: VioConfig = field(default_factory=VioConfig)
     gnss: GnssConfig = field(default_factory=GnssConfig)
+    crowd: CrowdConfig = field(default_factory=CrowdConfig)
     frame_rate_hz: float = 4.0  # 0.8 m/s -> 0.2 m per frame; wp_gap 5 frames -> waypoints 1 m apart
     control_rate_hz: float = 20.0  # operator and kinematics tick (an integer multiple of the frame rate)
     origin_lat_deg: float = 34.70
@@ -105,6 +106,7 @@ class Frame:
     latlon: tuple[float, float]
     progress_m: float
     gnss_mode: str
+    walker_clock: np.ndarray  # pass as ``time`` to World.render to place the people as simulated
 
 
 def _streams(seed: int, split: str, index: int) -> dict:
@@ -160,19 +162,22 @@ def simulate(scene: RouteScene, frames: int, config: SyntheticConfig | None = No
     gnss = GnssModel(
         cfg.gnss, rngs["gnss"], scene.plane, world.tall_buildings(cfg.gnss.multipath_min_height_m)
     )
+    crowd = Crowd(world.walkers, cfg.crowd)
     out = []
     for k in range(frames):
         t0 = k * sub * dt
         for j in range(sub):
-            joy = teleop.step(state, t0 + j * dt)
+            joy = teleop.step(state, crowd.clock)
             if j == 0:
                 bob, pitch, roll = gait.offsets()
                 xyz, quat = vio.pose(bob, pitch, roll)
                 latlon = gnss.measure(t0, state.x, state.y)
+                gait_now, clock = (bob, pitch, roll), crowd.clock.copy()
                 out.append(
-                    Frame(t0, state, (bob, pitch, roll), joy, xyz, quat, latlon, teleop.s, gnss.last_mode)
+                    Frame(t0, state, gait_now, joy, xyz, quat, latlon, teleop.s, gnss.last_mode, clock)
                 )
             state = kin.step(state, joy, dt)
+            crowd.step(dt, (state.x, state.y))
             on_grass = bool(world.ground_class(state.x, state.y) == TERRAIN)
             gait.step(dt, math.hypot(state.v_forward, state.v_left), state.yaw_rate, on_grass)
             vio.update(state.x, state.y, state.yaw)
@@ -221,7 +226,7 @@ def write_route(
         exposure = exposure * decay + math.sqrt(1 - decay * decay) * rng.standard_normal()
         pose = mounted_camera_pose(cam_cfg, f.state.x, f.state.y, f.state.yaw, *f.gait)
         rgb, xyz, seg = scene.world.render(
-            pose, time=f.time, rng=rng, exposure=1.0 + cfg.exposure_jitter * exposure
+            pose, time=f.walker_clock, rng=rng, exposure=1.0 + cfg.exposure_jitter * exposure
         )
         files = layout.frame_files(route_dir, stem)
         if not cv2.imwrite(str(files["rgb"]), np.ascontiguousarray(rgb[..., ::-1])):
