@@ -59,3 +59,11 @@ def test_data_benchmark_writes_results(root, write_route, tmp_path):
     assert 0 < r["min"] <= r["median"] <= r["max"]
     assert json.loads((out / "results.json").read_text()) == records
     assert "| data |" in (out / "results.md").read_text()
+
+
+def test_markdown_marks_missing_values():
+    r = bench.record("synthetic", None, [10.0], "frames/s", routes=2)
+    assert (
+        bench.to_markdown([r]).splitlines()[2]
+        == "| - | - | synthetic | cpu | 10.00 | 10.00 | 10.00 | frames/s | 2 |"
+    )

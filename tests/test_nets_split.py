@@ -113,22 +113,37 @@ def test_sum_fusion_adds_per_frame_bev_features(nets):
     torch.testing.assert_close(seen[0][:, 1280:], expected)
 
 
-def test_ema_and_sum_agree_for_one_frame(nets):
+def fusion_input(net, batch):
+    """The fusion conv's input: RGB features (first 1280 channels) then BEV features."""
+    seen = []
+    hook = net.fusion.register_forward_pre_hook(lambda m, a: seen.append(a[0]))
+    with torch.no_grad():
+        out = net(batch)
+    hook.remove()
+    return seen[0], out
+
+
+def test_ema_and_sum_agree_for_one_frame_only(nets):
     ema, summed = nets["seq_deepipc_ema"], nets["seq_deepipc_sum"]
     summed.load_state_dict(ema.state_dict())
     batch = batch_for("seq_deepipc_ema", 1)
     with torch.no_grad():
         assert max_diff(ema(batch), summed(batch)) <= 1e-5
-        batch3 = batch_for("seq_deepipc_ema", 3)
-        assert max_diff(ema(batch3), summed(batch3)) > 1e-4  # and differ when there is a sequence
+    batch3 = batch_for("seq_deepipc_ema", 3)
+    a, b = fusion_input(ema, batch3)[0], fusion_input(summed, batch3)[0]
+    torch.testing.assert_close(a[:, :1280], b[:, :1280])  # RGB: summed in both
+    # an untrained, kaiming-initialised BEV encoder shrinks its input a lot: compare relatively
+    assert not torch.allclose(a[:, 1280:], b[:, 1280:], rtol=0.05, atol=0.0)
 
 
 def test_frame_order_matters_for_ema_only_in_the_bev_branch(nets):
-    """Reversing the frames changes the EMA result but not the (permutation-invariant) RGB sum."""
+    """Reversing the frames changes the EMA result but not the (permutation-invariant) RGB sum.
+
+    K = 3: with alpha = 0.5 the EMA of two frames is symmetric (0.5 M_1 + 0.5 M_2)."""
     net = nets["seq_deepipc_ema"]
-    batch = batch_for("seq_deepipc_ema", 2)
+    batch = batch_for("seq_deepipc_ema", 3)
     reverse = {k: (v.flip(1) if k in ("rgb", "points", "depth") else v) for k, v in batch.items()}
-    with torch.no_grad():
-        a, b = net(batch), net(reverse)
-    assert float((a["waypoints"] - b["waypoints"]).abs().max()) > 1e-6
-    torch.testing.assert_close(a["seg"].flip(1), b["seg"])
+    (a, out_a), (b, out_b) = fusion_input(net, batch), fusion_input(net, reverse)
+    torch.testing.assert_close(a[:, :1280], b[:, :1280])
+    assert not torch.allclose(a[:, 1280:], b[:, 1280:], rtol=0.05, atol=0.0)
+    torch.testing.assert_close(out_a["seg"].flip(1), out_b["seg"])

@@ -19,11 +19,13 @@ from seqdeepipc.data import layout
 from seqdeepipc.data.view import (
     COLUMNS,
     draw_window,
+    labels_bev,
     main,
     panel_arrays,
     parse_args,
     parse_windows,
     pick_windows,
+    predict,
     projector_extent,
     setup,
     view,
@@ -199,8 +201,6 @@ def test_checkpoint_sets_the_windows_and_adds_predictions(synthetic_root, checkp
     sample = s.dataset[1]
     assert sample["rgb"].shape[0] == 2 and not torch.isnan(sample["depth"]).any()
 
-    from seqdeepipc.data.view import predict
-
     arrays = panel_arrays(sample, s.projector, predict(s.net, sample))
     reference = load(checkpoint)  # independently loaded
     with torch.no_grad():
@@ -229,6 +229,26 @@ def test_checkpoint_sets_the_windows_and_adds_predictions(synthetic_root, checkp
     assert result.pngs[0].stat().st_size > 10_000
     with pytest.raises(ValueError, match=r"seq=3 conflicts with .*last.ckpt: input_spec.seq_len = 2"):
         setup(synthetic_root, "test", seq=3, ckpt=checkpoint)
+
+
+def test_predictions_show_only_what_the_net_has(small):
+    """AIM-MT: seg, depth, waypoints, no BEV (its BEV panel projects the predicted labels), no control."""
+    torch.manual_seed(0)
+    net = build_net("aim_mt").eval()
+    sample = small.dataset[0]
+    pred = predict(net, sample)
+    arrays = panel_arrays(sample, small.projector, pred)
+    assert {k for k in arrays if k.startswith("pred_")} == {
+        "pred_seg", "pred_depth", "pred_bev", "pred_bev_labels", "pred_waypoints"
+    }  # fmt: skip
+    np.testing.assert_array_equal(
+        arrays["pred_bev"], labels_bev(small.projector, pred["seg"].argmax(1), sample["points"])
+    )
+    fig = plt.figure(figsize=(12, 4))
+    axes = draw_window(fig, arrays, projector_extent(small.projector), "t")
+    assert [t.get_text() for t in axes["control"].get_legend().get_texts()] == ["true"]
+    assert "BEV (pred labels)" in {ax.get_title() for ax in fig.axes}
+    plt.close(fig)
 
 
 # ------------------------------------------------------------------------------------------ errors

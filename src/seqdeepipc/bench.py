@@ -161,13 +161,19 @@ BENCHMARKS: dict[str, Callable[[BenchArgs], list[dict[str, Any]]]] = {
 }
 
 
+def _cell(value: Any) -> str:
+    if value is None:
+        return "-"
+    return f"{value:.2f}" if isinstance(value, float) else str(value)
+
+
 def to_markdown(records: list[dict[str, Any]]) -> str:
     base = ["model", "seq", "what", "device", "median", "min", "max", "unit"]
     extra = sorted({k for r in records for k in r} - set(base) - {"root"})
     cols = base + extra
     lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
     for r in records:
-        cells = [f"{r[c]:.2f}" if isinstance(r.get(c), float) else str(r.get(c, "")) for c in cols]
+        cells = [_cell(r.get(c, "")) for c in cols]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 

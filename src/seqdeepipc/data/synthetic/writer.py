@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import multiprocessing
 import os
 import shutil
 import time
@@ -212,7 +213,6 @@ def write_route(
 ) -> dict:
     """Simulate, render and write one route; returns a small summary for dataset.yml."""
     cfg = config or SyntheticConfig()
-    cv2.setNumThreads(1)
     scene = make_route_scene(seed, split, index, frames, cfg)
     traj = simulate(scene, frames, cfg)
     route_dir = layout.split_dir(out, split) / scene.name
@@ -249,6 +249,10 @@ def write_route(
         "route_points": len(lats),
         "gnss_float_fraction": round(sum(f.gnss_mode == "float" for f in traj) / max(1, len(traj)), 3),
     }
+
+
+def _init_worker() -> None:
+    cv2.setNumThreads(1)  # one process per core already
 
 
 def _plain(v):
@@ -323,7 +327,9 @@ def generate(
                     write_route(out, split, i, int(frames), seed, cfg, bar.update if bar else None)
                 )
         else:
-            with ProcessPoolExecutor(max_workers=min(int(workers), len(jobs))) as pool:
+            ctx = multiprocessing.get_context("spawn")  # no fork of a process with threads (tqdm, torch)
+            n = min(int(workers), len(jobs))
+            with ProcessPoolExecutor(max_workers=n, mp_context=ctx, initializer=_init_worker) as pool:
                 futs = {
                     pool.submit(write_route, out, split, i, int(frames), seed, cfg): (split, i)
                     for split, i in jobs
