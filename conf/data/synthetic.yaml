@@ -18,5 +18,8 @@ command_priority: ${variant.command_priority}
 invalid_points: ${variant.invalid_points}
 speed_unit: ${variant.speed_unit}
 geo_constants: ${variant.geo_constants}
+depth_range_m: ${variant.depth_range_m}
+bearing_hold: ${variant.bearing_hold}
+rp_track_from: ${variant.rp_track_from}
 drop_last: authors
 seed: ${seed}

@@ -6,6 +6,9 @@ invalid_points: authors   # NaN -> 0, +inf -> 39.99999, -inf -> 0.2 (NaN piles i
 speed_unit: authors_kmh_x25   # movement * hz * gap * 3.6: 25x too large at hz=1, in km/h
 geo_constants: authors    # 40,008,000 / 40,075,000 m circumference constants
 command_priority: right_first # data.py tests "right" first
+depth_range_m: 39.99999   # the code's divisor
+bearing_hold: false       # atan2(0, 0) = north when two fixes coincide
+rp_track_from: first_window  # the tracker starts at the first window's current frame
 bev_grid: authors         # +-8 m lateral, 0..16 m forward, round half to even
 temporal_fusion: sum      # sum of per-frame BEV-encoder features
 ema_alpha: 0.5            # unused with sum

@@ -8,6 +8,9 @@ invalid_points: nan       # invalid cloud points stay NaN: masked out of the BEV
 speed_unit: mps           # GNSS speed in m/s
 geo_constants: wgs84      # WGS84 radii of curvature C_m, C_e (paper's local transform)
 command_priority: left_first   # the paper's case list tests "left" first
+depth_range_m: 40.0       # depth target = range / 40 m, clipped to [0, 1]
+bearing_hold: true        # identical consecutive fixes (standing robot) keep the last bearing
+rp_track_from: route_start  # route points are tracked from the first frame, as the robot sees them online
 # --- BEV --------------------------------------------------------------------------------------------------
 bev_grid: paper           # x in (0,16] m forward, y in [-16,16] m, 128x256, floor indexing
 temporal_fusion: ema      # eq. bev_ema: exponential smoothing of the K BEV maps, encoded once
