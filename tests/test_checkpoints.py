@@ -15,10 +15,17 @@ from pathlib import Path
 import pytest
 import torch
 
-from seqdeepipc.nets import LAYOUTS, encoders, build_net, count_parameters, load_authors_state_dict, load_net, save_net
+from seqdeepipc.nets import (
+    LAYOUTS,
+    build_net,
+    count_parameters,
+    encoders,
+    load_authors_state_dict,
+    load_net,
+    save_net,
+)
 from seqdeepipc.nets.checkpoints import authors_key_to_ours, our_key_to_authors, to_authors_state_dict
 from seqdeepipc.nets.convert import main as convert_main
-
 from test_nets import SMALL, make_batch
 
 LAYOUT_DIR = Path(__file__).parent / "data" / "authors_state_dicts"
@@ -31,14 +38,15 @@ def read_layout(name: str) -> dict:
 
 def synthetic_state_dict(name: str, seed: int = 0) -> dict:
     """Random tensors with exactly the layout's keys, shapes and dtypes, in its order."""
-    g = torch.Generator().manual_seed(seed)
-    out = {}
-    for key, shape, dtype in read_layout(name)["state_dict"]:
+    entries = read_layout(name)["state_dict"]
+    sizes = [int(torch.Size(shape).numel()) for _, shape, _ in entries]
+    pool = torch.rand(sum(sizes), generator=torch.Generator().manual_seed(seed))  # one draw, sliced per key
+    out, start = {}, 0
+    for (key, shape, dtype), size in zip(entries, sizes):
+        values = pool[start : start + size].view(shape)
         dt = getattr(torch, dtype)
-        if dt.is_floating_point:
-            out[key] = torch.rand(shape, generator=g, dtype=dt) * 0.1
-        else:
-            out[key] = torch.randint(0, 1000, shape, generator=g, dtype=dt)
+        out[key] = values.to(dt) * 0.1 if dt.is_floating_point else (values * 1000).to(dt)
+        start += size
     return out
 
 
@@ -73,7 +81,8 @@ def test_layouts_are_configured_as_the_authors_code(name):
         assert config["temporal_fusion"] == "sum"
         assert config["bev_grid"] == ("xr14" if name == "deepipc_xr14" else "authors")
     resolved = read_layout(name).get("mgn_bottleneck_config", {}).get("resolved", [])
-    net = build_net(LAYOUTS[name].net, **config)
+    with torch.device("meta"):  # names and shapes only
+        net = build_net(LAYOUTS[name].net, **config)
     for _, authors_name, shape in resolved:  # the authors' MGN parameters are ours under our names
         ours = authors_key_to_ours(name, authors_name)
         assert ours in net.mgn_params.values() and list(net.get_parameter(ours).shape) == shape
@@ -107,7 +116,9 @@ def test_missing_key_is_named(rb15_state):
 
 
 def test_unexpected_key_is_named(rb15_state):
-    state = dict(rb15_state, **{"mlp_controller.3.0.weight": torch.zeros(3, 192), "extra_head.bias": torch.zeros(2)})
+    state = dict(
+        rb15_state, **{"mlp_controller.3.0.weight": torch.zeros(3, 192), "extra_head.bias": torch.zeros(2)}
+    )
     with pytest.raises(ValueError) as err:
         load_authors_state_dict("seq_deepipc_rb15", state)
     message = str(err.value)
@@ -121,8 +132,8 @@ def test_misshaped_key_is_named(rb15_state):
     with pytest.raises(ValueError) as err:
         load_authors_state_dict("seq_deepipc_rb15", state)
     assert (
-        "'mlp_controller.1.0.weight' (ours: 'control_heads.branches.1.0.weight'): got [4, 192], expected [3, 192]"
-        in str(err.value)
+        "'mlp_controller.1.0.weight' (ours: 'control_heads.branches.1.0.weight'): "
+        "got [4, 192], expected [3, 192]" in str(err.value)
     )
 
 
@@ -162,13 +173,17 @@ def test_converted_net_matches_an_independent_load(tmp_path, rb15_state):
     batch = make_batch(1, 1, 128, 256)
     with torch.no_grad():
         a, b = loaded(batch), independent(batch)
-        fresh = build_net("seq_deepipc", **loaded.config).eval()(batch)
     assert all(torch.equal(a[k], b[k]) for k in a)
-    assert not torch.allclose(a["seg"], fresh["seg"])
+    key = "seg_decoder.final.conv_block1.0.weight"  # a freshly built net differs: the load did something
+    assert not torch.equal(
+        build_net("seq_deepipc", **loaded.config).state_dict()[key], loaded.state_dict()[key]
+    )
     back = tmp_path / "back.pth"
     assert convert_main([str(dst), str(back), "--layout", "seq_deepipc_rb15", "--to-authors"]) == 0
     exported = torch.load(back, weights_only=True)
-    assert list(exported) == list(rb15_state) and all(torch.equal(exported[k], rb15_state[k]) for k in rb15_state)
+    assert list(exported) == list(rb15_state) and all(
+        torch.equal(exported[k], rb15_state[k]) for k in rb15_state
+    )
 
 
 def test_cli_reports_errors(tmp_path, capsys):
@@ -180,29 +195,40 @@ def test_cli_reports_errors(tmp_path, capsys):
     assert "list.pth: expected a state dict" in capsys.readouterr().err
 
 
-def test_cli_runs_as_a_module(tmp_path):
-    net = build_net("aim_mt")
-    src = tmp_path / "aim.pth"
-    torch.save(to_authors_state_dict(net, "aim_mt"), src)
+def test_cli_runs_as_a_module(tmp_path, rb15_state):
+    src = tmp_path / "rb15.pth"
+    torch.save(rb15_state, src)
+    layout = "seq_deepipc_rb15"
     result = subprocess.run(
-        [sys.executable, "-m", "seqdeepipc.nets.convert", str(src), str(tmp_path / "aim.pt"), "--layout", "aim_mt"],
+        [
+            sys.executable,
+            "-m",
+            "seqdeepipc.nets.convert",
+            str(src),
+            str(tmp_path / "rb15.pt"),
+            "--layout",
+            layout,
+        ],
         capture_output=True,
         text=True,
         check=False,
     )
     assert result.returncode == 0, result.stderr
-    assert "aim_mt (27,967,063 parameters) from authors' layout aim_mt" in result.stdout
+    assert "seq_deepipc (12,290,648 parameters) from authors' layout seq_deepipc_rb15" in result.stdout
 
 
 def test_save_and_load_net_round_trip(tmp_path):
     torch.manual_seed(3)
-    net = build_net("huang", control_dim=4).eval()
-    path = save_net(net, tmp_path / "sub" / "huang.pt")
+    options = {"control_dim": 4, "temporal_fusion": "sum", "bev_rows": SMALL[0], "bev_cols": SMALL[1]}
+    net = build_net("seq_deepipc", **options).eval()
+    path = save_net(net, tmp_path / "sub" / "net.pt")
     again = load_net(path).eval()
-    assert again.name == "huang" and again.config == net.config
-    batch = make_batch(1, 1, *SMALL)
+    assert again.name == "seq_deepipc" and again.config == net.config
+    assert all(again.config[k] == v for k, v in options.items())
+    batch = make_batch(1, 2, *SMALL)
     with torch.no_grad():
-        assert torch.equal(net(batch)["control"], again(batch)["control"])
+        a, b = net(batch), again(batch)
+    assert all(torch.equal(a[k], b[k]) for k in a)
 
 
 def test_load_net_is_strict_and_checks_fields(tmp_path):
@@ -211,7 +237,9 @@ def test_load_net_is_strict_and_checks_fields(tmp_path):
     state = net.state_dict()
     cut = {k: v for k, v in state.items() if k != "neck.4.bias"}
     torch.save(dict(payload, state_dict=cut), tmp_path / "cut.pt")
-    with pytest.raises(ValueError, match=r"cut.pt: the state dict does not fit aim_mt \(1 missing.*'neck.4.bias'"):
+    with pytest.raises(
+        ValueError, match=r"(?s)cut.pt: the state dict does not fit aim_mt \(1 missing.*'neck.4.bias' \[64\]"
+    ):
         load_net(tmp_path / "cut.pt")
     torch.save(dict(payload, version=2, state_dict=state), tmp_path / "v2.pt")
     with pytest.raises(ValueError, match="v2.pt: field 'version' is 2"):

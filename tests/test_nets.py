@@ -77,7 +77,10 @@ EXPECTED_INTERFACE = {
         ("seg", "depth", "bev", "waypoints", "control"),
         ("rgb", "points", "route_points", "speed", "command"),
     ),
-    "deepipc": (("seg", "bev", "waypoints", "control"), ("rgb", "points", "route_points", "speed", "command")),
+    "deepipc": (
+        ("seg", "bev", "waypoints", "control"),
+        ("rgb", "points", "route_points", "speed", "command"),
+    ),
     "xr14": (("seg", "bev", "waypoints", "control"), ("rgb", "points", "route_points", "speed")),
     "aim_mt": (("seg", "depth", "waypoints"), ("rgb", "route_points")),
     "huang": (("seg", "control"), ("rgb", "depth", "command")),
@@ -118,7 +121,9 @@ def test_config_is_json_and_rebuilds_the_net(nets, key):
     config = json.loads(json.dumps(net.config))
     again = build_net(net.name, **config)
     assert again.config == net.config
-    assert {k: v.shape for k, v in again.state_dict().items()} == {k: v.shape for k, v in net.state_dict().items()}
+    assert {k: v.shape for k, v in again.state_dict().items()} == {
+        k: v.shape for k, v in net.state_dict().items()
+    }
 
 
 def test_registry_and_variants():
@@ -214,9 +219,13 @@ def test_control_is_the_denormalised_head_output(nets):
         ("huang", [2.0, 1.0, 2.0], [-1.0, 0.0, -1.0]),
         ("xr14", [2.0, 0.7], [-1.0, 0.0]),
     ]:
-        net = nets[key] if key != "xr14" else build_net("deepipc", preset="xr14", max_throttle=0.7, **SMALL_BEV).eval()
-        captured = {}
-        hook = net.control_heads.register_forward_hook(lambda m, i, o: captured.update(raw=o))
+        net = (
+            nets[key]
+            if key != "xr14"
+            else build_net("deepipc", preset="xr14", max_throttle=0.7, **SMALL_BEV).eval()
+        )
+        captured: dict = {}
+        hook = net.control_heads.register_forward_hook(lambda m, i, o, seen=captured: seen.update(raw=o))
         out = run(net, make_batch(2, 1, *SMALL, speed_dim=2 if key == "xr14" else 1))
         hook.remove()
         raw = captured["raw"]
@@ -231,7 +240,9 @@ def test_four_output_heads_denormalise_the_fourth_too():
     net.control_heads.register_forward_hook(lambda m, i, o: captured.update(raw=o))
     out = run(net, make_batch(1, 1, *SMALL))
     raw = captured["raw"]
-    torch.testing.assert_close(out["control"], raw * torch.tensor([2.0, 1, 2, 2]) + torch.tensor([-1.0, 0, -1, -1]))
+    torch.testing.assert_close(
+        out["control"], raw * torch.tensor([2.0, 1, 2, 2]) + torch.tensor([-1.0, 0, -1, -1])
+    )
 
 
 def test_batched_commands_equal_per_sample_runs(nets):
@@ -307,7 +318,11 @@ def test_bev_grid_switch_changes_the_bev():
     authors = build_net("seq_deepipc", bev_grid="authors").eval()
     assert paper.bev_projector.lateral_m == 16.0 and authors.bev_projector.lateral_m == 8.0
     xr14 = build_net("deepipc", preset="xr14")
-    assert (xr14.bev_projector.rows, xr14.bev_projector.cols, xr14.bev_projector.lateral_m) == (256, 512, 24.0)
+    assert (xr14.bev_projector.rows, xr14.bev_projector.cols, xr14.bev_projector.lateral_m) == (
+        256,
+        512,
+        24.0,
+    )
 
 
 # --------------------------------------------------------------------------------------- errors

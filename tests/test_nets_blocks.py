@@ -10,8 +10,8 @@ from torchvision import models
 from seqdeepipc.nets import blocks, encoders
 from seqdeepipc.nets.blocks import (
     CommandHeads,
-    ConvBlock,
     ControlDenorm,
+    ConvBlock,
     RgbPreprocess,
     UNetDecoder,
     WaypointPlanner,
@@ -42,7 +42,9 @@ def test_preprocess_bgr_flips_before_normalising(image):
     # the authors' mean/std (listed R, G, B) land on B, G, R: their cv2 quirk
     torch.testing.assert_close(RgbPreprocess("bgr", "imagenet_255")(image), (bgr - MEAN) / STD)
     flipped = image.flip(1)
-    torch.testing.assert_close(RgbPreprocess("bgr", "imagenet")(flipped), RgbPreprocess("rgb", "imagenet")(image))
+    torch.testing.assert_close(
+        RgbPreprocess("bgr", "imagenet")(flipped), RgbPreprocess("rgb", "imagenet")(image)
+    )
 
 
 def test_preprocess_uint8_and_float_inputs_agree(image):
@@ -175,7 +177,8 @@ def test_single_command_head_ignores_the_command():
 def test_denormalisation():
     out = torch.tensor([[0.0, 0.25, 1.0, 0.5], [0.5, 0.75, 0.0, 1.0]])
     torch.testing.assert_close(
-        joystick_denorm(4)(out), torch.stack([out[:, 0] * 2 - 1, out[:, 1], out[:, 2] * 2 - 1, out[:, 3] * 2 - 1], 1)
+        joystick_denorm(4)(out),
+        torch.stack([out[:, 0] * 2 - 1, out[:, 1], out[:, 2] * 2 - 1, out[:, 3] * 2 - 1], 1),
     )
     torch.testing.assert_close(joystick_denorm(3)(out[:, :3]), joystick_denorm(4)(out)[:, :3])
     xr14 = ControlDenorm([2.0, 0.7], [-1.0, 0.0])
@@ -215,7 +218,9 @@ def test_bev_stem_and_kaiming_reinit():
     assert abs(float(head.detach().std()) / (2.0 / 320) ** 0.5 - 1.0) < 0.02
 
 
-@pytest.mark.parametrize("variant, channels", [("resnet34", [64, 64, 128, 256, 512]), ("resnet50", [64, 256, 512, 1024, 2048])])
+@pytest.mark.parametrize(
+    "variant, channels", [("resnet34", [64, 64, 128, 256, 512]), ("resnet50", [64, 256, 512, 1024, 2048])]
+)
 def test_resnet_channels_and_shapes(variant, channels):
     enc = ResNetEncoder(variant).eval()
     assert enc.channels == channels

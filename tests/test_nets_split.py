@@ -9,7 +9,6 @@ import torch
 
 from seqdeepipc.nets import build_net
 from seqdeepipc.nets.bev import ema_fuse
-
 from test_nets import SMALL, SMALL_BEV, make_batch
 
 NETS = {
@@ -42,7 +41,10 @@ def batch_for(key: str, k: int, b: int = 1):
 def split_run(net, batch):
     """What an onboard runtime does: encode each frame once, then decide on the cached frames."""
     k_frames = batch["rgb"].shape[1]
-    frames = [net.encode_frame(batch["rgb"][:, k], batch["points"][:, k], batch["depth"][:, k]) for k in range(k_frames)]
+    frames = [
+        net.encode_frame(batch["rgb"][:, k], batch["points"][:, k], batch["depth"][:, k])
+        for k in range(k_frames)
+    ]
     return net.decide(frames, batch["route_points"], batch["speed"], batch["command"])
 
 
@@ -85,7 +87,10 @@ def test_frames_are_fused_in_order_ema_and_summed_rgb(nets):
         net.fusion.register_forward_pre_hook(lambda m, a: seen["fusion_in"].append(a[0])),
     ]
     with torch.no_grad():
-        frames = [net.encode_frame(batch["rgb"][:, k], batch["points"][:, k], batch["depth"][:, k]) for k in range(2)]
+        frames = [
+            net.encode_frame(batch["rgb"][:, k], batch["points"][:, k], batch["depth"][:, k])
+            for k in range(2)
+        ]
         assert seen["bev_in"] == []  # nothing per frame: the EMA map is encoded once in decide
         out = net.decide(frames, batch["route_points"], batch["speed"], batch["command"])
     for h in hooks:
@@ -104,7 +109,10 @@ def test_sum_fusion_adds_per_frame_bev_features(nets):
     seen = []
     hook = net.fusion.register_forward_pre_hook(lambda m, a: seen.append(a[0]))
     with torch.no_grad():
-        frames = [net.encode_frame(batch["rgb"][:, k], batch["points"][:, k], batch["depth"][:, k]) for k in range(3)]
+        frames = [
+            net.encode_frame(batch["rgb"][:, k], batch["points"][:, k], batch["depth"][:, k])
+            for k in range(3)
+        ]
         net.decide(frames, batch["route_points"], batch["speed"], batch["command"])
         one = net.bev_encoder(frames[2]["bev"])[-1]
     hook.remove()

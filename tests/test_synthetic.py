@@ -40,6 +40,7 @@ from seqdeepipc.data.synthetic.sensors import (
     quaternion_xyzw_to_yaw,
 )
 from seqdeepipc.data.synthetic.world import Crowd, CrowdConfig, LightingConfig, Walker, add_person
+from seqdeepipc.data.synthetic.writer import route_points
 
 TINY = dict(routes=(1, 1, 1), frames=6, size=(64, 36), seed=0, progress=False)
 
@@ -337,6 +338,13 @@ def test_gnss_is_centimetre_in_the_open_and_biased_metres_near_tall_buildings():
     assert 0.02 < frac < 0.6 and open_float.max() < 2.0
 
 
+def test_gnss_rate_holds_the_fix_between_updates():
+    plane = LocalTangentPlane(34.70, 137.41)
+    g = GnssModel(GnssConfig(rate_hz=1.0), np.random.default_rng(0), plane)
+    fixes = [g.measure(k * 0.25, 0.2 * k, 0.0) for k in range(12)]  # 4 Hz frames, robot moving east
+    assert len(set(fixes)) == 3 and fixes[0] == fixes[3] != fixes[4] == fixes[7]
+
+
 # ------------------------------------------------------------------------------------------ teleoperator
 def _drive(world: World, route: Route, seconds: float, seed: int = 0, dt: float = 0.05):
     kin = Go2Kinematics()
@@ -409,6 +417,23 @@ def test_vio_follows_the_true_path_with_bounded_drift_and_walks_about_0_2_m_per_
     assert all(np.all(np.abs(f.joystick) <= 1.0) for f in traj)
     world = scene.world
     assert not any(world.collides(Footprint(f.state.x, f.state.y, f.state.yaw), f.walker_clock) for f in traj)
+    # the route file: route points the walk passed within the loader's rp1_close (1 m), then the goal
+    lats, lons, walked = route_points(scene, traj)
+    e, n = scene.plane.to_east_north(np.array(lats), np.array(lons))
+    xy = np.array([[f.state.x, f.state.y] for f in traj])
+    assert len(lats) >= 3
+    assert all(np.hypot(xy[:, 0] - a, xy[:, 1] - b).min() < 1.0 for a, b in zip(e, n))
+    np.testing.assert_allclose([e[-1], n[-1]], walked.points[-1], atol=1e-6)
+
+
+def test_route_points_sit_at_turns_and_at_most_a_gap_apart():
+    route = Route([(0.0, 0.0), (25.0, 0.0), (25.0, 8.0)])
+    np.testing.assert_allclose(route.route_point_s(10.0), [25 / 3, 50 / 3, 25.0])
+    np.testing.assert_allclose(route.route_point_s(0.0), [25.0])
+    np.testing.assert_allclose(route.point_at(route.route_point_s(0.0)), [[25.0, 0.0]])
+    cut = route.truncated(29.0)
+    np.testing.assert_allclose(cut.points, [[0, 0], [25, 0], [25, 4]])
+    assert cut.surfaces == route.surfaces
 
 
 def test_people_wait_for_the_robot_then_turn_back():

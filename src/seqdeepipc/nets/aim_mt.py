@@ -86,7 +86,9 @@ class AimMT(DrivingNet):
         if len(frames) == 0:
             raise ValueError(self.name + ": decide needs at least one encoded frame")
         if route_points.dim() != 3 or route_points.shape[1] != 2 or route_points.shape[2] != 2:
-            raise ValueError(self.name + ": route_points must be B x 2 x 2, got " + str(list(route_points.shape)))
+            raise ValueError(
+                self.name + ": route_points must be B x 2 x 2, got " + str(list(route_points.shape))
+            )
         hidden = self.neck(sum_frames(frames, "rgb_features"))
         waypoints, _ = self.planner(hidden, torch.cat([route_points[:, 0], route_points[:, 1]], dim=1))
         return {
@@ -126,5 +128,9 @@ def aim_mt(
         "control_dim": int(control_dim),
     }
     return AimMT(
-        config=config, n_waypoints=int(n_waypoints), pretrained=pretrained, rgb_order=rgb_order, rgb_scale=rgb_scale
+        config=config,
+        n_waypoints=int(n_waypoints),
+        pretrained=pretrained,
+        rgb_order=rgb_order,
+        rgb_scale=rgb_scale,
     )

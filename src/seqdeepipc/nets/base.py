@@ -81,7 +81,15 @@ class DrivingNet(nn.Module):
                     ok = False
         if not ok:
             raise ValueError(
-                self.name + ": batch '" + key + "' must be " + what + " " + str(expected) + ", got " + str(shape)
+                self.name
+                + ": batch '"
+                + key
+                + "' must be "
+                + what
+                + " "
+                + str(expected)
+                + ", got "
+                + str(shape)
             )
         return value
 
@@ -99,12 +107,14 @@ class DrivingNet(nn.Module):
         raise NotImplementedError
 
     def forward(self, batch: Dict[str, Tensor]) -> Dict[str, Tensor]:
-        """``batch``: DESIGN.md's schema (``rgb`` B x K x 3 x H x W RGB 0..255, ...); returns the net's outputs."""
+        """``batch``: DESIGN.md's schema (``rgb`` B x K x 3 x H x W RGB 0..255, ...); returns the outputs."""
         if "rgb" not in batch:
             raise ValueError(self.name + ": batch lacks 'rgb' (B x K x 3 x H x W)")
         rgb = batch["rgb"]
         if rgb.dim() != 5 or rgb.shape[2] != 3:
-            raise ValueError(self.name + ": batch 'rgb' must be B x K x 3 x H x W, got " + str(list(rgb.shape)))
+            raise ValueError(
+                self.name + ": batch 'rgb' must be B x K x 3 x H x W, got " + str(list(rgb.shape))
+            )
         b, k_frames, h, w = rgb.shape[0], rgb.shape[1], rgb.shape[3], rgb.shape[4]
         if k_frames < 1:
             raise ValueError(self.name + ": batch 'rgb' has no frames (K = 0)")

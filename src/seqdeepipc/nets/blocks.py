@@ -121,7 +121,7 @@ def _activation(name: str) -> nn.Module:
 
 
 class ConvBlock(nn.Module):
-    """Two ConvBNReLU (``in -> out -> out``), or, when ``final``, ConvBNReLU(in -> in) -> 1x1 conv -> activation.
+    """Two ConvBNReLU (``in -> out -> out``); when ``final``: ConvBNReLU(in -> in) -> 1x1 conv -> activation.
 
     Kaiming-normal init on its convs, as the authors' blocks.
     """
@@ -244,7 +244,10 @@ class CommandHeads(nn.Module):
         stacked = torch.stack(outputs, dim=1)  # B x n_commands x C
         if command.dim() != 1 or command.shape[0] != x.shape[0]:
             raise ValueError(
-                "command must be a B = " + str(x.shape[0]) + " vector of ints, got " + str(list(command.shape))
+                "command must be a B = "
+                + str(x.shape[0])
+                + " vector of ints, got "
+                + str(list(command.shape))
             )
         if command.is_floating_point():
             raise ValueError("command must be an integer tensor (0 straight, 1 left, 2 right)")

@@ -48,7 +48,10 @@ _RB15: Prefixes = (
     + (("mlp_controller.", "control_heads.branches."),)
 )
 _XR14_BODY: Prefixes = (
-    (("RGB_encoder.", "rgb_encoder."),) + _SEG + (("SC_encoder.", "bev_encoder."), ("necks_net.", "fusion.")) + _PLANNER
+    (("RGB_encoder.", "rgb_encoder."),)
+    + _SEG
+    + (("SC_encoder.", "bev_encoder."), ("necks_net.", "fusion."))
+    + _PLANNER
 )
 _AIM_MT: Prefixes = (
     (("RGB_encoder.", "rgb_encoder."),)
@@ -57,7 +60,9 @@ _AIM_MT: Prefixes = (
     + (("necks_net.", "neck."),)
     + _PLANNER
 )
-_HUANG: Prefixes = (("RGBD_encoder.", "rgbd_encoder."),) + _SEG + (("ctrl_branch.", "control_heads.branches."),)
+_HUANG: Prefixes = (
+    (("RGBD_encoder.", "rgbd_encoder."),) + _SEG + (("ctrl_branch.", "control_heads.branches."),)
+)
 
 
 @dataclass(frozen=True)
@@ -73,8 +78,12 @@ class AuthorsLayout:
     notes: str = ""
 
 
-def _layout(name: str, net: str, options: Dict[str, Any], prefixes: Prefixes, params: int, source: str, notes=""):
-    return AuthorsLayout(name, net, {**variant_options(net, "authors"), **options}, prefixes, params, source, notes)
+def _layout(
+    name: str, net: str, options: Dict[str, Any], prefixes: Prefixes, params: int, source: str, notes=""
+):
+    return AuthorsLayout(
+        name, net, {**variant_options(net, "authors"), **options}, prefixes, params, source, notes
+    )
 
 
 LAYOUTS: Dict[str, AuthorsLayout] = {
@@ -197,7 +206,9 @@ def load_state_dict_strictly(
 
 def _check_state_dict(state_dict: Any, where: str) -> Dict[str, Tensor]:
     if not isinstance(state_dict, Mapping) or not state_dict:
-        raise ValueError(f"{where}: expected a non-empty state dict (str -> Tensor), got {type(state_dict).__name__}")
+        raise ValueError(
+            f"{where}: expected a non-empty state dict (str -> Tensor), got {type(state_dict).__name__}"
+        )
     bad = [str(k) for k, v in state_dict.items() if not isinstance(k, str) or not isinstance(v, Tensor)]
     if bad:
         raise ValueError(f"{where}: state dict entries must be str -> Tensor; not so for {bad[:10]}")
@@ -228,7 +239,7 @@ def load_authors_state_dict(layout: str, state_dict: Mapping[str, Tensor]) -> Dr
     return net
 
 
-def to_authors_state_dict(net: DrivingNet, layout: str) -> "OrderedDict[str, Tensor]":
+def to_authors_state_dict(net: DrivingNet, layout: str) -> OrderedDict[str, Tensor]:
     """Our ``net``'s state dict under the authors' names of ``layout`` (for export to their code).
 
     The net must have the layout's architecture (checked against a net built for the layout).
@@ -236,7 +247,8 @@ def to_authors_state_dict(net: DrivingNet, layout: str) -> "OrderedDict[str, Ten
     spec = get_layout(layout)
     if net.name != spec.net:
         raise ValueError(f"to_authors_state_dict: layout {layout!r} is a {spec.net} net, got {net.name}")
-    reference = build_net(spec.net, **{**spec.options, "pretrained": False}).state_dict()
+    with torch.device("meta"):  # shapes only: no memory, no init
+        reference = build_net(spec.net, **{**spec.options, "pretrained": False}).state_dict()
     ours = net.state_dict()
     problems = sorted(set(reference) ^ set(ours)) + [
         k for k in ours if k in reference and tuple(ours[k].shape) != tuple(reference[k].shape)
@@ -247,7 +259,7 @@ def to_authors_state_dict(net: DrivingNet, layout: str) -> "OrderedDict[str, Ten
             f"(differing keys or shapes: {problems[:10]}); build it with the layout's options {spec.options}"
         )
     reverse = [(new, old) for old, new in spec.prefixes]
-    out: "OrderedDict[str, Tensor]" = OrderedDict()
+    out: OrderedDict[str, Tensor] = OrderedDict()
     for key, value in ours.items():
         authors = _rename(key, reverse)
         if authors is None:
@@ -289,7 +301,9 @@ def load_net(path: Union[str, Path], map_location: Union[str, torch.device] = "c
         raise ValueError(f"{path}: field 'format' must be {NET_FILE_FORMAT!r} (is this an authors' .pth? "
                          f"convert it with python -m seqdeepipc.nets.convert)")  # fmt: skip
     if payload.get("version") != NET_FILE_VERSION:
-        raise ValueError(f"{path}: field 'version' is {payload.get('version')!r}, this code reads {NET_FILE_VERSION}")
+        raise ValueError(
+            f"{path}: field 'version' is {payload.get('version')!r}, this code reads {NET_FILE_VERSION}"
+        )
     name = payload.get("name")
     if name not in NETS:
         raise ValueError(f"{path}: field 'name' is {name!r}, expected one of {sorted(NETS)}")

@@ -17,7 +17,13 @@ from typing import List, Optional
 import torch
 
 from seqdeepipc.nets.base import count_parameters
-from seqdeepipc.nets.checkpoints import LAYOUTS, load_authors_state_dict, load_net, save_net, to_authors_state_dict
+from seqdeepipc.nets.checkpoints import (
+    LAYOUTS,
+    load_authors_state_dict,
+    load_net,
+    save_net,
+    to_authors_state_dict,
+)
 
 
 def read_authors_state_dict(path: Path) -> dict:
@@ -46,11 +52,17 @@ def convert(src: Path, dst: Path, layout: str, to_authors: bool = False) -> str:
 
 
 def main(argv: Optional[List[str]] = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m seqdeepipc.nets.convert", description=__doc__.split("\n")[0])
+    parser = argparse.ArgumentParser(
+        prog="python -m seqdeepipc.nets.convert", description=__doc__.split("\n")[0]
+    )
     parser.add_argument("src", type=Path, help="input file (authors' .pth, or ours with --to-authors)")
     parser.add_argument("dst", type=Path, help="output file")
-    parser.add_argument("--layout", required=True, choices=sorted(LAYOUTS), help="the authors' state-dict layout")
-    parser.add_argument("--to-authors", action="store_true", help="export our net file to the authors' layout")
+    parser.add_argument(
+        "--layout", required=True, choices=sorted(LAYOUTS), help="the authors' state-dict layout"
+    )
+    parser.add_argument(
+        "--to-authors", action="store_true", help="export our net file to the authors' layout"
+    )
     args = parser.parse_args(argv)
     try:
         print(convert(args.src, args.dst, args.layout, args.to_authors))

@@ -115,7 +115,9 @@ class DeepIPC(DrivingNet):
             nn.Flatten(),
             nn.Linear(fusion_width, hidden_size),
         )
-        self.planner = WaypointPlanner(context_size=4 + speed_dim, hidden_size=hidden_size, n_waypoints=n_waypoints)
+        self.planner = WaypointPlanner(
+            context_size=4 + speed_dim, hidden_size=hidden_size, n_waypoints=n_waypoints
+        )
         self.control_heads = control_heads
         self.control_denorm = control_denorm
         self.sum_bev_features = temporal_fusion == "sum"
@@ -166,7 +168,9 @@ class DeepIPC(DrivingNet):
             )
         hidden = self.fusion(torch.cat([rgb_features, bev_features], dim=1))
         if route_points.dim() != 3 or route_points.shape[1] != 2 or route_points.shape[2] != 2:
-            raise ValueError(self.name + ": route_points must be B x 2 x 2, got " + str(list(route_points.shape)))
+            raise ValueError(
+                self.name + ": route_points must be B x 2 x 2, got " + str(list(route_points.shape))
+            )
         if speed.dim() != 2 or speed.shape[1] != self.speed_dim:
             raise ValueError(
                 self.name + ": speed must be B x " + str(self.speed_dim) + ", got " + str(list(speed.shape))
@@ -187,7 +191,9 @@ def command_heads(hidden_size: int, control_dim: int, n_commands: int) -> Comman
     """rb15's ``mlp_controller``: ``n_commands`` x Sequential(Linear(hidden -> control_dim), ReLU)."""
     if n_commands < 1:
         raise ValueError(f"n_commands must be >= 1, got {n_commands}")
-    return CommandHeads([nn.Sequential(nn.Linear(hidden_size, control_dim), nn.ReLU()) for _ in range(n_commands)])
+    return CommandHeads(
+        [nn.Sequential(nn.Linear(hidden_size, control_dim), nn.ReLU()) for _ in range(n_commands)]
+    )
 
 
 def deepipc(
@@ -261,7 +267,11 @@ def deepipc(
         "max_throttle": float(max_throttle),
     }
     # xr14 indices [335, 675]: the RGB head conv (last layer shared by the segmentation) and the fusion conv
-    mgn = {"seg": "rgb_encoder.features.8.0.weight", "waypoints": "fusion.0.weight", "control": "fusion.0.weight"}
+    mgn = {
+        "seg": "rgb_encoder.features.8.0.weight",
+        "waypoints": "fusion.0.weight",
+        "control": "fusion.0.weight",
+    }
     return DeepIPC(
         name="deepipc",
         config=config,

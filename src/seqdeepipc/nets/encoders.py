@@ -43,7 +43,9 @@ def _torchvision_model(
     if pretrained is True:
         return builder(weights=weights_enum.IMAGENET1K_V1)
     if not isinstance(pretrained, str):
-        raise ValueError(f"{owner}: pretrained must be False, True, a weights name or a file path, got {pretrained!r}")
+        raise ValueError(
+            f"{owner}: pretrained must be False, True, a weights name or a file path, got {pretrained!r}"
+        )
     path = Path(pretrained).expanduser()
     if path.is_file():
         model = builder(weights=None)
@@ -51,7 +53,9 @@ def _torchvision_model(
         if isinstance(state, dict) and "state_dict" in state and isinstance(state["state_dict"], dict):
             state = state["state_dict"]
         if not isinstance(state, dict):
-            raise ValueError(f"{path}: pretrained weights file must hold a state dict, got {type(state).__name__}")
+            raise ValueError(
+                f"{path}: pretrained weights file must hold a state dict, got {type(state).__name__}"
+            )
         result = model.load_state_dict(state, strict=False)
         if result.missing_keys or result.unexpected_keys:
             raise ValueError(
@@ -68,7 +72,7 @@ def _torchvision_model(
 
 
 def _new_stem(old: nn.Conv2d, in_channels: int, copy_rgb: bool) -> nn.Conv2d:
-    """A stem conv like ``old`` with ``in_channels`` inputs; with ``copy_rgb`` its first 3 take old's kernels."""
+    """A stem conv like ``old`` with ``in_channels`` inputs; ``copy_rgb``: its first 3 take old's kernels."""
     new = nn.Conv2d(
         in_channels,
         old.out_channels,
@@ -113,7 +117,9 @@ class EfficientNetEncoder(nn.Module):
     ) -> None:
         super().__init__()
         if variant not in EFFICIENTNETS:
-            raise ValueError(f"EfficientNetEncoder: variant must be one of {sorted(EFFICIENTNETS)}, got {variant!r}")
+            raise ValueError(
+                f"EfficientNetEncoder: variant must be one of {sorted(EFFICIENTNETS)}, got {variant!r}"
+            )
         builder, weights_enum = EFFICIENTNETS[variant]
         model = _torchvision_model(builder, weights_enum, pretrained, f"EfficientNetEncoder({variant})")
         self.features = model.features
@@ -145,13 +151,17 @@ class ResNetEncoder(nn.Module):
             first three input channels.
     """
 
-    def __init__(self, variant: str = "resnet34", in_channels: int = 3, pretrained: Pretrained = False) -> None:
+    def __init__(
+        self, variant: str = "resnet34", in_channels: int = 3, pretrained: Pretrained = False
+    ) -> None:
         super().__init__()
         if variant not in RESNETS:
             raise ValueError(f"ResNetEncoder: variant must be one of {sorted(RESNETS)}, got {variant!r}")
         builder, weights_enum = RESNETS[variant]
         model = _torchvision_model(builder, weights_enum, pretrained, f"ResNetEncoder({variant})")
-        self.conv1 = model.conv1 if in_channels == 3 else _new_stem(model.conv1, in_channels, bool(pretrained))
+        self.conv1 = (
+            model.conv1 if in_channels == 3 else _new_stem(model.conv1, in_channels, bool(pretrained))
+        )
         self.bn1 = model.bn1
         self.relu = model.relu
         self.maxpool = model.maxpool
@@ -161,7 +171,9 @@ class ResNetEncoder(nn.Module):
         self.layer4 = model.layer4
         self.variant = variant
         self.in_channels = in_channels
-        self.channels: List[int] = [64] + [_last_conv_channels(getattr(self, f"layer{i}")) for i in range(1, 5)]
+        self.channels: List[int] = [64] + [
+            _last_conv_channels(getattr(self, f"layer{i}")) for i in range(1, 5)
+        ]
 
     def forward(self, x: Tensor) -> List[Tensor]:
         f0 = self.relu(self.bn1(self.conv1(x)))
@@ -170,4 +182,3 @@ class ResNetEncoder(nn.Module):
         f3 = self.layer3(f2)
         f4 = self.layer4(f3)
         return [f0, f1, f2, f3, f4]
-

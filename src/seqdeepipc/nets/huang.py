@@ -48,7 +48,11 @@ class Huang(DrivingNet):
         # index 156 for both tasks: layer4.2.conv3, the last conv shared by segmentation and control
         bottleneck = "rgbd_encoder.layer4.2.conv3.weight"
         super().__init__(
-            "huang", config, ("seg", "control"), ("rgb", "depth", "command"), {"seg": bottleneck, "control": bottleneck}
+            "huang",
+            config,
+            ("seg", "control"),
+            ("rgb", "depth", "command"),
+            {"seg": bottleneck, "control": bottleneck},
         )
         self.preprocess = RgbPreprocess(rgb_order, rgb_scale)
         self.rgbd_encoder = ResNetEncoder("resnet50", in_channels=4, pretrained=pretrained)
@@ -58,7 +62,9 @@ class Huang(DrivingNet):
         self.pool = nn.AdaptiveAvgPool2d(1)
         self.control_heads = CommandHeads(
             [
-                nn.Sequential(nn.Linear(c[4], 256), nn.Linear(256, 64), nn.Linear(64, 16), nn.Linear(16, control_dim))
+                nn.Sequential(
+                    nn.Linear(c[4], 256), nn.Linear(256, 64), nn.Linear(64, 16), nn.Linear(16, control_dim)
+                )
                 for _ in range(n_commands)
             ]
         )
@@ -69,7 +75,12 @@ class Huang(DrivingNet):
         """layer4 features and seg of one RGB-D frame (``points`` is not read)."""
         self.check_frame(rgb)
         x = self.preprocess(rgb)
-        if depth.dim() != 4 or depth.shape[1] != 1 or depth.shape[0] != x.shape[0] or depth.shape[2:] != x.shape[2:]:
+        if (
+            depth.dim() != 4
+            or depth.shape[1] != 1
+            or depth.shape[0] != x.shape[0]
+            or depth.shape[2:] != x.shape[2:]
+        ):
             raise ValueError(
                 self.name + ": depth frame must be B x 1 x H x W like rgb, got " + str(list(depth.shape))
             )

@@ -92,7 +92,7 @@ class CampusConfig:
     walkers_crossing: tuple[int, int] = (0, 2)
     walkers_oncoming: tuple[int, int] = (0, 2)
     object_clearance_m: float = 1.0  # static objects keep this ground distance from the route line
-    in_path_keepout_m: float = 5.0  # people in the path stay this far from the start and the turns
+    in_path_keepout_m: float = 3.0  # people in the path stay this far from the start and the route points
     placement_tries: int = 30
 
 
@@ -248,10 +248,15 @@ def build_campus(
     cfg: CampusConfig | None = None,
     *,
     travel_m: float | None = None,
+    keepout_s: np.ndarray | None = None,
     camera: Camera | None = None,
     render_cfg: RenderConfig | None = None,
 ) -> World:
-    """A campus world around ``route``; people in the path are placed within the first ``travel_m``."""
+    """A campus world around ``route``.
+
+    People in the path stand within the first ``travel_m`` metres and away from the start and from the
+    route points at arclengths ``keepout_s`` (default: the turns), so the robot passes those closely.
+    """
     cfg = cfg or CampusConfig()
     travel = route.length if travel_m is None else min(travel_m, route.length)
     lo = route.points.min(0) - cfg.margin_m
@@ -524,7 +529,7 @@ def build_campus(
                 tree(x, y)
                 break
 
-    # people: aside, then in the path (away from the start and the turns)
+    # people: aside, then in the path (away from the start and the route points)
     def person(x, y):
         add_person(
             pb,
@@ -542,7 +547,7 @@ def build_campus(
             if pl.free(np.array([[x, y]]), 1.2, gap=0.6):
                 person(x, y)
                 break
-    turns = route.turn_s
+    turns = route.turn_s if keepout_s is None else np.asarray(keepout_s, dtype=float)
     for _ in range(_count(rng, cfg.people_in_path)):
         for _t in range(cfg.placement_tries):
             lo_s, hi_s = cfg.in_path_keepout_m, travel - 2.0
@@ -563,6 +568,8 @@ def build_campus(
         for _ in range(_count(rng, count)):
             for _t in range(cfg.placement_tries):
                 s = rng.uniform(cfg.in_path_keepout_m, max(cfg.in_path_keepout_m + 0.1, travel))
+                if kind == "crossing" and len(turns) and np.abs(turns - s).min() < cfg.in_path_keepout_m:
+                    continue
                 nrm = route.normal_at(s)
                 p0 = route.point_at(s)
                 if kind == "crossing":

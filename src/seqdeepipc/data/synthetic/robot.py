@@ -165,10 +165,11 @@ class TeleopConfig:
         1.1,
     )  # per route; with slow-downs about 0.2 m per frame at 4 Hz
     grass_speed_factor: float = 0.85
-    lookahead_min_m: float = 1.0
+    lookahead_min_m: float = 1.3
     lookahead_per_mps: float = 0.8
     lookahead_max_m: float = 2.0
     yaw_gain: float = 1.3  # rad/s per rad of heading error to the lookahead point
+    behind_deg: float = 150.0  # beyond this heading error the operator keeps turning the way he was
     turn_slow_deg: float = 75.0  # heading error at which forward speed reaches its floor
     turn_speed_floor: float = 0.12
     anticipate_m: float = 3.0  # slow down when the route turns within this distance
@@ -222,6 +223,7 @@ class Teleoperator:
         self._ahead = np.linspace(-cfg.avoid_behind_m, cfg.avoid_horizon_m, n)
         self.last_raw = np.zeros(4)
         self.last_free_m = math.inf
+        self._turn_sign = 0.0
 
     def _free_distance(self, s: float, time) -> np.ndarray:
         """Per candidate offset line, the distance ahead to its first blocked sample (inf: free)."""
@@ -250,7 +252,8 @@ class Teleoperator:
         """The operator's intended joystick before delay, smoothing and noise."""
         c, k, route = self.cfg, self.kin, self.route
         xy = np.array([state.x, state.y])
-        self.s = s = route.project(xy, self.s - 1.0, self.s + 3.0)
+        # progress never runs backwards: after an overshoot the target stays ahead on the route
+        self.s = s = max(self.s, route.project(xy, self.s - 1.0, self.s + 3.0))
         free = self._free_distance(s, time)
         target_offset = self._choose_offset(free)
         step = c.offset_rate_mps * self.dt
@@ -266,6 +269,9 @@ class Teleoperator:
         st = min(s + look, route.length)
         target = route.point_at(st) + self.offset * route.normal_at(st)
         alpha = float(wrap_angle(math.atan2(target[1] - xy[1], target[0] - xy[0]) - state.yaw))
+        if abs(alpha) > math.radians(c.behind_deg) and self._turn_sign != 0:
+            alpha = math.copysign(abs(alpha), self._turn_sign)  # target nearly behind: keep turning one way
+        self._turn_sign = math.copysign(1.0, alpha) if abs(alpha) > math.radians(10.0) else 0.0
 
         v = self.cruise
         if self.world.ground_class(xy[0], xy[1]) == TERRAIN:

@@ -60,6 +60,18 @@ class Route:
     def turn_s(self) -> np.ndarray:
         return self.vertex_s[1:-1]
 
+    def route_point_s(self, max_gap_m: float = 0.0) -> np.ndarray:
+        """Arclengths of the route points: every turn, plus evenly spaced points on segments longer than
+        ``max_gap_m`` (0 = turns only), so no two route points are farther apart along the route."""
+        out = []
+        for i in range(len(self.points) - 1):
+            s0, s1 = float(self.vertex_s[i]), float(self.vertex_s[i + 1])
+            if i > 0:
+                out.append(s0)
+            n = int(math.ceil((s1 - s0) / max_gap_m - 1e-9)) if max_gap_m > 0 else 1
+            out.extend(s0 + (s1 - s0) * k / n for k in range(1, n))
+        return np.array(out, dtype=float)
+
     def segment_index(self, s) -> np.ndarray:
         return np.clip(np.searchsorted(self.vertex_s, s, side="right") - 1, 0, len(self.points) - 2)
 
@@ -112,6 +124,10 @@ class RouteConfig:
     sharp_deg: tuple[float, float] = (100.0, 135.0)
     surface_probs: tuple[float, float, float] = (0.25, 0.45, 0.30)  # road, sidewalk, grass
     min_separation_m: float = 14.0  # between non-adjacent segments (no loops back onto itself)
+    # route points at every turn and part-way along longer segments, so that the command (from the next
+    # two route points) is 'straight' until the turn is the next point; 0 = route points only at turns
+    route_point_gap_m: float = 10.0
+    goal_clearance_m: float = 2.0  # no route point this close before the goal
     max_tries: int = 200
 
 

@@ -92,6 +92,8 @@ class RouteScene:
     route: Route
     plane: LocalTangentPlane
     rngs: dict
+    route_point_s: np.ndarray  # arclengths of the route points along the planned route
+    goal_clearance_m: float
 
 
 @dataclass
@@ -128,12 +130,14 @@ def make_route_scene(
     east, north = rngs["route"].uniform(-cfg.origin_spread_m, cfg.origin_spread_m, 2)
     lat0, lon0 = LocalTangentPlane(cfg.origin_lat_deg, cfg.origin_lon_deg).to_latlon(east, north)
     lighting = cfg.lighting.make(condition, rngs["lighting"])
+    rp_s = route.route_point_s(cfg.route.route_point_gap_m)
     world = build_campus(
         route,
         rngs["campus"],
         lighting,
         cfg.campus,
         travel_m=travel,
+        keepout_s=rp_s,
         camera=Camera(cfg.camera),
         render_cfg=cfg.render,
     )
@@ -146,6 +150,8 @@ def make_route_scene(
         route,
         LocalTangentPlane(float(lat0), float(lon0)),
         rngs,
+        rp_s,
+        cfg.route.goal_clearance_m,
     )
 
 
@@ -196,8 +202,12 @@ def _meta(f: Frame) -> dict:
 
 def route_points(scene: RouteScene, frames: list[Frame]) -> tuple[list[float], list[float], Route]:
     """The walked part of the route: (lats, lons) of the turns passed and the goal, and the route itself."""
-    walked = scene.route.truncated(max(f.progress_m for f in frames))
-    pts = walked.points[1:] if len(walked.points) > 2 else walked.points
+    s_end = max(f.progress_m for f in frames)
+    walked = scene.route.truncated(s_end)
+    rp_s = scene.route_point_s[scene.route_point_s < s_end - scene.goal_clearance_m]
+    pts = np.vstack([scene.route.point_at(rp_s).reshape(-1, 2), walked.points[-1:]])
+    if len(pts) < 2:  # a walk too short to reach any route point: start and goal
+        pts = np.vstack([walked.points[:1], pts])
     lat, lon = scene.plane.to_latlon(pts[:, 0], pts[:, 1])
     return [float(v) for v in np.atleast_1d(lat)], [float(v) for v in np.atleast_1d(lon)], walked
 

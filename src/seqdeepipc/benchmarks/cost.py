@@ -1,0 +1,67 @@
+"""What a model costs regardless of timing noise: parameters, GFLOPs per control step, peak memory.
+
+GFLOPs come from ``torch.utils.flop_counter.FlopCounterMode`` (2 FLOPs per multiply-add; convolutions,
+matmuls, linear layers and the GRU's matmuls; element-wise ops are not counted). ``step="forward"`` is
+the full K-frame forward at batch 1, ``step="streaming"`` one streaming step (one new frame encoded,
+``decide`` on K cached frames). Memory is the peak a control step (full forward, batch 1, after a
+warm-up call) adds on top of what the process held before it (``PeakMemory``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import torch
+from torch.utils.flop_counter import FlopCounterMode
+
+from seqdeepipc.benchmarks import models
+from seqdeepipc.benchmarks.args import BenchArgs
+from seqdeepipc.benchmarks.common import PeakMemory, Variant, record
+from seqdeepipc.benchmarks.inputs import random_batch, to_device
+from seqdeepipc.benchmarks.latency import streaming_runner
+from seqdeepipc.nets import count_parameters
+
+
+def count_flops(fn: Callable[[], Any]) -> int:
+    """FLOPs of one call of ``fn`` (forward and, if ``fn`` calls it, backward)."""
+    counter = FlopCounterMode(display=False)
+    with counter:
+        fn()
+    return int(counter.get_total_flops())
+
+
+def bench_cost(args: BenchArgs) -> list[dict[str, Any]]:
+    """Parameters, forward and streaming GFLOPs per control step, and inference peak memory (MiB)."""
+    records = []
+    fp32 = Variant("fp32")
+    size = "x".join(map(str, args.size))
+    for device in args.device:
+        for model in args.models:
+            net = models.get_net(model, args.size, device, "ema" if model in models.BEV_NETS else None).eval()
+            n = count_parameters(net)
+            records.append(record("params", None, [float(n)], "params", model=model, device=device))
+            for k in args.seq:
+                batch = to_device(random_batch(1, k, args.size, seed=1), device)
+
+                def forward(net=net, batch=batch):
+                    with torch.no_grad():
+                        return net(batch)
+
+                forward()  # warm-up: one-time allocations are not part of a step's peak
+                with PeakMemory(device) as peak:
+                    forward()
+                common = {"model": model, "device": device, "batch": 1, "size": size}
+                if peak.mib is not None:
+                    records.append(
+                        record("memory", k, [peak.mib], "MiB", phase="inference", measure=peak.measure, **common)
+                    )
+                gflop = count_flops(forward) / 1e9
+                records.append(record("gflops", k, [gflop], "GFLOP", step="forward", **common))
+                for fusion in models.fusions_of(model, args.fusions):
+                    stream_net = models.get_net(model, args.size, device, fusion).eval()
+                    run = streaming_runner(stream_net, stream_net, k, device, args.size, fp32)
+                    gflop = count_flops(run) / 1e9
+                    extra = {"fusion": fusion} if fusion is not None else {}
+                    records.append(record("gflops", k, [gflop], "GFLOP", step="streaming", **extra, **common))
+    return records

@@ -1,0 +1,162 @@
+"""Control-step latency at batch 1: the full K-frame forward (eager, TorchScript) and streaming.
+
+Streaming is what a robot runs: each control step encodes only the newest frame
+(``encode_frame``), appends it to a cache of the last K encoded frames and calls ``decide`` on the
+cache. With ``temporal_fusion="ema"`` ``decide`` runs the BEV encoder once on the EMA of the K cached
+BEV maps; with ``"sum"`` each cached frame already holds its BEV features, so ``decide`` only sums.
+The full forward instead re-encodes all K frames every step (the paper's 44 -> 16 frames/s).
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from pathlib import Path
+from typing import Any
+
+import torch
+from torch import Tensor
+
+from seqdeepipc.benchmarks import models
+from seqdeepipc.benchmarks.args import BenchArgs
+from seqdeepipc.benchmarks.common import Variant, profile_table, record, time_ms
+from seqdeepipc.benchmarks.inputs import frame_inputs, random_batch, to_device
+
+SCRIPTED_EXTRA_WARMUP = 2  # the profiling executor specialises the graph on its first calls
+STREAM_POOL = 4  # distinct frames cycled through, so each step sees a new frame
+
+
+class StreamingStep:
+    """One control step with a cache of the last ``k`` encoded frames (oldest first).
+
+    Args:
+        net: an eager or scripted net (anything with ``encode_frame`` and ``decide``).
+        k: frames per decision. Until ``k`` frames have arrived, the oldest one stands in for the
+            missing ones (a runtime's start-up rule; the benchmark times only full caches).
+    """
+
+    def __init__(self, net: Any, k: int) -> None:
+        if k < 1:
+            raise ValueError(f"StreamingStep: k must be >= 1, got {k}")
+        self.net = net
+        self.k = k
+        self.cache: deque[dict[str, Tensor]] = deque(maxlen=k)
+
+    def __call__(
+        self, rgb: Tensor, points: Tensor, depth: Tensor, route_points: Tensor, speed: Tensor, command: Tensor
+    ) -> dict[str, Tensor]:
+        self.cache.append(self.net.encode_frame(rgb, points, depth))
+        frames = list(self.cache)
+        frames = [frames[0]] * (self.k - len(frames)) + frames
+        return self.net.decide(frames, route_points, speed, command)
+
+
+def _decide_inputs(net: Any, batch: dict[str, Tensor]) -> tuple[Tensor, Tensor, Tensor]:
+    empty = torch.zeros(0, device=batch["rgb"].device)
+    route_points = batch["route_points"] if net.reads_route_points else empty
+    speed = batch["speed"] if net.reads_speed else empty
+    command = batch["command"] if net.reads_command else torch.zeros(0, dtype=torch.int64, device=empty.device)
+    return route_points, speed, command
+
+
+def streaming_runner(net: Any, flags: Any, k: int, device: str, size: tuple[int, int], variant: Variant):
+    """A no-argument callable doing one streaming step on a new frame each call (cache pre-filled)."""
+    pool = to_device(random_batch(1, STREAM_POOL, size, seed=1), device)
+    frames = [frame_inputs(pool, i, flags.reads_points, flags.reads_depth) for i in range(STREAM_POOL)]
+    frames = [(variant.frame(rgb), points, depth) for rgb, points, depth in frames]
+    rest = _decide_inputs(flags, pool)
+    step = StreamingStep(net, k)
+    counter = iter(range(10**9))
+
+    def run() -> dict[str, Tensor]:
+        rgb, points, depth = frames[next(counter) % STREAM_POOL]
+        with torch.no_grad(), variant.autocast(device):
+            return step(rgb, points, depth, *rest)
+
+    for _ in range(k):  # fill the cache
+        run()
+    return run
+
+
+def _full_runner(net: Any, k: int, device: str, size: tuple[int, int], variant: Variant):
+    batch = to_device(random_batch(1, k, size, seed=1), device)
+
+    def run() -> dict[str, Tensor]:
+        with torch.no_grad(), variant.autocast(device):
+            return net(batch)
+
+    return run
+
+
+def _extras(args: BenchArgs, model: str, device: str, variant: Variant, fusion: str | None) -> dict[str, Any]:
+    extra: dict[str, Any] = {"model": model, "device": device, "batch": 1, "size": "x".join(map(str, args.size))}
+    extra["variant"] = variant.name
+    if fusion is not None:
+        extra["fusion"] = fusion
+    extra["threads"] = torch.get_num_threads()
+    return extra
+
+
+def _profile_path(args: BenchArgs, *parts: Any) -> Path:
+    return args.out / "profiles" / ("_".join(str(p) for p in parts if p is not None) + ".txt")
+
+
+def _full_forward(args: BenchArgs, scripted: bool) -> list[dict[str, Any]]:
+    what = "torchscript" if scripted else "eager"
+    records = []
+    for device in args.device:
+        variants = [Variant(v) for v in args.variants_for(device)]
+        if scripted:
+            # autocast inside TorchScript is experimental: the scripted runs stay float32
+            variants = [v for v in variants if not v.bf16]
+        for model in args.models:
+            fusion = "ema" if model in models.BEV_NETS else None
+            for variant in variants:
+                get = models.get_scripted if scripted else models.get_net
+                net = get(model, args.size, device, fusion, variant.layout).eval()
+                warmup = args.warmup + (SCRIPTED_EXTRA_WARMUP if scripted else 0)
+                for k in args.seq:
+                    run = _full_runner(net, k, device, args.size, variant)
+                    times = time_ms(run, device, warmup, args.repeats)
+                    records.append(record(what, k, times, "ms", **_extras(args, model, device, variant, fusion)))
+                    if args.profile:
+                        path = _profile_path(args, what, model, f"K{k}", device, variant.name)
+                        profile_table(run, device, path, f"{what} {model} K={k} {device} {variant.name}")
+    return records
+
+
+def bench_eager(args: BenchArgs) -> list[dict[str, Any]]:
+    """Full forward over K frames at batch 1, eager (ms per control step)."""
+    return _full_forward(args, scripted=False)
+
+
+def bench_torchscript(args: BenchArgs) -> list[dict[str, Any]]:
+    """Full forward over K frames at batch 1, ``torch.jit.script`` (ms per control step)."""
+    return _full_forward(args, scripted=True)
+
+
+def bench_streaming(args: BenchArgs) -> list[dict[str, Any]]:
+    """One streaming step (encode the new frame, decide on the K cached ones), eager and scripted."""
+    records = []
+    for device in args.device:
+        for model in args.models:
+            for fusion in models.fusions_of(model, args.fusions):
+                for variant in (Variant(v) for v in args.variants_for(device)):
+                    flags = models.get_net(model, args.size, device, fusion, variant.layout).eval()
+                    modes = ["eager"] + ([] if variant.bf16 else ["torchscript"])
+                    for mode in modes:
+                        scripted = mode == "torchscript"
+                        if scripted:
+                            net = models.get_scripted(model, args.size, device, fusion, variant.layout).eval()
+                        else:
+                            net = flags
+                        warmup = args.warmup + (SCRIPTED_EXTRA_WARMUP if scripted else 0)
+                        for k in args.seq:
+                            run = streaming_runner(net, flags, k, device, args.size, variant)
+                            times = time_ms(run, device, warmup, args.repeats)
+                            extra = _extras(args, model, device, variant, fusion)
+                            records.append(record("streaming", k, times, "ms", mode=mode, **extra))
+                            if args.profile:
+                                path = _profile_path(args, "streaming", model, f"K{k}", fusion, mode, device, variant.name)
+                                title = f"streaming {mode} {model} K={k} fusion={fusion} {device} {variant.name}"
+                                profile_table(run, device, path, title)
+    return records

@@ -1,0 +1,275 @@
+"""results.md: a summary per model x K, the issue's targets (met / missed, from the records), and one
+detail table per benchmark."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+from seqdeepipc.benchmarks.common import RECORD_KEYS
+
+BEV_NETS = ("seq_deepipc", "deepipc")
+HIDDEN_COLUMNS = {"root", "threads", "measure"}  # constant per run: stated in the header instead
+
+STREAMING_RATIO = 1.2
+LOADER_FACTOR = 3.0
+BEV_SHARE_PCT = 5.0
+
+
+def _cell(value: Any) -> str:
+    if value is None:
+        return "-"
+    return f"{value:.2f}" if isinstance(value, float) else str(value)
+
+
+def to_markdown(records: list[dict[str, Any]]) -> str:
+    """One table: the record keys, then every other field present (sorted), one row per record."""
+    extra = sorted({k for r in records for k in r} - set(RECORD_KEYS) - HIDDEN_COLUMNS)
+    cols = list(RECORD_KEYS) + extra
+    lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
+    for r in records:
+        lines.append("| " + " | ".join(_cell(r.get(c, "")) for c in cols) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def select(records: list[dict[str, Any]], **match: Any) -> list[dict[str, Any]]:
+    """Records whose fields equal every ``match`` value (a field a record lacks counts as None)."""
+    return [r for r in records if all(r.get(k) == v for k, v in match.items())]
+
+
+def _one(records: list[dict[str, Any]], **match: Any) -> dict[str, Any] | None:
+    found = select(records, **match)
+    return found[0] if found else None
+
+
+# ----------------------------------------------------------------------------------------------- targets
+@dataclass
+class TargetCheck:
+    """One target on one subject. ``met`` is None when the records needed are missing; ``robust`` says
+    whether the verdict also holds when the min/max of the runs are paired the unfavourable way."""
+
+    target: str
+    subject: str
+    value: float | None
+    limit: str
+    met: bool | None
+    robust: bool
+    numbers: str
+
+    @property
+    def status(self) -> str:
+        if self.met is None:
+            return "not measured"
+        word = "met" if self.met else "missed"
+        return word if self.robust else f"{word} (within noise)"
+
+
+def _ratio_check(target, subject, num, den, limit, *, at_most, unit="x", scale=1.0, numbers=""):
+    """Check ``scale * num / den`` against ``limit`` (``at_most``: <=, else >=) on medians and extremes."""
+    value = scale * num["median"] / den["median"]
+    best = scale * (num["min"] / den["max"] if at_most else num["max"] / den["min"])
+    worst = scale * (num["max"] / den["min"] if at_most else num["min"] / den["max"])
+    if at_most:
+        met = value <= limit
+        robust = worst <= limit if met else best > limit
+    else:
+        met = value >= limit
+        robust = worst >= limit if met else best < limit
+    sign = "<=" if at_most else ">="
+    return TargetCheck(target, subject, value, f"{sign} {limit:g}{unit}", met, robust, numbers)
+
+
+def _missing(target: str, subject: str, limit: str, needs: str) -> TargetCheck:
+    return TargetCheck(target, subject, None, limit, None, True, f"needs {needs}")
+
+
+def _variant_label(r: dict[str, Any]) -> str:
+    parts = [r["device"]]
+    if r.get("variant") not in (None, "fp32"):
+        parts.append(r["variant"])
+    return " ".join(parts)
+
+
+def streaming_targets(records: list[dict[str, Any]], models: list[str] | None = None) -> list[TargetCheck]:
+    """Streaming K=3 step latency <= 1.2 x the K=1 latency (BEV nets, every fusion, mode, variant)."""
+    name = "streaming K=3 <= 1.2 x K=1"
+    limit = f"<= {STREAMING_RATIO:g}x"
+    checks = []
+    for model in models or BEV_NETS:
+        if model not in BEV_NETS:
+            continue
+        k3s = select(records, what="streaming", model=model, seq=3)
+        found = False
+        for k3 in k3s:
+            match = {key: k3.get(key) for key in ("device", "fusion", "mode", "variant")}
+            k1 = _one(records, what="streaming", model=model, seq=1, **match)
+            if k1 is None:
+                continue
+            found = True
+            subject = f"{model} {k3.get('fusion')} {k3.get('mode')} {_variant_label(k3)}"
+            numbers = f"K=3 {k3['median']:.1f} ms / K=1 {k1['median']:.1f} ms"
+            checks.append(_ratio_check(name, subject, k3, k1, STREAMING_RATIO, at_most=True, numbers=numbers))
+        if not found:
+            checks.append(_missing(name, model, limit, "streaming records at K=1 and K=3"))
+    return checks
+
+
+def torchscript_targets(records: list[dict[str, Any]]) -> list[TargetCheck]:
+    """TorchScript latency <= eager latency, full forward and streaming."""
+    name = "TorchScript <= eager"
+    checks = []
+    for ts in select(records, what="torchscript"):
+        match = {key: ts.get(key) for key in ("model", "seq", "device", "variant")}
+        eager = _one(records, what="eager", **match)
+        if eager is not None:
+            subject = f"{ts['model']} K={ts['seq']} forward {_variant_label(ts)}"
+            numbers = f"TorchScript {ts['median']:.1f} ms / eager {eager['median']:.1f} ms"
+            checks.append(_ratio_check(name, subject, ts, eager, 1.0, at_most=True, numbers=numbers))
+    for ts in select(records, what="streaming", mode="torchscript"):
+        match = {key: ts.get(key) for key in ("model", "seq", "device", "variant", "fusion")}
+        eager = _one(records, what="streaming", mode="eager", **match)
+        if eager is not None:
+            fusion = f" {ts['fusion']}" if ts.get("fusion") else ""
+            subject = f"{ts['model']} K={ts['seq']} streaming{fusion} {_variant_label(ts)}"
+            numbers = f"TorchScript {ts['median']:.1f} ms / eager {eager['median']:.1f} ms"
+            checks.append(_ratio_check(name, subject, ts, eager, 1.0, at_most=True, numbers=numbers))
+    if not checks:
+        checks.append(_missing(name, "-", "<= 1x", "torchscript and eager records"))
+    return checks
+
+
+def loader_targets(records: list[dict[str, Any]]) -> list[TargetCheck]:
+    """Loader samples/s with 2 workers >= 3 x the training consumption (samples/s) at the same K."""
+    name = "loader (2 workers) >= 3 x training"
+    checks = []
+    for train in select(records, what="train"):
+        data = _one(records, what="data", seq=train["seq"], workers=2)
+        subject = f"{train['model']} K={train['seq']} {_variant_label(train)}"
+        if data is None:
+            checks.append(_missing(name, subject, f">= {LOADER_FACTOR:g}x", f"data records with K={train['seq']}, workers=2"))
+            continue
+        numbers = f"loader {data['median']:.1f} / training {train['median']:.2f} samples/s"
+        checks.append(_ratio_check(name, subject, data, train, LOADER_FACTOR, at_most=False, numbers=numbers))
+    if not checks:
+        checks.append(_missing(name, "-", f">= {LOADER_FACTOR:g}x", "train and data records"))
+    return checks
+
+
+def _step_ms(train: dict[str, Any]) -> dict[str, Any]:
+    """The train record as ms per step (median / min / max) from its samples/s and batch."""
+    b = train.get("batch", 5)
+    return {"median": 1000.0 * b / train["median"], "min": 1000.0 * b / train["max"], "max": 1000.0 * b / train["min"]}
+
+
+def bev_targets(records: list[dict[str, Any]]) -> list[TargetCheck]:
+    """BEV projection of one batch < 5 % of a seq_deepipc training step (same K, batch, device)."""
+    name = f"BEV projection < {BEV_SHARE_PCT:g} % of a seq_deepipc training step"
+    checks = []
+    for bev in select(records, what="bev"):
+        train = _one(records, what="train", model="seq_deepipc", seq=bev["seq"], device=bev["device"], variant="fp32")
+        subject = f"K={bev['seq']} {bev['device']}"
+        if train is None:
+            checks.append(_missing(name, subject, f"< {BEV_SHARE_PCT:g} %", f"a seq_deepipc train record at K={bev['seq']}"))
+            continue
+        step = _step_ms(train)
+        numbers = f"BEV {bev['median']:.2f} ms / step {step['median']:.0f} ms"
+        check = _ratio_check(name, subject, bev, step, BEV_SHARE_PCT, at_most=True, unit=" %", scale=100.0, numbers=numbers)
+        check.limit = f"< {BEV_SHARE_PCT:g} %"
+        checks.append(check)
+    if not checks:
+        checks.append(_missing(name, "-", f"< {BEV_SHARE_PCT:g} %", "bev and seq_deepipc train records"))
+    return checks
+
+
+def evaluate_targets(records: list[dict[str, Any]]) -> list[TargetCheck]:
+    """Every target of the benchmark issue, computed from the records alone."""
+    return streaming_targets(records) + torchscript_targets(records) + loader_targets(records) + bev_targets(records)
+
+
+def targets_markdown(checks: list[TargetCheck]) -> str:
+    lines = [
+        "| target | subject | measured | limit | status | numbers (medians) |",
+        "|---|---|---|---|---|---|",
+    ]
+    for c in checks:
+        value = "-" if c.value is None else (f"{c.value:.2f} %" if c.limit.endswith("%") else f"{c.value:.2f}x")
+        lines.append(f"| {c.target} | {c.subject} | {value} | {c.limit} | {c.status} | {c.numbers} |")
+    met = sum(c.met is True for c in checks)
+    missed = sum(c.met is False for c in checks)
+    lines.append("")
+    lines.append(
+        f"{met} met, {missed} missed, {sum(c.met is None for c in checks)} not measured. \"Within noise\": the "
+        "verdict flips when the runs' min / max are paired the unfavourable way."
+    )
+    return "\n".join(lines) + "\n"
+
+
+# ----------------------------------------------------------------------------------------------- summary
+SUMMARY_COLUMNS = (
+    "params (M)",
+    "GFLOP forward",
+    "GFLOP streaming",
+    "MiB inference",
+    "MiB train",
+    "eager ms",
+    "TorchScript ms",
+    "streaming ms (eager / TS)",
+    "train samples/s",
+    "matmul-peak share %",
+)
+
+
+def _median(r: dict[str, Any] | None, fmt: str = "{:.1f}") -> str:
+    return "-" if r is None else fmt.format(r["median"])
+
+
+def summary_markdown(records: list[dict[str, Any]]) -> str:
+    """One row per device x model x K (fp32, default fusion "ema"): the numbers a user picks a model by."""
+    keys = []
+    for r in records:
+        if r["model"] != "-" and r["seq"] is not None:
+            key = (r["device"], r["model"], r["seq"])
+            if key not in keys:
+                keys.append(key)
+    if not keys:
+        return ""
+    lines = ["| device | model | K | " + " | ".join(SUMMARY_COLUMNS) + " |", "|" + "---|" * (3 + len(SUMMARY_COLUMNS))]
+    for device, model, k in keys:
+        at = {"device": device, "model": model}
+        fusion = "ema" if model in BEV_NETS else None
+        params = _one(records, what="params", **at)
+        stream = {
+            mode: _one(records, what="streaming", seq=k, mode=mode, fusion=fusion, variant="fp32", **at)
+            for mode in ("eager", "torchscript")
+        }
+        cells = [
+            "-" if params is None else f"{params['median'] / 1e6:.2f}",
+            _median(_one(records, what="gflops", step="forward", seq=k, **at), "{:.2f}"),
+            _median(_one(records, what="gflops", step="streaming", seq=k, fusion=fusion, **at), "{:.2f}"),
+            _median(_one(records, what="memory", phase="inference", seq=k, **at), "{:.0f}"),
+            _median(_one(records, what="memory", phase="train", seq=k, variant="fp32", **at), "{:.0f}"),
+            _median(_one(records, what="eager", seq=k, variant="fp32", **at)),
+            _median(_one(records, what="torchscript", seq=k, variant="fp32", **at)),
+            f"{_median(stream['eager'])} / {_median(stream['torchscript'])}",
+            _median(_one(records, what="train", seq=k, variant="fp32", **at), "{:.2f}"),
+            _median(_one(records, what="train_share", seq=k, variant="fp32", **at), "{:.1f}"),
+        ]
+        lines.append(f"| {device} | {model} | {k} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def render(records: list[dict[str, Any]], header: list[str]) -> str:
+    """The whole results.md: header lines, summary, targets, then one table per benchmark."""
+    parts = ["# seqdeepipc benchmarks", "", *header, ""]
+    summary = summary_markdown(records)
+    if summary:
+        parts += ["## Summary (medians; fp32; BEV nets with temporal_fusion=ema)", "", summary]
+    parts += ["## Targets", "", targets_markdown(evaluate_targets(records))]
+    parts += ["## Details", ""]
+    whats = []
+    for r in records:
+        if r["what"] not in whats:
+            whats.append(r["what"])
+    for what in whats:
+        parts += [f"### {what}", "", to_markdown(select(records, what=what))]
+    return "\n".join(parts)
