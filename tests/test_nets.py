@@ -58,6 +58,12 @@ def nets():
     return {k: v.eval() for k, v in built.items()}
 
 
+def meta_net(name: str, **options):
+    """A net built on the meta device: structure, names, shapes and config, without memory or init."""
+    with torch.device("meta"):
+        return build_net(name, **options)
+
+
 def run(net, batch):
     with torch.no_grad():
         return net(batch)
@@ -66,7 +72,7 @@ def run(net, batch):
 # ------------------------------------------------------------------------------------- counts
 @pytest.mark.parametrize("name, options, expected", COUNTS)
 def test_exact_parameter_counts(name, options, expected):
-    net = build_net(name, **options)
+    net = meta_net(name, **options)
     assert count_parameters(net) == expected
     assert count_parameters(net, trainable_only=False) == expected
 
@@ -106,11 +112,11 @@ def test_mgn_params_resolve_the_authors_indices():
         ("huang", {}, {"seg": 156, "control": 156}),
     ]
     for name, options, indices in cases:
-        net = build_net(name, **options)
+        net = meta_net(name, **options)
         names = [n for n, p in net.named_parameters() if p.requires_grad]
         for task, index in indices.items():
             assert net.mgn_params[task] == names[index], (name, task)
-    conv = build_net("seq_deepipc", mgn_bottleneck="conv").mgn_params
+    conv = meta_net("seq_deepipc", mgn_bottleneck="conv").mgn_params
     assert conv["seg"] == conv["depth"] == "rgb_encoder.features.8.0.weight"
     assert conv["waypoints"] == conv["control"] == "fusion.0.weight"
 
@@ -119,7 +125,7 @@ def test_mgn_params_resolve_the_authors_indices():
 def test_config_is_json_and_rebuilds_the_net(nets, key):
     net = nets[key]
     config = json.loads(json.dumps(net.config))
-    again = build_net(net.name, **config)
+    again = meta_net(net.name, **config)
     assert again.config == net.config
     assert {k: v.shape for k, v in again.state_dict().items()} == {
         k: v.shape for k, v in net.state_dict().items()
@@ -129,12 +135,10 @@ def test_config_is_json_and_rebuilds_the_net(nets, key):
 def test_registry_and_variants():
     assert set(NETS) == {"seq_deepipc", "deepipc", "aim_mt", "huang"}
     for name in NETS:
-        for variant in ("paper", "authors"):
-            options = variant_options(name, variant)
-            net_config = build_net(name, **options).config
-            assert all(net_config[k] == v for k, v in options.items())
-        paper = variant_options(name, "paper")
-        assert all(build_net(name).config[k] == v for k, v in paper.items()), "defaults = paper variant"
+        defaults = meta_net(name).config
+        assert all(defaults[k] == v for k, v in variant_options(name, "paper").items()), "defaults = paper"
+        authors = variant_options(name, "authors")
+        assert all(meta_net(name, **authors).config[k] == v for k, v in authors.items())
     assert variant_options("seq_deepipc", "authors") == {
         "rgb_order": "bgr", "rgb_scale": "imagenet_255", "bev_grid": "authors", "temporal_fusion": "sum",
         "mgn_bottleneck": "as_coded",
@@ -314,10 +318,10 @@ def test_huang_reads_depth_with_nan_as_zero(nets):
 
 
 def test_bev_grid_switch_changes_the_bev():
-    paper = build_net("seq_deepipc", bev_grid="paper").eval()
-    authors = build_net("seq_deepipc", bev_grid="authors").eval()
+    paper = meta_net("seq_deepipc", bev_grid="paper")
+    authors = meta_net("seq_deepipc", bev_grid="authors")
     assert paper.bev_projector.lateral_m == 16.0 and authors.bev_projector.lateral_m == 8.0
-    xr14 = build_net("deepipc", preset="xr14")
+    xr14 = meta_net("deepipc", preset="xr14")
     assert (xr14.bev_projector.rows, xr14.bev_projector.cols, xr14.bev_projector.lateral_m) == (
         256,
         512,

@@ -1,14 +1,32 @@
-"""Speed benchmarks: ``python -m seqdeepipc.bench [what=data,synthetic] [seq=1,2,3] [out=DIR] [root=DIR]``.
+"""Speed benchmarks: what each model and K costs to train and to run onboard.
 
-Arguments are plain ``key=value`` (no Hydra). Each benchmark in :data:`BENCHMARKS` takes the parsed
-:class:`BenchArgs` and returns records ``{model, seq, what, device, median, min, max, unit, ...}``;
-all records go to ``DIR/results.json`` and a table to ``DIR/results.md``. A new benchmark plugs in by
-adding a function to the dict.
+``python -m seqdeepipc.bench [models=seq_deepipc,aim_mt] [seq=1,3]
+[what=cost,eager,torchscript,streaming,train,matmul,bev,data,synthetic] [device=cpu,cuda] [out=DIR]``
 
-- ``synthetic``: frames/s of the synthetic generator at its default image size (a few short routes
-  into a temporary folder).
-- ``data``: training-loader samples/s for each K with 0 and 2 workers, batch 5, median / min / max
-  over repeated timed passes after a warm-up pass. Uses ``root=`` or a small generated dataset.
+Every argument is a plain ``key=value`` (no Hydra); lists are comma-separated; all by default
+(models: the four nets; seq: 1,3; device: cpu, plus cuda when torch sees a GPU). Results go to
+``DIR/results.json`` (a list of records ``{model, seq, what, device, median, min, max, unit, ...}``,
+latencies in ms) and ``DIR/results.md`` (summary per model x K, the targets met / missed, details).
+Each figure is the median of ``repeats`` timed runs after ``warmup`` untimed ones, with min and max.
+
+Benchmarks (``what=``; modules in ``seqdeepipc.benchmarks``):
+
+- ``cost``: parameters; GFLOPs of the full forward and of one streaming step (FLOP counter);
+  inference peak memory (MiB; CPU: peak RSS increase, CUDA: ``max_memory_allocated`` increase);
+- ``eager`` / ``torchscript``: full K-frame forward at batch 1, ms per control step;
+- ``streaming``: one control step with a cache of the last K encoded frames (only the new frame is
+  encoded), eager and scripted, both temporal fusions of the BEV nets (``fusions=ema,sum``);
+- ``train``: training samples/s at ``batch_size`` (5), share of the matmul peak, GFLOPs and peak
+  memory of a step; ``matmul``: the measured matmul peak (GFLOP/s);
+- ``bev``: BEV projection ms per training batch; ``data``: loader samples/s with ``workers=0,2``;
+  ``synthetic``: generator frames/s.
+
+Other keys: ``size=128x256`` (input H x W, multiples of 32), ``repeats=5``, ``warmup=1``,
+``train_repeats=3``, ``batch_size=5``, ``threads=0`` (torch intra-op threads, 0 = torch's default),
+``variants=`` (fp32, bf16, fp32_cl, bf16_cl = bf16 autocast and/or channels_last; default fp32 on CPU,
+all four on CUDA), ``quick=true`` (fewest repeats), ``profile=true`` (torch.profiler top-ops tables
+per measured step into ``DIR/profiles/``), ``root=`` (a dataset for ``data``), ``batches=20``,
+``frames=60`` (per generated route). ``make bench`` runs everything into ``bench/``.
 """
 
 from __future__ import annotations
@@ -16,179 +34,91 @@ from __future__ import annotations
 import json
 import os
 import platform
-import statistics
 import sys
-import tempfile
 import time
-import warnings
 from collections.abc import Callable
-from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
-DEFAULT_OUT = Path("logs") / "bench"
+from seqdeepipc.benchmarks import models
+from seqdeepipc.benchmarks.args import DEFAULT_OUT, WHATS, BenchArgs, parse_args
+from seqdeepipc.benchmarks.common import CPU_MEMORY_MEASURE, CUDA_MEMORY_MEASURE, record, torch_threads
+from seqdeepipc.benchmarks.cost import bench_cost
+from seqdeepipc.benchmarks.latency import bench_eager, bench_streaming, bench_torchscript
+from seqdeepipc.benchmarks.pipeline import bench_bev, bench_data, bench_synthetic
+from seqdeepipc.benchmarks.report import evaluate_targets, render, to_markdown
+from seqdeepipc.benchmarks.training import bench_matmul, bench_train
 
-
-@dataclass
-class BenchArgs:
-    what: list[str] = field(default_factory=lambda: ["data", "synthetic"])
-    seq: list[int] = field(default_factory=lambda: [1, 2, 3])
-    out: Path = DEFAULT_OUT
-    root: Path | None = None
-    repeats: int = 5
-    batches: int = 20
-    workers: list[int] = field(default_factory=lambda: [0, 2])
-    batch_size: int = 5
-    frames: int = 60  # frames per route of generated datasets
-
-
-def parse_args(argv: list[str]) -> BenchArgs:
-    """``key=value`` pairs; lists are comma-separated."""
-    args = BenchArgs()
-    known = {f for f in BenchArgs.__dataclass_fields__}
-    for item in argv:
-        if "=" not in item:
-            raise SystemExit(
-                f"bench: expected key=value arguments, got {item!r} (keys: {', '.join(sorted(known))})"
-            )
-        key, value = item.split("=", 1)
-        if key not in known:
-            raise SystemExit(f"bench: unknown key {key!r}; expected one of {', '.join(sorted(known))}")
-        try:
-            if key == "what":
-                args.what = [v for v in value.split(",") if v]
-            elif key in ("seq", "workers"):
-                setattr(args, key, [int(v) for v in value.split(",") if v])
-            elif key in ("out", "root"):
-                setattr(args, key, Path(value))
-            else:
-                setattr(args, key, int(value))
-        except ValueError:
-            raise SystemExit(f"bench: {key}={value!r} is not valid") from None
-    unknown = [w for w in args.what if w not in BENCHMARKS]
-    if unknown:
-        raise SystemExit(f"bench: unknown what={','.join(unknown)}; expected some of {', '.join(BENCHMARKS)}")
-    return args
-
-
-def record(
-    what: str, seq: int | None, times_or_rates: list[float], unit: str, **extra: Any
-) -> dict[str, Any]:
-    return {
-        "model": extra.pop("model", "-"),
-        "seq": seq,
-        "what": what,
-        "device": extra.pop("device", "cpu"),
-        "median": statistics.median(times_or_rates),
-        "min": min(times_or_rates),
-        "max": max(times_or_rates),
-        "unit": unit,
-        **extra,
-    }
-
-
-def _generate(out: Path, routes: tuple[int, int, int], frames: int) -> dict:
-    from seqdeepipc.data.synthetic import generate
-
-    return generate(out, routes=routes, frames=frames, seed=0, workers=1, progress=False)
-
-
-def bench_synthetic(args: BenchArgs) -> list[dict[str, Any]]:
-    """Frames written per second by the generator (default size), over ``repeats`` small datasets."""
-    rates = []
-    n_routes = (2, 0, 0)
-    for r in range(max(1, min(args.repeats, 3))):
-        with tempfile.TemporaryDirectory(prefix="seqdeepipc-bench-") as tmp:
-            t0 = time.perf_counter()
-            _generate(Path(tmp) / f"run{r}", n_routes, args.frames)
-            elapsed = time.perf_counter() - t0
-        rates.append(sum(n_routes) * args.frames / elapsed)
-    return [record("synthetic", None, rates, "frames/s", routes=sum(n_routes), frames_per_route=args.frames)]
-
-
-def _time_loader(loader, batches: int, repeats: int) -> list[float]:
-    """Samples/s of ``repeats`` timed passes over up to ``batches`` batches, after one warm-up pass."""
-
-    def one_pass() -> tuple[int, float]:
-        t0 = time.perf_counter()
-        n = 0
-        for b, batch in enumerate(loader):
-            n += batch["rgb"].shape[0]
-            if b + 1 >= batches:
-                break
-        return n, time.perf_counter() - t0
-
-    one_pass()  # warm-up: worker start, page cache, lazy imports
-    rates = []
-    for _ in range(repeats):
-        n, dt = one_pass()
-        rates.append(n / dt)
-    return rates
-
-
-def bench_data(args: BenchArgs) -> list[dict[str, Any]]:
-    """Training-loader samples/s for each K and worker count (DESIGN.md batch schema, default input size)."""
-    from seqdeepipc.data.datamodule import Go2DataModule
-
-    records = []
-    with tempfile.TemporaryDirectory(prefix="seqdeepipc-bench-") as tmp:
-        root = args.root
-        if root is None:
-            root = Path(tmp) / "data"
-            _generate(root, (2, 1, 1), args.frames)
-        for k in args.seq:
-            for w in args.workers:
-                with warnings.catch_warnings():
-                    warnings.simplefilter("ignore")
-                    dm = Go2DataModule(root, seq_len=k, batch_size=args.batch_size, num_workers=w)
-                    loader = dm.train_dataloader()
-                if len(loader) == 0:
-                    print(f"bench data: no K={k} training windows in {root}; skipped", file=sys.stderr)
-                    continue
-                rates = _time_loader(loader, args.batches, args.repeats)
-                records.append(
-                    record(
-                        "data", k, rates, "samples/s", workers=w, batch_size=args.batch_size, root=str(root)
-                    )
-                )
-                del loader, dm
-    return records
-
+__all__ = [
+    "BENCHMARKS",
+    "DEFAULT_OUT",
+    "BenchArgs",
+    "evaluate_targets",
+    "main",
+    "parse_args",
+    "record",
+    "to_markdown",
+]
 
 BENCHMARKS: dict[str, Callable[[BenchArgs], list[dict[str, Any]]]] = {
+    "cost": bench_cost,
+    "eager": bench_eager,
+    "torchscript": bench_torchscript,
+    "streaming": bench_streaming,
+    "train": bench_train,
+    "matmul": bench_matmul,
+    "bev": bench_bev,
     "data": bench_data,
     "synthetic": bench_synthetic,
 }
+assert tuple(BENCHMARKS) == WHATS, "args.WHATS and BENCHMARKS must list the same benchmarks"
 
 
-def _cell(value: Any) -> str:
-    if value is None:
-        return "-"
-    return f"{value:.2f}" if isinstance(value, float) else str(value)
+def _header(args: BenchArgs, argv: list[str], threads: int, seconds: float, load: tuple[float, float]) -> list[str]:
+    import torch
+
+    lines = [
+        "Command: `python -m seqdeepipc.bench" + "".join(" " + a for a in argv) + "`",
+        "",
+        f"- host {platform.node()}, {platform.processor() or platform.machine()}, {os.cpu_count()} cores; "
+        f"python {platform.python_version()}, torch {torch.__version__}; torch threads {threads}",
+        f"- load average (1 min) {load[0]:.2f} at the start, {load[1]:.2f} at the end; {seconds / 60:.1f} min in all",
+        f"- memory: CPU {CPU_MEMORY_MEASURE}; CUDA {CUDA_MEMORY_MEASURE}",
+        f"- repeats {args.repeats} (training {args.train_repeats}) after warm-up {args.warmup}; input "
+        f"{args.size[0]}x{args.size[1]}; latency batch 1, training batch {args.batch_size}",
+    ]
+    if "cuda" in args.device:
+        lines.append(f"- CUDA device {torch.cuda.get_device_name()}")
+    return lines
 
 
-def to_markdown(records: list[dict[str, Any]]) -> str:
-    base = ["model", "seq", "what", "device", "median", "min", "max", "unit"]
-    extra = sorted({k for r in records for k in r} - set(base) - {"root"})
-    cols = base + extra
-    lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
-    for r in records:
-        cells = [_cell(r.get(c, "")) for c in cols]
-        lines.append("| " + " | ".join(cells) + " |")
-    return "\n".join(lines) + "\n"
+def _load() -> float:
+    try:
+        return os.getloadavg()[0]
+    except OSError:
+        return float("nan")
 
 
 def main(argv: list[str] | None = None) -> list[dict[str, Any]]:
-    args = parse_args(sys.argv[1:] if argv is None else argv)
+    """Run the requested benchmarks, write ``results.json`` and ``results.md``, return the records."""
+    argv = sys.argv[1:] if argv is None else list(argv)
+    args = parse_args(argv)
     records: list[dict[str, Any]] = []
-    for name in args.what:
-        print(f"bench: {name} ...", file=sys.stderr)
-        records += BENCHMARKS[name](args)
+    t0, load0 = time.perf_counter(), _load()
+    with torch_threads(args.threads) as threads:
+        try:
+            for name in args.what:
+                print(f"bench: {name} ...", file=sys.stderr, flush=True)
+                t = time.perf_counter()
+                records += BENCHMARKS[name](args)
+                print(f"bench: {name} took {time.perf_counter() - t:.0f} s", file=sys.stderr, flush=True)
+        finally:
+            models.clear()
+    header = _header(args, argv, threads, time.perf_counter() - t0, (load0, _load()))
     args.out.mkdir(parents=True, exist_ok=True)
-    header = f"host {platform.node()}, python {platform.python_version()}, {os.cpu_count()} cores"
     (args.out / "results.json").write_text(json.dumps(records, indent=2))
-    (args.out / "results.md").write_text(f"# seqdeepipc benchmarks\n\n{header}\n\n{to_markdown(records)}")
-    print(to_markdown(records))
+    report = render(records, header)
+    (args.out / "results.md").write_text(report)
+    print(report)
     print(f"bench: wrote {args.out / 'results.json'} and {args.out / 'results.md'}", file=sys.stderr)
     return records
 

@@ -1,14 +1,23 @@
 """The comparison study's tables: Table 3 (model × K, mean ± std over seeds, best in bold) and Table 2
 (parameters, size, inputs, outputs), as Markdown, LaTeX (booktabs), CSV and a figure.
 
-Results come from the ``result.json`` each job writes (a failed job leaves none: its cells are named as
-missing) or from MLflow runs (a sweep's parent run, an experiment, a filter).
+    python -m seqdeepipc.compare sweep_dir=logs/sweeps/<id>     # from the jobs' result.json files
+    python -m seqdeepipc.compare parent_run=<run id>             # from MLflow: one sweep's child runs
+    python -m seqdeepipc.compare experiment=seqdeepipc [filter="params.variant = 'paper'"]   # from MLflow
+        [out_dir=DIR] [reference=deepipc:3] [n_boot=10000] [n_perm=10000] [seed=0] [tracking_uri=...]
 
-Statistics (:mod:`seqdeepipc.stats`), from the ``test_frames.csv`` beside each ``result.json``:
+Every source writes ``comparison.md`` (Table 3, its legend, the missing cells), ``comparison.tex``,
+``comparison.csv``, ``comparison.png``, ``models.md`` / ``models.tex`` (Table 2) and, when per-frame values
+exist, ``stats.csv``, into the sweep folder (or ``out_dir``), and logs them to the sweep's parent run under
+``comparison/`` so they show in the MLflow UI. A failed job leaves no ``result.json`` (or a FAILED run):
+its cell is named as missing; the tables are built from what finished.
 
-- every cell gets a bootstrap interval of its mean (table3.csv ``<metric>_ci_low/_ci_high``): seeds and
-  test frames resampled when the cell has >= 3 seeds, test frames alone when fewer, seeds alone when
-  there are no per-frame values (MLflow) and >= 3 seeds;
+Statistics (:mod:`seqdeepipc.stats`), from the ``test_frames.csv`` beside each ``result.json`` (a sweep
+folder) or logged as an artifact of each run (MLflow):
+
+- every cell gets a bootstrap interval of its mean (comparison.csv ``<metric>_ci_low/_ci_high``): seeds
+  and test frames resampled when the cell has >= 3 seeds, test frames alone when fewer, seeds alone when
+  there are no per-frame values and >= 3 seeds;
 - every row is compared with a reference row (``reference=model:K``, default ``seq_deepipc:3``) by a
   paired sign-flip permutation test on the test frames both share (the intersection of (route, stem);
   each frame's value averaged over the cell's seeds first). The family for Holm's correction is one
@@ -18,9 +27,6 @@ Statistics (:mod:`seqdeepipc.stats`), from the ``test_frames.csv`` beside each `
 Only metrics whose test value is the mean of the per-frame values (``FRAME_MEAN_METRICS``) get
 per-frame statistics: ``seg_miou`` pools intersections and unions over the test set, so its per-frame
 values estimate a different quantity.
-
-    python -m seqdeepipc.compare sweep_dir=logs/sweeps/<id> [reference=deepipc:3] [n_boot=10000] [seed=0]
-    python -m seqdeepipc.compare experiment=seqdeepipc filter="tags.sweep_id = '<id>'"
 """
 
 from __future__ import annotations
@@ -32,6 +38,7 @@ import statistics
 import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Sequence
 
 import hydra
 import numpy as np
@@ -161,50 +168,232 @@ def parse_reference(text: str | tuple[str, int]) -> tuple[str, int]:
     return model.strip(), int(k)
 
 
-def expected_grid(sweep_dir: str | Path) -> list[tuple[str, int, int]]:
-    """The (model, K, seed) cells a sweep asked for, from Hydra's ``multirun.yaml``."""
+Cell = tuple[str, int, int]  # (model, K, seed)
+AXES = ("model", "seq", "seed")
+CELLS_TAG = "expected_cells"  # the parent run's tag listing a sweep's cells as model:K:seed,...
+
+
+def grid_from_overrides(overrides: Sequence[str], base: Cell = ("seq_deepipc", 3, 0)) -> list[Cell]:
+    """The (model, K, seed) cells of a multirun from its command-line overrides.
+
+    Sweeps (``a,b``, ``range(0,3)``, ``choice(...)``) of ``model``, ``seq`` and ``seed`` span the grid; an
+    axis that is not swept keeps its single override or the value in ``base`` (the composed config).
+    """
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    axes = {axis: [str(value)] for axis, value in zip(AXES, base)}
+    for override in OverridesParser.create().parse_overrides(list(overrides)):
+        if override.key_or_group not in axes:
+            continue
+        if override.is_sweep_override():
+            try:
+                values = list(override.sweep_string_iterator())
+            except Exception as err:  # glob() and interval() sweeps have no list of values here
+                raise ValueError(
+                    f"override {override.input_line!r}: cannot list its values ({err})"
+                ) from None
+        else:
+            values = [override.get_value_element_as_str()]
+        axes[override.key_or_group] = values
+    try:
+        return [(m, int(k), int(s)) for m in axes["model"] for k in axes["seq"] for s in axes["seed"]]
+    except ValueError:
+        raise ValueError(f"overrides {list(overrides)}: seq and seed must be integers, got {axes}") from None
+
+
+def format_cells(cells: Sequence[Cell]) -> str:
+    """``[("huang", 1, 0), ...]`` -> ``"huang:1:0,..."`` (the parent run's ``expected_cells`` tag)."""
+    return ",".join(f"{m}:{k}:{s}" for m, k, s in cells)
+
+
+def parse_cells(text: str) -> list[Cell]:
+    """Inverse of :func:`format_cells`; an empty text gives no cells."""
+    cells = []
+    for item in filter(None, (t.strip() for t in text.split(","))):
+        parts = item.split(":")
+        if len(parts) != 3 or not parts[1].isdigit() or not parts[2].lstrip("-").isdigit():
+            raise ValueError(f"{CELLS_TAG} tag: expected model:K:seed items, got {item!r}")
+        cells.append((parts[0], int(parts[1]), int(parts[2])))
+    return cells
+
+
+def expected_grid(sweep_dir: str | Path) -> list[Cell]:
+    """The (model, K, seed) cells a sweep asked for, from Hydra's ``multirun.yaml`` (none if it is absent)."""
     path = Path(sweep_dir) / "multirun.yaml"
     if not path.exists():
         return []
-    overrides = yaml.safe_load(path.read_text())["hydra"]["overrides"]["task"]
-    axes = {"model": ["seq_deepipc"], "seq": ["3"], "seed": ["0"]}
-    for item in overrides:
-        key, _, value = item.partition("=")
-        if key in axes:
-            axes[key] = value.split(",")
-    return [(m, int(k), int(s)) for m in axes["model"] for k in axes["seq"] for s in axes["seed"]]
+    saved = yaml.safe_load(path.read_text())
+    try:
+        overrides = saved["hydra"]["overrides"]["task"]
+    except (KeyError, TypeError):
+        raise ValueError(f"{path}: no hydra.overrides.task list (is this a Hydra multirun.yaml?)") from None
+    base = ((saved.get("model") or {}).get("name", "seq_deepipc"), saved.get("seq", 3), saved.get("seed", 0))
+    return grid_from_overrides(overrides, base)
 
 
-def load_mlflow(
-    tracking_uri: str, experiment: str, filter_string: str = "", parent_run_id: str | None = None
-):
-    """Finished child runs of an experiment as result records (params are strings in MLflow)."""
-    import mlflow
+def missing_cells(results: list[dict], grid: list[Cell]) -> list[Cell]:
+    """The cells of ``grid`` without a result, in grid order."""
+    done = {(r["model"], int(r["seq"]), int(r["seed"])) for r in results}
+    return [cell for cell in grid if cell not in done]
 
-    mlflow.set_tracking_uri(tracking_uri)
-    clauses = [c for c in [filter_string, "attributes.status = 'FINISHED'"] if c]
-    if parent_run_id:
-        clauses.append(f"tags.`mlflow.parentRunId` = '{parent_run_id}'")
-    runs = mlflow.search_runs(
-        experiment_names=[experiment], filter_string=" and ".join(clauses), output_format="list"
-    )
-    results = []
-    for run in runs:
-        p = run.data.params
-        if "model" not in p:
+
+@dataclass
+class Collected:
+    """What a comparison is built from: finished results, their per-frame tables, what is missing and why.
+
+    ``missing`` holds ``(model, K, seed)`` or ``(model, K, seed, why)``; ``sweep_dir`` is the sweep's
+    folder when it is on this machine; ``parent_run`` the sweep's MLflow parent run, when known.
+    """
+
+    results: list[dict]
+    frames: dict[Cell, FrameTable] | None
+    missing: list[tuple] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)
+    sweep_dir: Path | None = None
+    parent_run: str | None = None
+
+
+def collect_sweep_dir(sweep_dir: str | Path) -> Collected:
+    """A sweep folder: every job's ``result.json`` and ``test_frames.csv``; missing = asked for, no result."""
+    sweep = Path(sweep_dir)
+    if not sweep.is_dir():
+        raise FileNotFoundError(f"sweep_dir={sweep}: no such folder")
+    results = load_sweep(sweep)
+    notes = []
+    try:
+        grid = expected_grid(sweep)
+    except ValueError as err:
+        grid, notes = [], [f"Missing cells unknown: {err}"]
+    missing = [
+        (*cell, f"no result.json in {cell[0]}-K{cell[1]}-s{cell[2]}") for cell in missing_cells(results, grid)
+    ]
+    return Collected(results, load_frames(sweep), missing, notes, sweep, _parent_of(sweep))
+
+
+def collect_mlflow(
+    tracking_uri: str,
+    parent_run: str | None = None,
+    experiment: str | None = None,
+    filter_string: str = "",
+) -> Collected:
+    """Runs from MLflow: the children of ``parent_run`` (its experiment is found from the run), or every run
+    of ``experiment``; ``filter_string`` narrows either (MLflow search syntax, AND only).
+
+    A cell (model, K, seed) is its newest FINISHED run; a cell whose runs all FAILED (or still RUN) is
+    missing, and so is a cell of the parent's ``expected_cells`` tag without any run. Each chosen run's
+    ``result.json`` (model size, tasks) and ``test_frames.csv`` (per-frame statistics) artifacts are read
+    back when they exist.
+    """
+    from mlflow.exceptions import MlflowException
+    from mlflow.tracking import MlflowClient
+
+    client = MlflowClient(tracking_uri)
+    clauses = [filter_string] if filter_string else []
+    expected: list[Cell] = []
+    sweep_dir = None
+    if parent_run:
+        try:
+            parent = client.get_run(parent_run)
+        except MlflowException as err:
+            raise ValueError(
+                f"parent_run={parent_run}: no such run in {tracking_uri} ({err.message})"
+            ) from None
+        experiment_ids = [parent.info.experiment_id]
+        clauses.append(f"tags.`mlflow.parentRunId` = '{parent_run}'")
+        expected = parse_cells(parent.data.tags.get(CELLS_TAG, ""))
+        where = parent.data.tags.get("sweep_dir")
+        sweep_dir = Path(where) if where and Path(where).is_dir() else None
+    else:
+        found = client.get_experiment_by_name(experiment) if experiment else None
+        if found is None:
+            names = sorted(e.name for e in client.search_experiments())
+            raise ValueError(f"experiment={experiment!r}: not in {tracking_uri} (its experiments: {names})")
+        experiment_ids = [found.experiment_id]
+    runs = _search_all(client, experiment_ids, " and ".join(clauses))
+    by_cell: dict[Cell, list] = {}
+    for run in sorted(runs, key=lambda r: r.info.start_time or 0):
+        cell = _cell_of(run)
+        if cell is not None and run.data.tags.get("kind") != "sweep":
+            by_cell.setdefault(cell, []).append(run)
+    results, frames, missing, notes, superseded = [], {}, [], [], 0
+    for cell, cell_runs in by_cell.items():
+        finished = [r for r in cell_runs if r.info.status == "FINISHED"]
+        if not finished:
+            last = cell_runs[-1]
+            missing.append((*cell, f"run {last.info.run_id} {last.info.status}"))
             continue
-        results.append(
-            {
-                "model": p["model"],
-                "seq": int(p["seq"]),
-                "seed": int(p["seed"]),
-                "variant": p.get("variant", ""),
-                "n_params": int(p.get("n_params", 0)),
-                "metrics": dict(run.data.metrics),
-                "mlflow_run_id": run.info.run_id,
-            }
-        )
-    return results
+        superseded += len(finished) - 1
+        record, table, note = _record_of(client, finished[-1], cell)
+        results.append(record)
+        if table is not None:
+            frames[cell] = table
+        notes += [note] if note else []
+    missing += [(*cell, "no run") for cell in expected if cell not in by_cell]
+    order = {cell: i for i, cell in enumerate(expected)}
+    missing.sort(key=lambda m: (order.get(tuple(m[:3]), len(order)), m[:3]))
+    if superseded:
+        notes.append(f"{superseded} older finished run(s) of a cell already run were left out (newest kept).")
+    return Collected(results, frames or None, missing, notes, sweep_dir, parent_run)
+
+
+def _search_all(client, experiment_ids: list[str], filter_string: str) -> list:
+    runs, token = [], None
+    while True:
+        page = client.search_runs(experiment_ids, filter_string, max_results=1000, page_token=token)
+        runs.extend(page)
+        token = page.token
+        if not token:
+            return runs
+
+
+def _cell_of(run) -> Cell | None:
+    """(model, K, seed) from a run's params, else from the tags every training run gets at its start."""
+    params, tags = run.data.params, run.data.tags
+    values = [params.get(axis, tags.get(axis)) for axis in AXES]
+    if None in values:
+        return None
+    try:
+        return values[0], int(values[1]), int(values[2])
+    except ValueError:
+        return None
+
+
+def _record_of(client, run, cell: Cell) -> tuple[dict, FrameTable | None, str]:
+    """A finished run as a result record (like result.json), its frame table and a note on what it lacks."""
+    import tempfile
+
+    params = run.data.params
+    record = {
+        "model": cell[0], "seq": cell[1], "seed": cell[2], "variant": params.get("variant", ""),
+        "n_params": int(params["n_params"]) if "n_params" in params else None,
+        "metrics": dict(run.data.metrics), "mlflow_run_id": run.info.run_id,
+    }  # fmt: skip
+    table, lacking = None, []
+    with tempfile.TemporaryDirectory() as tmp:
+        result = _download(client, run.info.run_id, "result.json", tmp)
+        if result is not None:
+            saved = json.loads(result.read_text())
+            record.update({k: saved[k] for k in ("state_dict_bytes", "tasks") if k in saved})
+            record["n_params"] = record["n_params"] or saved.get("n_params")
+        else:
+            lacking.append("result.json")
+        frame_csv = _download(client, run.info.run_id, FRAME_CSV, tmp)
+        if frame_csv is not None:
+            table = read_frame_csv(frame_csv)
+        else:
+            lacking.append(FRAME_CSV)
+    name = f"{cell[0]} K={cell[1]} seed={cell[2]}"
+    note = f"Run {run.info.run_id} ({name}) has no artifact {' or '.join(lacking)}." if lacking else ""
+    return record, table, note
+
+
+def _download(client, run_id: str, artifact: str, dst: str) -> Path | None:
+    from mlflow.exceptions import MlflowException
+
+    try:
+        return Path(client.download_artifacts(run_id, artifact, dst))
+    except (MlflowException, OSError):
+        return None
 
 
 # ------------------------------------------------------------------------------------------------ tables
@@ -242,11 +431,6 @@ def best_rows(rows: list[dict], columns) -> dict[str, int]:
             pick = max if col.higher_is_better else min
             best[col.key] = pick(scored, key=lambda t: t[1])[0]
     return best
-
-
-def missing_cells(results: list[dict], grid: list[tuple[str, int, int]]) -> list[tuple[str, int, int]]:
-    done = {(r["model"], int(r["seq"]), int(r["seed"])) for r in results}
-    return [cell for cell in grid if cell not in done]
 
 
 # ------------------------------------------------------------------------------------------- statistics
@@ -333,8 +517,8 @@ def analyse(
         cells.setdefault((r["model"], int(r["seq"])), {})[int(r["seed"])] = r["metrics"]
     if frames is None:
         out.notes.append(
-            f"No significance markers: the results carry no per-frame test values ({FRAME_CSV}; results read "
-            "from MLflow). Intervals in table3.csv are over seeds, for cells with >= 3 seeds."
+            f"No significance markers: the results carry no per-frame test values (no {FRAME_CSV} "
+            "with the results). Intervals in comparison.csv are over seeds, for cells with >= 3 seeds."
         )
     elif ref not in cells:
         out.notes.append(
@@ -435,7 +619,7 @@ def legend(analysis: Analysis | None, columns=TABLE3 + EXTRA) -> str:
             f"({analysis.n_perm:,} flips) on the test frames both rows share, each frame's value averaged "
             "over the row's seeds; Holm family = all rows of one column."
             + (f" Not tested (not per-frame means): {', '.join(untested)}." if untested else "")
-            + f" Bootstrap {analysis.level:.0%} intervals in table3.csv; every test in stats.csv."
+            + f" Bootstrap {analysis.level:.0%} intervals in comparison.csv; every test in stats.csv."
         )
     lines += analysis.notes
     return "".join(f"\n{line}\n" for line in lines)
@@ -549,7 +733,7 @@ def latex_table3(rows: list[dict], columns=TABLE3, analysis: Analysis | None = N
 
 
 def write_csv(rows: list[dict], path: Path, columns=TABLE3 + EXTRA, analysis: Analysis | None = None) -> None:
-    """table3.csv: per metric mean, std, n and the bootstrap interval (empty where there is none)."""
+    """comparison.csv: per metric mean, std, n and the bootstrap interval (empty where there is none)."""
     parts = ("mean", "std", "n", "ci_low", "ci_high")
     with open(path, "w", newline="") as f:
         writer = csv.writer(f)
@@ -586,24 +770,39 @@ def table2(results: list[dict]) -> list[dict]:
     return rows
 
 
+def _params_text(n: int | None) -> str:
+    return "–" if n is None else f"{n:,}"
+
+
 def markdown_table2(rows: list[dict]) -> str:
+    """Table 2 in Markdown: parameters, size, inputs, outputs."""
     lines = ["| Model | Total parameters | Model size | Input/Sensor | Output |", "|---|---:|---:|---|---|"]
     for r in rows:
         size = "–" if r["size_mb"] is None else f"{r['size_mb']:.1f} MB ({r['size_mib']:.1f} MiB)"
         name = DISPLAY.get(r["model"], r["model"])
-        lines.append(f"| {name} | {r['n_params']:,} | {size} | {r['inputs']} | {r['outputs']} |")
+        lines.append(f"| {name} | {_params_text(r['n_params'])} | {size} | {r['inputs']} | {r['outputs']} |")
     return "\n".join(lines) + "\n"
 
 
-def figure(rows: list[dict], path: Path, columns=TABLE3) -> Path:
-    """Each metric against K per model, with error bars (std over seeds)."""
-    import matplotlib
+def latex_table2(rows: list[dict]) -> str:
+    """Table 2 in LaTeX (booktabs); size in MB (10^6 bytes), as the paper gives it."""
+    head = r"Model & Total parameters & Model size (MB) & Input/Sensor & Output \\"
+    lines = [r"\begin{tabular}{l r r l l}", r"\toprule", head, r"\midrule"]
+    for r in rows:
+        size = "--" if r["size_mb"] is None else f"{r['size_mb']:.1f}"
+        params = _params_text(r["n_params"]).replace(",", "{,}").replace("–", "--")
+        name = DISPLAY.get(r["model"], r["model"])
+        lines.append(f"{name} & {params} & {size} & {r['inputs']} & {r['outputs']} \\\\")
+    lines += [r"\bottomrule", r"\end{tabular}"]
+    return "\n".join(lines) + "\n"
 
-    matplotlib.use("Agg")
+
+def plot_metrics(rows: list[dict], columns=TABLE3):
+    """A matplotlib figure: each metric against K per model, error bars = std over seeds."""
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, len(columns), figsize=(4 * len(columns), 3.2))
-    for ax, col in zip(axes, columns):
+    fig, axes = plt.subplots(1, len(columns), figsize=(4 * len(columns), 3.2), squeeze=False)
+    for ax, col in zip(axes[0], columns):
         for model in MODEL_ORDER + tuple(sorted({r["model"] for r in rows} - set(MODEL_ORDER))):
             pts = [(r["seq"], r[col.key]) for r in rows if r["model"] == model and r[col.key] is not None]
             if pts:
@@ -614,101 +813,163 @@ def figure(rows: list[dict], path: Path, columns=TABLE3) -> Path:
         ax.set_title(col.title)
         ax.set_xlabel("K (input frames)")
         ax.set_xticks([1, 2, 3])
-    axes[0].legend(fontsize=7)
+    axes[0][0].legend(fontsize=7)
     fig.tight_layout()
+    return fig
+
+
+def figure(rows: list[dict], path: Path, columns=TABLE3) -> Path:
+    """:func:`plot_metrics` saved as a PNG."""
+    import matplotlib.pyplot as plt
+
+    fig = plot_metrics(rows, columns)
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
 
 
+def _cell_name(item: tuple) -> str:
+    text = f"{item[0]} K={item[1]} seed={item[2]}"
+    return f"{text} ({item[3]})" if len(item) > 3 and item[3] else text
+
+
+def missing_text(missing: Sequence[tuple]) -> str:
+    """The line under Table 3 that names the cells without a result."""
+    if not missing:
+        return ""
+    return (
+        f"\n**Missing ({len(missing)} jobs did not finish):** " + "; ".join(map(_cell_name, missing)) + "\n"
+    )
+
+
+TABLE3_TITLE = "## Table 3: test metrics, mean ± std over seeds (best in bold)\n\n"
+TABLE2_TITLE = "## Table 2: models\n\n"
+OUTPUT_FILES = (
+    "comparison.md",
+    "comparison.tex",
+    "comparison.csv",
+    "comparison.png",
+    "models.md",
+    "models.tex",
+)
+
+
 def write_tables(
     results: list[dict],
     out_dir: str | Path,
-    missing: list[tuple[str, int, int]] = (),
-    frames: dict[tuple[str, int, int], FrameTable] | None = None,
+    missing: Sequence[tuple] = (),
+    frames: dict[Cell, FrameTable] | None = None,
     reference: str | tuple[str, int] = DEFAULT_REFERENCE,
     n_boot: int = 10_000,
     n_perm: int = 10_000,
     level: float = 0.95,
     alpha: float = 0.05,
     seed: int = 0,
+    notes: Sequence[str] = (),
 ) -> list[Path]:
-    """All artefacts of a comparison; returns their paths.
+    """All artefacts of a comparison (:data:`OUTPUT_FILES`, plus stats.csv with ``frames``); their paths.
 
-    ``frames`` (from :func:`load_frames`) enables per-frame intervals, the tests against ``reference``
-    and stats.csv; without it (MLflow results) the tables carry no markers and say why.
+    ``frames`` (from :func:`load_frames` or MLflow) enables per-frame intervals, the tests against
+    ``reference`` and stats.csv; without it the tables carry no markers and say why. ``missing`` items are
+    ``(model, K, seed)`` or ``(model, K, seed, why)``; ``notes`` go under Table 3.
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     rows = summarize(results)
     analysis = analyse(results, frames, reference, TABLE3 + EXTRA, n_boot, n_perm, level, alpha, seed)
-    note = ""
-    if missing:
-        cells = ", ".join(f"{m} K={k} seed={s}" for m, k, s in missing)
-        note = f"\n**Missing ({len(missing)} jobs did not finish):** {cells}\n"
-    md = "## Table 3: test metrics, mean ± std over seeds (best in bold)\n\n" + markdown_table3(
-        rows, analysis=analysis
-    )
-    md += legend(analysis) + note
-    md += "\n## Table 2: models\n\n" + markdown_table2(table2(results))
-    paths = [out / "comparison.md", out / "table3.tex", out / "table3.csv", out / "table3.png"]
-    paths[0].write_text(md)
-    paths[1].write_text(latex_table3(rows, analysis=analysis))
-    write_csv(rows, paths[2], analysis=analysis)
+    md = TABLE3_TITLE + markdown_table3(rows, analysis=analysis) + legend(analysis) + missing_text(missing)
+    md += "".join(f"\n{note}\n" for note in notes)
+    paths = {name: out / name for name in OUTPUT_FILES}
+    paths["comparison.md"].write_text(md)
+    paths["comparison.tex"].write_text(latex_table3(rows, analysis=analysis))
+    write_csv(rows, paths["comparison.csv"], analysis=analysis)
+    models = table2(results)
+    paths["models.md"].write_text(TABLE2_TITLE + markdown_table2(models))
+    paths["models.tex"].write_text(latex_table2(models))
     if rows:
-        figure(rows, paths[3])
+        figure(rows, paths["comparison.png"])
     else:
-        paths.pop()
+        del paths["comparison.png"]
     if frames is not None:
-        paths.append(out / "stats.csv")
-        write_stats_csv(rows, analysis, paths[-1])
-    return paths
+        paths["stats.csv"] = out / "stats.csv"
+        write_stats_csv(rows, analysis, paths["stats.csv"])
+    return list(paths.values())
 
 
-def log_to_parent(paths: list[Path], tracking_uri: str, parent_run_id: str, finish: bool = True) -> None:
-    """Attach the tables to the sweep's parent run (so they show in the MLflow UI) and close it."""
+def log_to_parent(
+    paths: list[Path], tracking_uri: str, parent_run: str, n_missing: int = 0, finish: bool = True
+) -> None:
+    """Attach the tables to the sweep's parent run under ``comparison/`` (the MLflow UI shows them), tag
+    how many cells are missing, and mark the run FINISHED (a sweep with missing cells still finished)."""
     from mlflow.tracking import MlflowClient
 
     client = MlflowClient(tracking_uri)
     for p in paths:
-        client.log_artifact(parent_run_id, str(p), "comparison")
+        client.log_artifact(parent_run, str(p), "comparison")
+    client.set_tag(parent_run, "comparison.missing", str(n_missing))
     if finish:
-        client.set_terminated(parent_run_id, "FINISHED")
+        client.set_terminated(parent_run, "FINISHED")
+
+
+def default_out_dir(cfg: DictConfig, collected: Collected) -> Path:
+    """``out_dir``, else the sweep's folder, else ``<log_dir>/comparisons/<parent run or experiment>``."""
+    if cfg.get("out_dir"):
+        return Path(cfg.out_dir)
+    if collected.sweep_dir is not None:
+        return collected.sweep_dir
+    return Path(cfg.paths.log_dir) / "comparisons" / str(collected.parent_run or cfg.experiment)
+
+
+def collect(cfg: DictConfig) -> Collected:
+    """The source the options name: ``sweep_dir``, else ``parent_run`` (alias ``parent_run_id``), else
+    ``experiment`` (+ ``filter``) in ``tracking_uri``."""
+    parent = cfg.get("parent_run") or cfg.get("parent_run_id")
+    if cfg.get("sweep_dir"):
+        collected = collect_sweep_dir(cfg.sweep_dir)
+        collected.parent_run = parent or collected.parent_run
+        return collected
+    if not cfg.get("tracking_uri"):
+        raise ValueError(
+            "compare: nothing to read: give sweep_dir=DIR, or parent_run=ID or experiment=NAME with "
+            "tracking_uri=... (logger=none leaves it empty)"
+        )
+    if parent:
+        return collect_mlflow(cfg.tracking_uri, parent_run=parent, filter_string=cfg.get("filter") or "")
+    return collect_mlflow(cfg.tracking_uri, experiment=cfg.experiment, filter_string=cfg.get("filter") or "")
 
 
 def compare(cfg: DictConfig) -> list[Path]:
-    """Tables (from a sweep folder also statistics) from a sweep or MLflow, attached to the parent run."""
-    if cfg.sweep_dir:
-        sweep = Path(cfg.sweep_dir)
-        results = load_sweep(sweep)
-        frames = load_frames(sweep)
-        missing = missing_cells(results, expected_grid(sweep))
-        out_dir = Path(cfg.out_dir or sweep / "comparison")
-        parent = cfg.parent_run_id or _parent_of(sweep)
-    else:
-        results = load_mlflow(cfg.tracking_uri, cfg.experiment, cfg.filter or "", cfg.parent_run_id)
-        frames = None  # per-frame CSVs are run artifacts, not read back from MLflow
-        missing = []
-        out_dir = Path(
-            cfg.out_dir or Path(cfg.paths.log_dir) / "comparisons" / (cfg.parent_run_id or cfg.experiment)
-        )
-        parent = cfg.parent_run_id
+    """Tables and statistics from a sweep folder or MLflow, written to the sweep folder (or ``out_dir``)
+    and attached to the sweep's parent run."""
+    collected = collect(cfg)
+    out_dir = default_out_dir(cfg, collected)
     paths = write_tables(
-        results,
+        collected.results,
         out_dir,
-        missing,
-        frames,
+        collected.missing,
+        collected.frames,
         reference=cfg.get("reference") or DEFAULT_REFERENCE,
         n_boot=int(cfg.get("n_boot", 10_000)),
         n_perm=int(cfg.get("n_perm", 10_000)),
         level=float(cfg.get("ci_level", 0.95)),
         alpha=float(cfg.get("alpha", 0.05)),
         seed=int(cfg.get("seed", 0)),
+        notes=collected.notes,
     )
-    if parent and cfg.tracking_uri:
-        log_to_parent(paths, cfg.tracking_uri, parent)
+    if collected.parent_run and cfg.get("tracking_uri"):
+        log_to_parent(
+            paths,
+            cfg.tracking_uri,
+            collected.parent_run,
+            len(collected.missing),
+            cfg.get("finish_parent", True),
+        )
+        where = f" and logged to parent run {collected.parent_run}"
+    else:
+        where = " (no parent run to log them to)"
     print((out_dir / "comparison.md").read_text())
-    print(f"tables written to {out_dir}")
+    print((out_dir / "models.md").read_text())
+    print(f"tables written to {out_dir}{where}")
     return paths
 
 

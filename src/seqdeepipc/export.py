@@ -16,6 +16,7 @@ of ``conf/export.yaml`` and whose variant is inferred from its switches.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
@@ -499,13 +500,29 @@ def export_onnx(net: nn.Module, batch: Mapping[str, Tensor], path: Path) -> Dict
         outputs = list(net(dict(batch)).keys())
     wrapper = OnnxForward(net, keys, outputs).eval()
     args = tuple(batch[k] for k in keys)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        torch.onnx.export(
-            wrapper, args, str(path), input_names=keys, output_names=outputs, opset_version=ONNX_OPSET, dynamo=True
-        )
-    return {"inputs": keys, "outputs": outputs, "opset": ONNX_OPSET,
-            "shapes": {k: list(batch[k].shape) for k in keys}}  # fmt: skip
+    errors = []
+    # torch.export (dynamo) first; the TorchScript-based exporter traces past the nets' data-dependent
+    # input checks (e.g. the command range check), which torch.export cannot guard on.
+    for exporter, dynamo in (("dynamo", True), ("torchscript", False)):
+        try:
+            with warnings.catch_warnings(), _quiet():
+                warnings.simplefilter("ignore")
+                torch.onnx.export(wrapper, args, str(path), input_names=keys, output_names=outputs,
+                                  opset_version=ONNX_OPSET, dynamo=dynamo)  # fmt: skip
+        except Exception as e:
+            errors.append(f"{exporter}: {type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}")
+            path.unlink(missing_ok=True)
+            continue
+        return {"inputs": keys, "outputs": outputs, "opset": ONNX_OPSET, "exporter": exporter,
+                "shapes": {k: list(batch[k].shape) for k in keys}}  # fmt: skip
+    raise RuntimeError("; ".join(errors))
+
+
+@contextlib.contextmanager
+def _quiet():
+    """Silence the ONNX exporter's progress prints (it writes to stdout)."""
+    with open(os.devnull, "w") as devnull, contextlib.redirect_stdout(devnull):
+        yield
 
 
 def run_onnx(path: Path, batch: Mapping[str, Tensor], description: Mapping[str, Any]) -> Dict[str, Tensor]:

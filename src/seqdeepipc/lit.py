@@ -207,7 +207,8 @@ class NavModule(L.LightningModule):
         scheduler = torch.optim.lr_scheduler.ReduceLROnPlateau(
             optimizer, mode="min", factor=p["lr_factor"], patience=p["lr_patience"], min_lr=p["min_lr"]
         )
-        return {"optimizer": optimizer, "lr_scheduler": {"scheduler": scheduler, "monitor": "val/total"}}
+        # Stepped by hand on the unweighted validation total (manual optimisation), see on_validation_epoch_end.
+        return {"optimizer": optimizer, "lr_scheduler": scheduler}
 
     # ------------------------------------------------------------------------------------ checkpointing
     def on_save_checkpoint(self, checkpoint: dict) -> None:

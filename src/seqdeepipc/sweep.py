@@ -1,63 +1,215 @@
-"""Hydra callback for ``make sweep``: one MLflow parent run per sweep, tables at the end.
+"""The comparison study as one Hydra multirun: an MLflow parent run per sweep, the tables at its end.
 
-The parent run id reaches every job through ``SEQDEEPIPC_PARENT_RUN_ID`` (inherited by launcher
-workers) and a ``parent_run_id`` file in the sweep folder. Hydra skips ``on_multirun_end`` when a job
-fails, so ``make sweep`` also runs ``python -m seqdeepipc.compare sweep_dir=...`` itself in that case.
+    python -m seqdeepipc.sweep model=seq_deepipc,deepipc,aim_mt,huang seq=1,2,3 seed=0,1,2 [overrides]
+
+runs ``python -m seqdeepipc.train -m <overrides>`` in this process with a unique sweep id (time + pid, so
+two sweeps started in the same second get two folders) and builds the tables even when a job failed.
+Hydra skips ``on_multirun_end`` when any job fails; :func:`main` then runs the comparison itself, so a
+failing job never loses the others. ``make sweep`` calls this.
+
+:class:`SweepCallback` (``conf/hydra/default.yaml``) does the rest for any launcher:
+
+- ``on_multirun_start`` (in the process that launches the jobs): creates the parent run with the tags
+  ``kind=sweep``, ``sweep_id``, ``sweep_dir`` and ``expected_cells`` (the grid, so the tables can name
+  cells that never started), writes ``<sweep_dir>/parent_run_id``, and exports
+  ``SEQDEEPIPC_PARENT_RUN_ID`` and ``SEQDEEPIPC_SWEEP_ID``. Launchers start their workers afterwards
+  (joblib's loky processes, submitit's local processes or SLURM jobs) and they inherit both, so every
+  job resolves the same sweep folder and tags its run as a child (``conf/logger/mlflow.yaml``).
+- ``on_multirun_end``: the tables from MLflow (``parent_run``), or from the folder when there is no
+  tracking URI (``logger=none``), logged to the parent run, which is then FINISHED.
 """
 
 from __future__ import annotations
 
 import os
+import sys
+import time
+from dataclasses import dataclass
 from pathlib import Path
 
 from hydra.experimental.callback import Callback
-from omegaconf import DictConfig
+from omegaconf import DictConfig, OmegaConf
 
 from . import tracking
 
+SWEEP_ID_ENV = "SEQDEEPIPC_SWEEP_ID"
+PARENT_ENV = "SEQDEEPIPC_PARENT_RUN_ID"
+STATS_KEYS = ("reference", "n_boot", "n_perm", "ci_level", "alpha", "seed")
+
+
+def new_sweep_id() -> str:
+    """``YYYYmmdd-HHMMSS-<pid>``: sortable, and unique among sweeps started on one machine."""
+    return f"{time.strftime('%Y%m%d-%H%M%S')}-{os.getpid()}"
+
+
+@dataclass
+class SweepRecord:
+    """What the launching process knows about the sweep in progress (for :func:`main`'s fallback)."""
+
+    sweep_dir: Path
+    parent_run: str | None
+    tracking_uri: str | None
+    experiment: str | None
+    log_dir: str
+    compare_overrides: list[str]
+    tables_built: bool = False
+
 
 class SweepCallback(Callback):
-    def on_multirun_start(self, config: DictConfig, **kwargs) -> None:
-        sweep_dir = Path(config.hydra.sweep.dir)
-        sweep_dir.mkdir(parents=True, exist_ok=True)
-        uri = config.logger.get("tracking_uri")
-        if not uri or os.environ.get("SEQDEEPIPC_PARENT_RUN_ID"):
-            return
-        from mlflow.tracking import MlflowClient
+    """One MLflow parent run per multirun, and the comparison tables when it ends.
 
-        client = MlflowClient(tracking.store_uri(str(uri)))
-        experiment = client.get_experiment_by_name(config.logger.experiment_name)
-        if experiment is None:
-            location = config.logger.get("artifact_location")
-            if location and "://" not in str(location):
-                Path(location).mkdir(parents=True, exist_ok=True)
-                location = Path(location).resolve().as_uri()
-            experiment_id = client.create_experiment(config.logger.experiment_name, artifact_location=location)
-        else:
-            experiment_id = experiment.experiment_id
-        run = client.create_run(
-            experiment_id,
-            run_name=f"sweep-{sweep_dir.name}",
-            tags={"kind": "sweep", "sweep_id": sweep_dir.name, "sweep_dir": str(sweep_dir)},
-        )
-        (sweep_dir / "parent_run_id").write_text(run.info.run_id)
-        os.environ["SEQDEEPIPC_PARENT_RUN_ID"] = run.info.run_id
-        os.environ.setdefault("SEQDEEPIPC_SWEEP_ID", sweep_dir.name)
+    Args:
+        compare_overrides: options for the tables at the end, as on the command line of
+            ``python -m seqdeepipc.compare`` (e.g. ``[n_boot=1000, reference=deepipc:3]``); the rest comes
+            from ``conf/compare.yaml``.
+    """
+
+    last: SweepRecord | None = None  # the newest sweep started in this process
+
+    def __init__(self, compare_overrides: list[str] | None = None) -> None:
+        self.compare_overrides = list(compare_overrides or [])
+
+    def on_multirun_start(self, config: DictConfig, **kwargs) -> None:
+        check_launcher(config)
+        sweep_dir = Path(str(config.hydra.sweep.dir)).resolve()
+        sweep_dir.mkdir(parents=True, exist_ok=True)
+        os.environ.setdefault(SWEEP_ID_ENV, sweep_dir.name)  # workers resolve the same folder
+        uri = config.logger.get("tracking_uri")
+        parent = os.environ.get(PARENT_ENV) or None
+        if uri and parent is None:
+            parent = create_parent_run(config, sweep_dir)
+            os.environ[PARENT_ENV] = parent
+        if parent:
+            (sweep_dir / "parent_run_id").write_text(parent)
+        SweepCallback.last = SweepRecord(
+            sweep_dir, parent, str(uri) if uri else None, config.logger.get("experiment_name"),
+            str(config.paths.log_dir), self.compare_overrides,
+        )  # fmt: skip
 
     def on_multirun_end(self, config: DictConfig, **kwargs) -> None:
-        from omegaconf import OmegaConf
+        record = SweepCallback.last
+        if record is not None:
+            build_tables(record)
 
-        from .compare import compare
 
-        cfg = OmegaConf.create(
-            {
-                "sweep_dir": str(config.hydra.sweep.dir),
-                "experiment": config.logger.get("experiment_name"),
-                "filter": None,
-                "parent_run_id": None,
-                "tracking_uri": config.logger.get("tracking_uri"),
-                "out_dir": None,
-                "paths": {"log_dir": str(config.paths.log_dir)},
-            }
+def check_launcher(config: DictConfig) -> None:
+    """Refuse DDP across several processes inside a multirun, unless SLURM starts the processes.
+
+    Lightning starts DDP ranks by re-running the command line; under ``-m`` every rank would re-run the
+    whole sweep. With ``hydra/launcher=slurm`` srun starts one task per device and Lightning joins them.
+    """
+    trainer = config.get("trainer") or {}
+    strategy = str(trainer.get("strategy", "auto"))
+    devices, nodes = trainer.get("devices", 1), trainer.get("num_nodes", 1)
+    several = str(devices) not in ("1", "auto") or int(nodes or 1) > 1
+    launcher = str(config.hydra.launcher.get("_target_", ""))
+    if strategy.startswith("ddp") and several and "SlurmLauncher" not in launcher:
+        raise ValueError(
+            f"trainer=ddp with devices={devices}, num_nodes={nodes} cannot run inside a multirun with "
+            f"{launcher.rsplit('.', 1)[-1] or 'this launcher'}: Lightning would start every rank by "
+            "re-running the whole sweep. Use hydra/launcher=slurm (srun starts the ranks), or run the "
+            "DDP jobs one at a time without -m (docs/sweeps.md)."
         )
-        compare(cfg)
+
+
+def create_parent_run(config: DictConfig, sweep_dir: Path) -> str:
+    """The sweep's parent run in the jobs' experiment (created if new, with the logger's artifact root)."""
+    from mlflow.tracking import MlflowClient
+
+    from .compare import CELLS_TAG, format_cells, grid_from_overrides
+
+    uri = tracking.store_uri(str(config.logger.tracking_uri))
+    client = MlflowClient(uri)
+    name = config.logger.experiment_name
+    experiment = client.get_experiment_by_name(name)
+    if experiment is None:
+        experiment_id = client.create_experiment(name, artifact_location=_artifact_location(config))
+    else:
+        experiment_id = experiment.experiment_id
+    overrides = list(config.hydra.overrides.task)
+    cells = grid_from_overrides(overrides, (config.model.name, config.seq, config.seed))
+    tags = {
+        "kind": "sweep",
+        "sweep_id": sweep_dir.name,
+        "sweep_dir": str(sweep_dir),
+        "sweep_overrides": " ".join(overrides),
+    }
+    text = format_cells(cells)
+    if len(text) <= 8000:  # MLflow's tag length limit; without the tag only the folder names missing cells
+        tags[CELLS_TAG] = text
+    run = client.create_run(experiment_id, run_name=f"sweep-{sweep_dir.name}", tags=tags)
+    return run.info.run_id
+
+
+def _artifact_location(config: DictConfig) -> str | None:
+    """The logger's artifact root as a URI; none for a tracking server (it stores the artifacts itself)."""
+    location = config.logger.get("artifact_location")
+    if not location or str(config.logger.tracking_uri).startswith(("http://", "https://")):
+        return None
+    if "://" in str(location):
+        return str(location)
+    Path(location).mkdir(parents=True, exist_ok=True)
+    return Path(location).resolve().as_uri()
+
+
+def compare_config(record: SweepRecord, overrides: list[str] = ()) -> DictConfig:
+    """The options of ``python -m seqdeepipc.compare`` for this sweep: statistics from conf/compare.yaml,
+    the source (MLflow parent run, else the folder) and the output folder (the sweep's)."""
+    from .config import CONF_DIR
+
+    saved = OmegaConf.load(CONF_DIR / "compare.yaml")
+    cfg = OmegaConf.create(
+        {
+            **{key: saved[key] for key in STATS_KEYS},
+            "sweep_dir": None if record.parent_run and record.tracking_uri else str(record.sweep_dir),
+            "parent_run": record.parent_run,
+            "experiment": record.experiment,
+            "filter": None,
+            "tracking_uri": record.tracking_uri,
+            "out_dir": str(record.sweep_dir),
+            "finish_parent": True,
+            "paths": {"log_dir": record.log_dir},
+        }
+    )
+    return OmegaConf.merge(cfg, OmegaConf.from_dotlist(list(overrides)))
+
+
+def build_tables(record: SweepRecord) -> list[Path]:
+    """The comparison of one sweep (once per sweep; :func:`main` calls it when a job failed)."""
+    from .compare import compare
+
+    paths = compare(compare_config(record, record.compare_overrides))
+    record.tables_built = True
+    return paths
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m seqdeepipc.train -m <argv>``, then the tables if a failed job made Hydra skip them."""
+    from . import train
+
+    argv = list(sys.argv[1:] if argv is None else argv)
+    saved_env = {name: os.environ.get(name) for name in (SWEEP_ID_ENV, PARENT_ENV)}
+    os.environ.setdefault(SWEEP_ID_ENV, new_sweep_id())
+    SweepCallback.last = None
+    saved_argv, sys.argv = sys.argv, ["seqdeepipc.train", "-m", *argv]
+    try:
+        train.main()
+        code = 0
+    except SystemExit as exit_:  # Hydra exits 1 when a job raised (after running the others)
+        code = exit_.code if isinstance(exit_.code, int) else 1
+    finally:
+        sys.argv = saved_argv
+        for name, value in saved_env.items():  # a second sweep in this process gets its own id and parent
+            if value is None:
+                os.environ.pop(name, None)
+            else:
+                os.environ[name] = value
+    record = SweepCallback.last
+    if code and record is not None and not record.tables_built:
+        print(f"seqdeepipc.sweep: a job failed (exit {code}); building the tables from what finished")
+        build_tables(record)
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())

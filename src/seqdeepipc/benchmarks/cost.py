@@ -13,7 +13,7 @@ from collections.abc import Callable
 from typing import Any
 
 import torch
-from torch.utils.flop_counter import FlopCounterMode
+from torch.utils.flop_counter import FlopCounterMode, conv_flop_count
 
 from seqdeepipc.benchmarks import models
 from seqdeepipc.benchmarks.args import BenchArgs
@@ -23,9 +23,40 @@ from seqdeepipc.benchmarks.latency import streaming_runner
 from seqdeepipc.nets import count_parameters
 
 
+def conv_backward_flops(
+    grad_out_shape: list[int],
+    x_shape: list[int],
+    w_shape: list[int],
+    _bias: Any,
+    _stride: Any,
+    _padding: Any,
+    _dilation: Any,
+    transposed: bool,
+    _output_padding: Any,
+    _groups: int,
+    output_mask: list[bool],
+    out_shape: Any = None,
+    **kwargs: Any,
+) -> int:
+    """FLOPs of ``aten.convolution_backward``: each gradient asked for (input, weight) costs as many
+    multiply-adds as the forward convolution.
+
+    torch 2.14's own formula counts the weight gradient of a grouped convolution ``groups`` times too
+    often (it drops the group division when it recasts the gradient as a convolution; fixed upstream
+    in pytorch/pytorch#183405), which inflates the training FLOPs of the EfficientNet nets'
+    depthwise convolutions about tenfold.
+    """
+    forward = conv_flop_count(x_shape, w_shape, grad_out_shape, transposed=transposed)
+    return forward * (int(bool(output_mask[0])) + int(bool(output_mask[1])))
+
+
+FLOP_FORMULAS = {torch.ops.aten.convolution_backward: conv_backward_flops}
+
+
 def count_flops(fn: Callable[[], Any]) -> int:
-    """FLOPs of one call of ``fn`` (forward and, if ``fn`` calls it, backward)."""
-    counter = FlopCounterMode(display=False)
+    """FLOPs of one call of ``fn`` (forward and, if ``fn`` calls it, backward), by torch's FLOP counter
+    with :func:`conv_backward_flops` in place of its convolution-backward formula."""
+    counter = FlopCounterMode(display=False, custom_mapping=FLOP_FORMULAS)
     with counter:
         fn()
     return int(counter.get_total_flops())

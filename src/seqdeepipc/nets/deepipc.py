@@ -244,6 +244,10 @@ def deepipc(
         input_keys = ("rgb", "points", "route_points", "speed")
     else:
         control_dim = 3 if control_dim is None else control_dim
+        if control_dim not in (3, 4):
+            raise ValueError(
+                f"deepipc: control_dim must be 3 (x, y, theta) or 4 (lx, ly, rx, ry), got {control_dim}"
+            )
         n_commands = 3 if n_commands is None else n_commands
         n_waypoints = 5 if n_waypoints is None else n_waypoints
         bev_grid = "paper" if bev_grid is None else bev_grid

@@ -128,6 +128,10 @@ def huang(
     check_choice("huang", "rgb_scale", rgb_scale, RGB_SCALES)
     if n_commands < 1:
         raise ValueError(f"huang: n_commands must be >= 1, got {n_commands}")
+    if control_dim not in (3, 4):
+        raise ValueError(
+            f"huang: control_dim must be 3 (x, y, theta) or 4 (lx, ly, rx, ry), got {control_dim}"
+        )
     config: Dict[str, object] = {
         "control_dim": int(control_dim),
         "n_commands": int(n_commands),

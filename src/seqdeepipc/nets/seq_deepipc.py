@@ -59,6 +59,10 @@ def seq_deepipc(
     check_choice("seq_deepipc", "rgb_order", rgb_order, RGB_ORDERS)
     check_choice("seq_deepipc", "rgb_scale", rgb_scale, RGB_SCALES)
     check_choice("seq_deepipc", "mgn_bottleneck", mgn_bottleneck, MGN_BOTTLENECKS)
+    if control_dim not in (3, 4):
+        raise ValueError(
+            f"seq_deepipc: control_dim must be 3 (x, y, theta) or 4 (lx, ly, rx, ry), got {control_dim}"
+        )
     config = {
         "control_dim": int(control_dim),
         "n_commands": int(n_commands),

@@ -1,1 +1,26 @@
-"""seqdeepipc.runtime."""
+"""seqdeepipc.runtime: the onboard side. Needs torch and numpy only (no lightning, hydra, mlflow, cv2).
+
+``Navigator.from_artifact(path, route_file)`` loads an exported artifact (``python -m seqdeepipc.export``)
+and turns ``step(rgb, xyz_cloud, gnss_fix, speed, stamp)`` into a control vector with diagnostics;
+``python -m seqdeepipc.runtime.replay ARTIFACT ROUTE_DIR`` drives it over a recorded route.
+"""
+
+from seqdeepipc.runtime.artifact import Artifact, load_artifact, read_manifest
+from seqdeepipc.runtime.buffer import BufferedFrame, FrameBuffer
+from seqdeepipc.runtime.gnss import GnssEstimate, GnssHeading
+from seqdeepipc.runtime.navigator import Navigator, read_route_file
+from seqdeepipc.runtime.preprocess import FrameError, prepare_frame
+
+__all__ = [
+    "Artifact",
+    "BufferedFrame",
+    "FrameBuffer",
+    "FrameError",
+    "GnssEstimate",
+    "GnssHeading",
+    "Navigator",
+    "load_artifact",
+    "prepare_frame",
+    "read_manifest",
+    "read_route_file",
+]

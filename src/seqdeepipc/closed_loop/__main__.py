@@ -1,0 +1,98 @@
+"""``python -m seqdeepipc.closed_loop artifact=... [policy=artifact|oracle|zero] [routes=test] [episodes=N]
+[seed=S] [out_dir=...]``: compose ``conf/closed_loop.yaml``, build the worlds and the policy, walk, report."""
+
+from __future__ import annotations
+
+import json
+from datetime import datetime
+from pathlib import Path
+
+from omegaconf import DictConfig, OmegaConf
+
+from seqdeepipc.closed_loop.episode import EpisodeConfig
+from seqdeepipc.closed_loop.policies import RuntimePolicy, make_policy
+from seqdeepipc.closed_loop.run import ClosedLoopRun, evaluate, log_to_mlflow
+from seqdeepipc.closed_loop.scenario import dataset_scenarios, fresh_scenarios, with_camera_size
+
+
+def scenarios_from_config(cfg: DictConfig) -> tuple[list, dict]:
+    """The routes to walk and a description of where they came from."""
+    size = None if cfg.get("render_size") is None else tuple(int(v) for v in cfg.render_size)
+    fresh = cfg.get("fresh") or {}
+    if fresh.get("seed") is not None:
+        from seqdeepipc.data.synthetic import SyntheticConfig
+
+        config = with_camera_size(SyntheticConfig(), size)
+        scenarios = fresh_scenarios(
+            int(fresh.seed), str(cfg.routes), int(fresh.routes), int(fresh.frames), config
+        )
+        return scenarios, {"source": "fresh", "world_seed": int(fresh.seed), "routes": int(fresh.routes),
+                           "frames": int(fresh.frames)}  # fmt: skip
+    root = Path(str(cfg.data.root))
+    return dataset_scenarios(root, str(cfg.routes), size), {"source": "dataset", "root": str(root.resolve())}
+
+
+def main_from_config(cfg: DictConfig) -> ClosedLoopRun:
+    scenarios, world = scenarios_from_config(cfg)
+    period = 1.0 / float(scenarios[0].config.frame_rate_hz)
+    policy = make_policy(str(cfg.policy), period, cfg.get("artifact"), str(cfg.speed_input))
+    label = policy.name if cfg.policy == "artifact" else str(cfg.policy)
+    if cfg.get("out_dir"):
+        out_dir = Path(str(cfg.out_dir))
+    else:
+        stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
+        out_dir = Path(str(cfg.out_root)) / f"{label}-{cfg.routes}-s{cfg.seed}-{stamp}"
+    episode_cfg = EpisodeConfig(**OmegaConf.to_container(cfg.episode, resolve=True))
+    settings = {"policy": str(cfg.policy), "artifact": cfg.get("artifact"), "routes": str(cfg.routes),
+                "episodes": cfg.get("episodes"), "speed_input": str(cfg.speed_input), "world": world,
+                "render_size": None if cfg.get("render_size") is None else list(cfg.render_size)}  # fmt: skip
+    pictures = cfg.pictures
+    run = evaluate(
+        scenarios,
+        policy,
+        out_dir,
+        episodes=cfg.get("episodes"),
+        seed=int(cfg.seed),
+        episode_cfg=episode_cfg,
+        penalties=OmegaConf.to_container(cfg.penalties, resolve=True),
+        maps=bool(pictures.maps),
+        gif_episodes=int(pictures.gif_episodes),
+        gif_max_frames=int(pictures.gif_max_frames),
+        settings=settings,
+        progress=print,
+    )
+    (out_dir / "config.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))
+    logger = cfg.get("logger") or {}
+    if cfg.mlflow and logger.get("tracking_uri"):
+        run_id = None
+        if isinstance(policy, RuntimePolicy):
+            run_id = (policy.manifest.get("source") or {}).get("mlflow_run_id")
+        tags = {
+            "policy": str(cfg.policy),
+            "routes": str(cfg.routes),
+            "seed": str(cfg.seed),
+            "kind": "closed_loop",
+        }
+        if isinstance(policy, RuntimePolicy):
+            tags.update(model=str(policy.manifest.get("model")), seq=str(policy.manifest.get("seq_len")))
+        log_to_mlflow(run, str(logger.tracking_uri), str(logger.get("experiment_name") or "seqdeepipc"),
+                      f"closed_loop-{label}", run_id, logger.get("artifact_location"), tags)  # fmt: skip
+    print(json.dumps({k: v for k, v in run.summary.items()}, indent=2))
+    print(f"wrote {out_dir}" + (f"; MLflow run {run.mlflow_run_id}" if run.mlflow_run_id else ""))
+    return run
+
+
+def _hydra_main() -> None:
+    import hydra
+
+    from seqdeepipc.config import CONF_DIR
+
+    @hydra.main(version_base="1.3", config_path=str(CONF_DIR), config_name="closed_loop")
+    def main(cfg: DictConfig) -> None:
+        main_from_config(cfg)
+
+    main()
+
+
+if __name__ == "__main__":
+    _hydra_main()
