@@ -8,6 +8,9 @@ STAMP   := .venv/.install-stamp
 PROFILE ?= paper
 ARGS    ?=
 MODELS  ?= seq_deepipc,deepipc,aim_mt,huang
+SEQS    ?= 1,2,3
+SEEDS   ?= 0,1,2
+PORT    ?= 5000
 
 help:  ## list the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | sed 's/:.*## /\t/'
@@ -45,15 +48,16 @@ learn: $(STAMP)  ## learning check: every model with profile=quick vs trivial ba
 	@test -f $(DATA)/dataset.yml || $(MAKE) --no-print-directory data
 	$(PY) -m seqdeepipc.learning_check $(ARGS)
 
-sweep: $(STAMP)  ## 4 models x K=1,2,3 x seeds 0,1,2 (PROFILE=paper|quick, ARGS=extra overrides), then the tables
+sweep: $(STAMP)  ## MODELS x K=SEQS x SEEDS (PROFILE=paper|quick, ARGS=extra overrides), then the tables
 	@test -f $(DATA)/dataset.yml || $(MAKE) --no-print-directory data
-	@id=$$(date +%Y%m%d-%H%M%S)-$$$$; export SEQDEEPIPC_SWEEP_ID=$$id; \
-	$(PY) -m seqdeepipc.train -m model=$(MODELS) seq=1,2,3 seed=0,1,2 profile=$(PROFILE) $(ARGS); rc=$$?; \
-	if [ $$rc -ne 0 ]; then $(PY) -m seqdeepipc.compare sweep_dir=logs/sweeps/$$id; fi; exit $$rc
+	$(PY) -m seqdeepipc.sweep model=$(MODELS) seq=$(SEQS) seed=$(SEEDS) profile=$(PROFILE) $(ARGS)
 
-ui: $(STAMP)  ## the MLflow UI on the project's store, bound to 127.0.0.1
+compare: $(STAMP)  ## the tables again: SWEEP=logs/sweeps/<id> | PARENT=<run id> | EXPERIMENT=<name> (default: newest sweep)
+	$(PY) -m seqdeepipc.compare $(or $(if $(SWEEP),sweep_dir=$(SWEEP)),$(if $(PARENT),parent_run=$(PARENT)),$(if $(EXPERIMENT),experiment=$(EXPERIMENT)),sweep_dir=$$(ls -1dt logs/sweeps/*/ 2>/dev/null | head -1)) $(ARGS)
+
+ui: $(STAMP)  ## the MLflow UI on the project's store, bound to 127.0.0.1 (PORT=5000)
 	@mkdir -p logs/mlflow
-	$(PY) -m mlflow ui --backend-store-uri sqlite:///$(CURDIR)/logs/mlflow/mlflow.db --host 127.0.0.1 --port 5000
+	$(PY) -m mlflow ui --backend-store-uri sqlite:///$(CURDIR)/logs/mlflow/mlflow.db --host 127.0.0.1 --port $(PORT)
 
 bench: $(STAMP)  ## speed benchmarks (results in bench/)
 	$(PY) -m seqdeepipc.bench out=bench

@@ -1,7 +1,8 @@
 # The comparison tables (Table 3 + Table 2, docs/sweeps.md). One source:
 #   python -m seqdeepipc.compare sweep_dir=logs/sweeps/<id>       the jobs' result.json + test_frames.csv
 #   python -m seqdeepipc.compare parent_run=<run id>               a sweep's child runs in MLflow
-#   python -m seqdeepipc.compare experiment=seqdeepipc filter="params.variant = 'paper'"   runs in MLflow
+#   python -m seqdeepipc.compare experiment=seqdeepipc ["filter=\"params.variant = 'paper'\""]   MLflow runs
+# (experiment=NAME is passed on as logger.experiment_name=NAME: `experiment` is also a config group)
 # Output: comparison.{md,tex,csv,png}, models.{md,tex}, stats.csv into the sweep folder (or out_dir=...),
 # and as artifacts (comparison/) of the sweep's parent run.
 defaults:
@@ -13,7 +14,7 @@ sweep_dir: null
 parent_run: null
 parent_run_id: null        # old name of parent_run (still read)
 experiment: ${logger.experiment_name}
-filter: null               # MLflow search filter (AND only), e.g. "tags.sweep_id = '<id>'"
+filter: null               # MLflow search filter (AND only), quoted for Hydra: "filter=\"tags.sweep_id = '<id>'\""
 tracking_uri: ${logger.tracking_uri}   # or http://host:5000 (a tracking server)
 out_dir: null              # default: the sweep folder, else ${paths.log_dir}/comparisons/<parent run or experiment>
 finish_parent: true        # mark the parent run FINISHED after logging the tables to it

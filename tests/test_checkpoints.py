@@ -195,6 +195,7 @@ def test_cli_reports_errors(tmp_path, capsys):
     assert "list.pth: expected a state dict" in capsys.readouterr().err
 
 
+@pytest.mark.slow  # a fresh interpreter importing torch: seconds; main() itself is tested above
 def test_cli_runs_as_a_module(tmp_path, rb15_state):
     src = tmp_path / "rb15.pth"
     torch.save(rb15_state, src)
@@ -232,13 +233,15 @@ def test_save_and_load_net_round_trip(tmp_path):
 
 
 def test_load_net_is_strict_and_checks_fields(tmp_path):
-    net = build_net("aim_mt")
-    payload = {"format": "seqdeepipc-net", "version": 1, "name": "aim_mt", "config": net.config}
+    net = build_net("seq_deepipc")
+    payload = {"format": "seqdeepipc-net", "version": 1, "name": "seq_deepipc", "config": net.config}
     state = net.state_dict()
-    cut = {k: v for k, v in state.items() if k != "neck.4.bias"}
+    cut = {k: v for k, v in state.items() if k != "planner.waypoint_head.bias"}
     torch.save(dict(payload, state_dict=cut), tmp_path / "cut.pt")
     with pytest.raises(
-        ValueError, match=r"(?s)cut.pt: the state dict does not fit aim_mt \(1 missing.*'neck.4.bias' \[64\]"
+        ValueError,
+        match=r"(?s)cut.pt: the state dict does not fit seq_deepipc \(1 missing"
+        r".*'planner.waypoint_head.bias' \[2\]",
     ):
         load_net(tmp_path / "cut.pt")
     torch.save(dict(payload, version=2, state_dict=state), tmp_path / "v2.pt")

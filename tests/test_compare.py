@@ -1,5 +1,6 @@
-"""Comparison tables from a sweep folder: statistics, bold best, missing cells, every output format, and
-the per-frame statistics (intervals, paired tests against a reference, Holm, markers, fallbacks)."""
+"""Comparison tables from a sweep folder and from hand-made MLflow runs: statistics, bold best, "–" cells,
+missing cells, every output format, the entry point's sources, and the per-frame statistics (intervals,
+paired tests against a reference, Holm, markers, fallbacks)."""
 
 from __future__ import annotations
 
@@ -136,18 +137,41 @@ def test_written_tables(tmp_path):
         results, tmp_path / "out", compare.missing_cells(results, compare.expected_grid(sweep))
     )
     names = {p.name for p in paths}
-    assert names == {"comparison.md", "table3.tex", "table3.csv", "table3.png"}
+    assert names == {
+        "comparison.md",
+        "comparison.tex",
+        "comparison.csv",
+        "comparison.png",
+        "models.md",
+        "models.tex",
+    }
     md = (tmp_path / "out" / "comparison.md").read_text()
     assert "| Huang et al. | 1 |" in md and "| Seq-DeepIPC | 1 |" in md
     assert "**0.841 ± 0.001**" in md  # best seg IoU, seq_deepipc K=2
-    assert "Missing (1 jobs did not finish):** huang K=2 seed=1" in md
-    assert "| Seq-DeepIPC | 12,290,648 | 49.8 MB (47.5 MiB)" in md
-    tex = (tmp_path / "out" / "table3.tex").read_text()
+    assert "Missing (1 job did not finish):** huang K=2 seed=1\n" in md  # missing_cells gives no reason
+    assert "Table 2" not in md
+    models = (tmp_path / "out" / "models.md").read_text()
+    assert models.startswith("## Table 2: models")
+    assert (
+        "| Seq-DeepIPC | 12,290,648 | 49.8 MB (47.5 MiB) | RGB-D, GNSS | Segmentation, Depth, BEV semantic"
+        in models
+    )
+    assert (
+        "| Huang et al. | 12,290,648 | 49.8 MB (47.5 MiB) | RGB-D, high-level command | Segmentation, Controls"
+        in models
+    )
+    models_tex = (tmp_path / "out" / "models.tex").read_text()
+    assert (
+        r"Huang et al. & 12{,}290{,}648 & 49.8 & RGB-D, high-level command & Segmentation, Controls \\"
+        in models_tex
+    )
+    tex = (tmp_path / "out" / "comparison.tex").read_text()
     assert r"\toprule" in tex and r"\bottomrule" in tex and r"\textbf{0.841 $\pm$ 0.001}" in tex
-    lines = (tmp_path / "out" / "table3.csv").read_text().splitlines()
+    assert r"Huang et al. & 1 & 0.805 $\pm$ 0.007 & -- & -- &" in tex  # no depth, no waypoints: "--"
+    lines = (tmp_path / "out" / "comparison.csv").read_text().splitlines()
     assert lines[0].startswith("model,seq,seeds,seg_iou_mean,seg_iou_std,seg_iou_n")
     assert len(lines) == 5
-    assert (tmp_path / "out" / "table3.png").stat().st_size > 1000
+    assert (tmp_path / "out" / "comparison.png").stat().st_size > 1000
 
 
 # ------------------------------------------------------------------------------------- per-frame CSVs
@@ -194,7 +218,7 @@ def test_markers_legend_and_stats_csv(tmp_path):
     sweep = fake_sweep(tmp_path / "sweep")
     results, frames = compare.load_sweep(sweep), compare.load_frames(sweep)
     paths = compare.write_tables(results, tmp_path / "out", (), frames, reference="seq_deepipc:2", **FAST)
-    assert {p.name for p in paths} == {"comparison.md", "table3.tex", "table3.csv", "table3.png", "stats.csv"}
+    assert {p.name for p in paths} == set(compare.OUTPUT_FILES) | {"stats.csv"}
     md = (tmp_path / "out" / "comparison.md").read_text()
     # every row differs from the reference by a constant per frame: all survive Holm
     assert "| Huang et al. | 1 | 0.805 ± 0.007 † | – | – | 0.061 ± 0.000 † |" in md
@@ -205,7 +229,7 @@ def test_markers_legend_and_stats_csv(tmp_path):
         "†: differs from the reference row (Seq-DeepIPC K=2, marked ref) with Holm-adjusted p <= 0.05" in md
     )
     assert "Not tested" not in md  # no row has a pooled metric (seg_miou, latency) here
-    tex = (tmp_path / "out" / "table3.tex").read_text()
+    tex = (tmp_path / "out" / "comparison.tex").read_text()
     assert r"0.805 $\pm$ 0.007$^\dagger$" in tex and r"2 (ref) & \textbf{0.841 $\pm$ 0.001} &" in tex
 
     rows = read_rows(tmp_path / "out" / "stats.csv")
@@ -225,11 +249,11 @@ def test_markers_legend_and_stats_csv(tmp_path):
     assert stats_row(rows, "seg_iou", "huang", 2)["ci_method"] == "frames"
 
 
-def test_intervals_in_table3_csv_hold_the_cell(tmp_path):
+def test_intervals_in_comparison_csv_hold_the_cell(tmp_path):
     sweep = fake_sweep(tmp_path / "sweep")
     results, frames = compare.load_sweep(sweep), compare.load_frames(sweep)
     compare.write_tables(results, tmp_path / "out", (), frames, reference="seq_deepipc:2", **FAST)
-    table = {(r["model"], r["seq"]): r for r in read_rows(tmp_path / "out" / "table3.csv")}
+    table = {(r["model"], r["seq"]): r for r in read_rows(tmp_path / "out" / "comparison.csv")}
     ref = table[("seq_deepipc", "2")]
     per_seed = [frames[("seq_deepipc", 2, s)].values["seg_iou"] for s in (0, 1)]
     estimate = np.mean([v.mean() for v in per_seed])
@@ -248,7 +272,7 @@ def test_same_inputs_same_tables(tmp_path):
     results, frames = compare.load_sweep(sweep), compare.load_frames(sweep)
     for out in ("a", "b"):
         compare.write_tables(results, tmp_path / out, (), frames, reference="seq_deepipc:2", **FAST)
-    for name in ("stats.csv", "table3.csv", "comparison.md"):
+    for name in ("stats.csv", "comparison.csv", "comparison.md", "models.md"):
         assert (tmp_path / "a" / name).read_text() == (tmp_path / "b" / name).read_text()
 
 
@@ -299,8 +323,8 @@ def test_no_frames_means_no_markers_and_a_note(tmp_path):
     paths = compare.write_tables(results, tmp_path / "out", reference="seq_deepipc:2", **FAST)
     md = (tmp_path / "out" / "comparison.md").read_text()
     assert "†" not in md and "(ref)" not in md and "stats.csv" not in {p.name for p in paths}
-    assert "No significance markers: the results carry no per-frame test values (test_frames.csv" in md
-    header = (tmp_path / "out" / "table3.csv").read_text().splitlines()[0]
+    assert "No significance markers: the results carry no per-frame test values (no test_frames.csv" in md
+    header = (tmp_path / "out" / "comparison.csv").read_text().splitlines()[0]
     assert "seg_iou_n,seg_iou_ci_low,seg_iou_ci_high,depth_mae_mean" in header
 
 
@@ -363,3 +387,223 @@ def test_entry_point_reads_the_new_options(tmp_path):
     assert float(stats_row(rows, "seg_iou", "huang", 1)["p_value"]) == pytest.approx(1 / 500)
     assert "0.805 ± 0.007 †" in (tmp_path / "out" / "comparison.md").read_text()
     assert stats.MIN_SEEDS_TO_RESAMPLE == 3  # the rule the docs state
+
+
+# ------------------------------------------------------------------------------------ grid and cells
+def test_grid_from_overrides_spans_sweeps_and_keeps_single_values():
+    grid = compare.grid_from_overrides(["model=huang,aim_mt", "seq=range(1,3)", "profile=smoke"], ("x", 3, 7))
+    assert grid == [("huang", 1, 7), ("huang", 2, 7), ("aim_mt", 1, 7), ("aim_mt", 2, 7)]
+    assert compare.grid_from_overrides(["seed=choice(0,2)", "seq=2"], ("deepipc", 3, 0)) == [
+        ("deepipc", 2, 0),
+        ("deepipc", 2, 2),
+    ]
+    with pytest.raises(ValueError, match=r"override 'model=glob\(\*\)': cannot list its values"):
+        compare.grid_from_overrides(["model=glob(*)"])
+    with pytest.raises(ValueError, match=r"seq and seed must be integers"):
+        compare.grid_from_overrides(["seq=a,b"])
+
+
+def test_cells_tag_round_trip_and_errors():
+    cells = [("huang", 1, 0), ("seq_deepipc", 3, 2)]
+    assert compare.format_cells(cells) == "huang:1:0,seq_deepipc:3:2"
+    assert compare.parse_cells(compare.format_cells(cells)) == cells
+    assert compare.parse_cells("") == []
+    with pytest.raises(ValueError, match=r"expected_cells tag: expected model:K:seed items, got 'huang:1'"):
+        compare.parse_cells("huang:1")
+
+
+def test_expected_grid_reads_the_base_config_of_multirun_yaml(tmp_path):
+    saved = {"model": {"name": "aim_mt"}, "seq": 2, "seed": 4, "hydra": {"overrides": {"task": ["seed=0,1"]}}}
+    (tmp_path / "multirun.yaml").write_text(yaml.safe_dump(saved))
+    assert compare.expected_grid(tmp_path) == [("aim_mt", 2, 0), ("aim_mt", 2, 1)]
+    (tmp_path / "multirun.yaml").write_text(yaml.safe_dump({"seq": 2}))
+    with pytest.raises(ValueError, match=r"multirun.yaml: no hydra.overrides.task list"):
+        compare.expected_grid(tmp_path)
+
+
+# ------------------------------------------------------------------------------- hand-made MLflow runs
+# huang K=1 (seeds 0, 1), seq_deepipc K=1 (seeds 0, 1; seed 0 also has an OLDER finished run with other
+# numbers that must be ignored), huang K=2 seed 0 FAILED, seq_deepipc K=2 seed 0 never started, and one
+# run outside the sweep (aim_mt K=1, no parent).
+HAND = {
+    ("huang", 1, 0): {"test/seg_iou": 0.70, "test/ctrl_mae": 0.10},
+    ("huang", 1, 1): {"test/seg_iou": 0.74, "test/ctrl_mae": 0.14},
+    ("seq_deepipc", 1, 0): {
+        "test/seg_iou": 0.80,
+        "test/depth_mae": 0.09,
+        "test/wp_mae": 0.5,
+        "test/ctrl_mae": 0.08,
+    },
+    ("seq_deepipc", 1, 1): {
+        "test/seg_iou": 0.86,
+        "test/depth_mae": 0.07,
+        "test/wp_mae": 0.7,
+        "test/ctrl_mae": 0.12,
+    },
+}
+TASKS = {"huang": ["seg", "control"], "seq_deepipc": ["seg", "depth", "bev", "waypoints", "control"],
+         "aim_mt": ["seg", "depth", "waypoints"]}  # fmt: skip
+HAND_GRID = [("huang", 1, 0), ("huang", 1, 1), ("huang", 2, 0), ("seq_deepipc", 1, 0), ("seq_deepipc", 1, 1),
+             ("seq_deepipc", 2, 0)]  # fmt: skip
+FRAME_STEMS = [("r1", f"{i:05d}") for i in range(6)]
+
+
+@pytest.fixture(scope="module")
+def hand_store(tmp_path_factory):
+    """A SQLite MLflow store holding the HAND runs: (uri, parent run id, {cell: run id}, sweep folder)."""
+    from mlflow.tracking import MlflowClient
+
+    root = tmp_path_factory.mktemp("hand")
+    uri = f"sqlite:///{root}/mlflow.db"
+    client = MlflowClient(uri)
+    exp = client.create_experiment("study", artifact_location=(root / "artifacts").as_uri())
+    sweep_dir = root / "sweep"
+    sweep_dir.mkdir()
+    parent = client.create_run(exp, start_time=1, run_name="sweep-s1", tags={
+        "kind": "sweep", "sweep_id": "s1", "sweep_dir": str(sweep_dir),
+        compare.CELLS_TAG: compare.format_cells(HAND_GRID)}).info.run_id  # fmt: skip
+    ids = {}
+
+    def child(cell, metrics, status, start, parent_id=parent):
+        model, k, seed = cell
+        tags = {"model": model, "seq": str(k), "seed": str(seed)}
+        if parent_id:
+            tags["mlflow.parentRunId"] = parent_id
+        run_id = client.create_run(exp, start_time=start, tags=tags).info.run_id
+        for key, value in {
+            "model": model,
+            "seq": k,
+            "seed": seed,
+            "variant": "paper",
+            "n_params": 1000 + k,
+        }.items():
+            client.log_param(run_id, key, value)
+        for key, value in metrics.items():
+            client.log_metric(run_id, key, value)
+        if status == "FINISHED":
+            job = root / "jobs" / run_id
+            job.mkdir(parents=True)
+            record = {"state_dict_bytes": 4_000_000, "tasks": TASKS[model], "n_params": 1000 + k}
+            (job / "result.json").write_text(json.dumps(record))
+            columns = {m.removeprefix("test/"): [v + 0.01 * i for i in range(6)] for m, v in metrics.items()}
+            write_frame_csv(job / compare.FRAME_CSV, FRAME_STEMS, columns)
+            client.log_artifact(run_id, str(job / "result.json"))
+            client.log_artifact(run_id, str(job / compare.FRAME_CSV))
+        client.set_terminated(run_id, status)
+        return run_id
+
+    child(("seq_deepipc", 1, 0), {"test/seg_iou": 0.10}, "FINISHED", 2)  # older: superseded
+    for i, (cell, metrics) in enumerate(HAND.items()):
+        ids[cell] = child(cell, metrics, "FINISHED", 10 + i)
+    ids[("huang", 2, 0)] = child(("huang", 2, 0), {}, "FAILED", 20)
+    ids[("aim_mt", 1, 0)] = child(("aim_mt", 1, 0), {"test/seg_iou": 0.6}, "FINISHED", 21, parent_id=None)
+    return uri, parent, ids, sweep_dir
+
+
+def test_collect_mlflow_children_of_a_parent_run(hand_store):
+    uri, parent, ids, sweep_dir = hand_store
+    got = compare.collect_mlflow(uri, parent_run=parent)
+    cells = sorted((r["model"], r["seq"], r["seed"]) for r in got.results)
+    assert cells == sorted(HAND)  # aim_mt is not a child; the old seq_deepipc run is superseded
+    by_cell = {(r["model"], r["seq"], r["seed"]): r for r in got.results}
+    assert by_cell[("seq_deepipc", 1, 0)]["metrics"]["test/seg_iou"] == pytest.approx(0.80)
+    assert by_cell[("seq_deepipc", 1, 0)]["mlflow_run_id"] == ids[("seq_deepipc", 1, 0)]
+    assert by_cell[("huang", 1, 1)]["tasks"] == ["seg", "control"]
+    assert (
+        by_cell[("huang", 1, 1)]["state_dict_bytes"] == 4_000_000
+        and by_cell[("huang", 1, 1)]["n_params"] == 1001
+    )
+    assert got.missing == [
+        ("huang", 2, 0, f"run {ids[('huang', 2, 0)]} FAILED"),
+        ("seq_deepipc", 2, 0, "no run"),
+    ]
+    assert got.notes == ["1 older finished run(s) of a cell already run were left out (newest kept)."]
+    assert set(got.frames) == set(HAND) and got.frames[("huang", 1, 0)].keys == tuple(FRAME_STEMS)
+    assert got.sweep_dir == sweep_dir and got.parent_run == parent
+
+
+def test_tables_from_hand_made_runs(hand_store, tmp_path):
+    """Mean, sample std, bold best, "–" for absent outputs, missing cells named, stats from MLflow frames."""
+    uri, parent, ids, _ = hand_store
+    got = compare.collect_mlflow(uri, parent_run=parent)
+    rows = compare.summarize(got.results)
+    huang = rows[0]
+    assert (huang["model"], huang["seq"], huang["seeds"]) == ("huang", 1, [0, 1])
+    assert huang["seg_iou"]["mean"] == pytest.approx(0.72)
+    assert huang["seg_iou"]["std"] == pytest.approx(statistics.stdev([0.70, 0.74]))  # sample std (n - 1)
+    assert huang["depth_mae"] is None and huang["wp_mae"] is None
+    compare.write_tables(got.results, tmp_path, got.missing, got.frames, reference="seq_deepipc:1",
+                         notes=got.notes, **FAST)  # fmt: skip
+    md = (tmp_path / "comparison.md").read_text()
+    line = next(x for x in md.splitlines() if x.startswith("| Huang et al. | 1 |"))
+    cells = [c.strip() for c in line.strip("|").split("|")]
+    assert cells[2].startswith("0.720 ± 0.028") and cells[3] == "–" and cells[4] == "–"
+    assert cells[5].startswith("0.120 ± 0.028") and "**" not in line
+    ref = next(x for x in md.splitlines() if x.startswith("| Seq-DeepIPC | 1 (ref) |"))
+    assert "**0.830 ± 0.042**" in ref and "**0.080 ± 0.014**" in ref and "**0.600 ± 0.141**" in ref
+    assert "**0.100 ± 0.028**" in ref  # ctrl MAE: 0.10 < huang's 0.12
+    assert (
+        f"**Missing (2 jobs did not finish):** huang K=2 seed=0 (run {ids[('huang', 2, 0)]} FAILED); "
+        "seq_deepipc K=2 seed=0 (no run)" in md
+    )
+    assert "1 older finished run(s) of a cell already run were left out (newest kept)." in md
+    assert (
+        "| Huang et al. | 1,001 | 4.0 MB (3.8 MiB) | RGB-D, high-level command | Segmentation, Controls |"
+        in (tmp_path / "models.md").read_text()
+    )
+    seg = stats_row(read_rows(tmp_path / "stats.csv"), "seg_iou", "huang", 1)
+    assert int(seg["n_pairs"]) == len(FRAME_STEMS) and float(seg["mean_diff"]) == pytest.approx(0.72 - 0.83)
+
+
+def compose_compare(*overrides: str):
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+        return compose(config_name="compare", overrides=list(overrides))
+
+
+def test_compare_parent_run_alone_writes_to_the_sweep_folder_and_logs_to_the_parent(hand_store):
+    from mlflow.tracking import MlflowClient
+
+    uri, parent, _, sweep_dir = hand_store
+    paths = compare.compare(
+        compose_compare(f"parent_run={parent}", f"tracking_uri={uri}", "n_boot=200", "n_perm=199")
+    )
+    assert {p.parent for p in paths} == {sweep_dir}  # the parent's sweep_dir tag
+    assert {p.name for p in paths} == set(compare.OUTPUT_FILES) | {"stats.csv"}
+    client = MlflowClient(uri)
+    run = client.get_run(parent)
+    assert run.info.status == "FINISHED" and run.data.tags["comparison.missing"] == "2"
+    logged = {a.path for a in client.list_artifacts(parent, "comparison")}
+    assert logged == {f"comparison/{p.name}" for p in paths}
+    # the old option name still works, and gives the same tables
+    alias = compare.compare(compose_compare(f"parent_run_id={parent}", f"tracking_uri={uri}", "n_boot=200",
+                                            "n_perm=199", f"out_dir={sweep_dir / 'again'}"))  # fmt: skip
+    assert (sweep_dir / "again" / "comparison.md").read_text() == (sweep_dir / "comparison.md").read_text()
+    assert len(alias) == len(paths)
+
+
+def test_compare_experiment_reads_every_run(hand_store, tmp_path):
+    uri, parent, ids, _ = hand_store
+    cfg = compose_compare(*compare.cli_argv(["experiment=study"]), f"tracking_uri={uri}", f"paths.log_dir={tmp_path}",
+                          "n_boot=200", "n_perm=199")  # fmt: skip
+    compare.compare(cfg)
+    out = tmp_path / "comparisons" / "study"  # no parent, no sweep folder: under the log dir
+    md = (out / "comparison.md").read_text()
+    assert "| AIM-MT | 1 |" in md and "| Huang et al. | 1 |" in md
+    assert f"huang K=2 seed=0 (run {ids[('huang', 2, 0)]} FAILED)" in md and "(no run)" not in md
+    assert "tasks" not in md and "| AIM-MT | 1,001 |" in (out / "models.md").read_text()
+    filtered = compare.collect_mlflow(uri, experiment="study", filter_string="params.model = 'aim_mt'")
+    assert [r["model"] for r in filtered.results] == ["aim_mt"] and filtered.missing == []
+
+
+def test_compare_errors_name_the_option(hand_store, tmp_path):
+    uri, *_ = hand_store
+    with pytest.raises(ValueError, match=rf"parent_run=nope: no such run in {uri}"):
+        compare.compare(compose_compare("parent_run=nope", f"tracking_uri={uri}"))
+    with pytest.raises(
+        ValueError, match=r"experiment='other': not in .* \(its experiments: \['Default', 'study'\]\)"
+    ):
+        compare.compare(compose_compare("logger.experiment_name=other", f"tracking_uri={uri}"))
+    with pytest.raises(ValueError, match=r"compare: nothing to read: give sweep_dir=DIR, or parent_run=ID"):
+        compare.compare(compose_compare("tracking_uri=null"))
+    with pytest.raises(FileNotFoundError, match=r"sweep_dir=.*nowhere: no such folder"):
+        compare.compare(compose_compare(f"sweep_dir={tmp_path / 'nowhere'}"))

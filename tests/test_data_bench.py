@@ -14,7 +14,9 @@ def test_parse_args_key_value_lists():
     assert args.what == ["data"] and args.seq == [1, 3] and str(args.out) == "/tmp/x"
     assert args.repeats == 2 and args.workers == [0] and args.root is None
     defaults = bench.parse_args([])
-    assert defaults.what == ["data", "synthetic"] and defaults.seq == [1, 2, 3] and defaults.workers == [0, 2]
+    assert (
+        defaults.what[-2:] == ["data", "synthetic"] and defaults.seq == [1, 3] and defaults.workers == [0, 2]
+    )
 
 
 @pytest.mark.parametrize(

@@ -64,7 +64,8 @@ def test_split_equals_forward(nets, key, k):
 @pytest.mark.parametrize("key", [k for k in NETS if k != "seq_deepipc_sum"])
 def test_scripted_equals_eager(nets, scripted, key):
     batch = batch_for(key, 2)
-    with torch.no_grad():
+    # no graph optimisation passes: the same ops, without the profiling runs' cost
+    with torch.no_grad(), torch.jit.optimized_execution(False):
         eager = nets[key](batch)
         assert max_diff(eager, scripted[key](batch)) <= 1e-5
         # the split survives scripting (the onboard runtime calls these two)

@@ -12,5 +12,12 @@ job:
 callbacks:
   sweep:
     _target_: seqdeepipc.sweep.SweepCallback
-    # options of the tables built at the end, e.g. hydra.callbacks.sweep.compare_overrides=[n_boot=1000]
-    compare_overrides: []
+    # options of the tables built at the end; null = conf/compare.yaml's value.
+    # e.g. hydra.callbacks.sweep.compare.n_boot=1000 hydra.callbacks.sweep.compare.reference=deepipc:3
+    compare:
+      reference: null
+      n_boot: null
+      n_perm: null
+      ci_level: null
+      alpha: null
+      seed: null

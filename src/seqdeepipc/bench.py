@@ -73,7 +73,9 @@ BENCHMARKS: dict[str, Callable[[BenchArgs], list[dict[str, Any]]]] = {
 assert tuple(BENCHMARKS) == WHATS, "args.WHATS and BENCHMARKS must list the same benchmarks"
 
 
-def _header(args: BenchArgs, argv: list[str], threads: int, seconds: float, load: tuple[float, float]) -> list[str]:
+def _header(
+    args: BenchArgs, argv: list[str], threads: int, seconds: float, load: tuple[float, float]
+) -> list[str]:
     import torch
 
     lines = [
@@ -81,7 +83,8 @@ def _header(args: BenchArgs, argv: list[str], threads: int, seconds: float, load
         "",
         f"- host {platform.node()}, {platform.processor() or platform.machine()}, {os.cpu_count()} cores; "
         f"python {platform.python_version()}, torch {torch.__version__}; torch threads {threads}",
-        f"- load average (1 min) {load[0]:.2f} at the start, {load[1]:.2f} at the end; {seconds / 60:.1f} min in all",
+        f"- load average (1 min) {load[0]:.2f} at the start, {load[1]:.2f} at the end; "
+        f"{seconds / 60:.1f} min in all",
         f"- memory: CPU {CPU_MEMORY_MEASURE}; CUDA {CUDA_MEMORY_MEASURE}",
         f"- repeats {args.repeats} (training {args.train_repeats}) after warm-up {args.warmup}; input "
         f"{args.size[0]}x{args.size[1]}; latency batch 1, training batch {args.batch_size}",

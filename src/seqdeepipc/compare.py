@@ -3,7 +3,7 @@
 
     python -m seqdeepipc.compare sweep_dir=logs/sweeps/<id>     # from the jobs' result.json files
     python -m seqdeepipc.compare parent_run=<run id>             # from MLflow: one sweep's child runs
-    python -m seqdeepipc.compare experiment=seqdeepipc [filter="params.variant = 'paper'"]   # from MLflow
+    python -m seqdeepipc.compare experiment=seqdeepipc ["filter=\"params.variant = 'paper'\""]  # MLflow
         [out_dir=DIR] [reference=deepipc:3] [n_boot=10000] [n_perm=10000] [seed=0] [tracking_uri=...]
 
 Every source writes ``comparison.md`` (Table 3, its legend, the missing cells), ``comparison.tex``,
@@ -170,7 +170,10 @@ def parse_reference(text: str | tuple[str, int]) -> tuple[str, int]:
 
 Cell = tuple[str, int, int]  # (model, K, seed)
 AXES = ("model", "seq", "seed")
-CELLS_TAG = "expected_cells"  # the parent run's tag listing a sweep's cells as model:K:seed,...
+CELLS_TAG = "expected_cells"
+PROGRESS_ENV = (
+    "MLFLOW_ENABLE_ARTIFACTS_PROGRESS_BAR"  # the parent run's tag listing a sweep's cells as model:K:seed,...
+)
 
 
 def grid_from_overrides(overrides: Sequence[str], base: Cell = ("seq_deepipc", 3, 0)) -> list[Cell]:
@@ -388,12 +391,22 @@ def _record_of(client, run, cell: Cell) -> tuple[dict, FrameTable | None, str]:
 
 
 def _download(client, run_id: str, artifact: str, dst: str) -> Path | None:
+    """One artifact of a run into ``dst``, or None when the run has no such artifact."""
+    import os
+
     from mlflow.exceptions import MlflowException
 
+    saved = os.environ.get(PROGRESS_ENV)
+    os.environ[PROGRESS_ENV] = "false"  # one bar per small file would bury the tables
     try:
         return Path(client.download_artifacts(run_id, artifact, dst))
     except (MlflowException, OSError):
         return None
+    finally:
+        if saved is None:
+            os.environ.pop(PROGRESS_ENV, None)
+        else:
+            os.environ[PROGRESS_ENV] = saved
 
 
 # ------------------------------------------------------------------------------------------------ tables
@@ -837,9 +850,8 @@ def missing_text(missing: Sequence[tuple]) -> str:
     """The line under Table 3 that names the cells without a result."""
     if not missing:
         return ""
-    return (
-        f"\n**Missing ({len(missing)} jobs did not finish):** " + "; ".join(map(_cell_name, missing)) + "\n"
-    )
+    jobs = "1 job" if len(missing) == 1 else f"{len(missing)} jobs"
+    return f"\n**Missing ({jobs} did not finish):** " + "; ".join(map(_cell_name, missing)) + "\n"
 
 
 TABLE3_TITLE = "## Table 3: test metrics, mean ± std over seeds (best in bold)\n\n"
@@ -978,10 +990,21 @@ def _parent_of(sweep: Path) -> str | None:
     return path.read_text().strip() if path.exists() else None
 
 
+def cli_argv(argv: Sequence[str]) -> list[str]:
+    """``experiment=NAME`` -> ``logger.experiment_name=NAME``: ``experiment`` is also a config group
+    (conf/experiment/), so Hydra would read the issue's spelling as a group choice."""
+    return [
+        f"logger.experiment_name={a.split('=', 1)[1]}" if a.startswith("experiment=") else a for a in argv
+    ]
+
+
 @hydra.main(version_base="1.3", config_path=str(CONF_DIR), config_name="compare")
 def main(cfg: DictConfig) -> None:
     compare(cfg)
 
 
 if __name__ == "__main__":
+    import sys
+
+    sys.argv[1:] = cli_argv(sys.argv[1:])
     main()

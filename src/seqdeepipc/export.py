@@ -571,7 +571,8 @@ def export(
         scripted = script_net(net)
         scripted.save(str(ts_tmp), _extra_files={MANIFEST_FILE: manifest_core})
         loaded = torch.jit.load(str(ts_tmp))
-        with torch.no_grad():
+        # optimized_execution(False): no profiling runs (seconds on a big graph); the same kernels on the CPU
+        with torch.no_grad(), torch.jit.optimized_execution(False):
             parity["torchscript"] = check_parity("the TorchScript file", expected, loaded(batch), tolerance)
         files["torchscript"] = {"file": ts_final.name}
         if "onnx" in formats:

@@ -51,7 +51,7 @@ class SweepRecord:
     tracking_uri: str | None
     experiment: str | None
     log_dir: str
-    compare_overrides: list[str]
+    compare_options: dict
     tables_built: bool = False
 
 
@@ -59,15 +59,23 @@ class SweepCallback(Callback):
     """One MLflow parent run per multirun, and the comparison tables when it ends.
 
     Args:
-        compare_overrides: options for the tables at the end, as on the command line of
-            ``python -m seqdeepipc.compare`` (e.g. ``[n_boot=1000, reference=deepipc:3]``); the rest comes
-            from ``conf/compare.yaml``.
+        compare: options of the tables built at the end, keys of ``conf/compare.yaml`` (e.g.
+            ``hydra.callbacks.sweep.compare.n_boot=1000``); None or absent = the value there.
     """
 
     last: SweepRecord | None = None  # the newest sweep started in this process
 
-    def __init__(self, compare_overrides: list[str] | None = None) -> None:
-        self.compare_overrides = list(compare_overrides or [])
+    def __init__(self, compare: dict | None = None) -> None:
+        from .config import CONF_DIR
+
+        self.compare = {k: v for k, v in dict(compare or {}).items() if v is not None}
+        known = set(OmegaConf.load(CONF_DIR / "compare.yaml")) - {"defaults", "hydra"}
+        unknown = sorted(set(self.compare) - known)
+        if unknown:  # checked when the sweep starts, not when its tables are due
+            raise ValueError(
+                f"hydra.callbacks.sweep.compare: unknown option(s) {unknown}; "
+                f"conf/compare.yaml has {sorted(known)}"
+            )
 
     def on_multirun_start(self, config: DictConfig, **kwargs) -> None:
         check_launcher(config)
@@ -83,7 +91,7 @@ class SweepCallback(Callback):
             (sweep_dir / "parent_run_id").write_text(parent)
         SweepCallback.last = SweepRecord(
             sweep_dir, parent, str(uri) if uri else None, config.logger.get("experiment_name"),
-            str(config.paths.log_dir), self.compare_overrides,
+            str(config.paths.log_dir), self.compare,
         )  # fmt: skip
 
     def on_multirun_end(self, config: DictConfig, **kwargs) -> None:
@@ -152,7 +160,7 @@ def _artifact_location(config: DictConfig) -> str | None:
     return Path(location).resolve().as_uri()
 
 
-def compare_config(record: SweepRecord, overrides: list[str] = ()) -> DictConfig:
+def compare_config(record: SweepRecord, options: dict | None = None) -> DictConfig:
     """The options of ``python -m seqdeepipc.compare`` for this sweep: statistics from conf/compare.yaml,
     the source (MLflow parent run, else the folder) and the output folder (the sweep's)."""
     from .config import CONF_DIR
@@ -171,14 +179,14 @@ def compare_config(record: SweepRecord, overrides: list[str] = ()) -> DictConfig
             "paths": {"log_dir": record.log_dir},
         }
     )
-    return OmegaConf.merge(cfg, OmegaConf.from_dotlist(list(overrides)))
+    return OmegaConf.merge(cfg, OmegaConf.create(dict(options or {})))
 
 
 def build_tables(record: SweepRecord) -> list[Path]:
     """The comparison of one sweep (once per sweep; :func:`main` calls it when a job failed)."""
     from .compare import compare
 
-    paths = compare(compare_config(record, record.compare_overrides))
+    paths = compare(compare_config(record, record.compare_options))
     record.tables_built = True
     return paths
 
@@ -186,11 +194,12 @@ def build_tables(record: SweepRecord) -> list[Path]:
 def main(argv: list[str] | None = None) -> int:
     """``python -m seqdeepipc.train -m <argv>``, then the tables if a failed job made Hydra skip them."""
     from . import train
+    from .sweep import SweepCallback as Registered  # under `python -m` this file is also __main__
 
     argv = list(sys.argv[1:] if argv is None else argv)
     saved_env = {name: os.environ.get(name) for name in (SWEEP_ID_ENV, PARENT_ENV)}
     os.environ.setdefault(SWEEP_ID_ENV, new_sweep_id())
-    SweepCallback.last = None
+    Registered.last = None
     saved_argv, sys.argv = sys.argv, ["seqdeepipc.train", "-m", *argv]
     try:
         train.main()
@@ -204,7 +213,7 @@ def main(argv: list[str] | None = None) -> int:
                 os.environ.pop(name, None)
             else:
                 os.environ[name] = value
-    record = SweepCallback.last
+    record = Registered.last
     if code and record is not None and not record.tables_built:
         print(f"seqdeepipc.sweep: a job failed (exit {code}); building the tables from what finished")
         build_tables(record)

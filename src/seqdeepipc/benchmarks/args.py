@@ -10,12 +10,17 @@ from typing import Any
 WHATS = ("cost", "eager", "torchscript", "streaming", "train", "matmul", "bev", "data", "synthetic")
 MODELS = ("seq_deepipc", "deepipc", "aim_mt", "huang")
 DEVICES = ("cpu", "cuda")
-VARIANTS = ("fp32", "bf16", "fp32_cl", "bf16_cl")  # precision (autocast) x memory format (_cl = channels_last)
+VARIANTS = (
+    "fp32",
+    "bf16",
+    "fp32_cl",
+    "bf16_cl",
+)  # precision (autocast) x memory format (_cl = channels_last)
 FUSIONS = ("ema", "sum")
 DEFAULT_OUT = Path("logs") / "bench"
 DEFAULT_SIZE = (128, 256)
 # quick=true: the same measurements with the fewest repeats (explicit arguments still win)
-QUICK = {"repeats": 2, "warmup": 1, "train_repeats": 1, "batches": 5, "frames": 30}
+QUICK = {"repeats": 1, "warmup": 1, "train_repeats": 1, "batches": 5, "frames": 30}
 
 
 def default_devices() -> list[str]:
@@ -36,9 +41,9 @@ class BenchArgs:
     out: Path = DEFAULT_OUT
     root: Path | None = None
     size: tuple[int, int] = DEFAULT_SIZE
-    repeats: int = 5
+    repeats: int = 3
     warmup: int = 1
-    train_repeats: int = 3
+    train_repeats: int = 2
     batches: int = 20
     workers: list[int] = field(default_factory=lambda: [0, 2])
     batch_size: int = 5
@@ -105,15 +110,21 @@ def parse_args(argv: list[str]) -> BenchArgs:
     given: dict[str, Any] = {}
     for item in argv:
         if "=" not in item:
-            raise SystemExit(f"bench: expected key=value arguments, got {item!r} (keys: {', '.join(sorted(known))})")
+            raise SystemExit(
+                f"bench: expected key=value arguments, got {item!r} (keys: {', '.join(sorted(known))})"
+            )
         key, value = item.split("=", 1)
         if key not in known:
             raise SystemExit(f"bench: unknown key {key!r}; expected one of {', '.join(sorted(known))}")
         try:
             given[key] = PARSERS.get(key, int)(value)
         except ValueError:
-            expected = "HxW, e.g. 128x256" if key == "size" else "true/false" if key in ("quick", "profile") else ""
-            raise SystemExit(f"bench: {key}={value!r} is not valid" + (f" (expected {expected})" if expected else ""))
+            expected = (
+                "HxW, e.g. 128x256" if key == "size" else "true/false" if key in ("quick", "profile") else ""
+            )
+            raise SystemExit(
+                f"bench: {key}={value!r} is not valid" + (f" (expected {expected})" if expected else "")
+            ) from None
     args = BenchArgs()
     if given.get("quick"):
         for key, value in QUICK.items():
@@ -131,7 +142,9 @@ def _check(args: BenchArgs) -> None:
             continue
         unknown = [v for v in values if v not in choices]
         if unknown:
-            raise SystemExit(f"bench: unknown {key}={','.join(unknown)}; expected some of {', '.join(choices)}")
+            raise SystemExit(
+                f"bench: unknown {key}={','.join(unknown)}; expected some of {', '.join(choices)}"
+            )
         if not values:
             raise SystemExit(f"bench: {key}= is empty; expected some of {', '.join(choices)}")
     h, w = args.size
@@ -147,4 +160,6 @@ def _check(args: BenchArgs) -> None:
         import torch
 
         if not torch.cuda.is_available():
-            raise SystemExit("bench: device=cuda but torch.cuda.is_available() is False (no GPU or CPU-only torch)")
+            raise SystemExit(
+                "bench: device=cuda but torch.cuda.is_available() is False (no GPU or CPU-only torch)"
+            )

@@ -173,7 +173,7 @@ def profile_table(fn: Callable[[], Any], device: str, path: Path, title: str, ro
     with profile(activities=activities) as prof:
         fn()
         synchronize(device)
-    sort = "self_cuda_time_total" if device == "cuda" else "self_cpu_time_total"
+    sort = "self_device_time_total" if device == "cuda" else "self_cpu_time_total"
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(f"# {title}\n\n" + prof.key_averages().table(sort_by=sort, row_limit=rows) + "\n")
     return path

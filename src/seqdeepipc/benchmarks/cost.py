@@ -71,7 +71,7 @@ def bench_cost(args: BenchArgs) -> list[dict[str, Any]]:
         for model in args.models:
             net = models.get_net(model, args.size, device, "ema" if model in models.BEV_NETS else None).eval()
             n = count_parameters(net)
-            records.append(record("params", None, [float(n)], "params", model=model, device=device))
+            records.append(record("params", None, [n], "params", model=model, device=device))
             for k in args.seq:
                 batch = to_device(random_batch(1, k, args.size, seed=1), device)
 
@@ -79,16 +79,18 @@ def bench_cost(args: BenchArgs) -> list[dict[str, Any]]:
                     with torch.no_grad():
                         return net(batch)
 
-                forward()  # warm-up: one-time allocations are not part of a step's peak
+                # the counted call is also the warm-up: one-time allocations are not part of a step's peak
+                gflop = count_flops(forward) / 1e9
                 with PeakMemory(device) as peak:
                     forward()
                 common = {"model": model, "device": device, "batch": 1, "size": size}
+                records.append(record("gflops", k, [gflop], "GFLOP", step="forward", **common))
                 if peak.mib is not None:
                     records.append(
-                        record("memory", k, [peak.mib], "MiB", phase="inference", measure=peak.measure, **common)
+                        record(
+                            "memory", k, [peak.mib], "MiB", phase="inference", measure=peak.measure, **common
+                        )
                     )
-                gflop = count_flops(forward) / 1e9
-                records.append(record("gflops", k, [gflop], "GFLOP", step="forward", **common))
                 for fusion in models.fusions_of(model, args.fusions):
                     stream_net = models.get_net(model, args.size, device, fusion).eval()
                     run = streaming_runner(stream_net, stream_net, k, device, args.size, fp32)

@@ -50,7 +50,9 @@ def to_device(batch: dict[str, Tensor], device: str) -> dict[str, Tensor]:
     return {key: value.to(device) for key, value in batch.items()}
 
 
-def frame_inputs(batch: dict[str, Tensor], k: int, reads_points: bool, reads_depth: bool) -> tuple[Tensor, ...]:
+def frame_inputs(
+    batch: dict[str, Tensor], k: int, reads_points: bool, reads_depth: bool
+) -> tuple[Tensor, ...]:
     """Frame ``k`` of a batch as ``encode_frame``'s (rgb, points, depth); unread inputs are empty tensors."""
     empty = torch.zeros(0, device=batch["rgb"].device)
     rgb = batch["rgb"][:, k]

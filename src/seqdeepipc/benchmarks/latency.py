@@ -54,7 +54,9 @@ def _decide_inputs(net: Any, batch: dict[str, Tensor]) -> tuple[Tensor, Tensor, 
     empty = torch.zeros(0, device=batch["rgb"].device)
     route_points = batch["route_points"] if net.reads_route_points else empty
     speed = batch["speed"] if net.reads_speed else empty
-    command = batch["command"] if net.reads_command else torch.zeros(0, dtype=torch.int64, device=empty.device)
+    command = (
+        batch["command"] if net.reads_command else torch.zeros(0, dtype=torch.int64, device=empty.device)
+    )
     return route_points, speed, command
 
 
@@ -88,7 +90,12 @@ def _full_runner(net: Any, k: int, device: str, size: tuple[int, int], variant: 
 
 
 def _extras(args: BenchArgs, model: str, device: str, variant: Variant, fusion: str | None) -> dict[str, Any]:
-    extra: dict[str, Any] = {"model": model, "device": device, "batch": 1, "size": "x".join(map(str, args.size))}
+    extra: dict[str, Any] = {
+        "model": model,
+        "device": device,
+        "batch": 1,
+        "size": "x".join(map(str, args.size)),
+    }
     extra["variant"] = variant.name
     if fusion is not None:
         extra["fusion"] = fusion
@@ -117,7 +124,9 @@ def _full_forward(args: BenchArgs, scripted: bool) -> list[dict[str, Any]]:
                 for k in args.seq:
                     run = _full_runner(net, k, device, args.size, variant)
                     times = time_ms(run, device, warmup, args.repeats)
-                    records.append(record(what, k, times, "ms", **_extras(args, model, device, variant, fusion)))
+                    records.append(
+                        record(what, k, times, "ms", **_extras(args, model, device, variant, fusion))
+                    )
                     if args.profile:
                         path = _profile_path(args, what, model, f"K{k}", device, variant.name)
                         profile_table(run, device, path, f"{what} {model} K={k} {device} {variant.name}")
@@ -156,7 +165,11 @@ def bench_streaming(args: BenchArgs) -> list[dict[str, Any]]:
                             extra = _extras(args, model, device, variant, fusion)
                             records.append(record("streaming", k, times, "ms", mode=mode, **extra))
                             if args.profile:
-                                path = _profile_path(args, "streaming", model, f"K{k}", fusion, mode, device, variant.name)
-                                title = f"streaming {mode} {model} K={k} fusion={fusion} {device} {variant.name}"
+                                path = _profile_path(
+                                    args, "streaming", model, f"K{k}", fusion, mode, device, variant.name
+                                )
+                                title = (
+                                    f"streaming {mode} {model} K={k} fusion={fusion} {device} {variant.name}"
+                                )
                                 profile_table(run, device, path, title)
     return records

@@ -39,7 +39,9 @@ def get_net(model: str, size: tuple[int, int], device: str, fusion: str | None =
     return _NETS[key]
 
 
-def get_scripted(model: str, size: tuple[int, int], device: str, fusion: str | None = None, layout: str = "nchw"):
+def get_scripted(
+    model: str, size: tuple[int, int], device: str, fusion: str | None = None, layout: str = "nchw"
+):
     """``torch.jit.script`` of the eager net (shares its parameters), in eval mode."""
     key = (model, fusion if model in BEV_NETS else None, tuple(size), device, layout)
     if key not in _SCRIPTED:

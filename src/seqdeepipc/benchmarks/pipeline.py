@@ -39,13 +39,15 @@ def bench_bev(args: BenchArgs) -> list[dict[str, Any]]:
             seg = torch.rand(k, b, N_CLASSES, h, w, generator=g).to(device)
             points = random_points((k, b, 2, h, w), g).to(device)
 
-            def project(seg=seg, points=points, k=k) -> None:
+            def project(seg=seg, points=points, k=k, projector=projector) -> None:
                 for i in range(k):
                     projector(seg[i], points[i])
 
             times = time_ms(project, device, max(args.warmup, 1), args.repeats)
             records.append(
-                record("bev", k, times, "ms", device=device, batch=b, frames=b * k, size=f"{h}x{w}", grid="paper")
+                record(
+                    "bev", k, times, "ms", device=device, batch=b, frames=b * k, size=f"{h}x{w}", grid="paper"
+                )
             )
     return records
 
@@ -122,7 +124,11 @@ def bench_data(args: BenchArgs) -> list[dict[str, Any]]:
                 with warnings.catch_warnings():
                     warnings.simplefilter("ignore")
                     dm = Go2DataModule(
-                        root, seq_len=k, batch_size=args.batch_size, num_workers=w, input_size=tuple(args.size)
+                        root,
+                        seq_len=k,
+                        batch_size=args.batch_size,
+                        num_workers=w,
+                        input_size=tuple(args.size),
                     )
                     loader = dm.train_dataloader()
                 if len(loader) == 0:

@@ -90,14 +90,16 @@ def _variant_label(r: dict[str, Any]) -> str:
     return " ".join(parts)
 
 
-def streaming_targets(records: list[dict[str, Any]], models: list[str] | None = None) -> list[TargetCheck]:
-    """Streaming K=3 step latency <= 1.2 x the K=1 latency (BEV nets, every fusion, mode, variant)."""
+def streaming_targets(records: list[dict[str, Any]]) -> list[TargetCheck]:
+    """Streaming K=3 step latency <= 1.2 x the K=1 latency (each BEV net in the records, every fusion,
+    mode and variant)."""
     name = "streaming K=3 <= 1.2 x K=1"
     limit = f"<= {STREAMING_RATIO:g}x"
+    present = [m for m in BEV_NETS if select(records, model=m)]
+    if not present:
+        return [_missing(name, " / ".join(BEV_NETS), limit, "streaming records at K=1 and K=3")]
     checks = []
-    for model in models or BEV_NETS:
-        if model not in BEV_NETS:
-            continue
+    for model in present:
         k3s = select(records, what="streaming", model=model, seq=3)
         found = False
         for k3 in k3s:
@@ -141,24 +143,30 @@ def torchscript_targets(records: list[dict[str, Any]]) -> list[TargetCheck]:
 def loader_targets(records: list[dict[str, Any]]) -> list[TargetCheck]:
     """Loader samples/s with 2 workers >= 3 x the training consumption (samples/s) at the same K."""
     name = "loader (2 workers) >= 3 x training"
+    limit = f">= {LOADER_FACTOR:g}x"
+    trains = select(records, what="train")
+    if not trains or not select(records, what="data", workers=2):
+        return [_missing(name, "-", limit, "train records and data records with workers=2")]
     checks = []
-    for train in select(records, what="train"):
+    for train in trains:
         data = _one(records, what="data", seq=train["seq"], workers=2)
         subject = f"{train['model']} K={train['seq']} {_variant_label(train)}"
         if data is None:
-            checks.append(_missing(name, subject, f">= {LOADER_FACTOR:g}x", f"data records with K={train['seq']}, workers=2"))
+            checks.append(_missing(name, subject, limit, f"a data record with K={train['seq']}, workers=2"))
             continue
         numbers = f"loader {data['median']:.1f} / training {train['median']:.2f} samples/s"
         checks.append(_ratio_check(name, subject, data, train, LOADER_FACTOR, at_most=False, numbers=numbers))
-    if not checks:
-        checks.append(_missing(name, "-", f">= {LOADER_FACTOR:g}x", "train and data records"))
     return checks
 
 
 def _step_ms(train: dict[str, Any]) -> dict[str, Any]:
     """The train record as ms per step (median / min / max) from its samples/s and batch."""
     b = train.get("batch", 5)
-    return {"median": 1000.0 * b / train["median"], "min": 1000.0 * b / train["max"], "max": 1000.0 * b / train["min"]}
+    return {
+        "median": 1000.0 * b / train["median"],
+        "min": 1000.0 * b / train["max"],
+        "max": 1000.0 * b / train["min"],
+    }
 
 
 def bev_targets(records: list[dict[str, Any]]) -> list[TargetCheck]:
@@ -166,14 +174,22 @@ def bev_targets(records: list[dict[str, Any]]) -> list[TargetCheck]:
     name = f"BEV projection < {BEV_SHARE_PCT:g} % of a seq_deepipc training step"
     checks = []
     for bev in select(records, what="bev"):
-        train = _one(records, what="train", model="seq_deepipc", seq=bev["seq"], device=bev["device"], variant="fp32")
+        train = _one(
+            records, what="train", model="seq_deepipc", seq=bev["seq"], device=bev["device"], variant="fp32"
+        )
         subject = f"K={bev['seq']} {bev['device']}"
         if train is None:
-            checks.append(_missing(name, subject, f"< {BEV_SHARE_PCT:g} %", f"a seq_deepipc train record at K={bev['seq']}"))
+            checks.append(
+                _missing(
+                    name, subject, f"< {BEV_SHARE_PCT:g} %", f"a seq_deepipc train record at K={bev['seq']}"
+                )
+            )
             continue
         step = _step_ms(train)
         numbers = f"BEV {bev['median']:.2f} ms / step {step['median']:.0f} ms"
-        check = _ratio_check(name, subject, bev, step, BEV_SHARE_PCT, at_most=True, unit=" %", scale=100.0, numbers=numbers)
+        check = _ratio_check(
+            name, subject, bev, step, BEV_SHARE_PCT, at_most=True, unit=" %", scale=100.0, numbers=numbers
+        )
         check.limit = f"< {BEV_SHARE_PCT:g} %"
         checks.append(check)
     if not checks:
@@ -183,7 +199,12 @@ def bev_targets(records: list[dict[str, Any]]) -> list[TargetCheck]:
 
 def evaluate_targets(records: list[dict[str, Any]]) -> list[TargetCheck]:
     """Every target of the benchmark issue, computed from the records alone."""
-    return streaming_targets(records) + torchscript_targets(records) + loader_targets(records) + bev_targets(records)
+    return (
+        streaming_targets(records)
+        + torchscript_targets(records)
+        + loader_targets(records)
+        + bev_targets(records)
+    )
 
 
 def targets_markdown(checks: list[TargetCheck]) -> str:
@@ -192,13 +213,15 @@ def targets_markdown(checks: list[TargetCheck]) -> str:
         "|---|---|---|---|---|---|",
     ]
     for c in checks:
-        value = "-" if c.value is None else (f"{c.value:.2f} %" if c.limit.endswith("%") else f"{c.value:.2f}x")
+        value = (
+            "-" if c.value is None else (f"{c.value:.2f} %" if c.limit.endswith("%") else f"{c.value:.2f}x")
+        )
         lines.append(f"| {c.target} | {c.subject} | {value} | {c.limit} | {c.status} | {c.numbers} |")
     met = sum(c.met is True for c in checks)
     missed = sum(c.met is False for c in checks)
     lines.append("")
     lines.append(
-        f"{met} met, {missed} missed, {sum(c.met is None for c in checks)} not measured. \"Within noise\": the "
+        f'{met} met, {missed} missed, {sum(c.met is None for c in checks)} not measured. "Within noise": the '
         "verdict flips when the runs' min / max are paired the unfavourable way."
     )
     return "\n".join(lines) + "\n"
@@ -233,7 +256,10 @@ def summary_markdown(records: list[dict[str, Any]]) -> str:
                 keys.append(key)
     if not keys:
         return ""
-    lines = ["| device | model | K | " + " | ".join(SUMMARY_COLUMNS) + " |", "|" + "---|" * (3 + len(SUMMARY_COLUMNS))]
+    lines = [
+        "| device | model | K | " + " | ".join(SUMMARY_COLUMNS) + " |",
+        "|" + "---|" * (3 + len(SUMMARY_COLUMNS)),
+    ]
     for device, model, k in keys:
         at = {"device": device, "model": model}
         fusion = "ema" if model in BEV_NETS else None

@@ -15,14 +15,14 @@ over the step time) over that peak.
 from __future__ import annotations
 
 import statistics
-from functools import lru_cache
+from functools import cache
 from typing import Any
 
 import torch
 
 from seqdeepipc.benchmarks import models
 from seqdeepipc.benchmarks.args import BenchArgs
-from seqdeepipc.benchmarks.common import PeakMemory, Variant, record, synchronize, time_ms
+from seqdeepipc.benchmarks.common import PeakMemory, Variant, profile_table, record, synchronize, time_ms
 from seqdeepipc.benchmarks.cost import count_flops
 from seqdeepipc.benchmarks.inputs import random_batch, to_device
 from seqdeepipc.losses import LOSS_TASKS, task_losses
@@ -32,7 +32,7 @@ MATMUL_N = {"cpu": 2048, "cuda": 8192}
 LR = WEIGHT_DECAY = 1e-4  # variant=paper's protocol
 
 
-@lru_cache(maxsize=None)
+@cache
 def matmul_rates(device: str, precision: str, repeats: int, threads: int) -> tuple[float, ...]:
     """GFLOP/s of ``repeats`` n x n matmuls (n from ``MATMUL_N``), float32 or bfloat16, after a warm-up.
 
@@ -99,19 +99,40 @@ def bench_train(args: BenchArgs) -> list[dict[str, Any]]:
                         flops = count_flops(step)  # also the first warm-up step
                         times = time_ms(step, device, max(args.warmup - 1, 0), args.train_repeats)
                         synchronize(device)
+                    if args.profile:
+                        path = args.out / "profiles" / f"train_{model}_K{k}_{device}_{variant.name}.txt"
+                        profile_table(step, device, path, f"train step {model} K={k} {device} {variant.name}")
                     net.zero_grad(set_to_none=True)
                     del optimizer, step
-                    common = {"model": model, "device": device, "batch": b, "size": size, "variant": variant.name}
+                    common = {
+                        "model": model,
+                        "device": device,
+                        "batch": b,
+                        "size": size,
+                        "variant": variant.name,
+                    }
                     if fusion is not None:
                         common["fusion"] = fusion
                     rates = [b / (t / 1000.0) for t in times]
                     step_ms = statistics.median(times)
                     records.append(
-                        record("train", k, rates, "samples/s", step_ms=step_ms, threads=torch.get_num_threads(), **common)
+                        record(
+                            "train",
+                            k,
+                            rates,
+                            "samples/s",
+                            step_ms=step_ms,
+                            threads=torch.get_num_threads(),
+                            **common,
+                        )
                     )
                     shares = [100.0 * flops / (t / 1000.0) / 1e9 / peak_gflops for t in times]
                     records.append(record("train_share", k, shares, "%", peak_gflops=peak_gflops, **common))
                     records.append(record("gflops", k, [flops / 1e9], "GFLOP", step="train", **common))
                     if mem.mib is not None:
-                        records.append(record("memory", k, [mem.mib], "MiB", phase="train", measure=mem.measure, **common))
+                        records.append(
+                            record(
+                                "memory", k, [mem.mib], "MiB", phase="train", measure=mem.measure, **common
+                            )
+                        )
     return records

@@ -17,7 +17,7 @@ from .policies import (
     make_policy,
 )
 from .run import ClosedLoopRun, closed_loop_steps_per_second, evaluate, log_to_mlflow
-from .scenario import Scenario, dataset_scenarios, fresh_scenarios
+from .scenario import Scenario, dataset_scenarios, fresh_scenarios, scenario_from_world
 
 __all__ = [
     "DEFAULT_PENALTIES",
@@ -44,4 +44,5 @@ __all__ = [
     "log_to_mlflow",
     "make_policy",
     "run_episode",
+    "scenario_from_world",
 ]

@@ -7,7 +7,7 @@ import json
 from datetime import datetime
 from pathlib import Path
 
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig, OmegaConf, open_dict
 
 from seqdeepipc.closed_loop.episode import EpisodeConfig
 from seqdeepipc.closed_loop.policies import RuntimePolicy, make_policy
@@ -32,7 +32,21 @@ def scenarios_from_config(cfg: DictConfig) -> tuple[list, dict]:
     return dataset_scenarios(root, str(cfg.routes), size), {"source": "dataset", "root": str(root.resolve())}
 
 
+def resolved_config(cfg: DictConfig) -> DictConfig:
+    """The run's config, resolved (``paths.output_dir`` dropped: it names Hydra's own folder, unused here)."""
+    copy = cfg.copy()
+    with open_dict(copy):
+        for parent, key in ((copy.paths, "output_dir"), (copy, "hydra")):
+            if key in parent:
+                del parent[key]  # pop() would resolve the value first
+    return OmegaConf.create(OmegaConf.to_container(copy, resolve=True))
+
+
 def main_from_config(cfg: DictConfig) -> ClosedLoopRun:
+    if cfg.get("torch_threads"):
+        import torch
+
+        torch.set_num_threads(int(cfg.torch_threads))
     scenarios, world = scenarios_from_config(cfg)
     period = 1.0 / float(scenarios[0].config.frame_rate_hz)
     policy = make_policy(str(cfg.policy), period, cfg.get("artifact"), str(cfg.speed_input))
@@ -61,7 +75,7 @@ def main_from_config(cfg: DictConfig) -> ClosedLoopRun:
         settings=settings,
         progress=print,
     )
-    (out_dir / "config.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))
+    (out_dir / "config.yaml").write_text(OmegaConf.to_yaml(resolved_config(cfg)))
     logger = cfg.get("logger") or {}
     if cfg.mlflow and logger.get("tracking_uri"):
         run_id = None

@@ -39,6 +39,9 @@ HANDOVERS = ("oracle", "none")
 # Sub-seeds of an episode's random streams; "closed_loop" keeps them apart from the generator's streams.
 STREAMS = ("gait", "gnss", "render", "policy", "handover")
 _STREAM_TAG = 0xC105ED
+# With end_on_collision off, touching again within this long after the last contact is the same collision
+# (a body pushed against a wall touches and frees itself tick after tick).
+CONTACT_GAP_S = 1.0
 
 
 @dataclass(frozen=True)
@@ -49,7 +52,8 @@ class EpisodeConfig:
         goal_radius_m: the walk succeeds within this distance of the last route point.
         max_route_deviation_m: farther than this from the route ends the walk (``off_route``).
         timeout_speed_mps, timeout_margin_s: time limit = route length / speed + margin.
-        end_on_collision: a collision ends the walk (else the move is refused and each new contact counts).
+        end_on_collision: a collision ends the walk (else the move is refused; contacts closer than
+            ``CONTACT_GAP_S`` in time count once).
         walkable_ground: ground classes the robot may walk on (``road``, ``sidewalk``, ``terrain``).
         handover: ``"oracle"`` walks until the policy engages (see the module docstring), ``"none"``.
         handover_max_s: the longest handover; after it the policy's command (zero while not engaged) rules.
@@ -202,7 +206,7 @@ def run_episode(
     }
     infractions: list[Infraction] = []
     frames: list[dict] = []
-    progress, in_contact, outcome = 0.0, False, "timeout"
+    progress, last_contact, outcome = 0.0, -math.inf, "timeout"
     time_s, handover_s, handover_m = limit * period, 0.0, 0.0
     steps = 0
     for k in range(limit):
@@ -251,16 +255,15 @@ def run_episode(
             hits = collided_classes(world, Footprint(nxt.x, nxt.y, nxt.yaw), crowd.clock)
             if hits:
                 kinds = sorted((collision_kind(c) for c in hits), key=_severity)
-                if not in_contact:
+                if tick - last_contact > CONTACT_GAP_S:
                     names = "+".join(class_name(c) for c in hits)
                     infractions.append(Infraction(kinds[0], tick, nxt.x, nxt.y, names))
-                in_contact = True
+                last_contact = tick
                 if cfg.end_on_collision:
                     state, outcome = nxt, "collision"
                 else:  # the body is stopped by the obstacle
                     state = replace(state, v_forward=0.0, v_left=0.0, yaw_rate=0.0)
             else:
-                in_contact = False
                 state = nxt
             on_grass = bool(world.ground_class(state.x, state.y) == TERRAIN)
             gait.step(dt, math.hypot(state.v_forward, state.v_left), state.yaw_rate, on_grass)

@@ -147,6 +147,36 @@ def scenario_from_scene(scene: RouteScene, frames: int, cfg: SyntheticConfig) ->
     )
 
 
+def scenario_from_world(
+    world: World,
+    points,
+    name: str = "custom",
+    config: SyntheticConfig | None = None,
+    origin_latlon: tuple[float, float] = (34.70, 137.41),
+    bounds: tuple[float, float, float, float] | None = None,
+    split: str = "test",
+    index: int = 0,
+) -> Scenario:
+    """A hand-made route through a hand-made world: ``points`` (N x 2 world metres) is the route polyline,
+    start first; its turns and goal are the route points (a test scene, a demonstration)."""
+    cfg = config or SyntheticConfig()
+    route = Route(np.asarray(points, dtype=float))
+    plane = LocalTangentPlane(*origin_latlon)
+    lats, lons = plane.to_latlon(route.points[1:, 0], route.points[1:, 1])
+    return Scenario(
+        name=name,
+        split=split,
+        index=index,
+        world=world,
+        route=route,
+        route_latlon=([float(v) for v in np.atleast_1d(lats)], [float(v) for v in np.atleast_1d(lons)]),
+        plane=plane,
+        config=cfg,
+        camera=Camera(cfg.camera),
+        bounds=bounds,
+    )
+
+
 def fresh_scenarios(
     seed: int, split: str, routes: int, frames: int, config: SyntheticConfig | None = None
 ) -> list[Scenario]:

@@ -111,6 +111,9 @@ class Navigator:
         goal_radius_m: within this of the goal, the route is complete (default: the trained ``rp_close``).
         warmup_s: time after the first step before engaging (default: the manifest's ``warmup_s``).
         device: where the network runs (the controller runs on the CPU).
+        jit_optimize: let TorchScript's profiling executor optimise the graph after its first calls. Off
+            by default: no multi-second stalls on the first frames, and every frame runs the same
+            (unfused) kernels, so cached features equal a re-encoding bit for bit on any device.
     """
 
     def __init__(
@@ -123,8 +126,10 @@ class Navigator:
         goal_radius_m: float | None = None,
         warmup_s: float | None = None,
         device: str | torch.device = "cpu",
+        jit_optimize: bool = False,
     ) -> None:
         m = artifact.manifest
+        self.jit_optimize = bool(jit_optimize)
         self.artifact = artifact
         self.manifest = m
         self.device = torch.device(device)
@@ -232,7 +237,7 @@ class Navigator:
         rgb_t, points, depth = prepare_frame(
             rgb, xyz_cloud if self.reads_cloud else None, self.input_size, self.invalid_points, self.depth_range_m
         )
-        with torch.no_grad():
+        with torch.no_grad(), torch.jit.optimized_execution(self.jit_optimize):
             features = self.module.encode_frame(rgb_t.to(self.device), points.to(self.device), depth.to(self.device))
         self.encodes += 1
         return features
@@ -327,7 +332,7 @@ class Navigator:
         speed_value = speed_in_trained_unit(v_mps, self.speed_unit, self.bearing_gap)
         route_points = torch.from_numpy(np.stack([rp1, rp2]).astype(np.float32))[None]
         speed_t = torch.tensor([[speed_value]], dtype=torch.float32)
-        with torch.no_grad():
+        with torch.no_grad(), torch.jit.optimized_execution(self.jit_optimize):
             out = self.module.decide(
                 [f.features for f in frames],
                 route_points.to(self.device),
