@@ -156,10 +156,8 @@ def test_written_tables(tmp_path):
         "| Seq-DeepIPC | 12,290,648 | 49.8 MB (47.5 MiB) | RGB-D, GNSS | Segmentation, Depth, BEV semantic"
         in models
     )
-    assert (
-        "| Huang et al. | 12,290,648 | 49.8 MB (47.5 MiB) | RGB-D, high-level command | Segmentation, Controls"
-        in models
-    )
+    huang = "| Huang et al. | 12,290,648 | 49.8 MB (47.5 MiB) | RGB-D, high-level command |"
+    assert huang + " Segmentation, Controls |" in models
     models_tex = (tmp_path / "out" / "models.tex").read_text()
     assert (
         r"Huang et al. & 12{,}290{,}648 & 49.8 & RGB-D, high-level command & Segmentation, Controls \\"
@@ -583,8 +581,11 @@ def test_compare_parent_run_alone_writes_to_the_sweep_folder_and_logs_to_the_par
 
 def test_compare_experiment_reads_every_run(hand_store, tmp_path):
     uri, parent, ids, _ = hand_store
-    cfg = compose_compare(*compare.cli_argv(["experiment=study"]), f"tracking_uri={uri}", f"paths.log_dir={tmp_path}",
-                          "n_boot=200", "n_perm=199")  # fmt: skip
+    cli = compare.cli_argv(["experiment=study"])
+    assert cli == ["logger.experiment_name=study"]
+    cfg = compose_compare(
+        *cli, f"tracking_uri={uri}", f"paths.log_dir={tmp_path}", "n_boot=200", "n_perm=199"
+    )
     compare.compare(cfg)
     out = tmp_path / "comparisons" / "study"  # no parent, no sweep folder: under the log dir
     md = (out / "comparison.md").read_text()

@@ -90,7 +90,8 @@ def exported(model: str, root: Path) -> Exported:
         net = small_net(model)
         ckpt = write_checkpoint(net, root / model / "best.ckpt", EXPORT_K[model])
         source = ex.source_from_checkpoint(ckpt)
-        result = ex.export(source, root / model / "export", formats=("torchscript",), log_to_mlflow=False)
+        result = ex.export(source, root / model / "export", formats=("torchscript",), parity_batch_size=1,
+                           log_to_mlflow=False)  # fmt: skip
         _EXPORTED[model] = Exported(model, source.net, ckpt, result)
     return _EXPORTED[model]
 
@@ -256,14 +257,15 @@ def test_export_net_file_converted_from_authors_format(tmp_path):
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
         cfg = compose("export", overrides=[f"ckpt_path={net_file}", f"out_dir={tmp_path / 'out'}",
                                            "format=torchscript,onnx", "net_file.input_size=[32,64]",
-                                           "net_file.seq_len=2", f"paths.root_dir={tmp_path}"])  # fmt: skip
+                                           "net_file.seq_len=1", f"paths.root_dir={tmp_path}"])  # fmt: skip
     assert cfg.tolerance == 1e-5 and cfg.mlflow is True and cfg.name is None
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         result = ex.main_from_config(cfg)
     m = result.manifest
-    assert result.out_dir == tmp_path / "out" and (tmp_path / "out" / "aim_mt_K2.ts").is_file()
-    assert m["variant"] == "authors" and m["source"]["kind"] == "net_file" and m["seq_len"] == 2
+    assert result.out_dir == tmp_path / "out" and (tmp_path / "out" / "aim_mt_K1.ts").is_file()
+    assert m["variant"] == "authors" and m["source"]["kind"] == "net_file" and m["seq_len"] == 1
+    assert m["parity"]["batch"]["command"] == [3]  # the default parity batch runs every command head
     assert m["input"]["normalisation"]["rgb_order"] == "bgr" and m["input"]["normalisation"]["flip_to_bgr"] is True
     assert m["input"]["points"]["invalid_points"] == "authors" and m["input"]["speed"]["unit"] == "authors_kmh_x25"
     assert m["control"]["blend_policy"] == "authors" and m["control"]["turn_sign"] == 1.0

@@ -200,7 +200,7 @@ def test_streaming_with_the_feature_cache_equals_full_reencoding(model, k, expor
     rng = np.random.default_rng(k)
     raw: Dict[float, tuple] = {}
     warmup = 1 + 2 * (k - 1)
-    steps = warmup + 2
+    steps = warmup + 1  # the first decision already reuses K - 1 frames encoded at earlier steps
     for i in range(steps):
         t = i * PERIOD
         raw[t] = random_frame(rng)
@@ -369,16 +369,17 @@ def test_navigator_refuses_a_changed_pid(tiny):
 
 
 # ------------------------------------------------------------------------------------------- replay
-REPLAY_FRAMES = range(10, 24)  # 14 frames of the synthetic test route, the robot walking at cruise speed
+REPLAY_ROUTE = ("train", "r00_sunny")  # any recorded route will do; this one walks steadily from frame 10 on
+REPLAY_FRAMES = range(10, 24)  # 14 frames: a route of its own in the replay root's test split
 REPLAY = dict(seq_gap=2, bearing_gap=2, wp_gap=1)
 
 
 @pytest.fixture(scope="module")
 def replay_root(synthetic_root, tmp_path_factory) -> Path:
-    """A dataset root whose test route is frames 10..23 of the synthetic test route (a route on its own)."""
+    """A dataset root whose test split holds frames 10..23 of a synthetic route as a route of its own."""
     from seqdeepipc.data import layout
 
-    src = synthetic_root / "test_routes" / "r00_sunny"
+    src = layout.split_dir(synthetic_root, REPLAY_ROUTE[0]) / REPLAY_ROUTE[1]
     root = tmp_path_factory.mktemp("replay") / "data"
     dst = root / "test_routes" / "r00_sunny"
     stems = layout.frame_stems(src)

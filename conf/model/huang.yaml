@@ -5,3 +5,4 @@ net:
   _target_: seqdeepipc.nets.build_net
   name: huang
   control_dim: ${control_dim}
+  rgb_order: ${variant.rgb_order}

@@ -12,5 +12,6 @@ net:
   bev_grid: ${variant.bev_grid}
   temporal_fusion: ${variant.temporal_fusion}
   ema_alpha: ${variant.ema_alpha}
+  mgn_bottleneck: ${variant.mgn_bottleneck}   # which shared parameters MGN measures (rb15's index 209 hits a BN weight)
   bev_rows: ${data.input_size[0]}   # the authors' BEV has the image's size (zeros_like(seg))
   bev_cols: ${data.input_size[1]}

@@ -11,6 +11,7 @@ bearing_hold: false       # atan2(0, 0) = north when two fixes coincide
 rp_track_from: first_window  # the tracker starts at the first window's current frame
 bev_grid: authors         # +-8 m lateral, 0..16 m forward, round half to even
 temporal_fusion: sum      # sum of per-frame BEV-encoder features
+mgn_bottleneck: as_coded  # indices 209 / 500: a BatchNorm weight and the fusion Linear
 ema_alpha: 0.5            # unused with sum
 blend_policy: authors     # mlp_pid_control: throttle gating 0.1, fixed 0.5/0.5, lateral from the MLP
 turn_sign: 1              # PID turn blended into the orientation channel without a sign change

@@ -14,6 +14,7 @@ rp_track_from: route_start  # route points are tracked from the first frame, as 
 # --- BEV --------------------------------------------------------------------------------------------------
 bev_grid: paper           # x in (0,16] m forward, y in [-16,16] m, 128x256, floor indexing
 temporal_fusion: ema      # eq. bev_ema: exponential smoothing of the K BEV maps, encoded once
+mgn_bottleneck: conv      # features.8.0 / fusion.0: the last shared conv, as in xr14
 ema_alpha: 0.5            # paper gives alpha in (0,1] without a value
 # --- control ----------------------------------------------------------------------------------------------
 blend_policy: paper       # eq. blend: gate on ||u|| >= epsilon, beta-weighted mix

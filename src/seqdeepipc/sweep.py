@@ -30,8 +30,6 @@ from pathlib import Path
 from hydra.experimental.callback import Callback
 from omegaconf import DictConfig, OmegaConf
 
-from . import tracking
-
 SWEEP_ID_ENV = "SEQDEEPIPC_SWEEP_ID"
 PARENT_ENV = "SEQDEEPIPC_PARENT_RUN_ID"
 STATS_KEYS = ("reference", "n_boot", "n_perm", "ci_level", "alpha", "seed")
@@ -124,6 +122,7 @@ def create_parent_run(config: DictConfig, sweep_dir: Path) -> str:
     """The sweep's parent run in the jobs' experiment (created if new, with the logger's artifact root)."""
     from mlflow.tracking import MlflowClient
 
+    from . import tracking
     from .compare import CELLS_TAG, format_cells, grid_from_overrides
 
     uri = tracking.store_uri(str(config.logger.tracking_uri))
