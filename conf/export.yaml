@@ -1,4 +1,4 @@
-# python -m seqdeepipc.export ckpt_path=logs/runs/.../checkpoints/best.ckpt [format=torchscript,onnx] [out_dir=...]
+# python -m seqdeepipc.export ckpt_path=logs/runs/.../checkpoints/best.ckpt [format=[torchscript,onnx]] [out_dir=...]
 # Writes <name>.ts + manifest.json (+ <name>.onnx where the network allows and onnx/onnxruntime are installed),
 # each checked against the eager network before it is written. The model, K, gaps, input size, variant
 # and MLflow run come from the checkpoint itself.
@@ -8,7 +8,7 @@ defaults:
 
 task_name: export
 ckpt_path: ???            # a training checkpoint (.ckpt) or a net file (python -m seqdeepipc.nets.convert output)
-format: torchscript,onnx  # torchscript is always written; onnx is skipped with a message when it cannot be made
+format: [torchscript, onnx]  # on the command line format=torchscript or format=[torchscript,onnx] (a bare comma means a sweep to Hydra); onnx is skipped with a message when it cannot be made
 name: null                # artifact name; null = <model>_K<K>
 out_dir: null             # null = ${export_root}/<name>
 export_root: ${paths.log_dir}/export

@@ -5,6 +5,7 @@ Nothing here asserts a timing."""
 from __future__ import annotations
 
 import json
+import time
 from pathlib import Path
 
 import pytest
@@ -13,14 +14,22 @@ import torch
 from seqdeepipc import bench
 from seqdeepipc.benchmarks import models
 from seqdeepipc.benchmarks.args import MODELS, VARIANTS, WHATS, parse_args
-from seqdeepipc.benchmarks.common import PeakMemory, record, torch_threads
+from seqdeepipc.benchmarks.common import PeakMemory, record, time_interleaved, torch_threads
 from seqdeepipc.benchmarks.cost import count_flops
 from seqdeepipc.benchmarks.inputs import frame_inputs, random_batch
 from seqdeepipc.benchmarks.latency import StreamingStep, _decide_inputs
 from seqdeepipc.benchmarks.report import evaluate_targets, summary_markdown, targets_markdown
 
 TINY = (32, 64)
-TINY_ARGS = ["size=32x64", "repeats=1", "warmup=0", "train_repeats=1", "device=cpu", "threads=1"]
+TINY_ARGS = [
+    "size=32x64",
+    "repeats=1",
+    "min_time=0",
+    "warmup=0",
+    "train_repeats=1",
+    "device=cpu",
+    "threads=1",
+]
 
 
 @pytest.fixture(autouse=True)
@@ -60,6 +69,7 @@ def test_parse_lists_size_bools_and_quick():
         (["quick=maybe"], r"quick='maybe' is not valid \(expected true/false\)"),
         (["seq=0,1"], "every K must be >= 1"),
         (["repeats=0"], "repeats=0 must be >= 1"),
+        (["min_time=-1"], "min_time=-1.0 must be >= 0"),
         (["models="], "models= is empty"),
     ],
 )
@@ -124,6 +134,26 @@ def test_model_benchmarks_write_records_with_their_units(tmp_path):
     profiles = sorted(p.name for p in (out / "profiles").iterdir())
     assert "eager_aim_mt_K1_cpu_fp32.txt" in profiles and "train_aim_mt_K1_cpu_fp32.txt" in profiles
     assert "Self CPU" in (out / "profiles" / "eager_aim_mt_K1_cpu_fp32.txt").read_text()
+
+
+def test_torchscript_alone_times_the_scripted_net(tmp_path):
+    records = bench.main(["models=aim_mt", "seq=1,2", "what=torchscript", f"out={tmp_path}", *TINY_ARGS])
+    assert [(r["what"], r["seq"], r["unit"]) for r in records] == [
+        ("torchscript", 1, "ms"),
+        ("torchscript", 2, "ms"),
+    ]
+
+
+def test_interleaved_timing_runs_in_rounds_until_repeats_and_min_time():
+    calls = []
+    runners = {"a": lambda: calls.append("a"), "b": lambda: calls.append("b")}
+    times = time_interleaved(runners, "cpu", warmup=1, repeats=3)
+    assert calls == ["a", "b"] + ["a", "b"] * 3 and [len(t) for t in times.values()] == [3, 3]
+    calls.clear()
+    times = time_interleaved({"a": lambda: time.sleep(0.01)}, "cpu", warmup=0, repeats=1, min_seconds=0.05)
+    assert 5 <= len(times["a"]) <= 6 and all(t >= 10.0 for t in times["a"])
+    times = time_interleaved({"a": lambda: None}, "cpu", warmup=0, repeats=1, min_seconds=60, max_repeats=4)
+    assert len(times["a"]) == 4
 
 
 def test_bev_benchmark_projects_batch_times_k_frames(tmp_path):

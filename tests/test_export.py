@@ -69,7 +69,7 @@ def write_checkpoint(net, path: Path, seq_len: int, run_id=None, tracking_uri=No
 class Exported:
     model: str
     net: torch.nn.Module  # the eager network (eval)
-    ckpt: Path
+    source: ex.Source
     result: ex.ExportResult
 
     @property
@@ -80,20 +80,46 @@ class Exported:
     def manifest(self) -> dict:
         return self.result.manifest
 
+    @property
+    def ckpt(self) -> Path:
+        return self.source.path
+
 
 _EXPORTED: dict[str, Exported] = {}
+FROM_CHECKPOINT = ("seq_deepipc", "aim_mt")  # the others skip the 85 / 300 MB checkpoint round trip
 
 
 def exported(model: str, root: Path) -> Exported:
-    """Build, checkpoint and export ``model`` once per session (TorchScript only)."""
+    """Build and export ``model`` once per session (TorchScript only). Two models go through a training
+    checkpoint file (:func:`export.source_from_checkpoint`); the others start from the same Source
+    fields in memory."""
     if model not in _EXPORTED:
         net = small_net(model)
-        ckpt = write_checkpoint(net, root / model / "best.ckpt", EXPORT_K[model])
-        source = ex.source_from_checkpoint(ckpt)
-        result = ex.export(source, root / model / "export", formats=("torchscript",), parity_batch_size=1,
+        folder = root / model
+        if model in FROM_CHECKPOINT:
+            source = ex.source_from_checkpoint(write_checkpoint(net, folder / "best.ckpt", EXPORT_K[model]))
+        else:
+            folder.mkdir(parents=True, exist_ok=True)
+            note = folder / "in-memory.txt"
+            note.write_text(f"untrained {model} built by tests/test_export.py\n")
+            spec = {"seq_len": EXPORT_K[model], "seq_gap": 3, "wp_gap": 5, "n_waypoints": 5, "bearing_gap": 5,
+                    "input_size": [H, W], "control_dim": 3}  # fmt: skip
+            source = ex.Source(net=net, path=note, kind="test", variant="paper", input_spec=spec,
+                               frame_rate_hz=RATE_HZ, data=dict(ex.DATA_DEFAULTS),
+                               protocol={k: PAPER_PROTOCOL[k] for k in ex.PROTOCOL_KEYS})  # fmt: skip
+        result = ex.export(source, folder / "export", formats=("torchscript",), parity_batch_size=1,
                            log_to_mlflow=False)  # fmt: skip
-        _EXPORTED[model] = Exported(model, source.net, ckpt, result)
+        _EXPORTED[model] = Exported(model, source.net, source, result)
     return _EXPORTED[model]
+
+
+@pytest.fixture(autouse=True, scope="module")
+def one_thread():
+    """Tiny inputs on a shared 2-core machine: one intra-op thread costs 5-10x less CPU than two spinning."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
 
 
 @pytest.fixture(scope="session")
@@ -142,7 +168,8 @@ def test_artifact_files_and_manifest(art):
     assert c["turn_sign"] == -1.0 and c["pid_reset_per_route"] is True
     assert m["torch_version"] == torch.__version__
     assert m["parameters"]["trainable"] == count_parameters(net)
-    assert m["source"]["sha256"] == sha256_file(art.ckpt) and m["source"]["kind"] == "training_checkpoint"
+    assert m["source"]["sha256"] == sha256_file(art.ckpt)
+    assert m["source"]["kind"] == ("training_checkpoint" if art.model in FROM_CHECKPOINT else "test")
     commit = m["source"]["git_commit"]
     assert commit is None or (len(commit) == 40 and int(commit, 16) >= 0)
     assert m["files"]["torchscript"]["sha256"] == sha256_file(ts)
@@ -158,6 +185,7 @@ def test_artifact_files_and_manifest(art):
 FRESH_PROCESS = r"""
 import json, sys
 import torch
+torch.set_num_threads(1)
 spec = torch.load(sys.argv[1])
 report = {}
 for model, path in spec["artifacts"].items():
@@ -213,8 +241,7 @@ def test_parity_failure_refuses_to_write(export_root, tmp_path, monkeypatch):
     monkeypatch.setattr(ex, "script_net", lambda net: torch.jit.script(broken))
     out = tmp_path / "refused"
     with pytest.raises(ex.ParityError, match=r"TorchScript file does not match the eager network: .*'waypoints'"):
-        ex.export(ex.source_from_checkpoint(e.ckpt), out, formats=("torchscript",), parity_batch_size=1,
-                  log_to_mlflow=False)  # fmt: skip
+        ex.export(e.source, out, formats=("torchscript",), parity_batch_size=1, log_to_mlflow=False)
     assert list(out.iterdir()) == []  # neither the .ts, its temporary file, nor a manifest
 
 
@@ -231,7 +258,7 @@ def test_export_refuses_formats_without_torchscript(export_root, tmp_path):
     e = exported("aim_mt", export_root)
     for formats in (("onnx",), ("torchscript", "tflite")):
         with pytest.raises(ValueError, match="format must list torchscript"):
-            ex.export(ex.source_from_checkpoint(e.ckpt), tmp_path, formats=formats)
+            ex.export(e.source, tmp_path, formats=formats)
 
 
 def test_checkpoint_without_frame_rate_names_the_fix(tmp_path):
@@ -256,7 +283,7 @@ def test_export_net_file_converted_from_authors_format(tmp_path):
     net_file = save_net(net, tmp_path / "aim_mt_authors.pt")
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
         cfg = compose("export", overrides=[f"ckpt_path={net_file}", f"out_dir={tmp_path / 'out'}",
-                                           "format=torchscript,onnx", "net_file.input_size=[32,64]",
+                                           "format=[torchscript,onnx]", "net_file.input_size=[32,64]",
                                            "net_file.seq_len=1", f"paths.root_dir={tmp_path}"])  # fmt: skip
     assert cfg.tolerance == 1e-5 and cfg.mlflow is True and cfg.name is None
     with warnings.catch_warnings():
@@ -289,8 +316,7 @@ def test_onnx_skips_with_a_clear_message_when_missing(monkeypatch):
 @pytest.mark.parametrize("model", [pytest.param(m, marks=[] if m == "aim_mt" else pytest.mark.slow) for m in MODELS])
 def test_onnx_graph_matches_eager(model, export_root, tmp_path):
     e = exported(model, export_root)
-    result = ex.export(ex.source_from_checkpoint(e.ckpt), tmp_path, formats=("torchscript", "onnx"),
-                       log_to_mlflow=False)  # fmt: skip
+    result = ex.export(e.source, tmp_path, formats=("torchscript", "onnx"), log_to_mlflow=False)
     onnx_entry = result.manifest["files"]["onnx"]
     assert "file" in onnx_entry, onnx_entry
     assert onnx_entry["sha256"] == sha256_file(tmp_path / onnx_entry["file"])
@@ -313,7 +339,7 @@ def test_artifacts_logged_to_the_training_run(export_root, tmp_path, monkeypatch
     monkeypatch.setitem(sys.modules, "mlflow.tracking", types.SimpleNamespace(MlflowClient=FakeClient))
     e = exported("aim_mt", export_root)
     uri = f"sqlite:///{tmp_path}/store/mlflow.db"
-    source = ex.source_from_checkpoint(e.ckpt)
+    source = copy.copy(e.source)
     source.mlflow_run_id, source.tracking_uri = "run123", uri
     assert ex.log_artifacts(source, list(e.result.files.values())) is True
     assert calls == [("uri", uri), ("run123", "aim_mt_K1.ts", "export"), ("run123", MANIFEST_FILE, "export")]

@@ -22,7 +22,7 @@ from typing import Dict, List
 import numpy as np
 import pytest
 import torch
-from test_export import MODELS, PAPER_PROTOCOL, RATE_HZ, H, W, export_root, exported  # noqa: F401
+from test_export import MODELS, PAPER_PROTOCOL, RATE_HZ, H, W, export_root, exported, one_thread  # noqa: F401
 from torch import Tensor, nn
 
 from seqdeepipc import geo

@@ -21,12 +21,14 @@ Benchmarks (``what=``; modules in ``seqdeepipc.benchmarks``):
 - ``bev``: BEV projection ms per training batch; ``data``: loader samples/s with ``workers=0,2``;
   ``synthetic``: generator frames/s.
 
-Other keys: ``size=128x256`` (input H x W, multiples of 32), ``repeats=5``, ``warmup=1``,
-``train_repeats=3``, ``batch_size=5``, ``threads=0`` (torch intra-op threads, 0 = torch's default),
-``variants=`` (fp32, bf16, fp32_cl, bf16_cl = bf16 autocast and/or channels_last; default fp32 on CPU,
-all four on CUDA), ``quick=true`` (fewest repeats), ``profile=true`` (torch.profiler top-ops tables
-per measured step into ``DIR/profiles/``), ``root=`` (a dataset for ``data``), ``batches=20``,
-``frames=60`` (per generated route). ``make bench`` runs everything into ``bench/``.
+Other keys: ``size=128x256`` (input H x W, multiples of 32), ``repeats=3``, ``min_time=1`` (seconds
+of timed latency runs per figure at least, up to 30 runs), ``warmup=1``, ``train_repeats=2``,
+``batch_size=5``, ``threads=0`` (torch intra-op threads, 0 = torch's default; on a CPU shared with
+other work ``threads=1`` is often much faster), ``variants=`` (fp32, bf16, fp32_cl, bf16_cl = bf16
+autocast and/or channels_last; default fp32 on CPU, all four on CUDA), ``quick=true`` (fewest
+repeats), ``profile=true`` (torch.profiler top-ops tables per measured step into ``DIR/profiles/``),
+``root=`` (a dataset for ``data``), ``batches=20``, ``frames=60`` (per generated route).
+``make bench`` runs everything into ``bench/``.
 """
 
 from __future__ import annotations
@@ -86,7 +88,9 @@ def _header(
         f"- load average (1 min) {load[0]:.2f} at the start, {load[1]:.2f} at the end; "
         f"{seconds / 60:.1f} min in all",
         f"- memory: CPU {CPU_MEMORY_MEASURE}; CUDA {CUDA_MEMORY_MEASURE}",
-        f"- repeats {args.repeats} (training {args.train_repeats}) after warm-up {args.warmup}; input "
+        f"- latency: >= {args.repeats} runs and >= {args.min_time:g} s per figure (up to 30 runs), the K and "
+        "modes of a net timed in interleaved rounds; training: "
+        f"{args.train_repeats} steps; after warm-up {args.warmup}; input "
         f"{args.size[0]}x{args.size[1]}; latency batch 1, training batch {args.batch_size}",
     ]
     if "cuda" in args.device:

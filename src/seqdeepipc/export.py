@@ -1,4 +1,4 @@
-"""Export a trained network for the robot: ``python -m seqdeepipc.export ckpt_path=... [format=torchscript,onnx]``.
+"""Export a trained network for the robot: ``python -m seqdeepipc.export ckpt_path=... [format=[torchscript,onnx]]``.
 
 Writes ``<name>.ts`` (``torch.jit.script`` of the eval-mode float32 network: ``forward(batch)``, the
 per-frame ``encode_frame`` and the decision step ``decide``), ``manifest.json`` beside it (also embedded

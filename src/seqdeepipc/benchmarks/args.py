@@ -20,7 +20,7 @@ FUSIONS = ("ema", "sum")
 DEFAULT_OUT = Path("logs") / "bench"
 DEFAULT_SIZE = (128, 256)
 # quick=true: the same measurements with the fewest repeats (explicit arguments still win)
-QUICK = {"repeats": 1, "warmup": 1, "train_repeats": 1, "batches": 5, "frames": 30}
+QUICK = {"repeats": 1, "warmup": 1, "train_repeats": 1, "batches": 5, "frames": 30, "min_time": 0.0}
 
 
 def default_devices() -> list[str]:
@@ -42,6 +42,7 @@ class BenchArgs:
     root: Path | None = None
     size: tuple[int, int] = DEFAULT_SIZE
     repeats: int = 3
+    min_time: float = 1.0  # latency: keep repeating (up to 30) until each measurement has this many seconds
     warmup: int = 1
     train_repeats: int = 2
     batches: int = 20
@@ -96,6 +97,7 @@ PARSERS: dict[str, Any] = {
     "fusions": _list,
     "quick": _bool,
     "profile": _bool,
+    "min_time": float,
 }
 CHOICES = {"what": WHATS, "models": MODELS, "device": DEVICES, "variants": VARIANTS, "fusions": FUSIONS}
 
@@ -152,6 +154,8 @@ def _check(args: BenchArgs) -> None:
         raise SystemExit(f"bench: size={h}x{w}: H and W must be positive multiples of 32 (e.g. 128x256)")
     if not args.seq or any(k < 1 for k in args.seq):
         raise SystemExit(f"bench: seq={args.seq}: every K must be >= 1")
+    if args.min_time < 0:
+        raise SystemExit(f"bench: min_time={args.min_time} must be >= 0 (seconds)")
     for key in ("repeats", "warmup", "train_repeats", "batches", "batch_size", "frames", "threads"):
         low = 0 if key in ("warmup", "threads") else 1
         if getattr(args, key) < low:

@@ -54,6 +54,37 @@ def time_ms(fn: Callable[[], Any], device: str, warmup: int, repeats: int) -> li
     return times
 
 
+def time_interleaved(
+    runners: dict[Any, Callable[[], Any]],
+    device: str,
+    warmup: int,
+    repeats: int,
+    min_seconds: float = 0.0,
+    max_repeats: int = 30,
+) -> dict[Any, list[float]]:
+    """Milliseconds per call of several callables timed in rounds (A, B, A, B, ...) after ``warmup``
+    untimed calls of each, so drifting load from other processes hits them alike.
+
+    Rounds go on until every runner has ``repeats`` timings and ``min_seconds`` of timed calls, or
+    ``max_repeats`` timings.
+    """
+    for run in runners.values():
+        for _ in range(warmup):
+            run()
+    synchronize(device)
+    times: dict[Any, list[float]] = {key: [] for key in runners}
+    while True:
+        for key, run in runners.items():
+            t0 = time.perf_counter()
+            run()
+            synchronize(device)
+            times[key].append((time.perf_counter() - t0) * 1000.0)
+        n = len(next(iter(times.values())))
+        enough = all(sum(t) >= 1000.0 * min_seconds for t in times.values())
+        if n >= max_repeats or (n >= repeats and enough):
+            return times
+
+
 @dataclass(frozen=True)
 class Variant:
     """A precision x memory-format combination: ``fp32``, ``bf16`` (autocast), ``*_cl`` (channels_last)."""

@@ -18,7 +18,7 @@ from torch import Tensor
 
 from seqdeepipc.benchmarks import models
 from seqdeepipc.benchmarks.args import BenchArgs
-from seqdeepipc.benchmarks.common import Variant, profile_table, record, time_ms
+from seqdeepipc.benchmarks.common import Variant, profile_table, record, time_interleaved
 from seqdeepipc.benchmarks.inputs import frame_inputs, random_batch, to_device
 
 SCRIPTED_EXTRA_WARMUP = 2  # the profiling executor specialises the graph on its first calls
@@ -107,69 +107,76 @@ def _profile_path(args: BenchArgs, *parts: Any) -> Path:
     return args.out / "profiles" / ("_".join(str(p) for p in parts if p is not None) + ".txt")
 
 
-def _full_forward(args: BenchArgs, scripted: bool) -> list[dict[str, Any]]:
-    what = "torchscript" if scripted else "eager"
+def _time(args: BenchArgs, device: str, runners: dict[tuple, Any]) -> dict[tuple, list[float]]:
+    """Interleaved timing of runners keyed (mode, k); scripted ones get extra warm-up calls first."""
+    for (mode, _), run in runners.items():
+        if mode == "torchscript":
+            for _ in range(SCRIPTED_EXTRA_WARMUP):
+                run()
+    return time_interleaved(runners, device, args.warmup, args.repeats, args.min_time)
+
+
+def _full_forward(args: BenchArgs, modes: list[str]) -> list[dict[str, Any]]:
     records = []
     for device in args.device:
-        variants = [Variant(v) for v in args.variants_for(device)]
-        if scripted:
-            # autocast inside TorchScript is experimental: the scripted runs stay float32
-            variants = [v for v in variants if not v.bf16]
         for model in args.models:
             fusion = "ema" if model in models.BEV_NETS else None
-            for variant in variants:
-                get = models.get_scripted if scripted else models.get_net
-                net = get(model, args.size, device, fusion, variant.layout).eval()
-                warmup = args.warmup + (SCRIPTED_EXTRA_WARMUP if scripted else 0)
-                for k in args.seq:
-                    run = _full_runner(net, k, device, args.size, variant)
-                    times = time_ms(run, device, warmup, args.repeats)
-                    records.append(
-                        record(what, k, times, "ms", **_extras(args, model, device, variant, fusion))
-                    )
+            for variant in (Variant(v) for v in args.variants_for(device)):
+                # autocast inside TorchScript is experimental: the scripted runs stay float32
+                run_modes = [m for m in modes if not (variant.bf16 and m == "torchscript")]
+                if not run_modes:
+                    continue
+                runners = {}
+                for mode in run_modes:
+                    get = models.get_scripted if mode == "torchscript" else models.get_net
+                    net = get(model, args.size, device, fusion, variant.layout).eval()
+                    for k in args.seq:
+                        runners[(mode, k)] = _full_runner(net, k, device, args.size, variant)
+                times = _time(args, device, runners)
+                for (mode, k), run in runners.items():
+                    extra = _extras(args, model, device, variant, fusion)
+                    records.append(record(mode, k, times[(mode, k)], "ms", **extra))
                     if args.profile:
-                        path = _profile_path(args, what, model, f"K{k}", device, variant.name)
-                        profile_table(run, device, path, f"{what} {model} K={k} {device} {variant.name}")
+                        path = _profile_path(args, mode, model, f"K{k}", device, variant.name)
+                        profile_table(run, device, path, f"{mode} {model} K={k} {device} {variant.name}")
     return records
 
 
 def bench_eager(args: BenchArgs) -> list[dict[str, Any]]:
-    """Full forward over K frames at batch 1, eager (ms per control step)."""
-    return _full_forward(args, scripted=False)
+    """Full forward over K frames at batch 1, eager (ms per control step). When ``torchscript`` is
+    asked for too, both are timed here, interleaved, so the comparison sees the same load."""
+    return _full_forward(args, ["eager"] + (["torchscript"] if "torchscript" in args.what else []))
 
 
 def bench_torchscript(args: BenchArgs) -> list[dict[str, Any]]:
-    """Full forward over K frames at batch 1, ``torch.jit.script`` (ms per control step)."""
-    return _full_forward(args, scripted=True)
+    """Full forward over K frames at batch 1, ``torch.jit.script`` (ms per control step); nothing
+    when ``eager`` is asked for too (``bench_eager`` times both)."""
+    return [] if "eager" in args.what else _full_forward(args, ["torchscript"])
 
 
 def bench_streaming(args: BenchArgs) -> list[dict[str, Any]]:
-    """One streaming step (encode the new frame, decide on the K cached ones), eager and scripted."""
+    """One streaming step (encode the new frame, decide on the K cached ones), eager and scripted,
+    every K and mode of a net timed interleaved."""
     records = []
     for device in args.device:
         for model in args.models:
             for fusion in models.fusions_of(model, args.fusions):
                 for variant in (Variant(v) for v in args.variants_for(device)):
                     flags = models.get_net(model, args.size, device, fusion, variant.layout).eval()
-                    modes = ["eager"] + ([] if variant.bf16 else ["torchscript"])
-                    for mode in modes:
-                        scripted = mode == "torchscript"
-                        if scripted:
+                    runners = {}
+                    for mode in ["eager"] + ([] if variant.bf16 else ["torchscript"]):
+                        if mode == "torchscript":
                             net = models.get_scripted(model, args.size, device, fusion, variant.layout).eval()
                         else:
                             net = flags
-                        warmup = args.warmup + (SCRIPTED_EXTRA_WARMUP if scripted else 0)
                         for k in args.seq:
-                            run = streaming_runner(net, flags, k, device, args.size, variant)
-                            times = time_ms(run, device, warmup, args.repeats)
-                            extra = _extras(args, model, device, variant, fusion)
-                            records.append(record("streaming", k, times, "ms", mode=mode, **extra))
-                            if args.profile:
-                                path = _profile_path(
-                                    args, "streaming", model, f"K{k}", fusion, mode, device, variant.name
-                                )
-                                title = (
-                                    f"streaming {mode} {model} K={k} fusion={fusion} {device} {variant.name}"
-                                )
-                                profile_table(run, device, path, title)
+                            runners[(mode, k)] = streaming_runner(net, flags, k, device, args.size, variant)
+                    times = _time(args, device, runners)
+                    for (mode, k), run in runners.items():
+                        extra = _extras(args, model, device, variant, fusion)
+                        records.append(record("streaming", k, times[(mode, k)], "ms", mode=mode, **extra))
+                        if args.profile:
+                            parts = ("streaming", model, f"K{k}", fusion, mode, device, variant.name)
+                            title = f"streaming {mode} {model} K={k} fusion={fusion} {device} {variant.name}"
+                            profile_table(run, device, _profile_path(args, *parts), title)
     return records

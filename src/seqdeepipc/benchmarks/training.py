@@ -7,7 +7,7 @@ epoch's last batch and is left out) -> ``backward`` -> ``AdamW.step`` (lr 1e-4, 
 variant=paper). The nets train from random initial weights on random batches (speed does not depend
 on the values).
 
-The machine's matmul peak is the median GFLOP/s of a large square matmul (2048 on CPU, 8192 on CUDA)
+The machine's matmul peak is the best GFLOP/s of 10 large square matmuls (2048 on CPU, 8192 on CUDA)
 in the step's precision; the share is achieved FLOP/s (forward + backward FLOPs from the FLOP counter
 over the step time) over that peak.
 """
@@ -29,6 +29,7 @@ from seqdeepipc.losses import LOSS_TASKS, task_losses
 from seqdeepipc.weighting import PAPER_GROUPS, MGNAsCoded
 
 MATMUL_N = {"cpu": 2048, "cuda": 8192}
+MATMUL_REPEATS = 10
 LR = WEIGHT_DECAY = 1e-4  # variant=paper's protocol
 
 
@@ -36,7 +37,8 @@ LR = WEIGHT_DECAY = 1e-4  # variant=paper's protocol
 def matmul_rates(device: str, precision: str, repeats: int, threads: int) -> tuple[float, ...]:
     """GFLOP/s of ``repeats`` n x n matmuls (n from ``MATMUL_N``), float32 or bfloat16, after a warm-up.
 
-    ``threads`` is only part of the cache key: the peak depends on the thread count in use.
+    The peak is the best of them (other processes only ever slow a run down). ``threads`` is only
+    part of the cache key: the peak depends on the thread count in use.
     """
     n = MATMUL_N[device]
     dtype = torch.bfloat16 if precision == "bf16" else torch.float32
@@ -48,11 +50,12 @@ def matmul_rates(device: str, precision: str, repeats: int, threads: int) -> tup
 
 
 def bench_matmul(args: BenchArgs) -> list[dict[str, Any]]:
-    """The matmul peak (GFLOP/s) per device and precision of the requested variants."""
+    """The matmul rate (GFLOP/s) per device and precision of the requested variants; the training
+    share divides by its max."""
     records = []
     for device in args.device:
         for precision in sorted({"bf16" if Variant(v).bf16 else "fp32" for v in args.variants_for(device)}):
-            rates = list(matmul_rates(device, precision, max(args.repeats, 3), torch.get_num_threads()))
+            rates = list(matmul_rates(device, precision, MATMUL_REPEATS, torch.get_num_threads()))
             n = MATMUL_N[device]
             records.append(
                 record("matmul_peak", None, rates, "GFLOP/s", device=device, precision=precision, n=n)
@@ -88,9 +91,7 @@ def bench_train(args: BenchArgs) -> list[dict[str, Any]]:
             fusion = "ema" if model in models.BEV_NETS else None
             for variant in (Variant(v) for v in args.variants_for(device)):
                 precision = "bf16" if variant.bf16 else "fp32"
-                peak_gflops = statistics.median(
-                    matmul_rates(device, precision, max(args.repeats, 3), torch.get_num_threads())
-                )
+                peak_gflops = max(matmul_rates(device, precision, MATMUL_REPEATS, torch.get_num_threads()))
                 net = models.get_net(model, args.size, device, fusion, variant.layout).train()
                 for k in args.seq:
                     batch = to_device(random_batch(b, k, args.size, targets=True, seed=2), device)

@@ -95,8 +95,14 @@ def draw_map(
         helper = np.repeat(result.trace["handover"], ticks)[: len(walked) - 1]
         seg = np.stack([walked[:-1], walked[1:]], axis=1)
         colours = plt.cm.viridis(np.linspace(0.0, 1.0, len(seg)))
-        colours[helper] = (0.55, 0.55, 0.55, 1.0)
-        ax.add_collection(LineCollection(seg, colors=colours, linewidths=2.4, zorder=8))
+        if (~helper).any():
+            policy_part = LineCollection(seg[~helper], colors=colours[~helper], linewidths=2.4, zorder=8)
+            policy_part.set_label("walked (policy; colour = time)")
+            ax.add_collection(policy_part)
+        if helper.any():
+            handover = LineCollection(seg[helper], colors="0.45", linewidths=2.4, linestyles=":", zorder=8)
+            handover.set_label("walked (oracle handover)")
+            ax.add_collection(handover)
     for inf in result.infractions:
         ax.scatter([inf.x], [inf.y], marker="X", s=140, color="red", edgecolor="k", zorder=9)
         ax.annotate(f"{inf.kind}\n{inf.detail}", (inf.x, inf.y), xytext=(6, -14), textcoords="offset points",

@@ -226,13 +226,15 @@ def closed_loop_steps_per_second(
     frames: int = 160,
     render: bool = True,
     scenario: Scenario | None = None,
+    threads: int | None = None,
 ) -> dict[str, Any]:
     """Control steps per second of the closed loop on this machine (world + sensors + policy + kinematics).
 
     ``policy``: "oracle", "zero" or "artifact" (with ``artifact``). The route is route 0 of the test split
     of a fresh world from ``seed`` rendered at ``size`` = (width, height), unless ``scenario`` is given.
     ``render=True`` renders the camera every step even for the baselines, so their figure is the world's
-    own cost. The world is built before the clock starts; a first step warms the policy up.
+    own cost. The world is built before the clock starts; a first step warms the policy up. ``threads``
+    sets ``torch.set_num_threads`` for the measurement (restored after).
     """
     from seqdeepipc.data.synthetic import SyntheticConfig
 
@@ -241,17 +243,28 @@ def closed_loop_steps_per_second(
 
     if scenario is None:
         scenario = fresh_scenarios(seed, "test", 1, frames, with_camera_size(SyntheticConfig(), size))[0]
-    if scenario.route_file is None:
-        import tempfile
+    import tempfile
 
-        scenario.write_route_file(Path(tempfile.mkdtemp(prefix="closed_loop_bench_")))
+    import torch
+
     period = 1.0 / float(scenario.config.frame_rate_hz)
-    pol = make_policy(policy, period, artifact)
-    cfg = EpisodeConfig(timeout_speed_mps=0.01, goal_radius_m=1e-3, max_route_deviation_m=1e6)
-    run_episode(scenario, pol, cfg, seed=seed, render=render, max_steps=1)
-    t0 = time.perf_counter()
-    result = run_episode(scenario, pol, cfg, seed=seed, render=render, max_steps=int(steps))
-    seconds = time.perf_counter() - t0
+    before, route_file = torch.get_num_threads(), scenario.route_file
+    if threads:
+        torch.set_num_threads(int(threads))
+    try:
+        with tempfile.TemporaryDirectory(prefix="closed_loop_bench_") as folder:
+            if route_file is None:
+                scenario.write_route_file(folder)
+            pol = make_policy(policy, period, artifact)
+            cfg = EpisodeConfig(timeout_speed_mps=0.01, goal_radius_m=1e-3, max_route_deviation_m=1e6)
+            run_episode(scenario, pol, cfg, seed=seed, render=render, max_steps=1)
+            t0 = time.perf_counter()
+            result = run_episode(scenario, pol, cfg, seed=seed, render=render, max_steps=int(steps))
+            seconds = time.perf_counter() - t0
+            used = torch.get_num_threads()
+    finally:
+        torch.set_num_threads(before)
+        scenario.route_file = route_file
     return {
         "policy": pol.name,
         "steps": result.steps,
@@ -259,5 +272,6 @@ def closed_loop_steps_per_second(
         "steps_per_s": result.steps / seconds if seconds > 0 else float("inf"),
         "render": bool(render),
         "size": [int(scenario.camera.width), int(scenario.camera.height)],
+        "torch_threads": used,
         "outcome": result.outcome,
     }
