@@ -4,7 +4,7 @@ PIP     := .venv/bin/pip
 DATA    ?= data/synthetic
 STAMP   := .venv/.install-stamp
 
-.PHONY: help install test test-full lint format data demo learn sweep compare ui bench clean
+.PHONY: help install test test-full lint format data demo learn sweep compare export ui bench clean
 PROFILE ?= paper
 ARGS    ?=
 MODELS  ?= seq_deepipc,deepipc,aim_mt,huang
@@ -54,6 +54,9 @@ sweep: $(STAMP)  ## MODELS x K=SEQS x SEEDS (PROFILE=paper|quick, ARGS=extra ove
 
 compare: $(STAMP)  ## the tables again: SWEEP=logs/sweeps/<id> | PARENT=<run id> | EXPERIMENT=<name> (default: newest sweep)
 	$(PY) -m seqdeepipc.compare $(or $(if $(SWEEP),sweep_dir=$(SWEEP)),$(if $(PARENT),parent_run=$(PARENT)),$(if $(EXPERIMENT),experiment=$(EXPERIMENT)),sweep_dir=$$(ls -1dt logs/sweeps/*/ 2>/dev/null | head -1)) $(ARGS)
+
+export: $(STAMP)  ## TorchScript (+ ONNX) artifact of a checkpoint: make export CKPT=path [ARGS=...]
+	$(PY) -m seqdeepipc.export ckpt_path=$(CKPT) $(ARGS)
 
 ui: $(STAMP)  ## the MLflow UI on the project's store, bound to 127.0.0.1 (PORT=5000)
 	@mkdir -p logs/mlflow

@@ -14,6 +14,7 @@ out_dir: null             # null = ${export_root}/<name>
 export_root: ${paths.log_dir}/export
 tolerance: 1.0e-5         # max abs diff allowed between the exported graph and the eager network
 mlflow: true              # log the files to the checkpoint's training run (when it names one)
+require_onnx: false       # true: an ONNX graph that cannot be made or fails the parity check fails the export
 frame_rate_hz: null       # override the training frame rate (only needed when the checkpoint cannot tell it)
 
 # Only for a net file (e.g. an authors' checkpoint converted with seqdeepipc.nets.convert): it carries no

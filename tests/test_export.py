@@ -22,8 +22,14 @@ import torch
 from seqdeepipc import control
 from seqdeepipc import export as ex
 from seqdeepipc.data.layout import CLASS_NAMES, PALETTE
-from seqdeepipc.nets import build_net, count_parameters, load_authors_state_dict, save_net, to_authors_state_dict
-from seqdeepipc.runtime.artifact import MANIFEST_FILE, load_artifact, read_manifest, sha256_file
+from seqdeepipc.nets import (
+    build_net,
+    count_parameters,
+    load_authors_state_dict,
+    save_net,
+    to_authors_state_dict,
+)
+from seqdeepipc.runtime.artifact import MANIFEST_FILE, read_manifest, sha256_file
 
 MODELS = ("seq_deepipc", "deepipc", "aim_mt", "huang")
 BEV_MODELS = ("seq_deepipc", "deepipc")
@@ -32,8 +38,16 @@ RATE_HZ = 4.0
 EXPORT_K = {"seq_deepipc": 3, "deepipc": 2, "aim_mt": 1, "huang": 1}  # the K each fixture checkpoint trained
 SEEDS = {"seq_deepipc": 1, "deepipc": 2, "aim_mt": 3, "huang": 4}
 HAS_ONNX = ex.onnx_missing() is None
-PAPER_PROTOCOL = {"lr": 1e-4, "weight_decay": 1e-4, "lr_patience": 5, "lr_factor": 0.5, "min_lr": 1e-6,
-                  "blend_policy": "paper", "turn_sign": -1, "pid_reset_per_route": True}  # fmt: skip
+PAPER_PROTOCOL = {
+    "lr": 1e-4,
+    "weight_decay": 1e-4,
+    "lr_patience": 5,
+    "lr_factor": 0.5,
+    "min_lr": 1e-6,
+    "blend_policy": "paper",
+    "turn_sign": -1,
+    "pid_reset_per_route": True,
+}
 
 
 def small_net(model: str, **options):
@@ -45,10 +59,27 @@ def small_net(model: str, **options):
 
 def write_checkpoint(net, path: Path, seq_len: int, run_id=None, tracking_uri=None, data=None) -> Path:
     """A training checkpoint as ``NavModule.on_save_checkpoint`` + ``train.py`` write it."""
-    spec = {"seq_len": seq_len, "seq_gap": 3, "wp_gap": 5, "n_waypoints": 5, "bearing_gap": 5,
-            "input_size": [H, W], "control_dim": 3, "channel_order": "rgb", "rgb_dtype": "uint8 0..255"}  # fmt: skip
-    data = data if data is not None else {"root": str(path.parent / "no-such-root"), "frame_rate_hz": RATE_HZ,
-                                          "invalid_points": "nan", "speed_unit": "mps"}  # fmt: skip
+    spec = {
+        "seq_len": seq_len,
+        "seq_gap": 3,
+        "wp_gap": 5,
+        "n_waypoints": 5,
+        "bearing_gap": 5,
+        "input_size": [H, W],
+        "control_dim": 3,
+        "channel_order": "rgb",
+        "rgb_dtype": "uint8 0..255",
+    }
+    data = (
+        data
+        if data is not None
+        else {
+            "root": str(path.parent / "no-such-root"),
+            "frame_rate_hz": RATE_HZ,
+            "invalid_points": "nan",
+            "speed_unit": "mps",
+        }
+    )
     bundle = {
         "version": 1,
         "net_name": net.name,
@@ -61,7 +92,9 @@ def write_checkpoint(net, path: Path, seq_len: int, run_id=None, tracking_uri=No
         "config": {"variant": {"name": "paper"}, "data": data, "logger": {"tracking_uri": tracking_uri}},
     }
     path.parent.mkdir(parents=True, exist_ok=True)
-    torch.save({"state_dict": {"net." + k: v for k, v in net.state_dict().items()}, "seqdeepipc": bundle}, path)
+    torch.save(
+        {"state_dict": {"net." + k: v for k, v in net.state_dict().items()}, "seqdeepipc": bundle}, path
+    )
     return path
 
 
@@ -102,13 +135,28 @@ def exported(model: str, root: Path) -> Exported:
             folder.mkdir(parents=True, exist_ok=True)
             note = folder / "in-memory.txt"
             note.write_text(f"untrained {model} built by tests/test_export.py\n")
-            spec = {"seq_len": EXPORT_K[model], "seq_gap": 3, "wp_gap": 5, "n_waypoints": 5, "bearing_gap": 5,
-                    "input_size": [H, W], "control_dim": 3}  # fmt: skip
-            source = ex.Source(net=net, path=note, kind="test", variant="paper", input_spec=spec,
-                               frame_rate_hz=RATE_HZ, data=dict(ex.DATA_DEFAULTS),
-                               protocol={k: PAPER_PROTOCOL[k] for k in ex.PROTOCOL_KEYS})  # fmt: skip
-        result = ex.export(source, folder / "export", formats=("torchscript",), parity_batch_size=1,
-                           log_to_mlflow=False)  # fmt: skip
+            spec = {
+                "seq_len": EXPORT_K[model],
+                "seq_gap": 3,
+                "wp_gap": 5,
+                "n_waypoints": 5,
+                "bearing_gap": 5,
+                "input_size": [H, W],
+                "control_dim": 3,
+            }
+            source = ex.Source(
+                net=net,
+                path=note,
+                kind="test",
+                variant="paper",
+                input_spec=spec,
+                frame_rate_hz=RATE_HZ,
+                data=dict(ex.DATA_DEFAULTS),
+                protocol={k: PAPER_PROTOCOL[k] for k in ex.PROTOCOL_KEYS},
+            )
+        result = ex.export(
+            source, folder / "export", formats=("torchscript",), parity_batch_size=1, log_to_mlflow=False
+        )
         _EXPORTED[model] = Exported(model, source.net, source, result)
     return _EXPORTED[model]
 
@@ -133,8 +181,15 @@ def art(request, export_root) -> Exported:
 
 
 def random_batch(k: int, b: int = 1, seed: int = 7) -> dict[str, torch.Tensor]:
-    manifest = {"seq_len": k, "input": {"size": [H, W], "depth": {"depth_range_m": 40.0},
-                                        "points": {"invalid_points": "nan"}, "speed": {"dim": 1}}}  # fmt: skip
+    manifest = {
+        "seq_len": k,
+        "input": {
+            "size": [H, W],
+            "depth": {"depth_range_m": 40.0},
+            "points": {"invalid_points": "nan"},
+            "speed": {"dim": 1},
+        },
+    }
     return ex.parity_batch(manifest, b, seed)
 
 
@@ -153,15 +208,27 @@ def test_artifact_files_and_manifest(art):
     norm = m["input"]["normalisation"]
     assert (norm["rgb_order"], norm["rgb_scale"]) == (net.config["rgb_order"], net.config["rgb_scale"])
     assert norm["mean"] == ([0.485, 0.456, 0.406] if art.model != "huang" else None)
-    assert m["classes"]["names"] == list(CLASS_NAMES) and m["classes"]["palette"] == [list(c) for c in PALETTE]
+    assert m["classes"]["names"] == list(CLASS_NAMES) and m["classes"]["palette"] == [
+        list(c) for c in PALETTE
+    ]
     if art.model in BEV_MODELS:
-        assert m["bev"] == {"grid": "paper", "rows": H, "cols": W, "forward_m": 16.0, "lateral_m": 16.0,
-                            "indexing": "floor", "row_0": "farthest"}  # fmt: skip
+        assert m["bev"] == {
+            "grid": "paper",
+            "rows": H,
+            "cols": W,
+            "forward_m": 16.0,
+            "lateral_m": 16.0,
+            "indexing": "floor",
+            "row_0": "farthest",
+        }
     else:
         assert m["bev"] is None
     c = m["control"]
     assert c["channels"] == ["x", "y", "theta"] and c["recorded_channels"] == ["lx", "ly", "rx"]
-    assert c["controller"] == {"seq_deepipc": "blend", "deepipc": "blend", "aim_mt": "pid_only", "huang": "mlp_only"}[art.model]
+    assert (
+        c["controller"]
+        == {"seq_deepipc": "blend", "deepipc": "blend", "aim_mt": "pid_only", "huang": "mlp_only"}[art.model]
+    )
     if c["controller"] != "mlp_only":
         assert c["pid"]["turn_gains"] == list(control.TURN_GAINS) and c["pid"]["window"] == control.PID_WINDOW
     assert c["blend"] == {"eps": control.MIN_ACT_THRT, "w_pid_lat": 0.5, "w_pid_lon": 0.5}
@@ -220,8 +287,13 @@ def test_fresh_process_matches_eager_for_every_model_and_k(export_root, tmp_path
                 expected = e.net(batch)
             spec["cases"][model][str(k)] = {"batch": batch, "expected": expected}
     torch.save(spec, tmp_path / "cases.pt")
-    run = subprocess.run([sys.executable, "-I", "-c", FRESH_PROCESS, str(tmp_path / "cases.pt")],
-                         capture_output=True, text=True, cwd=tmp_path, timeout=600)  # fmt: skip
+    run = subprocess.run(
+        [sys.executable, "-I", "-c", FRESH_PROCESS, str(tmp_path / "cases.pt")],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+        timeout=600,
+    )
     assert run.returncode == 0, run.stderr[-3000:]
     report = json.loads(run.stdout.strip().splitlines()[-1])
     assert report.pop("modules") == []
@@ -240,7 +312,9 @@ def test_parity_failure_refuses_to_write(export_root, tmp_path, monkeypatch):
         broken.planner.waypoint_head.weight.add_(1e-3)  # a subtly different network behind the same name
     monkeypatch.setattr(ex, "script_net", lambda net: torch.jit.script(broken))
     out = tmp_path / "refused"
-    with pytest.raises(ex.ParityError, match=r"TorchScript file does not match the eager network: .*'waypoints'"):
+    with pytest.raises(
+        ex.ParityError, match=r"TorchScript file does not match the eager network: .*'waypoints'"
+    ):
         ex.export(e.source, out, formats=("torchscript",), parity_batch_size=1, log_to_mlflow=False)
     assert list(out.iterdir()) == []  # neither the .ts, its temporary file, nor a manifest
 
@@ -251,7 +325,9 @@ def test_compare_outputs_flags_nan_shape_and_key_mismatches():
     diffs = ex.compare_outputs(a, b)
     assert diffs["x"] == float(torch.tensor(1.0 + 2e-6) - 1.0)
     assert diffs["y"] == diffs["z"] == diffs["w"] == float("inf")
-    assert ex.compare_outputs({"x": torch.tensor([float("nan")])}, {"x": torch.tensor([0.0])})["x"] == float("inf")
+    assert ex.compare_outputs({"x": torch.tensor([float("nan")])}, {"x": torch.tensor([0.0])})["x"] == float(
+        "inf"
+    )
 
 
 def test_export_refuses_formats_without_torchscript(export_root, tmp_path):
@@ -264,7 +340,9 @@ def test_export_refuses_formats_without_torchscript(export_root, tmp_path):
 def test_checkpoint_without_frame_rate_names_the_fix(tmp_path):
     net = types.SimpleNamespace(name="aim_mt", config={}, tasks=("seg",), state_dict=lambda: {})
     ckpt = write_checkpoint(net, tmp_path / "c.ckpt", 1, data={"root": str(tmp_path / "gone")})
-    with pytest.raises(ValueError, match=r"c\.ckpt: cannot tell the training frame rate.*pass frame_rate_hz="):
+    with pytest.raises(
+        ValueError, match=r"c\.ckpt: cannot tell the training frame rate.*pass frame_rate_hz="
+    ):
         ex.source_from_checkpoint(ckpt)
     torch.save({"state_dict": {}}, tmp_path / "plain.ckpt")
     assert not ex.is_training_checkpoint(tmp_path / "plain.ckpt")
@@ -272,7 +350,7 @@ def test_checkpoint_without_frame_rate_names_the_fix(tmp_path):
 
 # ------------------------------------------------------------------------ the authors' converted file
 def test_export_net_file_converted_from_authors_format(tmp_path):
-    """An authors' aim_mt state dict -> ``load_authors_state_dict`` -> net file -> the Hydra entry's export."""
+    """An authors' aim_mt state dict -> ``load_authors_state_dict`` -> net file -> the Hydra entry."""
     from hydra import compose, initialize_config_dir
 
     from seqdeepipc.config import CONF_DIR
@@ -282,9 +360,17 @@ def test_export_net_file_converted_from_authors_format(tmp_path):
     net = load_authors_state_dict("aim_mt", authors)
     net_file = save_net(net, tmp_path / "aim_mt_authors.pt")
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
-        cfg = compose("export", overrides=[f"ckpt_path={net_file}", f"out_dir={tmp_path / 'out'}",
-                                           "format=[torchscript,onnx]", "net_file.input_size=[32,64]",
-                                           "net_file.seq_len=1", f"paths.root_dir={tmp_path}"])  # fmt: skip
+        cfg = compose(
+            "export",
+            overrides=[
+                f"ckpt_path={net_file}",
+                f"out_dir={tmp_path / 'out'}",
+                "format=[torchscript,onnx]",
+                "net_file.input_size=[32,64]",
+                "net_file.seq_len=1",
+                f"paths.root_dir={tmp_path}",
+            ],
+        )
     assert cfg.tolerance == 1e-5 and cfg.mlflow is True and cfg.name is None
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
@@ -293,8 +379,14 @@ def test_export_net_file_converted_from_authors_format(tmp_path):
     assert result.out_dir == tmp_path / "out" and (tmp_path / "out" / "aim_mt_K1.ts").is_file()
     assert m["variant"] == "authors" and m["source"]["kind"] == "net_file" and m["seq_len"] == 1
     assert m["parity"]["batch"]["command"] == [3]  # the default parity batch runs every command head
-    assert m["input"]["normalisation"]["rgb_order"] == "bgr" and m["input"]["normalisation"]["flip_to_bgr"] is True
-    assert m["input"]["points"]["invalid_points"] == "authors" and m["input"]["speed"]["unit"] == "authors_kmh_x25"
+    assert (
+        m["input"]["normalisation"]["rgb_order"] == "bgr"
+        and m["input"]["normalisation"]["flip_to_bgr"] is True
+    )
+    assert (
+        m["input"]["points"]["invalid_points"] == "authors"
+        and m["input"]["speed"]["unit"] == "authors_kmh_x25"
+    )
     assert m["control"]["blend_policy"] == "authors" and m["control"]["turn_sign"] == 1.0
     assert m["control"]["pid_reset_per_route"] is False and m["timing"]["frame_rate_hz"] == 1.0
     assert m["parity"]["torchscript"]["max_abs_diff"] <= 1e-5
@@ -302,6 +394,35 @@ def test_export_net_file_converted_from_authors_format(tmp_path):
         assert m["files"]["onnx"]["status"] == "skipped"
         assert "not installed (pip install onnx onnxruntime onnxscript)" in m["files"]["onnx"]["reason"]
         assert result.skipped["onnx"] == m["files"]["onnx"]["reason"]
+    elif "file" not in m["files"]["onnx"]:  # an untrained net fed 0..255 values: large activations
+        assert (
+            m["files"]["onnx"]["status"] == "refused" and not (tmp_path / "out" / "aim_mt_K1.onnx").exists()
+        )
+
+
+def test_onnx_graph_failing_parity_is_refused_and_torchscript_kept(export_root, tmp_path, monkeypatch):
+    e = exported("aim_mt", export_root)
+
+    def fake_export(net, batch, path):
+        path.write_bytes(b"graph")
+        return {"inputs": list(net.input_keys), "outputs": list(net.tasks), "exporter": "fake"}
+
+    def off_by_a_bit(path, batch, description):
+        with torch.no_grad():
+            return {k: v + 1e-4 for k, v in e.net(dict(batch)).items()}
+
+    monkeypatch.setattr(ex, "onnx_missing", lambda: None)
+    monkeypatch.setattr(ex, "export_onnx", fake_export)
+    monkeypatch.setattr(ex, "run_onnx", off_by_a_bit)
+    with pytest.warns(UserWarning, match="ONNX refused: the ONNX graph"):
+        result = ex.export(e.source, tmp_path / "a", parity_batch_size=1, log_to_mlflow=False)
+    assert sorted(p.name for p in (tmp_path / "a").iterdir()) == ["aim_mt_K1.ts", MANIFEST_FILE]
+    entry = result.manifest["files"]["onnx"]
+    assert entry["status"] == "refused" and "> tolerance 1e-05" in entry["reason"]
+    assert result.manifest["parity"]["onnx"]["per_output"]["waypoints"] == pytest.approx(1e-4, rel=0.05)
+    with pytest.raises(ex.ParityError, match="ONNX graph"):
+        ex.export(e.source, tmp_path / "b", parity_batch_size=1, log_to_mlflow=False, require_onnx=True)
+    assert list((tmp_path / "b").iterdir()) == []
 
 
 def test_onnx_skips_with_a_clear_message_when_missing(monkeypatch):
@@ -313,7 +434,9 @@ def test_onnx_skips_with_a_clear_message_when_missing(monkeypatch):
 
 
 @pytest.mark.skipif(not HAS_ONNX, reason="onnx / onnxruntime / onnxscript not installed")
-@pytest.mark.parametrize("model", [pytest.param(m, marks=[] if m == "aim_mt" else pytest.mark.slow) for m in MODELS])
+@pytest.mark.parametrize(
+    "model", [pytest.param(m, marks=[] if m == "aim_mt" else pytest.mark.slow) for m in MODELS]
+)
 def test_onnx_graph_matches_eager(model, export_root, tmp_path):
     e = exported(model, export_root)
     result = ex.export(e.source, tmp_path, formats=("torchscript", "onnx"), log_to_mlflow=False)
@@ -366,9 +489,20 @@ def test_artifacts_logged_to_a_real_mlflow_run(tmp_path):
 @pytest.mark.slow
 def test_cli_writes_the_artifact(export_root, tmp_path):
     e = exported("aim_mt", export_root)
-    run = subprocess.run([sys.executable, "-m", "seqdeepipc.export", f"ckpt_path={e.ckpt}", "format=torchscript",
-                          f"out_dir={tmp_path / 'cli'}", f"paths.root_dir={tmp_path}"],
-                         capture_output=True, text=True, timeout=600)  # fmt: skip
+    run = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "seqdeepipc.export",
+            f"ckpt_path={e.ckpt}",
+            "format=torchscript",
+            f"out_dir={tmp_path / 'cli'}",
+            f"paths.root_dir={tmp_path}",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert run.returncode == 0, run.stderr[-3000:]
     assert "torchscript" in run.stdout and (tmp_path / "cli" / "aim_mt_K1.ts").is_file()
     assert read_manifest(tmp_path / "cli")["parity"]["torchscript"]["max_abs_diff"] <= 1e-5

@@ -22,16 +22,31 @@ from typing import Dict, List
 import numpy as np
 import pytest
 import torch
-from test_export import MODELS, PAPER_PROTOCOL, RATE_HZ, H, W, export_root, exported, one_thread  # noqa: F401
 from torch import Tensor, nn
 
 from seqdeepipc import geo
 from seqdeepipc.runtime import Artifact, FrameBuffer, GnssHeading, Navigator, load_artifact, read_route_file
 from seqdeepipc.runtime.preprocess import nearest_indices, prepare_frame
+from test_export import MODELS, PAPER_PROTOCOL, RATE_HZ, H, W, exported
 
 LAT0, LON0 = 34.7, 137.41
 PERIOD = 1.0 / RATE_HZ
 _MODULES: Dict[str, torch.jit.ScriptModule] = {}
+
+
+@pytest.fixture(scope="session")
+def export_root(tmp_path_factory) -> Path:
+    """Where ``test_export.exported`` keeps the exported networks (shared with tests/test_export.py)."""
+    return tmp_path_factory.getbasetemp() / "exported"
+
+
+@pytest.fixture(autouse=True, scope="module")
+def one_thread():
+    """Tiny inputs on a shared 2-core machine: one intra-op thread costs 5-10x less CPU than two spinning."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
 
 
 def module_of(model: str, root: Path) -> torch.jit.ScriptModule:
@@ -45,20 +60,29 @@ def with_timing(manifest: dict, k: int, seq_gap: int, bearing_gap: int, wp_gap: 
     m = copy.deepcopy(manifest)
     m["seq_len"] = k
     warmup = bearing_gap + (k - 1) * seq_gap
-    m["timing"].update(seq_gap=seq_gap, seq_gap_s=seq_gap / RATE_HZ, bearing_gap=bearing_gap,
-                       bearing_gap_s=bearing_gap / RATE_HZ, warmup_frames=warmup, warmup_s=warmup / RATE_HZ)  # fmt: skip
+    m["timing"].update(
+        seq_gap=seq_gap,
+        seq_gap_s=seq_gap / RATE_HZ,
+        bearing_gap=bearing_gap,
+        bearing_gap_s=bearing_gap / RATE_HZ,
+        warmup_frames=warmup,
+        warmup_s=warmup / RATE_HZ,
+    )
     m["navigation"]["wp_gap"] = wp_gap
     return m
 
 
 def artifact_for(model: str, root: Path, k: int, seq_gap: int, bearing_gap: int, wp_gap: int = 5) -> Artifact:
     e = exported(model, root)
-    return Artifact(module_of(model, root), with_timing(e.manifest, k, seq_gap, bearing_gap, wp_gap),
-                    e.result.files["torchscript"])  # fmt: skip
+    return Artifact(
+        module_of(model, root),
+        with_timing(e.manifest, k, seq_gap, bearing_gap, wp_gap),
+        e.result.files["torchscript"],
+    )
 
 
 def ahead(metres: float, lateral: float = 0.0, heading_deg: float = 0.0) -> tuple[float, float]:
-    """(lat, lon) of a point ``metres`` along ``heading_deg`` (and ``lateral`` to its right) from the origin."""
+    """(lat, lon) ``metres`` along ``heading_deg`` (and ``lateral`` to its right) from the origin."""
     lat, lon = geo.from_local(lateral, metres, LAT0, LON0, math.radians(heading_deg))
     return float(lat), float(lon)
 
@@ -80,17 +104,28 @@ def test_runtime_import_is_light():
     run = subprocess.run([sys.executable, "-I", "-c", code], capture_output=True, text=True, timeout=300)
     assert run.returncode == 0, run.stderr
     roots = {m.split(".")[0] for m in json.loads(run.stdout)}
-    assert not roots & {"lightning", "hydra", "mlflow", "cv2", "omegaconf", "yaml", "matplotlib", "torchvision"}
+    assert not roots & {
+        "lightning",
+        "hydra",
+        "mlflow",
+        "cv2",
+        "omegaconf",
+        "yaml",
+        "matplotlib",
+        "torchvision",
+    }
     assert {"torch", "numpy", "seqdeepipc"} <= roots
 
 
 # ---------------------------------------------------------------------------------------- preprocess
 def test_nearest_indices_equal_opencv():
-    from seqdeepipc.data.windows import nearest_indices as opencv_indices
+    import cv2
 
     for src in (1, 7, 32, 45, 64, 100, 720, 1280):
         for dst in (1, 16, 24, 32, 40, 64, 128, 256):
-            assert np.array_equal(nearest_indices(src, dst), opencv_indices(src, dst)), (src, dst)
+            line = np.arange(src, dtype=np.float32)[None, :]
+            picked = cv2.resize(line, (dst, 1), interpolation=cv2.INTER_NEAREST)[0].astype(np.int64)
+            assert np.array_equal(nearest_indices(src, dst), picked), (src, dst)
 
 
 @pytest.mark.parametrize("invalid_points", ["nan", "authors"])
@@ -99,16 +134,28 @@ def test_prepare_frame_equals_the_data_module(synthetic_root, invalid_points):
     from seqdeepipc.data.windows import WindowDataset, WindowParams
 
     size = (24, 40)  # a real resize of the 32 x 64 frames, in both axes
-    ds = WindowDataset(synthetic_root, "test", WindowParams(seq_len=2), input_size=size,
-                       invalid_points=invalid_points, cache=False)  # fmt: skip
+    ds = WindowDataset(
+        synthetic_root,
+        "test",
+        WindowParams(seq_len=2),
+        input_size=size,
+        invalid_points=invalid_points,
+        cache=False,
+    )
     sample = ds[3]
     route = Route.load(synthetic_root / "test_routes" / sample["meta"]["route"])
     for k, stem in enumerate(sample["meta"]["frames"]):
         files = route.frame_files(route.stems.index(stem))
-        rgb, points, depth = prepare_frame(read_rgb(files["rgb"]), read_cloud(files["cloud"]), size, invalid_points)
+        rgb, points, depth = prepare_frame(
+            read_rgb(files["rgb"]), read_cloud(files["cloud"]), size, invalid_points
+        )
         assert torch.equal(rgb[0], sample["rgb"][k])
-        assert torch.equal(torch.nan_to_num(points[0], nan=-99.0), torch.nan_to_num(sample["points"][k], nan=-99.0))
-        assert torch.equal(torch.nan_to_num(depth[0], nan=-99.0), torch.nan_to_num(sample["depth"][k], nan=-99.0))
+        assert torch.equal(
+            torch.nan_to_num(points[0], nan=-99.0), torch.nan_to_num(sample["points"][k], nan=-99.0)
+        )
+        assert torch.equal(
+            torch.nan_to_num(depth[0], nan=-99.0), torch.nan_to_num(sample["depth"][k], nan=-99.0)
+        )
     if invalid_points == "nan":
         assert torch.isnan(points).any()  # the synthetic sky is NaN: the check above compared NaN positions
 
@@ -196,7 +243,9 @@ def batch_from(raw: Dict[float, tuple], stamps: List[float], diag: dict, size) -
 @pytest.mark.parametrize("model", MODELS)
 def test_streaming_with_the_feature_cache_equals_full_reencoding(model, k, export_root):
     art = artifact_for(model, export_root, k, seq_gap=2, bearing_gap=1)
-    nav = Navigator(art, ([ahead(20.0, lateral=-4.0)[0], ahead(60.0)[0]], [ahead(20.0, lateral=-4.0)[1], ahead(60.0)[1]]))
+    nav = Navigator(
+        art, ([ahead(20.0, lateral=-4.0)[0], ahead(60.0)[0]], [ahead(20.0, lateral=-4.0)[1], ahead(60.0)[1]])
+    )
     rng = np.random.default_rng(k)
     raw: Dict[float, tuple] = {}
     warmup = 1 + 2 * (k - 1)
@@ -213,7 +262,9 @@ def test_streaming_with_the_feature_cache_equals_full_reencoding(model, k, expor
         full = art.module.forward(batch_from(raw, diag["frames_used"], diag, art.input_size))
     assert sorted(full) == sorted(diag["outputs"])
     for key, value in full.items():
-        assert torch.equal(torch.nan_to_num(value, nan=-9.0), torch.nan_to_num(diag["outputs"][key], nan=-9.0)), key
+        assert torch.equal(
+            torch.nan_to_num(value, nan=-9.0), torch.nan_to_num(diag["outputs"][key], nan=-9.0)
+        ), key
     assert u.shape == (3,) and np.isfinite(u).all()
 
 
@@ -231,12 +282,18 @@ class TinyNet(nn.Module):
         direction = rp1 / torch.linalg.vector_norm(rp1, dim=1, keepdim=True).clamp_min(1e-6)
         steps = torch.arange(1, 6, dtype=rp1.dtype).view(1, 5, 1)
         mean = torch.stack([f["mean"] for f in frames]).mean(0)
-        control = torch.cat([torch.zeros_like(mean), 0.5 + 0.0 * mean, 0.1 * (command.view(-1, 1) - 1.0)], dim=1)
+        control = torch.cat(
+            [torch.zeros_like(mean), 0.5 + 0.0 * mean, 0.1 * (command.view(-1, 1) - 1.0)], dim=1
+        )
         return {"waypoints": direction.unsqueeze(1) * steps, "control": control}
 
     def forward(self, batch: Dict[str, Tensor]) -> Dict[str, Tensor]:
-        return self.decide([self.encode_frame(batch["rgb"][:, 0], batch["points"][:, 0], batch["depth"][:, 0])],
-                           batch["route_points"], batch["speed"], batch["command"])  # fmt: skip
+        return self.decide(
+            [self.encode_frame(batch["rgb"][:, 0], batch["points"][:, 0], batch["depth"][:, 0])],
+            batch["route_points"],
+            batch["speed"],
+            batch["command"],
+        )
 
 
 @pytest.fixture(scope="module")
@@ -287,8 +344,17 @@ def test_nan_frame_falls_back_and_its_slot_stays_empty(tiny):
             assert torch.equal(nav.policy.pid.turn.window, window_before)  # no PID step on a fallback
     reasons = [d["fallback"] for _, d in results]
     # frame 6 is missing from the buffer: every decision whose K stamps (t-1 s, t-0.5 s, t) include it waits
-    assert reasons[5:] == [None, "invalid_frame", None, "buffer_filling", None, "buffer_filling", None,
-                           "invalid_frame", None]  # fmt: skip
+    assert reasons[5:] == [
+        None,
+        "invalid_frame",
+        None,
+        "buffer_filling",
+        None,
+        "buffer_filling",
+        None,
+        "invalid_frame",
+        None,
+    ]
     assert "rgb has NaN" in results[6][1]["reasons"][0] and not results[6][1]["encoded"]
     assert "xyz_cloud has no finite point" in results[12][1]["reasons"][0]
     assert nav.encodes == 12 and not results[6][0].any()
@@ -340,8 +406,14 @@ def test_missing_route_and_bad_stamps(tiny, tmp_path):
     results = drive(nav, [ahead(0.25 * i) for i in range(7)])
     assert {d["fallback"] for _, d in results} == {"no_route"}
     route_file = tmp_path / "route.json"
-    route_file.write_text(json.dumps({"route_point": {"latitude": [ROUTE_AHEAD[0][0]], "longitude": [ROUTE_AHEAD[1][0]]},
-                                      "last_point": {"latitude": ROUTE_AHEAD[0][1], "longitude": ROUTE_AHEAD[1][1]}}))  # fmt: skip
+    route_file.write_text(
+        json.dumps(
+            {
+                "route_point": {"latitude": [ROUTE_AHEAD[0][0]], "longitude": [ROUTE_AHEAD[1][0]]},
+                "last_point": {"latitude": ROUTE_AHEAD[0][1], "longitude": ROUTE_AHEAD[1][1]},
+            }
+        )
+    )
     nav.set_route(*read_route_file(route_file))
     assert drive(nav, [ahead(1.75)], start=7)[0][1]["fallback"] is None
     u, d = nav.step(*random_frame(np.random.default_rng(0), (32, 64)), ahead(2.0), None, 7 * PERIOD)
@@ -401,8 +473,14 @@ def offline_evaluation(net, root: Path, k: int) -> tuple[Dict[str, float], float
     from seqdeepipc.lit import NavModule
     from seqdeepipc.weighting import FixedWeights
 
-    params = WindowParams(seq_len=k, seq_gap=REPLAY["seq_gap"], wp_gap=REPLAY["wp_gap"], n_waypoints=5,
-                          bearing_gap=REPLAY["bearing_gap"], frame_rate_hz=RATE_HZ)  # fmt: skip
+    params = WindowParams(
+        seq_len=k,
+        seq_gap=REPLAY["seq_gap"],
+        wp_gap=REPLAY["wp_gap"],
+        n_waypoints=5,
+        bearing_gap=REPLAY["bearing_gap"],
+        frame_rate_hz=RATE_HZ,
+    )
     ds = WindowDataset(root, "test", params, input_size=(H, W), cache=False)
     module = NavModule(net, weighting=partial(FixedWeights), protocol=PAPER_PROTOCOL).eval()
     module.on_test_epoch_start()
@@ -414,13 +492,8 @@ def offline_evaluation(net, root: Path, k: int) -> tuple[Dict[str, float], float
     return per_frame, float(np.mean(list(per_frame.values())))
 
 
-REPLAY_CASES = [("seq_deepipc", 3), ("deepipc", 1), ("aim_mt", 2), ("huang", 1)]
-
-
-@pytest.mark.parametrize(
-    "model,k",
-    [pytest.param(m, k, marks=[] if (m, k) in REPLAY_CASES else pytest.mark.slow) for m in MODELS for k in (1, 2, 3)],
-)
+@pytest.mark.parametrize("k", [1, 2, 3])
+@pytest.mark.parametrize("model", MODELS)
 def test_replay_gives_the_offline_control_mae(model, k, export_root, replay_root, tmp_path):
     from seqdeepipc.data.route import Route
     from seqdeepipc.runtime import replay
@@ -436,12 +509,18 @@ def test_replay_gives_the_offline_control_mae(model, k, export_root, replay_root
     (art_dir / e.result.files["torchscript"].name).symlink_to(e.result.files["torchscript"])
     (art_dir / "manifest.json").write_text(json.dumps(with_timing(e.manifest, k, **REPLAY)))
     offline, offline_mae = offline_evaluation(e.net, replay_root, k)
+    if (model, k) == ("aim_mt", 2):  # the robot's way in: the artifact folder and the route folder
+        nav = Navigator.from_artifact(art_dir, route_dir)
+        route = Route.load(route_dir)
+        assert np.array_equal(nav.tracker.lats, route.rp_lats) and nav.seq_len == 2
     out = tmp_path / "replay"
     if (model, k) == ("aim_mt", 2):  # through the command line's entry point, with the plot
         assert replay.main([str(art_dir), str(route_dir), f"out={out}", "max_frames=9"]) == 0
         with open(out / "trace.csv") as f:
             rows = list(csv.DictReader(f))
-        assert {"stamp", "pred_x", "pred_theta", "rec_x", "command", "rp1_x", "rp2_y", "fallback"} <= set(rows[0])
+        assert {"stamp", "pred_x", "pred_theta", "rec_x", "command", "rp1_x", "rp2_y", "fallback"} <= set(
+            rows[0]
+        )
         assert (out / "trace.png").stat().st_size > 1000
         replay_mae = json.loads((out / "summary.json").read_text())["ctrl_mae"]
         channels = ["x", "y", "theta"]
@@ -449,10 +528,72 @@ def test_replay_gives_the_offline_control_mae(model, k, export_root, replay_root
         result = replay.replay(load_artifact(art_dir), route_dir, out=out, max_frames=9, plot=False)
         rows, replay_mae, channels = result.rows, result.ctrl_mae, result.control_channels
     assert len(rows) == 9
-    per_frame = {r["stem"]: np.mean([abs(float(r[f"pred_{c}"]) - float(r[f"rec_{c}"])) for c in channels])
-                 for r in rows if not r["fallback"]}  # fmt: skip
+    per_frame = {
+        r["stem"]: np.mean([abs(float(r[f"pred_{c}"]) - float(r[f"rec_{c}"])) for c in channels])
+        for r in rows
+        if not r["fallback"]
+    }
     # the same frames: the runtime engages exactly at the first training window's current frame
     assert sorted(per_frame) == sorted(offline)
     for stem, value in offline.items():
-        assert per_frame[stem] == pytest.approx(value, abs=1e-6), stem
-    assert replay_mae == pytest.approx(offline_mae, abs=1e-6)
+        assert per_frame[stem] == pytest.approx(value, abs=1e-5), stem  # outputs agree to the parity bound
+    assert replay_mae == pytest.approx(offline_mae, abs=1e-5)
+
+
+def test_speed_in_the_trained_unit_matches_the_data_module():
+    from seqdeepipc.runtime.navigator import speed_in_trained_unit
+
+    lats, lons = zip(*[ahead(1.3 * i) for i in range(12)])  # 1.3 m per frame at 1 Hz
+    for unit in ("mps", "authors_kmh_x25"):
+        trained = geo.speed_from_fixes(lats, lons, gap=5, frame_rate_hz=1.0, unit=unit)[5:]
+        mps = geo.speed_from_fixes(lats, lons, gap=5, frame_rate_hz=1.0, unit="mps")[5:]
+        converted = [speed_in_trained_unit(v, unit, bearing_gap=5) for v in mps]
+        np.testing.assert_allclose(converted, trained, rtol=1e-12)
+    with pytest.raises(ValueError, match="speed unit 'kmh' unknown"):
+        speed_in_trained_unit(1.0, "kmh", 5)
+
+
+def test_load_artifact_checks_hash_version_and_format(export_root, tmp_path):
+    e = exported("aim_mt", export_root)
+    ts = e.result.files["torchscript"]
+
+    def artifact_dir(name: str, **changes) -> Path:
+        folder = tmp_path / name
+        folder.mkdir()
+        (folder / ts.name).symlink_to(ts)
+        manifest = copy.deepcopy(e.manifest)
+        for key, value in changes.items():
+            section, _, field = key.partition("__")
+            (manifest[section] if field else manifest).update({field or section: value})
+        (folder / "manifest.json").write_text(json.dumps(manifest))
+        return folder
+
+    with pytest.raises(ValueError, match=r"aim_mt_K1\.ts: sha256 differs from files\.torchscript\.sha256"):
+        load_artifact(artifact_dir("hash", files={"torchscript": {"file": ts.name, "sha256": "0" * 64}}))
+    with pytest.raises(ValueError, match=r"manifest\.json: field 'format' must be 'seqdeepipc-artifact'"):
+        load_artifact(artifact_dir("format", format="something-else"))
+    with pytest.raises(ValueError, match="this runtime reads manifest versions <= 1"):
+        load_artifact(artifact_dir("version", version=2))
+    with pytest.warns(UserWarning, match="exported with torch 99.0.0, newer than this torch"):
+        art = load_artifact(artifact_dir("newer", torch_version="99.0.0") / ts.name, verify=False)
+    with pytest.warns(UserWarning, match="newer than this torch"):
+        nav = Navigator.from_artifact(art.path.parent, None)
+    assert nav.tracker is None and nav.seq_len == 1 and nav.module is not None
+
+
+def test_replay_command_line_usage():
+    from seqdeepipc.runtime.replay import parse_args
+
+    with pytest.raises(SystemExit, match=r"usage: python -m seqdeepipc.runtime.replay ARTIFACT ROUTE_DIR"):
+        parse_args(["only-one"])
+    with pytest.raises(SystemExit, match=r"unknown options: \['speed'\]"):
+        parse_args(["a", "b", "speed=3"])
+    args = parse_args(["a", "b", "out=o", "max_frames=9", "min_baseline_m=0.2", "plot=false"])
+    assert args == {
+        "artifact": "a",
+        "route_dir": "b",
+        "out": "o",
+        "max_frames": 9,
+        "min_baseline_m": 0.2,
+        "plot": False,
+    }

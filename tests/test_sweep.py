@@ -25,9 +25,12 @@ from seqdeepipc.config import CONF_DIR
 
 REPO = CONF_DIR.parent
 MODELS = ("seq_deepipc", "deepipc", "aim_mt", "huang")
-# one batch per stage, no checkpoints, no figures, cheap statistics at the end of the sweep
+# One batch per stage, no checkpoints, no figures, cheap statistics at the end of the sweep, and fixed task
+# weights: MGN's second-order step is a third of a job's time here and has its own tests (test_weighting,
+# test_train); these tests are about the sweep.
 TINY = [
     "profile=smoke",
+    "weighting=fixed",
     *(f"trainer.limit_{stage}_batches=1" for stage in ("train", "val", "test")),
     "logger.figures=0",
     "callbacks=none",
@@ -279,12 +282,11 @@ def test_ddp_inside_a_multirun_needs_slurm():
     refused = (
         r"trainer=ddp with devices=2, num_nodes=1 cannot run inside a multirun with BasicLauncher: Lightning"
     )
-    with pytest.raises(ValueError, match=refused):
+    with pytest.raises(SystemExit, match=refused):  # not an exception: Hydra would only warn about it
         sweep.check_launcher(hydra_like(basic, strategy="ddp", devices=2, num_nodes=1))
     sweep.check_launcher(hydra_like(slurm, strategy="ddp", devices=4, num_nodes=2))
-    sweep.check_launcher(
-        hydra_like(basic, strategy="ddp", devices=1, num_nodes=1)
-    )  # one rank: nothing to start
+    one_rank = hydra_like(basic, strategy="ddp", devices=1, num_nodes=1)
+    sweep.check_launcher(one_rank)  # nothing to start
     sweep.check_launcher(hydra_like(basic, devices=1))
 
 

@@ -1,4 +1,6 @@
-"""Export a trained network for the robot: ``python -m seqdeepipc.export ckpt_path=... [format=[torchscript,onnx]]``.
+"""Export a trained network for the robot.
+
+``python -m seqdeepipc.export ckpt_path=... [format=[torchscript,onnx]] [out_dir=...]``
 
 Writes ``<name>.ts`` (``torch.jit.script`` of the eval-mode float32 network: ``forward(batch)``, the
 per-frame ``encode_frame`` and the decision step ``decide``), ``manifest.json`` beside it (also embedded
@@ -154,7 +156,8 @@ def _infer_variant(name: str, config: Mapping[str, Any], where: str) -> str:
             return variant
     raise ValueError(
         f"{where}: the net's switches match neither variant=paper nor variant=authors "
-        f"({ {k: config.get(k) for k in variant_options(name, 'paper')} }); pass net_file.variant=<paper|authors>"
+        f"({ {k: config.get(k) for k in variant_options(name, 'paper')} }); "
+        "pass net_file.variant=<paper|authors>"
     )
 
 
@@ -183,6 +186,7 @@ def source_from_net_file(
     input_spec = {k: spec[k] for k in required if k != "frame_rate_hz"}
     input_spec["input_size"] = [int(v) for v in spec["input_size"]]
     input_spec["control_dim"] = int(net.config.get("control_dim", 3))
+    input_spec["n_waypoints"] = int(net.config.get("n_waypoints", spec["n_waypoints"]))  # the net's own
     settings = presets[name]
     return Source(
         net=net,
@@ -253,7 +257,11 @@ def control_section(source: Source) -> Dict[str, Any]:
             "max_throttle": pid.max_throttle,
             "turn_sign": pid.turn_sign,
         }
-        section["blend"] = {"eps": blender.eps, "w_pid_lat": blender.w_pid_lat, "w_pid_lon": blender.w_pid_lon}
+        section["blend"] = {
+            "eps": blender.eps,
+            "w_pid_lat": blender.w_pid_lat,
+            "w_pid_lon": blender.w_pid_lon,
+        }
     return section
 
 
@@ -262,7 +270,11 @@ def git_commit() -> Dict[str, Any]:
     repo = Path(__file__).resolve().parents[2]
     try:
         sha = subprocess.run(
-            ["git", "-C", str(repo), "rev-parse", "HEAD"], capture_output=True, text=True, timeout=10, check=True
+            ["git", "-C", str(repo), "rev-parse", "HEAD"],
+            capture_output=True,
+            text=True,
+            timeout=10,
+            check=True,
         ).stdout.strip()
         dirty = subprocess.run(
             ["git", "-C", str(repo), "status", "--porcelain", "--untracked-files=no"],
@@ -349,7 +361,10 @@ def build_manifest(source: Source, name: str) -> Dict[str, Any]:
                 "from_zed_cloud": "x_lateral = -y_zed, z_forward = x_zed (ZED x forward, y left, z up)",
                 "invalid_points": source.data["invalid_points"],
             },
-            "depth": {"formula": "clip(||xyz|| / depth_range_m, 0, 1)", "depth_range_m": source.data["depth_range_m"]},
+            "depth": {
+                "formula": "clip(||xyz|| / depth_range_m, 0, 1)",
+                "depth_range_m": source.data["depth_range_m"],
+            },
             "speed": {"dim": speed_dim, "unit": source.data["speed_unit"]},
             "command": {"0": "straight", "1": "left", "2": "right"},
         },
@@ -388,7 +403,10 @@ def build_manifest(source: Source, name: str) -> Dict[str, Any]:
             **git_commit(),
         },
         "torch_version": torch.__version__,
-        "parameters": {"trainable": count_parameters(net), "total": count_parameters(net, trainable_only=False)},
+        "parameters": {
+            "trainable": count_parameters(net),
+            "total": count_parameters(net, trainable_only=False),
+        },
         "created": datetime.now(timezone.utc).isoformat(timespec="seconds"),
     }
 
@@ -406,7 +424,9 @@ def parity_batch(manifest: Mapping[str, Any], batch_size: int = 3, seed: int = 0
     forward = torch.rand(b, k, h, w, generator=g) * 15.0 + 0.5
     height = torch.rand(b, k, h, w, generator=g) * 2.0 - 0.5
     points = torch.stack([lateral, forward], dim=2)
-    depth = (torch.sqrt(lateral**2 + forward**2 + height**2) / float(manifest["input"]["depth"]["depth_range_m"]))
+    depth = torch.sqrt(lateral**2 + forward**2 + height**2) / float(
+        manifest["input"]["depth"]["depth_range_m"]
+    )
     depth = depth.clamp(0.0, 1.0).unsqueeze(2)
     sky = max(1, h // 8)
     if manifest["input"]["points"]["invalid_points"] == "nan":
@@ -445,13 +465,16 @@ def compare_outputs(expected: Mapping[str, Tensor], got: Mapping[str, Tensor]) -
     return diffs
 
 
-def check_parity(what: str, expected: Mapping[str, Tensor], got: Mapping[str, Tensor], tolerance: float) -> Dict:
+def check_parity(
+    what: str, expected: Mapping[str, Tensor], got: Mapping[str, Tensor], tolerance: float
+) -> Dict:
     diffs = compare_outputs(expected, got)
     worst = max(diffs.values()) if diffs else math.inf
     if not worst <= tolerance:
         bad = {k: v for k, v in diffs.items() if not v <= tolerance}
         raise ParityError(
-            f"{what} does not match the eager network: max abs diff per output {bad} > tolerance {tolerance}; "
+            f"{what} does not match the eager network: max abs diff per output {bad} "
+            f"> tolerance {tolerance}; "
             "nothing was written"
         )
     return {"max_abs_diff": worst, "per_output": diffs, "tolerance": tolerance}
@@ -507,14 +530,26 @@ def export_onnx(net: nn.Module, batch: Mapping[str, Tensor], path: Path) -> Dict
         try:
             with warnings.catch_warnings(), _quiet():
                 warnings.simplefilter("ignore")
-                torch.onnx.export(wrapper, args, str(path), input_names=keys, output_names=outputs,
-                                  opset_version=ONNX_OPSET, dynamo=dynamo)  # fmt: skip
+                torch.onnx.export(
+                    wrapper,
+                    args,
+                    str(path),
+                    input_names=keys,
+                    output_names=outputs,
+                    opset_version=ONNX_OPSET,
+                    dynamo=dynamo,
+                )
         except Exception as e:
             errors.append(f"{exporter}: {type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}")
             path.unlink(missing_ok=True)
             continue
-        return {"inputs": keys, "outputs": outputs, "opset": ONNX_OPSET, "exporter": exporter,
-                "shapes": {k: list(batch[k].shape) for k in keys}}  # fmt: skip
+        return {
+            "inputs": keys,
+            "outputs": outputs,
+            "opset": ONNX_OPSET,
+            "exporter": exporter,
+            "shapes": {k: list(batch[k].shape) for k in keys},
+        }
     raise RuntimeError("; ".join(errors))
 
 
@@ -523,6 +558,46 @@ def _quiet():
     """Silence the ONNX exporter's progress prints (it writes to stdout)."""
     with open(os.devnull, "w") as devnull, contextlib.redirect_stdout(devnull):
         yield
+
+
+def onnx_part(
+    net: nn.Module,
+    batch: Mapping[str, Tensor],
+    expected: Mapping[str, Tensor],
+    tmp: Path,
+    final_name: str,
+    tolerance: float,
+    require: bool,
+) -> tuple[Dict[str, Any], Dict[str, Any] | None]:
+    """Export and check the ONNX graph into ``tmp``: (manifest files entry, parity entry or None).
+
+    The entry is ``{"file": final_name, ...}`` when the graph passed, else ``{"status": "skipped" |
+    "refused", "reason": ...}`` and ``tmp`` is removed (raised instead when ``require``).
+    """
+    reason = onnx_missing()
+    status = "skipped"
+    description = None
+    if reason is None:
+        try:
+            description = export_onnx(net, batch, tmp)
+        except Exception as e:  # the exporters cannot express the network
+            reason = f"ONNX skipped: the exporter failed on {net.name} ({type(e).__name__}: {e})"[:2000]
+    parity = None
+    if description is not None:
+        got = run_onnx(tmp, batch, description)
+        try:
+            parity = check_parity("the ONNX graph (onnxruntime)", expected, got, tolerance)
+        except ParityError as e:
+            if require:
+                raise
+            reason, status = f"ONNX refused: {e}", "refused"
+            parity = {"per_output": compare_outputs(expected, got), "tolerance": tolerance}
+    if reason is not None:
+        tmp.unlink(missing_ok=True)
+        if require:
+            raise RuntimeError(reason)
+        return {"status": status, "reason": reason}, parity
+    return {"file": final_name, **description}, parity
 
 
 def run_onnx(path: Path, batch: Mapping[str, Tensor], description: Mapping[str, Any]) -> Dict[str, Tensor]:
@@ -547,11 +622,20 @@ def export(
     tolerance: float = TOLERANCE,
     parity_batch_size: int = 3,
     log_to_mlflow: bool = True,
+    require_onnx: bool = False,
 ) -> ExportResult:
-    """Script (and ONNX-export) ``source.net``, check parity, write the artifact; see the module docstring."""
+    """Script (and ONNX-export) ``source.net``, check parity, write the artifact; see the module docstring.
+
+    A TorchScript file that fails the parity check raises :class:`ParityError` and nothing is written. An
+    ONNX graph that cannot be made or fails the check is not written either; the manifest says why
+    (``files.onnx.status`` "skipped" or "refused") and the TorchScript artifact is still written, unless
+    ``require_onnx`` makes that an error too.
+    """
     unknown = [f for f in formats if f not in FORMATS]
     if unknown or "torchscript" not in formats:
-        raise ValueError(f"format must list torchscript (and optionally onnx), from {FORMATS}; got {list(formats)}")
+        raise ValueError(
+            f"format must list torchscript (and optionally onnx), from {FORMATS}; got {list(formats)}"
+        )
     net = source.net.float().eval()
     name = name or f"{net.name}_K{int(source.input_spec['seq_len'])}"
     out_dir = Path(out_dir)
@@ -576,20 +660,15 @@ def export(
             parity["torchscript"] = check_parity("the TorchScript file", expected, loaded(batch), tolerance)
         files["torchscript"] = {"file": ts_final.name}
         if "onnx" in formats:
-            reason = onnx_missing()
-            description = None
-            if reason is None:
-                try:
-                    description = export_onnx(net, batch, onnx_tmp)
-                except Exception as e:  # the exporter cannot express the network: say so, keep TorchScript
-                    reason = f"ONNX skipped: the exporter failed on {net.name} ({type(e).__name__}: {e})"[:2000]
-            if description is not None:
-                parity["onnx"] = check_parity("the ONNX graph (onnxruntime)", expected, run_onnx(onnx_tmp, batch, description), tolerance)  # fmt: skip
-                files["onnx"] = {"file": onnx_final.name, **description}
-            else:
-                skipped["onnx"] = reason
-                files["onnx"] = {"status": "skipped", "reason": reason}
-                warnings.warn(reason, stacklevel=2)
+            entry, onnx_parity = onnx_part(
+                net, batch, expected, onnx_tmp, onnx_final.name, tolerance, require_onnx
+            )
+            files["onnx"] = entry
+            if onnx_parity is not None:
+                parity["onnx"] = onnx_parity
+            if "reason" in entry:
+                skipped["onnx"] = entry["reason"]
+                warnings.warn(entry["reason"], stacklevel=2)
         parity["batch"] = {k: list(v.shape) for k, v in batch.items()}
     except BaseException:
         for tmp in (ts_tmp, onnx_tmp):
@@ -672,6 +751,7 @@ def main_from_config(cfg) -> ExportResult:
         formats=parse_formats(cfg.format),
         tolerance=float(cfg.tolerance),
         log_to_mlflow=bool(cfg.mlflow),
+        require_onnx=bool(cfg.get("require_onnx", False)),
     )
     for fmt, path in result.files.items():
         diff = result.manifest["parity"].get(fmt, {}).get("max_abs_diff")

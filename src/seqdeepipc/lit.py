@@ -62,7 +62,7 @@ class NavModule(L.LightningModule):
         self.out_dir = Path(out_dir) if out_dir else None
         self.policy = ControlPolicy(
             variant=self.protocol["blend_policy"],
-            control_dim=getattr(net, "control_dim", 3),
+            control_dim=int(net.config.get("control_dim", 3)),
             turn_sign=float(self.protocol["turn_sign"]),
             controller="blend" if "control" in net.tasks else "pid_only",
         )

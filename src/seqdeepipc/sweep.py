@@ -27,6 +27,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from hydra.core.hydra_config import HydraConfig
 from hydra.experimental.callback import Callback
 from omegaconf import DictConfig, OmegaConf
 
@@ -76,21 +77,25 @@ class SweepCallback(Callback):
             )
 
     def on_multirun_start(self, config: DictConfig, **kwargs) -> None:
+        # Hydra sets HydraConfig per job only; the sweep folder and the store (paths.root_dir falls back on
+        # ${hydra:runtime.cwd}) must resolve here too, and in the sweeper right after this.
+        if not HydraConfig.initialized():
+            HydraConfig.instance().set_config(config)
         check_launcher(config)
         sweep_dir = Path(str(config.hydra.sweep.dir)).resolve()
         sweep_dir.mkdir(parents=True, exist_ok=True)
-        os.environ.setdefault(SWEEP_ID_ENV, sweep_dir.name)  # workers resolve the same folder
+        sweep_id = os.environ.setdefault(SWEEP_ID_ENV, sweep_dir.name)  # workers resolve the same folder
         uri = config.logger.get("tracking_uri")
-        parent = os.environ.get(PARENT_ENV) or None
-        if uri and parent is None:
-            parent = create_parent_run(config, sweep_dir)
-            os.environ[PARENT_ENV] = parent
-        if parent:
-            (sweep_dir / "parent_run_id").write_text(parent)
-        SweepCallback.last = SweepRecord(
-            sweep_dir, parent, str(uri) if uri else None, config.logger.get("experiment_name"),
-            str(config.paths.log_dir), self.compare,
+        record = SweepRecord(
+            sweep_dir, os.environ.get(PARENT_ENV) or None, str(uri) if uri else None,
+            config.logger.get("experiment_name"), str(config.paths.log_dir), self.compare,
         )  # fmt: skip
+        SweepCallback.last = record  # set first: without a parent run the tables come from the folder
+        if uri and record.parent_run is None:
+            record.parent_run = create_parent_run(config, sweep_dir, sweep_id)
+            os.environ[PARENT_ENV] = record.parent_run
+        if record.parent_run:
+            (sweep_dir / "parent_run_id").write_text(record.parent_run)
 
     def on_multirun_end(self, config: DictConfig, **kwargs) -> None:
         record = SweepCallback.last
@@ -110,15 +115,16 @@ def check_launcher(config: DictConfig) -> None:
     several = str(devices) not in ("1", "auto") or int(nodes or 1) > 1
     launcher = str(config.hydra.launcher.get("_target_", ""))
     if strategy.startswith("ddp") and several and "SlurmLauncher" not in launcher:
-        raise ValueError(
-            f"trainer=ddp with devices={devices}, num_nodes={nodes} cannot run inside a multirun with "
-            f"{launcher.rsplit('.', 1)[-1] or 'this launcher'}: Lightning would start every rank by "
-            "re-running the whole sweep. Use hydra/launcher=slurm (srun starts the ranks), or run the "
-            "DDP jobs one at a time without -m (docs/sweeps.md)."
+        # SystemExit: Hydra turns an exception raised in a callback into a warning and goes on
+        raise SystemExit(
+            f"seqdeepipc.sweep: trainer=ddp with devices={devices}, num_nodes={nodes} cannot run inside a "
+            f"multirun with {launcher.rsplit('.', 1)[-1] or 'this launcher'}: Lightning would start every "
+            "rank by re-running the whole sweep. Use hydra/launcher=slurm (srun starts the ranks), or run "
+            "the DDP jobs one at a time without -m (docs/sweeps.md)."
         )
 
 
-def create_parent_run(config: DictConfig, sweep_dir: Path) -> str:
+def create_parent_run(config: DictConfig, sweep_dir: Path, sweep_id: str) -> str:
     """The sweep's parent run in the jobs' experiment (created if new, with the logger's artifact root)."""
     from mlflow.tracking import MlflowClient
 
@@ -137,14 +143,14 @@ def create_parent_run(config: DictConfig, sweep_dir: Path) -> str:
     cells = grid_from_overrides(overrides, (config.model.name, config.seq, config.seed))
     tags = {
         "kind": "sweep",
-        "sweep_id": sweep_dir.name,
+        "sweep_id": sweep_id,
         "sweep_dir": str(sweep_dir),
-        "sweep_overrides": " ".join(overrides),
+        "sweep_overrides": " ".join(overrides)[:8000],  # MLflow keeps tags up to 8000 characters
     }
     text = format_cells(cells)
     if len(text) <= 8000:  # MLflow's tag length limit; without the tag only the folder names missing cells
         tags[CELLS_TAG] = text
-    run = client.create_run(experiment_id, run_name=f"sweep-{sweep_dir.name}", tags=tags)
+    run = client.create_run(experiment_id, run_name=f"sweep-{sweep_id}", tags=tags)
     return run.info.run_id
 
 

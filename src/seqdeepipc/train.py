@@ -106,7 +106,7 @@ def train(cfg: DictConfig) -> dict[str, float]:
     logger = tracking.make_logger(cfg, run_id=resume_run_id)
     n_params = count_params(net)
     module.bundle_extra = {
-        "input_spec": input_spec(cfg),
+        "input_spec": input_spec(cfg) | {"frame_rate_hz": float(datamodule.frame_rate_hz)},
         "dataset": datamodule.fingerprint(),
         "mlflow_run_id": logger.run_id if logger is not None else None,
         "config": OmegaConf.to_container(cfg, resolve=True),

@@ -19,11 +19,9 @@ import json
 import os
 import warnings
 from dataclasses import asdict, dataclass, field
-from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
-import cv2
 import numpy as np
 import torch
 from torch.utils.data import Dataset
@@ -31,18 +29,18 @@ from torch.utils.data import Dataset
 from seqdeepipc import geo
 from seqdeepipc.data import layout
 from seqdeepipc.data.route import DataError, Problem, Route, inspect_route, read_cloud, read_rgb, read_seg
+from seqdeepipc.frames import (  # noqa: F401  (re-exported: the data module's public names)
+    AUTHORS_DEPTH_RANGE_M,
+    AUTHORS_NAN_M,
+    AUTHORS_NEGINF_M,
+    AUTHORS_POSINF_M,
+    DEPTH_RANGE_M,
+    INVALID_POINTS,
+    cloud_to_points_depth,
+    nearest_indices,
+    resize_nearest,
+)
 
-# Depth target = range / DEPTH_RANGE_M clipped to [0, 1] (DESIGN.md: "/40"). The authors divide by
-# 39.99999 (AUTHORS_DEPTH_RANGE_M), the same number they substitute for +inf; the difference is 2.5e-7
-# relative. ``depth_range_m`` selects it.
-DEPTH_RANGE_M = 40.0
-AUTHORS_DEPTH_RANGE_M = 39.99999
-# The authors' nan_to_num of the cloud (§9.3): nan -> 0, +inf -> 39.99999 m, -inf -> 0.2 m.
-AUTHORS_NAN_M = 0.0
-AUTHORS_POSINF_M = 39.99999
-AUTHORS_NEGINF_M = 0.2
-
-INVALID_POINTS = ("nan", "authors")
 SPEED_UNITS = ("mps", "authors_kmh_x25")
 RP_TRACK_FROM = ("route_start", "first_window")
 CACHE_DIR_NAME = ".seqdeepipc_cache"
@@ -368,48 +366,6 @@ def _write_cache(path: Path, data: dict) -> None:
 # ---------------------------------------------------------------------------------------------
 # per-sample conversions
 # ---------------------------------------------------------------------------------------------
-
-
-@lru_cache(maxsize=64)
-def nearest_indices(src: int, dst: int) -> np.ndarray:
-    """Source indices cv2.INTER_NEAREST picks when resizing a length-``src`` axis to ``dst``."""
-    line = np.arange(src, dtype=np.float32)[None, :]
-    return cv2.resize(line, (dst, 1), interpolation=cv2.INTER_NEAREST)[0].astype(np.int64)
-
-
-def resize_nearest(img: np.ndarray, size_hw: tuple[int, int]) -> np.ndarray:
-    h, w = size_hw
-    if img.shape[:2] == (h, w):
-        return img
-    return cv2.resize(img, (w, h), interpolation=cv2.INTER_NEAREST)
-
-
-def cloud_to_points_depth(
-    cloud: np.ndarray, invalid_points: str = "nan", depth_range_m: float = DEPTH_RANGE_M
-) -> tuple[np.ndarray, np.ndarray]:
-    """ZED cloud H x W x 3 (x fwd, y left, z up) -> points 2 x H x W, depth 1 x H x W.
-
-    points = (x lateral right = -y_zed, z forward = x_zed).
-
-    ``invalid_points="nan"``: a pixel with any non-finite coordinate is invalid: NaN in points and
-    depth, so losses, metrics and the BEV can mask it. ``"authors"``: nan_to_num per coordinate
-    first (nan -> 0, +inf -> 39.99999, -inf -> 0.2), as the released loader (§9.3).
-    Depth = clip(||xyz|| / depth_range_m, 0, 1).
-    """
-    xyz = np.asarray(cloud, dtype=np.float32)
-    if invalid_points == "authors":
-        xyz = np.nan_to_num(xyz, nan=AUTHORS_NAN_M, posinf=AUTHORS_POSINF_M, neginf=AUTHORS_NEGINF_M)
-    elif invalid_points == "nan":
-        invalid = ~np.isfinite(xyz).all(axis=2)
-        if invalid.any():
-            xyz = xyz.copy()
-            xyz[invalid] = np.nan
-    else:
-        raise ValueError(f"invalid_points must be one of {INVALID_POINTS}, got {invalid_points!r}")
-    points = np.stack([-xyz[:, :, 1], xyz[:, :, 0]])
-    rng = np.sqrt(np.sum(xyz.astype(np.float64) ** 2, axis=2))
-    depth = np.clip(rng / depth_range_m, 0.0, 1.0).astype(np.float32)[None]
-    return points.astype(np.float32), depth
 
 
 def seg_to_classes(seg: np.ndarray) -> np.ndarray:

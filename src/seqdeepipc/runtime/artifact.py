@@ -59,19 +59,30 @@ def _version_tuple(version: str) -> tuple[int, ...]:
 def read_manifest(path: str | Path) -> Dict[str, Any]:
     """The manifest of an artifact folder, ``.ts`` file or ``manifest.json`` (checked format and version)."""
     path = Path(path)
-    file = path / MANIFEST_FILE if path.is_dir() else path.with_name(MANIFEST_FILE) if path.suffix != ".json" else path
+    file = (
+        path / MANIFEST_FILE
+        if path.is_dir()
+        else path.with_name(MANIFEST_FILE)
+        if path.suffix != ".json"
+        else path
+    )
     if not file.is_file():
-        raise FileNotFoundError(f"{file}: no manifest (an artifact is <name>.ts with manifest.json beside it)")
+        raise FileNotFoundError(
+            f"{file}: no manifest (an artifact is <name>.ts with manifest.json beside it)"
+        )
     try:
         manifest = json.loads(file.read_text())
     except json.JSONDecodeError as e:
         raise ValueError(f"{file}: not valid JSON ({e})") from None
     if not isinstance(manifest, dict) or manifest.get("format") != MANIFEST_FORMAT:
-        raise ValueError(f"{file}: field 'format' must be {MANIFEST_FORMAT!r}, got {manifest.get('format')!r}")
+        raise ValueError(
+            f"{file}: field 'format' must be {MANIFEST_FORMAT!r}, got {manifest.get('format')!r}"
+        )
     version = manifest.get("version")
     if not isinstance(version, int) or version > MANIFEST_VERSION:
         raise ValueError(
-            f"{file}: field 'version' is {version!r}; this runtime reads manifest versions <= {MANIFEST_VERSION}"
+            f"{file}: field 'version' is {version!r}; "
+            f"this runtime reads manifest versions <= {MANIFEST_VERSION}"
         )
     for key in ("model", "seq_len", "input", "files", "control", "navigation", "timing"):
         if key not in manifest:
@@ -79,7 +90,9 @@ def read_manifest(path: str | Path) -> Dict[str, Any]:
     return manifest
 
 
-def load_artifact(path: str | Path, map_location: str | torch.device = "cpu", verify: bool = True) -> Artifact:
+def load_artifact(
+    path: str | Path, map_location: str | torch.device = "cpu", verify: bool = True
+) -> Artifact:
     """Load the TorchScript network of an artifact (a folder, its ``.ts`` or its ``manifest.json``).
 
     ``verify`` checks the ``.ts`` file's sha256 against the manifest. A warning says when the artifact
@@ -93,9 +106,13 @@ def load_artifact(path: str | Path, map_location: str | torch.device = "cpu", ve
         raise ValueError(f"{folder / MANIFEST_FILE}: field files.torchscript.file missing")
     ts_file = folder / entry["file"]
     if not ts_file.is_file():
-        raise FileNotFoundError(f"{ts_file}: the TorchScript file named by {folder / MANIFEST_FILE} is missing")
+        raise FileNotFoundError(
+            f"{ts_file}: the TorchScript file named by {folder / MANIFEST_FILE} is missing"
+        )
     if verify and entry.get("sha256") and sha256_file(ts_file) != entry["sha256"]:
-        raise ValueError(f"{ts_file}: sha256 differs from files.torchscript.sha256 in the manifest (file changed?)")
+        raise ValueError(
+            f"{ts_file}: sha256 differs from files.torchscript.sha256 in the manifest (file changed?)"
+        )
     exported = str(manifest.get("torch_version", ""))
     if exported and _version_tuple(exported)[:2] > _version_tuple(torch.__version__)[:2]:
         warnings.warn(

@@ -38,7 +38,9 @@ class FrameBuffer:
         if seq_len < 1:
             raise ValueError(f"FrameBuffer: seq_len must be >= 1, got {seq_len}")
         if not spacing_s > 0 or not tolerance_s >= 0:
-            raise ValueError(f"FrameBuffer: spacing_s must be > 0 and tolerance_s >= 0, got {spacing_s}, {tolerance_s}")
+            raise ValueError(
+                f"FrameBuffer: spacing_s must be > 0 and tolerance_s >= 0, got {spacing_s}, {tolerance_s}"
+            )
         self.seq_len = int(seq_len)
         self.spacing_s = float(spacing_s)
         self.tolerance_s = float(tolerance_s)

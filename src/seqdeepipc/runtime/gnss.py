@@ -82,9 +82,15 @@ class GnssHeading:
         max_reference_age_s: float | None = None,
         constants: str = "wgs84",
     ) -> None:
-        if not (bearing_gap_s > 0 and stale_after_s > 0 and 0 <= tolerance_s < bearing_gap_s and min_baseline_m >= 0):
+        if not (
+            bearing_gap_s > 0
+            and stale_after_s > 0
+            and 0 <= tolerance_s < bearing_gap_s
+            and min_baseline_m >= 0
+        ):
             raise ValueError(
-                "GnssHeading: need bearing_gap_s > 0, stale_after_s > 0, 0 <= tolerance_s < bearing_gap_s and "
+                "GnssHeading: need bearing_gap_s > 0, stale_after_s > 0, "
+                "0 <= tolerance_s < bearing_gap_s and "
                 f"min_baseline_m >= 0; got bearing_gap_s={bearing_gap_s}, stale_after_s={stale_after_s}, "
                 f"tolerance_s={tolerance_s}, min_baseline_m={min_baseline_m}"
             )
@@ -92,7 +98,9 @@ class GnssHeading:
         self.tolerance_s = float(tolerance_s)
         self.min_baseline_m = float(min_baseline_m)
         self.stale_after_s = float(stale_after_s)
-        self.max_reference_age_s = float(2.0 * bearing_gap_s if max_reference_age_s is None else max_reference_age_s)
+        self.max_reference_age_s = float(
+            2.0 * bearing_gap_s if max_reference_age_s is None else max_reference_age_s
+        )
         if self.max_reference_age_s < self.bearing_gap_s:
             raise ValueError(
                 f"GnssHeading: max_reference_age_s ({self.max_reference_age_s}) must be >= bearing_gap_s "

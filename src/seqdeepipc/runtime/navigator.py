@@ -55,7 +55,9 @@ def read_route_file(route: str | Path) -> Tuple[list[float], list[float]]:
     A plain ``{latitude: [..], longitude: [..]}`` (goal last) is accepted too."""
     path = route_file_path(route)
     if not path.is_file():
-        raise FileNotFoundError(f"{path}: no route file (expected the route's routepoint_list.yml or a .json)")
+        raise FileNotFoundError(
+            f"{path}: no route file (expected the route's routepoint_list.yml or a .json)"
+        )
     text = path.read_text()
     if path.suffix == ".json":
         data = json.loads(text)
@@ -63,10 +65,14 @@ def read_route_file(route: str | Path) -> Tuple[list[float], list[float]]:
         try:
             import yaml
         except ImportError:
-            raise ImportError(f"{path}: reading a YAML route file needs PyYAML; or give the same as .json") from None
+            raise ImportError(
+                f"{path}: reading a YAML route file needs PyYAML; or give the same as .json"
+            ) from None
         data = yaml.safe_load(text)
     if not isinstance(data, dict):
-        raise ValueError(f"{path}: expected a mapping with route_point and last_point, got {type(data).__name__}")
+        raise ValueError(
+            f"{path}: expected a mapping with route_point and last_point, got {type(data).__name__}"
+        )
     try:
         if "route_point" in data or "last_point" in data:
             rp = data.get("route_point") or {}
@@ -79,11 +85,14 @@ def read_route_file(route: str | Path) -> Tuple[list[float], list[float]]:
             lons = [float(v) for v in data["longitude"]]
     except (KeyError, TypeError, AttributeError, ValueError) as e:
         raise ValueError(
-            f"{path}: field {e} missing or malformed; expected route_point: {{latitude: [..], longitude: [..]}} "
+            f"{path}: field {e} missing or malformed; "
+            "expected route_point: {latitude: [..], longitude: [..]} "
             "and last_point: {latitude: .., longitude: ..}"
         ) from None
     if len(lats) != len(lons) or not lats:
-        raise ValueError(f"{path}: {len(lats)} latitudes and {len(lons)} longitudes; expected equal, non-zero counts")
+        raise ValueError(
+            f"{path}: {len(lats)} latitudes and {len(lons)} longitudes; expected equal, non-zero counts"
+        )
     if not all(math.isfinite(v) for v in lats + lons):
         raise ValueError(f"{path}: route points must be finite degrees")
     return lats, lons
@@ -156,7 +165,8 @@ class Navigator:
         if ctrl.get("controller") is None or self.speed_dim != 1:
             raise ValueError(
                 f"{artifact.path}: model {m['model']} has no legged-robot control mapping "
-                f"(control dim {ctrl.get('dim')}, speed dim {self.speed_dim}); the runtime drives (x, y, theta) "
+                f"(control dim {ctrl.get('dim')}, speed dim {self.speed_dim}); "
+                "the runtime drives (x, y, theta) "
                 "or (lx, ly, rx, ry) networks"
             )
         self.policy = ControlPolicy(
@@ -176,7 +186,9 @@ class Navigator:
             bearing_gap_s=float(timing["bearing_gap_s"]),
             tolerance_s=self.tolerance_s,
             min_baseline_m=min_baseline_m,
-            stale_after_s=max(1.0, 3.0 * self.frame_period_s) if stale_after_s is None else float(stale_after_s),
+            stale_after_s=max(1.0, 3.0 * self.frame_period_s)
+            if stale_after_s is None
+            else float(stale_after_s),
             constants=self.constants,
         )
         self.tracker: geo.RouteTracker | None = None
@@ -186,8 +198,10 @@ class Navigator:
             self.set_route(*route)
 
     @classmethod
-    def from_artifact(cls, path: str | Path, route_file: str | Path | None = None, **kwargs: Any) -> "Navigator":
-        """Load the artifact at ``path`` (folder, ``.ts`` or manifest) and the route file (or route folder)."""
+    def from_artifact(
+        cls, path: str | Path, route_file: str | Path | None = None, **kwargs: Any
+    ) -> Navigator:
+        """Load the artifact at ``path`` (folder, ``.ts`` or manifest) and the route file (or folder)."""
         artifact = load_artifact(path, map_location=kwargs.get("device", "cpu"))
         route = None if route_file is None else read_route_file(route_file)
         return cls(artifact, route, **kwargs)
@@ -235,10 +249,16 @@ class Navigator:
         if self.reads_cloud and xyz_cloud is None:
             raise FrameError("xyz_cloud missing; the network reads the point cloud")
         rgb_t, points, depth = prepare_frame(
-            rgb, xyz_cloud if self.reads_cloud else None, self.input_size, self.invalid_points, self.depth_range_m
+            rgb,
+            xyz_cloud if self.reads_cloud else None,
+            self.input_size,
+            self.invalid_points,
+            self.depth_range_m,
         )
         with torch.no_grad(), torch.jit.optimized_execution(self.jit_optimize):
-            features = self.module.encode_frame(rgb_t.to(self.device), points.to(self.device), depth.to(self.device))
+            features = self.module.encode_frame(
+                rgb_t.to(self.device), points.to(self.device), depth.to(self.device)
+            )
         self.encodes += 1
         return features
 
@@ -279,16 +299,25 @@ class Navigator:
         reasons: list[str] = []
 
         est = self.gnss.update(stamp, gnss_fix)
-        diag.update(gnss_dropout=est.dropout, fix_age_s=est.fix_age_s, baseline_m=est.baseline_m,
-                    bearing_fresh=est.bearing_fresh, lat=est.lat, lon=est.lon,
-                    bearing_deg=None if est.bearing is None else math.degrees(est.bearing))  # fmt: skip
+        diag.update(
+            gnss_dropout=est.dropout,
+            fix_age_s=est.fix_age_s,
+            baseline_m=est.baseline_m,
+            bearing_fresh=est.bearing_fresh,
+            lat=est.lat,
+            lon=est.lon,
+            bearing_deg=None if est.bearing is None else math.degrees(est.bearing),
+        )
         if self.tracker is not None and not est.dropout:
             rp1, rp2 = self.tracker.update(est.lat, est.lon, 0.0 if est.bearing is None else est.bearing)
             self._route_points = None if est.bearing is None else (rp1, rp2)
             last = self.tracker.lats.size - 1
             if self.tracker.index == last:
-                goal = float(geo.distance_m(est.lat, est.lon, self.tracker.lats[last], self.tracker.lons[last],
-                                            self.constants))  # fmt: skip
+                goal = float(
+                    geo.distance_m(
+                        est.lat, est.lon, self.tracker.lats[last], self.tracker.lons[last], self.constants
+                    )
+                )
                 diag["goal_distance_m"] = goal
                 self._route_complete = self._route_complete or goal < self.goal_radius_m
 
@@ -307,9 +336,13 @@ class Navigator:
         if est.lat is None:
             reasons.append("no_gnss_fix: no fix received yet")
         elif est.stale:
-            reasons.append(f"gnss_stale: last fix {est.fix_age_s:.2f} s old (limit {self.gnss.stale_after_s} s)")
+            reasons.append(
+                f"gnss_stale: last fix {est.fix_age_s:.2f} s old (limit {self.gnss.stale_after_s} s)"
+            )
         elif est.bearing is None or self._route_points is None:
-            reasons.append(f"no_heading: no GNSS baseline of >= {self.gnss.min_baseline_m} m over the trained gap yet")
+            reasons.append(
+                f"no_heading: no GNSS baseline of >= {self.gnss.min_baseline_m} m over the trained gap yet"
+            )
         if speed is not None:
             v_mps = float(speed)
             if not math.isfinite(v_mps):

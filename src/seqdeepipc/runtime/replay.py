@@ -1,4 +1,6 @@
-"""Drive the runtime over a recorded route: ``python -m seqdeepipc.runtime.replay ARTIFACT ROUTE_DIR [out=DIR]``.
+"""Drive the runtime over a recorded route.
+
+``python -m seqdeepipc.runtime.replay ARTIFACT ROUTE_DIR [out=DIR]``
 
 Every frame of the route (dataset layout) goes through :meth:`Navigator.step` as the robot would see
 it: the RGB image, the ZED cloud, the GNSS fix and the frame's stamp (index / frame rate); the speed
@@ -30,7 +32,10 @@ from seqdeepipc.runtime.artifact import Artifact, load_artifact
 from seqdeepipc.runtime.gnss import MIN_BASELINE_M
 from seqdeepipc.runtime.navigator import Navigator
 
-USAGE = "usage: python -m seqdeepipc.runtime.replay ARTIFACT ROUTE_DIR [out=DIR] [max_frames=N] [min_baseline_m=M] [plot=false]"
+USAGE = (
+    "usage: python -m seqdeepipc.runtime.replay ARTIFACT ROUTE_DIR "
+    "[out=DIR] [max_frames=N] [min_baseline_m=M] [plot=false]"
+)
 
 
 @dataclass
@@ -59,12 +64,15 @@ def _route_frame_rate(route_dir: Path, manifest_rate: float) -> float:
     from seqdeepipc.data import layout
 
     root = route_dir.parent.parent
-    stored = layout.read_metadata(root).get("frame_rate_hz") if (root / layout.METADATA_FILE).is_file() else None
+    stored = (
+        layout.read_metadata(root).get("frame_rate_hz") if (root / layout.METADATA_FILE).is_file() else None
+    )
     if stored is None:
         return manifest_rate
     if float(stored) != manifest_rate:
         warnings.warn(
-            f"{root / layout.METADATA_FILE}: recorded at {stored} Hz, the network was trained at {manifest_rate} Hz; "
+            f"{root / layout.METADATA_FILE}: recorded at {stored} Hz, "
+            f"the network was trained at {manifest_rate} Hz; "
             "the runtime still spaces frames by the trained seconds",
             stacklevel=3,
         )
@@ -132,7 +140,9 @@ def replay(
     (out_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     result.files["summary"] = out_dir / "summary.json"
     if plot:
-        path = plot_trace(rows, channels, route.rp_lats, route.rp_lons, out_dir / "trace.png", art.manifest["name"])
+        path = plot_trace(
+            rows, channels, route.rp_lats, route.rp_lons, out_dir / "trace.png", art.manifest["name"]
+        )
         if path is not None:
             result.files["plot"] = path
     return result
@@ -165,8 +175,12 @@ def plot_trace(rows, channels, rp_lats, rp_lons, path: Path, title: str) -> Path
         ax.plot(t, [r[f"rec_{name}"] for r in rows], color="0.3", label="recorded")
         ax.plot(t, [r[f"pred_{name}"] for r in rows], color="tab:red", label="runtime")
         for i in np.flatnonzero(fallback):
-            ax.axvspan(t[i] - 0.5 * (t[1] - t[0] if len(t) > 1 else 1), t[i] + 0.5 * (t[1] - t[0] if len(t) > 1 else 1),
-                       color="0.9", lw=0)  # fmt: skip
+            ax.axvspan(
+                t[i] - 0.5 * (t[1] - t[0] if len(t) > 1 else 1),
+                t[i] + 0.5 * (t[1] - t[0] if len(t) > 1 else 1),
+                color="0.9",
+                lw=0,
+            )
         ax.set_ylabel(name)
         if k == 0:
             ax.legend(loc="upper right", fontsize=8)
@@ -179,8 +193,14 @@ def plot_trace(rows, channels, rp_lats, rp_lons, path: Path, title: str) -> Path
     ax.plot(east, north, color="tab:blue", label="path")
     ax.scatter(np.asarray(east)[fallback], np.asarray(north)[fallback], s=8, color="0.6", label="fallback")
     ax.scatter(rp_e, rp_n, marker="x", color="tab:orange", label="route points")
-    ax.scatter([np.asarray(rp_e).reshape(-1)[-1]], [np.asarray(rp_n).reshape(-1)[-1]], marker="*", s=120,
-               color="tab:green", label="goal")  # fmt: skip
+    ax.scatter(
+        [np.asarray(rp_e).reshape(-1)[-1]],
+        [np.asarray(rp_n).reshape(-1)[-1]],
+        marker="*",
+        s=120,
+        color="tab:green",
+        label="goal",
+    )
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_xlabel("east (m)")
     ax.set_ylabel("north (m)")
