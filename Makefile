@@ -63,7 +63,7 @@ ui: $(STAMP)  ## the MLflow UI on the project's store, bound to 127.0.0.1 (PORT=
 	$(PY) -m mlflow ui --backend-store-uri sqlite:///$(CURDIR)/logs/mlflow/mlflow.db --host 127.0.0.1 --port $(PORT)
 
 bench: $(STAMP)  ## speed benchmarks (results in bench/)
-	$(PY) -m seqdeepipc.bench out=bench
+	$(PY) -m seqdeepipc.bench out=bench $(ARGS)
 
 clean:  ## remove caches (keeps data and logs)
 	rm -rf .pytest_cache .ruff_cache

@@ -63,3 +63,16 @@ def test_notebook_runs_top_to_bottom_on_the_smoke_sweep(smoke, monkeypatch, caps
     assert (
         len(runs) == 12 and set(runs["params.model"]) == set(MODELS) and set(runs["status"]) == {"FINISHED"}
     )
+
+
+def test_notebook_defaults_to_the_newest_sweep_of_the_experiment(smoke, monkeypatch):
+    monkeypatch.chdir(REPO / "notebooks")
+    monkeypatch.setenv("SEQDEEPIPC_TRACKING_URI", smoke.uri)
+    monkeypatch.delenv("SEQDEEPIPC_PARENT_RUN", raising=False)
+    monkeypatch.delenv("SEQDEEPIPC_EXPERIMENT", raising=False)
+    namespace: dict = {"__name__": "__main__"}
+    settings, find_sweep = code_cells(NOTEBOOK)[:2]
+    exec(compile(settings, "settings", "exec"), namespace)
+    assert namespace["PARENT_RUN"] is None and namespace["EXPERIMENT"] == "seqdeepipc"
+    exec(compile(find_sweep, "the sweep", "exec"), namespace)
+    assert namespace["PARENT_RUN"] == smoke.parent and len(namespace["sweep"].results) == 12

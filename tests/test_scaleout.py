@@ -1,5 +1,6 @@
 """Scale-out paths that run on one CPU machine: DDP with 2 gloo processes, the submitit launcher in local
-mode, and parallel joblib jobs writing to one MLflow tracking server on loopback.
+mode (hydra/launcher=slurm_local), and parallel joblib jobs (hydra/launcher=parallel) writing to one MLflow
+tracking server on loopback; and the launcher configs as they compose.
 
 Every run is a subprocess (DDP re-runs the command line for rank 1; the launchers start their own
 workers) on the tiny synthetic dataset with DeepIPC K=1, the cheapest model.
@@ -105,10 +106,24 @@ def test_ddp_two_cpu_processes(synthetic_root, tmp_path):
     assert run_.data.params["trainer.strategy"] == "ddp" and run_.data.params["trainer.devices"] == "2"
 
 
+def test_ddp_inside_a_basic_multirun_is_refused_before_any_job(synthetic_root, tmp_path):
+    ddp = ["trainer=ddp", "trainer.accelerator=cpu", "trainer.devices=2"]
+    places = [
+        f"data.root={synthetic_root}",
+        f"paths.root_dir={tmp_path}",
+        f"hydra.sweep.dir={tmp_path / 'sweep'}",
+    ]
+    code = run([sys.executable, "-m", "seqdeepipc.train", "-m", *ddp, "seed=0,1", *JOB, *places], clean_env(),
+               tmp_path / "refused.log", timeout=300)  # fmt: skip
+    log = (tmp_path / "refused.log").read_text()
+    assert code == 1 and "cannot run inside a multirun with BasicLauncher" in log
+    assert not list((tmp_path / "sweep").glob("deepipc-*"))  # no job started
+
+
 # ------------------------------------------------------------------------------------ submitit, local
 def test_submitit_local_launcher_runs_two_jobs(synthetic_root, tmp_path):
     sweep_dir = tmp_path / "sweep"
-    args = [sys.executable, "-m", "seqdeepipc.train", "-m", "hydra/launcher=submitit_local", "seed=0,1", *JOB,
+    args = [sys.executable, "-m", "seqdeepipc.train", "-m", "hydra/launcher=slurm_local", "seed=0,1", *JOB,
             *ONE_BATCH, *CHEAP_TABLES, f"data.root={synthetic_root}", f"paths.root_dir={tmp_path}",
             f"hydra.sweep.dir={sweep_dir}", "hydra.launcher.timeout_min=15"]  # fmt: skip
     code = run(args, clean_env(), tmp_path / "submitit.log", timeout=900)
@@ -176,7 +191,7 @@ def test_parallel_jobs_write_to_one_tracking_server(synthetic_root, tmp_path, tr
     sweep_dir = tmp_path / "sweep"
     places = [f"data.root={synthetic_root}", f"paths.root_dir={tmp_path}", f"hydra.sweep.dir={sweep_dir}"]
     server = [f"logger.tracking_uri={uri}", "logger.artifact_location=null"]
-    launcher = ["hydra/launcher=joblib", "hydra.launcher.n_jobs=2"]
+    launcher = ["hydra/launcher=parallel", "hydra.launcher.n_jobs=2"]
     args = [
         sys.executable,
         "-m",
@@ -201,3 +216,51 @@ def test_parallel_jobs_write_to_one_tracking_server(synthetic_root, tmp_path, tr
     logged = {a.path for a in client.list_artifacts(parent.info.run_id, "comparison")}
     assert "comparison/comparison.md" in logged
     assert not (tmp_path / "logs" / "mlflow").exists()  # nothing fell back to a local store
+
+
+# ----------------------------------------------------------------------------------- launcher configs
+def compose_launcher(*overrides: str):
+    from hydra import compose, initialize_config_dir
+    from omegaconf import OmegaConf
+
+    from seqdeepipc.config import CONF_DIR
+
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+        cfg = compose("train", ["paths.root_dir=/cluster/project", *overrides], return_hydra_config=True)
+    return OmegaConf.to_container(cfg.hydra.launcher, resolve=True), cfg
+
+
+def test_slurm_launcher_follows_the_ddp_trainer():
+    ddp = ["trainer=ddp", "trainer.devices=4", "trainer.num_nodes=2"]
+    slurm, cfg = compose_launcher("hydra/launcher=slurm", *ddp, "hydra.launcher.partition=gpu")
+    assert slurm["_target_"] == "hydra_plugins.hydra_submitit_launcher.submitit_launcher.SlurmLauncher"
+    assert (slurm["tasks_per_node"], slurm["gpus_per_node"], slurm["nodes"]) == (4, 4, 2)
+    assert (slurm["partition"], slurm["timeout_min"], slurm["array_parallelism"]) == ("gpu", 1440, 36)
+    assert slurm["submitit_folder"].startswith("/cluster/project/logs/sweeps/") and slurm[
+        "submitit_folder"
+    ].endswith("/.submitit/%j")
+    trainer = cfg.trainer
+    assert (trainer.strategy, trainer.accelerator, trainer.devices, trainer.num_nodes) == ("ddp", "gpu", 4, 2)
+    default, _ = compose_launcher("hydra/launcher=slurm")  # one GPU, one task, one node
+    assert (default["tasks_per_node"], default["gpus_per_node"], default["nodes"]) == (1, 1, 1)
+
+
+def test_local_launcher_configs_extend_the_plugins_schemas():
+    """parallel.yaml and slurm_local.yaml extend the plugins' configs (typed, no schema-matching warning)."""
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # Hydra warns when a file shadows a plugin config of the same name
+        parallel, _ = compose_launcher("hydra/launcher=parallel")
+        local, _ = compose_launcher("hydra/launcher=slurm_local")
+    assert parallel["_target_"] == "hydra_plugins.hydra_joblib_launcher.joblib_launcher.JoblibLauncher"
+    assert (parallel["n_jobs"], parallel["prefer"]) == (2, "processes")
+    assert local["_target_"] == "hydra_plugins.hydra_submitit_launcher.submitit_launcher.LocalLauncher"
+    assert (local["tasks_per_node"], local["nodes"], local["gpus_per_node"], local["timeout_min"]) == (
+        1,
+        1,
+        1,
+        60,
+    )
+    with pytest.raises(Exception, match="n_jobs"):  # the schema types the keys
+        compose_launcher("hydra/launcher=parallel", "hydra.launcher.n_jobs=many")

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shlex
 import subprocess
 import sys
@@ -58,10 +59,10 @@ def clean_env(**extra: str) -> dict[str, str]:
     return {**env, "MLFLOW_ENABLE_ARTIFACTS_PROGRESS_BAR": "false", **extra}
 
 
-def run(args: list[str], env: dict[str, str], log: Path, timeout: int = 1500) -> int:
-    """A subprocess in the repository root, its output in ``log``; returns the exit code."""
+def run(args: list[str], env: dict[str, str], log: Path, timeout: int = 1500, cwd: Path = REPO) -> int:
+    """A subprocess (in the repository root by default), its output in ``log``; returns the exit code."""
     with open(log, "w") as out:
-        done = subprocess.run(args, cwd=REPO, env=env, stdout=out, stderr=subprocess.STDOUT, timeout=timeout)
+        done = subprocess.run(args, cwd=cwd, env=env, stdout=out, stderr=subprocess.STDOUT, timeout=timeout)
     return done.returncode
 
 
@@ -186,11 +187,7 @@ def test_smoke_sweep_tables_rebuilt_from_mlflow_by_parent_run(smoke, tmp_path):
 def test_failing_job_is_named_missing_and_marked_failed(synthetic_root, tmp_path):
     from mlflow.tracking import MlflowClient
 
-    places = [
-        f"data.root={synthetic_root}",
-        f"paths.root_dir={tmp_path}",
-        f"hydra.sweep.dir={tmp_path / 'sweep'}",
-    ]
+    # from tmp_path with the default paths (root = the working directory) and sweep folder, as make runs it
     args = [
         sys.executable,
         "-m",
@@ -198,16 +195,15 @@ def test_failing_job_is_named_missing_and_marked_failed(synthetic_root, tmp_path
         "model=deepipc",
         "seq=1,2",
         "seed=0",
-        *places,
-        *TINY,
-        *FAULT,
+        f"data.root={synthetic_root}",
     ]
-    code = run(args, clean_env(), tmp_path / "sweep.log")
+    code = run([*args, *TINY, *FAULT], clean_env(), tmp_path / "sweep.log", cwd=tmp_path)
     log = (tmp_path / "sweep.log").read_text()
     assert code == 1, tail(tmp_path / "sweep.log")
     assert "ValueError: Invalid learning rate: -1.0" in log
     assert "seqdeepipc.sweep: a job failed (exit 1); building the tables from what finished" in log
-    sweep_dir = tmp_path / "sweep"
+    (sweep_dir,) = (tmp_path / "logs" / "sweeps").iterdir()
+    assert re.fullmatch(r"\d{8}-\d{6}-\d+", sweep_dir.name)  # time + pid of seqdeepipc.sweep
     assert (sweep_dir / "deepipc-K1-s0" / "result.json").exists()
     assert not (sweep_dir / "deepipc-K2-s0" / "result.json").exists()
     client = MlflowClient(f"sqlite:///{tmp_path}/logs/mlflow/mlflow.db")

@@ -33,8 +33,9 @@ def make_cfg(root: Path, out: Path, *overrides: str):
     return cfg
 
 
+# K = 1 for every model here; all 12 model x K cells also run in tests/test_sweep.py's smoke multirun.
 @pytest.mark.parametrize("model", MODELS)
-@pytest.mark.parametrize("seq", [1, 2, 3])
+@pytest.mark.parametrize("seq", [1, pytest.param(2, marks=pytest.mark.slow), pytest.param(3, marks=pytest.mark.slow)])
 def test_every_model_and_k_runs(synthetic_root, tmp_path, model, seq):
     cfg = make_cfg(synthetic_root, tmp_path / "run", f"model={model}", f"seq={seq}", "logger=none",
                    "+trainer.fast_dev_run=true", "callbacks=none")  # fmt: skip

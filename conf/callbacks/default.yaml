@@ -13,6 +13,3 @@ early_stopping:
   monitor: val/total
   mode: min
   patience: ${variant.early_stop_patience}
-progress_bar:
-  _target_: lightning.pytorch.callbacks.TQDMProgressBar
-  refresh_rate: 10

@@ -1,5 +1,6 @@
 # The Seq-DeepIPC dataset or your own Go2 recordings in the same layout: data=go2 data.root=/path/to/dataset
 _target_: seqdeepipc.data.datamodule.Go2DataModule
+_convert_: all      # plain lists and dicts (checkpoints are read without pickle)
 root: ???          # the folder holding train_routes/, val_routes/, test_routes/
 seq_len: ${check_seq:${seq}}
 seq_gap: 3          # frames between input frames (authors' seq_gap)

@@ -1,5 +1,6 @@
 # The embedded default: the synthetic campus written by `make data` (python -m seqdeepipc.data.synthetic).
 _target_: seqdeepipc.data.datamodule.Go2DataModule
+_convert_: all      # plain lists and dicts (checkpoints are read without pickle)
 root: ${paths.data_dir}/synthetic
 seq_len: ${check_seq:${seq}}
 seq_gap: 3          # frames between input frames (authors' seq_gap)

@@ -3,6 +3,7 @@
 name: aim_mt
 net:
   _target_: seqdeepipc.nets.build_net
+  _convert_: all
   name: aim_mt
   control_dim: ${control_dim}
   n_waypoints: ${data.n_waypoints}

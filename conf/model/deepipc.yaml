@@ -4,6 +4,7 @@
 name: deepipc
 net:
   _target_: seqdeepipc.nets.build_net
+  _convert_: all
   name: deepipc
   control_dim: ${control_dim}
   n_waypoints: ${data.n_waypoints}

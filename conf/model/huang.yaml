@@ -3,6 +3,7 @@
 name: huang
 net:
   _target_: seqdeepipc.nets.build_net
+  _convert_: all
   name: huang
   control_dim: ${control_dim}
   rgb_order: ${variant.rgb_order}

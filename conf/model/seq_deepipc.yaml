@@ -3,6 +3,7 @@
 name: seq_deepipc
 net:
   _target_: seqdeepipc.nets.build_net
+  _convert_: all
   name: seq_deepipc
   control_dim: ${control_dim}
   n_waypoints: ${data.n_waypoints}

@@ -7,8 +7,8 @@ from dataclasses import dataclass
 from typing import Any
 
 from seqdeepipc.benchmarks.common import RECORD_KEYS
+from seqdeepipc.benchmarks.models import BEV_NETS
 
-BEV_NETS = ("seq_deepipc", "deepipc")
 HIDDEN_COLUMNS = {"root", "threads", "measure"}  # constant per run: stated in the header instead
 
 STREAMING_RATIO = 1.2

@@ -158,7 +158,7 @@ class BevProjector(nn.Module):
         seg = seg.detach()
         points = points.detach()
         out_dtype = seg.dtype if seg.is_floating_point() else torch.float32
-        label = seg.argmax(dim=1)  # B x H x W
+        label = seg.max(dim=1).indices  # B x H x W; same indices as argmax, several times faster on CPU
         row, col, valid = self.cell_indices(points[:, 0], points[:, 1])
         sample = torch.arange(b, device=seg.device).view(b, 1, 1)
         cells = self.rows * self.cols
