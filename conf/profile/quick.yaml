@@ -7,3 +7,4 @@ trainer:
   max_epochs: 6
   limit_train_batches: 60
   limit_val_batches: 20
+  limit_test_batches: 40   # 200 of the 620 test windows

@@ -17,8 +17,10 @@ import torch
 from torch import Tensor, nn
 
 from .control import ControlPolicy
+from .data.layout import CLASS_NAMES
 from .losses import task_losses
 from .metrics import metric_collection, per_frame_metrics
+from .nets.blocks import IMAGENET_MEAN, IMAGENET_STD
 from .weighting import TaskWeighting
 
 LOSS_TASKS = ("seg", "depth", "waypoints", "control")
@@ -219,6 +221,14 @@ class NavModule(L.LightningModule):
             "net_config": dict(self.net.config),
             "protocol": self.protocol,
             "tasks": list(self.net.tasks),
+            "normalisation": {
+                "rgb_order": self.net.config.get("rgb_order", "rgb"),
+                "rgb_scale": self.net.config.get("rgb_scale", "unit"),
+                "mean": list(IMAGENET_MEAN),
+                "std": list(IMAGENET_STD),
+            },
+            "classes": list(CLASS_NAMES),
+            "metrics": {k: float(v) for k, v in self.trainer.callback_metrics.items() if v.numel() == 1},
             "rng": {"torch": torch.get_rng_state()},
             **getattr(self, "bundle_extra", {}),
         }

@@ -19,6 +19,7 @@ from omegaconf import DictConfig, OmegaConf
 from . import tracking
 from .bundle import read_bundle
 from .config import CONF_DIR
+from .info import git_state
 from .lit import NavModule
 
 PROTOCOL_KEYS = (
@@ -109,7 +110,8 @@ def train(cfg: DictConfig) -> dict[str, float]:
         "input_spec": input_spec(cfg) | {"frame_rate_hz": float(datamodule.frame_rate_hz)},
         "dataset": datamodule.fingerprint(),
         "mlflow_run_id": logger.run_id if logger is not None else None,
-        "config": OmegaConf.to_container(cfg, resolve=True),
+        "git": git_state(Path(__file__).parent),
+        "config": {k: v for k, v in OmegaConf.to_container(cfg, resolve=True).items() if k != "hydra"},
     }
     trainer = build_trainer(cfg, logger)
     (out_dir / "config.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))
