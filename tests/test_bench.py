@@ -184,6 +184,13 @@ def test_synthetic_benchmark_at_a_given_size(tmp_path):
     )
 
 
+def test_closed_loop_benchmark_reports_steps_per_second(tmp_path):
+    records = bench.main(["what=closed_loop", f"out={tmp_path}", *TINY_ARGS])
+    (r,) = records
+    assert (r["what"], r["unit"], r["policy"], r["image"]) == ("closed_loop", "steps/s", "oracle", "64x32")
+    assert r["min"] > 0 and "closed_loop" in (tmp_path / "results.md").read_text()
+
+
 # --------------------------------------------------------------------------------------------- streaming
 def _window_forward(net, batch, k_last):
     """The full forward on the last ``k_last`` frames of ``batch`` (what streaming must reproduce)."""

@@ -54,9 +54,12 @@ FAULT = ["+fault={deepipc_K2:-1.0}", "variant.lr='${oc.select:fault.${model.name
 
 
 def clean_env(**extra: str) -> dict[str, str]:
-    """The test process's environment without a sweep or parent run id of its own."""
+    """The test process's environment without a sweep or parent run id of its own, one compute thread per
+    process (on a busy 2-core machine two OpenMP threads per job spin against each other: a 3-job smoke
+    sweep took 186 s with 2 threads and 24 s with 1)."""
     env = {k: v for k, v in os.environ.items() if not k.startswith("SEQDEEPIPC_")}
-    return {**env, "MLFLOW_ENABLE_ARTIFACTS_PROGRESS_BAR": "false", **extra}
+    threads = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+    return {**env, **threads, "MLFLOW_ENABLE_ARTIFACTS_PROGRESS_BAR": "false", **extra}
 
 
 def run(args: list[str], env: dict[str, str], log: Path, timeout: int = 1500, cwd: Path = REPO) -> int:

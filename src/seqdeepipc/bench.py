@@ -46,7 +46,7 @@ from seqdeepipc.benchmarks.args import DEFAULT_OUT, WHATS, BenchArgs, parse_args
 from seqdeepipc.benchmarks.common import CPU_MEMORY_MEASURE, CUDA_MEMORY_MEASURE, record, torch_threads
 from seqdeepipc.benchmarks.cost import bench_cost
 from seqdeepipc.benchmarks.latency import bench_eager, bench_streaming, bench_torchscript
-from seqdeepipc.benchmarks.pipeline import bench_bev, bench_data, bench_synthetic
+from seqdeepipc.benchmarks.pipeline import bench_bev, bench_closed_loop, bench_data, bench_synthetic
 from seqdeepipc.benchmarks.report import evaluate_targets, render, to_markdown
 from seqdeepipc.benchmarks.training import bench_matmul, bench_train
 
@@ -71,6 +71,7 @@ BENCHMARKS: dict[str, Callable[[BenchArgs], list[dict[str, Any]]]] = {
     "bev": bench_bev,
     "data": bench_data,
     "synthetic": bench_synthetic,
+    "closed_loop": bench_closed_loop,
 }
 assert tuple(BENCHMARKS) == WHATS, "args.WHATS and BENCHMARKS must list the same benchmarks"
 

@@ -149,3 +149,15 @@ def bench_data(args: BenchArgs) -> list[dict[str, Any]]:
                 )
                 del loader, dm
     return records
+
+
+def bench_closed_loop(args: BenchArgs) -> list[dict[str, Any]]:
+    """Closed-loop control steps per second (world rendering + sensors + oracle policy + kinematics)."""
+    from seqdeepipc.closed_loop.run import closed_loop_steps_per_second
+
+    width, height = _generator_size(args)
+    rates = []
+    for r in range(max(1, min(args.repeats, 3))):
+        out = closed_loop_steps_per_second("oracle", steps=20, size=(width, height), seed=r, frames=60)
+        rates.append(out["steps_per_s"])
+    return [record("closed_loop", None, rates, "steps/s", policy="oracle", image=f"{width}x{height}")]
