@@ -19,4 +19,6 @@ seed: 0
 control_dim: 3     # 3 = (x, y, theta) as the released code trains; 4 = (lx, ly, rx, ry), Table 2's counts
 train: true
 test: true
+closed_loop: false  # true: export the best checkpoint and walk it through the synthetic world after the test
+closed_loop_overrides: []  # extra overrides for python -m seqdeepipc.closed_loop (e.g. ["episodes=2"])
 ckpt_path: null    # a .ckpt path, or "last" to resume the newest run of this model/K/seed/variant

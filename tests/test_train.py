@@ -111,3 +111,16 @@ def test_checkpoint_of_another_model_is_refused(synthetic_root, tmp_path):
     cfg = make_cfg(synthetic_root, tmp_path / "huang" / "a", "model=huang", f"ckpt_path={ckpt}", *common)
     with pytest.raises(ValueError, match="checkpoint holds model 'aim_mt' but the config builds 'huang'"):
         train(cfg)
+
+
+def test_closed_loop_after_training(synthetic_root, tmp_path):
+    cfg = make_cfg(synthetic_root, tmp_path / "run", "model=aim_mt", "seq=1", "logger=none", "closed_loop=true",
+                   "closed_loop_overrides=['episodes=1','torch_threads=1']")  # fmt: skip
+    metrics = train(cfg)
+    for key in ("test/cl_score", "test/cl_completion", "test/cl_success", "test/cl_infractions_per_100m"):
+        assert key in metrics, key
+    assert 0.0 <= metrics["test/cl_completion"] <= 100.0
+    result = json.loads((tmp_path / "run" / "result.json").read_text())
+    assert result["metrics"]["test/cl_score"] == metrics["test/cl_score"]
+    assert (tmp_path / "run" / "export" / "manifest.json").exists()
+    assert (tmp_path / "run" / "closed_loop" / "episodes.csv").exists()

@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import io
 import json
+import subprocess
+import sys
 from pathlib import Path
 
 import hydra
@@ -93,6 +95,34 @@ def write_result(out_dir: Path, cfg: DictConfig, net: torch.nn.Module, metrics: 
     return path
 
 
+CLOSED_LOOP_METRICS = {  # closed_loop.json metric -> the key this run's result and MLflow get
+    "score": "test/cl_score",
+    "route_completion_pct": "test/cl_completion",
+    "success_rate_pct": "test/cl_success",
+    "infractions_per_100m": "test/cl_infractions_per_100m",
+}
+
+
+def run_closed_loop(cfg: DictConfig, ckpt: str, out_dir: Path) -> dict[str, float]:
+    """Export the best checkpoint and walk it through the synthetic world (``closed_loop=true``).
+
+    Runs in a subprocess: the closed loop is a Hydra app of its own and this job already holds Hydra.
+    """
+    from .export import export, source_from_checkpoint
+
+    artifact_dir = out_dir / "export"
+    export(source_from_checkpoint(ckpt), artifact_dir, formats=("torchscript",), log_to_mlflow=False)
+    cl_dir = out_dir / "closed_loop"
+    cmd = [
+        sys.executable, "-m", "seqdeepipc.closed_loop", f"artifact={artifact_dir}", f"data.root={cfg.data.root}",
+        f"out_dir={cl_dir}", f"paths.root_dir={cfg.paths.root_dir}", "mlflow=false", "pictures.gif_episodes=0",
+        *[str(o) for o in cfg.get("closed_loop_overrides", [])],
+    ]  # fmt: skip
+    subprocess.run(cmd, check=True)
+    summary = json.loads((cl_dir / "closed_loop.json").read_text())["metrics"]
+    return {key: float(summary[name]) for name, key in CLOSED_LOOP_METRICS.items() if name in summary}
+
+
 def train(cfg: DictConfig) -> dict[str, float]:
     """Fit and test one configuration; returns the final metrics (also written to metrics.json)."""
     L.seed_everything(int(cfg.seed), workers=True)
@@ -126,6 +156,11 @@ def train(cfg: DictConfig) -> dict[str, float]:
             best = trainer.checkpoint_callback.best_model_path if trainer.checkpoint_callback else ""
             trainer.test(module, datamodule=datamodule, ckpt_path=best or None)
             metrics.update({k: float(v) for k, v in trainer.callback_metrics.items()})
+            if cfg.get("closed_loop") and best:
+                closed = run_closed_loop(cfg, best, out_dir)
+                metrics.update(closed)
+                if logger is not None:
+                    logger.log_metrics(closed)
         write_result(out_dir, cfg, net, metrics, logger)
         best = trainer.checkpoint_callback.best_model_path if trainer.checkpoint_callback else ""
         tracking.log_artifacts(logger, [out_dir / "config.yaml", out_dir / "result.json", out_dir / "test_frames.csv"])
