@@ -10,12 +10,12 @@ import sys
 
 import pytest
 import torch
-from test_train import make_cfg
 
 import seqdeepipc
 from seqdeepipc.bundle import BUNDLE_KEY, net_state_dict, read_bundle
 from seqdeepipc.nets import build_net
 from seqdeepipc.train import train
+from test_train import make_cfg
 
 
 @pytest.fixture(scope="module")

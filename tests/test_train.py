@@ -35,7 +35,9 @@ def make_cfg(root: Path, out: Path, *overrides: str):
 
 # K = 1 for every model here; all 12 model x K cells also run in tests/test_sweep.py's smoke multirun.
 @pytest.mark.parametrize("model", MODELS)
-@pytest.mark.parametrize("seq", [1, pytest.param(2, marks=pytest.mark.slow), pytest.param(3, marks=pytest.mark.slow)])
+@pytest.mark.parametrize(
+    "seq", [1, pytest.param(2, marks=pytest.mark.slow), pytest.param(3, marks=pytest.mark.slow)]
+)
 def test_every_model_and_k_runs(synthetic_root, tmp_path, model, seq):
     cfg = make_cfg(synthetic_root, tmp_path / "run", f"model={model}", f"seq={seq}", "logger=none",
                    "+trainer.fast_dev_run=true", "callbacks=none")  # fmt: skip
@@ -74,7 +76,9 @@ def test_mlflow_round_trip(synthetic_root, tmp_path):
     assert run.data.metrics["test/wp_mae"] == pytest.approx(metrics["test/wp_mae"])
     names = {a.path for a in client.list_artifacts(run.info.run_id)}
     assert {"config.yaml", "result.json", "test_frames.csv", "figures", "checkpoints"} <= names
-    assert [a.path for a in client.list_artifacts(run.info.run_id, "checkpoints")] == ["checkpoints/best.ckpt"]
+    assert [a.path for a in client.list_artifacts(run.info.run_id, "checkpoints")] == [
+        "checkpoints/best.ckpt"
+    ]
     assert len(client.list_artifacts(run.info.run_id, "figures")) == 1
 
 
@@ -96,10 +100,20 @@ def test_failed_run_ends_failed(synthetic_root, tmp_path, monkeypatch):
 
 
 def test_resume_matches_uninterrupted(synthetic_root, tmp_path):
-    common = ["model=aim_mt", "seq=1", "logger=none", "trainer.limit_train_batches=3", "trainer.limit_test_batches=2"]
+    common = [
+        "model=aim_mt",
+        "seq=1",
+        "logger=none",
+        "trainer.limit_train_batches=3",
+        "trainer.limit_test_batches=2",
+    ]
     full = train(make_cfg(synthetic_root, tmp_path / "full" / "a", *common, "trainer.max_epochs=2"))
     train(make_cfg(synthetic_root, tmp_path / "resumed" / "a", *common, "trainer.max_epochs=1"))
-    resumed = train(make_cfg(synthetic_root, tmp_path / "resumed" / "b", *common, "trainer.max_epochs=2", "ckpt_path=last"))
+    resumed = train(
+        make_cfg(
+            synthetic_root, tmp_path / "resumed" / "b", *common, "trainer.max_epochs=2", "ckpt_path=last"
+        )
+    )
     for key in ("test/wp_mae", "test/seg_iou", "test/depth_mae"):
         assert resumed[key] == pytest.approx(full[key], rel=1e-5, abs=1e-6), key
 

@@ -71,8 +71,15 @@ def load_strict(net: nn.Module, state: dict[str, torch.Tensor], source: str) -> 
         if missing:
             parts.append(f"missing keys: {', '.join(missing[:10])}" + (" …" if len(missing) > 10 else ""))
         if unexpected:
-            parts.append(f"unexpected keys: {', '.join(unexpected[:10])}" + (" …" if len(unexpected) > 10 else ""))
+            parts.append(
+                f"unexpected keys: {', '.join(unexpected[:10])}" + (" …" if len(unexpected) > 10 else "")
+            )
         for k in shapes[:10]:
-            parts.append(f"{k}: checkpoint shape {tuple(state[k].shape)}, network expects {tuple(own[k].shape)}")
-        raise ValueError(f"{source}: refusing a partial load of {getattr(net, 'name', type(net).__name__)}: " + "; ".join(parts))
+            parts.append(
+                f"{k}: checkpoint shape {tuple(state[k].shape)}, network expects {tuple(own[k].shape)}"
+            )
+        raise ValueError(
+            f"{source}: refusing a partial load of {getattr(net, 'name', type(net).__name__)}: "
+            + "; ".join(parts)
+        )
     net.load_state_dict(state, strict=True)

@@ -15,9 +15,9 @@ from hydra.utils import instantiate
 from omegaconf import DictConfig, open_dict
 
 from . import tracking
+from .bundle import read_bundle
 from .config import CONF_DIR
 from .nets import build_net
-from .bundle import read_bundle
 from .train import build_module, build_trainer
 
 
@@ -48,7 +48,9 @@ def evaluate(cfg: DictConfig) -> dict[str, float]:
             logger.log_hyperparams({"ckpt_path": ckpt_path, "model": cfg.model.name, "seq": cfg.seq})
         trainer.test(module, datamodule=datamodule, ckpt_path=ckpt_path)
         metrics = {k: float(v) for k, v in trainer.callback_metrics.items()}
-        (out_dir / "result.json").write_text(json.dumps({"ckpt_path": ckpt_path, "metrics": metrics}, indent=2))
+        (out_dir / "result.json").write_text(
+            json.dumps({"ckpt_path": ckpt_path, "metrics": metrics}, indent=2)
+        )
         tracking.log_artifacts(logger, [out_dir / "result.json", out_dir / "test_frames.csv"])
         tracking.log_artifacts(logger, sorted((out_dir / "figures").glob("*.png")), "figures")
         tracking.end_run(logger, "FINISHED")

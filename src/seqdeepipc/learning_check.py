@@ -60,7 +60,9 @@ def main(argv: list[str]) -> int:
         else:
             extra.append(a)
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
-        cfg = compose("train", overrides=["profile=quick", "seq=3", "paths.root_dir=" + str(Path.cwd()), *extra])
+        cfg = compose(
+            "train", overrides=["profile=quick", "seq=3", "paths.root_dir=" + str(Path.cwd()), *extra]
+        )
     baseline = trivial_baselines(instantiate(cfg.data))
     results = [run_model(m, extra) for m in models]
     text = table(results, baseline)

@@ -24,7 +24,15 @@ from .nets.blocks import IMAGENET_MEAN, IMAGENET_STD
 from .weighting import TaskWeighting
 
 LOSS_TASKS = ("seg", "depth", "waypoints", "control")
-METRIC_COLUMNS = ("seg_iou", "seg_miou", "depth_mae", "wp_mae", "wp_mae_paper", "ctrl_mae", "ctrl_mae_blended")
+METRIC_COLUMNS = (
+    "seg_iou",
+    "seg_miou",
+    "depth_mae",
+    "wp_mae",
+    "wp_mae_paper",
+    "ctrl_mae",
+    "ctrl_mae_blended",
+)
 
 
 def tensors_of(batch: dict) -> dict[str, Tensor]:
@@ -198,7 +206,9 @@ class NavModule(L.LightningModule):
             writer.writerows({k: r[k] for k in ["route", "stem", *columns]} for r in self._test_rows)
             for name, stat in (("avg", _mean), ("stddev", _pstd)):
                 row = {"route": name, "stem": ""}
-                row.update({c: stat([r[c] for r in self._test_rows if not math.isnan(r[c])]) for c in columns})
+                row.update(
+                    {c: stat([r[c] for r in self._test_rows if not math.isnan(r[c])]) for c in columns}
+                )
                 writer.writerow(row)
         return path
 

@@ -33,7 +33,9 @@ INPUT_SPEC_KEYS = ("seq_len", "seq_gap", "wp_gap", "n_waypoints", "bearing_gap",
 def build_module(cfg: DictConfig, net: torch.nn.Module, out_dir: Path) -> NavModule:
     protocol = {k: cfg.variant[k] for k in PROTOCOL_KEYS}
     figures = int(cfg.logger.get("figures", 0) or 0)
-    return NavModule(net, weighting=instantiate(cfg.weighting), protocol=protocol, figures=figures, out_dir=out_dir)
+    return NavModule(
+        net, weighting=instantiate(cfg.weighting), protocol=protocol, figures=figures, out_dir=out_dir
+    )
 
 
 def build_trainer(cfg: DictConfig, logger) -> L.Trainer:
@@ -163,7 +165,9 @@ def train(cfg: DictConfig) -> dict[str, float]:
                     logger.log_metrics(closed)
         write_result(out_dir, cfg, net, metrics, logger)
         best = trainer.checkpoint_callback.best_model_path if trainer.checkpoint_callback else ""
-        tracking.log_artifacts(logger, [out_dir / "config.yaml", out_dir / "result.json", out_dir / "test_frames.csv"])
+        tracking.log_artifacts(
+            logger, [out_dir / "config.yaml", out_dir / "result.json", out_dir / "test_frames.csv"]
+        )
         tracking.log_artifacts(logger, sorted((out_dir / "figures").glob("*.png")), "figures")
         tracking.log_artifacts(logger, [Path(best)] if best else [], "checkpoints")
         tracking.end_run(logger, "FINISHED")

@@ -7,7 +7,18 @@ from pathlib import Path
 from typing import Any
 
 # every benchmark name, in the order they run by default (``bench.BENCHMARKS`` implements each)
-WHATS = ("cost", "eager", "torchscript", "streaming", "train", "matmul", "bev", "data", "synthetic", "closed_loop")
+WHATS = (
+    "cost",
+    "eager",
+    "torchscript",
+    "streaming",
+    "train",
+    "matmul",
+    "bev",
+    "data",
+    "synthetic",
+    "closed_loop",
+)
 MODELS = ("seq_deepipc", "deepipc", "aim_mt", "huang")
 DEVICES = ("cpu", "cuda")
 VARIANTS = (

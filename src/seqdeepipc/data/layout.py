@@ -113,7 +113,10 @@ def write_routepoints(route_dir: Path, lats: list[float], lons: list[float]) -> 
     write_yaml(
         routepoint_file(route_dir),
         {
-            "route_point": {"latitude": [float(v) for v in lats[:-1]], "longitude": [float(v) for v in lons[:-1]]},
+            "route_point": {
+                "latitude": [float(v) for v in lats[:-1]],
+                "longitude": [float(v) for v in lons[:-1]],
+            },
             "last_point": {"latitude": float(lats[-1]), "longitude": float(lons[-1])},
         },
     )
@@ -139,9 +142,13 @@ def read_routepoints(route_dir: Path) -> tuple[list[float], list[float]]:
             "and last_point: {latitude: .., longitude: ..}"
         ) from None
     if len(lats) != len(lons):
-        raise ValueError(f"{path}: route_point.latitude has {len(lats) - 1} entries, longitude {len(lons) - 1}")
+        raise ValueError(
+            f"{path}: route_point.latitude has {len(lats) - 1} entries, longitude {len(lons) - 1}"
+        )
     if len(lats) < 2:
-        raise ValueError(f"{path}: expected at least 2 route points (including last_point), found {len(lats)}")
+        raise ValueError(
+            f"{path}: expected at least 2 route points (including last_point), found {len(lats)}"
+        )
     return lats, lons
 
 
