@@ -608,3 +608,20 @@ def test_compare_errors_name_the_option(hand_store, tmp_path):
         compare.compare(compose_compare("tracking_uri=null"))
     with pytest.raises(FileNotFoundError, match=r"sweep_dir=.*nowhere: no such folder"):
         compare.compare(compose_compare(f"sweep_dir={tmp_path / 'nowhere'}"))
+
+
+def test_closed_loop_column_group_appears_only_when_measured(tmp_path):
+    base = {"variant": "paper", "n_params": 1, "state_dict_bytes": 1, "tasks": ["seg"]}
+    plain = [
+        {**base, "model": "aim_mt", "seq": 1, "seed": s, "metrics": {"test/seg_iou": 0.5}} for s in (0, 1)
+    ]
+    compare.write_tables(plain, tmp_path / "a")
+    assert "Closed loop" not in (tmp_path / "a" / "comparison.md").read_text()
+    walked = [
+        {**r, "metrics": {**r["metrics"], "test/cl_score": 40.0 + 20 * r["seed"], "test/cl_completion": 80.0}}
+        for r in plain
+    ]
+    compare.write_tables(walked, tmp_path / "b")
+    md = (tmp_path / "b" / "comparison.md").read_text()
+    assert "## Closed loop in the synthetic world" in md
+    assert "**50.000 ± 14.142**" in md and "**80.000 ± 0.000**" in md

@@ -70,6 +70,14 @@ EXTRA = (
     Column("ctrl_mae_blended", "Ctrl MAE blended ↓", False),
     Column("latency_ms", "Latency ms ↓", False),
 )
+# Written by train.py when the sweep runs with closed_loop=true (docs/closed_loop.md).
+CLOSED_LOOP = (
+    Column("cl_score", "CL score ↑", True),
+    Column("cl_completion", "Route completion % ↑", True),
+    Column("cl_success", "Success % ↑", True),
+    Column("cl_infractions_per_100m", "Infractions /100 m ↓", False),
+)
+CLOSED_LOOP_TITLE = "\n## Closed loop in the synthetic world, mean ± std over seeds (best in bold)\n\n"
 INPUTS = {
     "huang": "RGB-D, high-level command",
     "aim_mt": "RGB, GNSS",
@@ -890,6 +898,8 @@ def write_tables(
     rows = summarize(results)
     analysis = analyse(results, frames, reference, TABLE3 + EXTRA, n_boot, n_perm, level, alpha, seed)
     md = TABLE3_TITLE + markdown_table3(rows, analysis=analysis) + legend(analysis) + missing_text(missing)
+    if any("test/cl_score" in r.get("metrics", {}) for r in results):
+        md += CLOSED_LOOP_TITLE + markdown_table3(summarize(results, CLOSED_LOOP), columns=CLOSED_LOOP)
     md += "".join(f"\n{note}\n" for note in notes)
     paths = {name: out / name for name in OUTPUT_FILES}
     paths["comparison.md"].write_text(md)

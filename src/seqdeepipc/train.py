@@ -145,9 +145,9 @@ def train(cfg: DictConfig) -> dict[str, float]:
         "git": git_state(Path(__file__).parent),
         "config": {k: v for k, v in OmegaConf.to_container(cfg, resolve=True).items() if k != "hydra"},
     }
-    trainer = build_trainer(cfg, logger)
     (out_dir / "config.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))
     try:
+        trainer = build_trainer(cfg, logger)
         if logger is not None and resume_run_id is None:
             logger.log_hyperparams(tracking.run_params(cfg, n_params))
         metrics: dict[str, float] = {}
