@@ -349,6 +349,7 @@ def test_checkpoint_without_frame_rate_names_the_fix(tmp_path):
 
 
 # ------------------------------------------------------------------------ the authors' converted file
+@pytest.mark.slow
 def test_export_net_file_converted_from_authors_format(tmp_path):
     """An authors' aim_mt state dict -> ``load_authors_state_dict`` -> net file -> the Hydra entry."""
     from hydra import compose, initialize_config_dir

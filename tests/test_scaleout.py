@@ -70,6 +70,8 @@ def children(uri: str) -> tuple[object, list]:
 
 
 # -------------------------------------------------------------------------------------------------- DDP
+# Heavy (several interpreters): `make test-full` runs it; CI's 10-minute budget keeps it out of `make test`.
+@pytest.mark.slow
 def test_ddp_two_cpu_processes(synthetic_root, tmp_path):
     """trainer=ddp on 2 gloo ranks: each rank trains on its own half of the frames, gradients are averaged
     (parameters stay identical), one MLflow run. MGN's task weights are stepped per rank from that rank's
@@ -106,6 +108,8 @@ def test_ddp_two_cpu_processes(synthetic_root, tmp_path):
     assert run_.data.params["trainer.strategy"] == "ddp" and run_.data.params["trainer.devices"] == "2"
 
 
+# Heavy (several interpreters): `make test-full` runs it; CI's 10-minute budget keeps it out of `make test`.
+@pytest.mark.slow
 def test_ddp_inside_a_basic_multirun_is_refused_before_any_job(synthetic_root, tmp_path):
     ddp = ["trainer=ddp", "trainer.accelerator=cpu", "trainer.devices=2"]
     places = [
@@ -121,6 +125,8 @@ def test_ddp_inside_a_basic_multirun_is_refused_before_any_job(synthetic_root, t
 
 
 # ------------------------------------------------------------------------------------ submitit, local
+# Heavy (several interpreters): `make test-full` runs it; CI's 10-minute budget keeps it out of `make test`.
+@pytest.mark.slow
 def test_submitit_local_launcher_runs_two_jobs(synthetic_root, tmp_path):
     sweep_dir = tmp_path / "sweep"
     args = [sys.executable, "-m", "seqdeepipc.train", "-m", "hydra/launcher=slurm_local", "seed=0,1", *JOB,
@@ -186,6 +192,8 @@ def tracking_server(tmp_path):
         log.close()
 
 
+# Heavy (several interpreters): `make test-full` runs it; CI's 10-minute budget keeps it out of `make test`.
+@pytest.mark.slow
 def test_parallel_jobs_write_to_one_tracking_server(synthetic_root, tmp_path, tracking_server):
     uri, store = tracking_server
     sweep_dir = tmp_path / "sweep"

@@ -127,6 +127,7 @@ def test_checkpoint_of_another_model_is_refused(synthetic_root, tmp_path):
         train(cfg)
 
 
+@pytest.mark.slow
 def test_closed_loop_after_training(synthetic_root, tmp_path):
     cfg = make_cfg(synthetic_root, tmp_path / "run", "model=aim_mt", "seq=1", "logger=none", "closed_loop=true",
                    "closed_loop_overrides=['episodes=1','torch_threads=1']")  # fmt: skip
