@@ -10,7 +10,8 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
-N_CLASSES = 20
+from seqdeepipc.data.layout import N_CLASSES
+
 FORWARD_M, LATERAL_M = 16.0, 16.0
 INVALID_SHARE = 0.1
 

@@ -22,6 +22,7 @@ from typing import Any, Dict, List, Mapping, Optional, Sequence
 import torch
 from torch import Tensor, nn
 
+from seqdeepipc.data.layout import N_CLASSES
 from seqdeepipc.nets.base import DrivingNet
 from seqdeepipc.nets.bev import BevProjector, ema_fuse
 from seqdeepipc.nets.blocks import (
@@ -40,7 +41,6 @@ from seqdeepipc.nets.blocks import (
 )
 from seqdeepipc.nets.encoders import EfficientNetEncoder, Pretrained
 
-N_CLASSES = 20
 BEV_GRIDS = ("paper", "authors", "xr14")
 TEMPORAL_FUSIONS = ("ema", "sum")
 PRESETS = ("legged", "xr14")

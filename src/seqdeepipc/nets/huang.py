@@ -14,6 +14,7 @@ from typing import Dict, List
 import torch
 from torch import Tensor, nn
 
+from seqdeepipc.data.layout import N_CLASSES
 from seqdeepipc.nets.base import DrivingNet
 from seqdeepipc.nets.blocks import (
     RGB_ORDERS,
@@ -28,8 +29,6 @@ from seqdeepipc.nets.blocks import (
     up2,
 )
 from seqdeepipc.nets.encoders import Pretrained, ResNetEncoder
-
-N_CLASSES = 20
 
 
 class Huang(DrivingNet):
