@@ -23,12 +23,15 @@ def colorize(labels: np.ndarray) -> np.ndarray:
     return np.asarray(PALETTE, dtype=np.uint8)[labels.clip(0, len(PALETTE) - 1)]
 
 
+def projector_extent(projector) -> tuple[float, float, float, float]:
+    """(left, right, near, far) metres of a BevProjector's grid, for plotting in the robot frame."""
+    return -float(projector.lateral_m), float(projector.lateral_m), 0.0, float(projector.forward_m)
+
+
 def bev_extent(net) -> tuple[float, float, float, float]:
-    """(left, right, near, far) metres covered by the network's BEV grid, for plotting in metres."""
-    bev = getattr(net, "bev_projector", None)
-    lateral = float(getattr(bev, "lateral_m", 16.0))
-    forward = float(getattr(bev, "forward_m", 16.0))
-    return -lateral, lateral, 0.0, forward
+    """The network's BEV extent; nets without a BEV get the paper grid's (±16 m, 16 m) for the plan panel."""
+    projector = getattr(net, "bev_projector", None)
+    return projector_extent(projector) if projector is not None else (-16.0, 16.0, 0.0, 16.0)
 
 
 def bev_labels(occupancy: np.ndarray) -> np.ndarray:

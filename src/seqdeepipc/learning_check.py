@@ -16,6 +16,7 @@ from hydra.utils import instantiate
 
 from .baselines import trivial_baselines
 from .config import CONF_DIR
+from .demo import newest_result
 
 MODELS = ("seq_deepipc", "deepipc", "aim_mt", "huang")
 COLUMNS = ("seg_iou", "seg_miou", "depth_mae", "wp_mae", "ctrl_mae", "ctrl_mae_blended")
@@ -28,8 +29,7 @@ def run_model(model: str, extra: list[str]) -> dict:
     print("$", " ".join(cmd), flush=True)
     if subprocess.call(cmd) != 0:
         return {"model": model, "metrics": {}, "failed": True}
-    found = [p for p in Path("logs").glob(f"runs/{model}-*/*/result.json") if p.stat().st_mtime >= started]
-    return json.loads(max(found, key=lambda p: p.stat().st_mtime).read_text())
+    return json.loads(newest_result(Path("logs"), started).read_text())
 
 
 def table(results: list[dict], baseline: dict[str, float]) -> str:

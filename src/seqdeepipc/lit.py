@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import csv
 import math
+import statistics
 from collections.abc import Callable
 from pathlib import Path
 
@@ -204,7 +205,7 @@ class NavModule(L.LightningModule):
             writer = csv.DictWriter(f, fieldnames=["route", "stem", *columns])
             writer.writeheader()
             writer.writerows({k: r[k] for k in ["route", "stem", *columns]} for r in self._test_rows)
-            for name, stat in (("avg", _mean), ("stddev", _pstd)):
+            for name, stat in (("avg", statistics.fmean), ("stddev", statistics.pstdev)):
                 row = {"route": name, "stem": ""}
                 row.update(
                     {c: stat([r[c] for r in self._test_rows if not math.isnan(r[c])]) for c in columns}
@@ -257,12 +258,5 @@ class NavModule(L.LightningModule):
             torch.set_rng_state(rng)
 
 
-def _mean(values: list[float]) -> float:
-    return sum(values) / len(values) if values else float("nan")
-
-
-def _pstd(values: list[float]) -> float:
-    if not values:
-        return float("nan")
-    m = _mean(values)
-    return math.sqrt(sum((v - m) ** 2 for v in values) / len(values))
+def _nan_safe(stat, values: list[float]) -> float:
+    return stat(values) if values else float("nan")

@@ -136,7 +136,12 @@ def create_parent_run(config: DictConfig, sweep_dir: Path, sweep_id: str) -> str
     name = config.logger.experiment_name
     experiment = client.get_experiment_by_name(name)
     if experiment is None:
-        experiment_id = client.create_experiment(name, artifact_location=_artifact_location(config))
+        experiment_id = client.create_experiment(
+            name,
+            artifact_location=tracking.artifact_uri(
+                config.logger.get("artifact_location"), str(config.logger.tracking_uri)
+            ),
+        )
     else:
         experiment_id = experiment.experiment_id
     overrides = list(config.hydra.overrides.task)
@@ -152,17 +157,6 @@ def create_parent_run(config: DictConfig, sweep_dir: Path, sweep_id: str) -> str
         tags[CELLS_TAG] = text
     run = client.create_run(experiment_id, run_name=f"sweep-{sweep_id}", tags=tags)
     return run.info.run_id
-
-
-def _artifact_location(config: DictConfig) -> str | None:
-    """The logger's artifact root as a URI; none for a tracking server (it stores the artifacts itself)."""
-    location = config.logger.get("artifact_location")
-    if not location or str(config.logger.tracking_uri).startswith(("http://", "https://")):
-        return None
-    if "://" in str(location):
-        return str(location)
-    Path(location).mkdir(parents=True, exist_ok=True)
-    return Path(location).resolve().as_uri()
 
 
 def compare_config(record: SweepRecord, options: dict | None = None) -> DictConfig:

@@ -22,6 +22,16 @@ def store_uri(tracking_uri: str) -> str:
     return tracking_uri
 
 
+def artifact_uri(location: str | None, tracking_uri: str) -> str | None:
+    """The artifact root as a URI (folder created); none for a tracking server (it stores artifacts itself)."""
+    if not location or tracking_uri.startswith(("http://", "https://")):
+        return None
+    if "://" in str(location):
+        return str(location)
+    Path(location).mkdir(parents=True, exist_ok=True)
+    return Path(location).resolve().as_uri()
+
+
 def make_logger(cfg: DictConfig, run_id: str | None = None) -> MLFlowLogger | None:
     """The run's MLFlowLogger, or None when ``logger=none``. ``run_id`` resumes an existing run."""
     lcfg = cfg.logger
@@ -32,15 +42,11 @@ def make_logger(cfg: DictConfig, run_id: str | None = None) -> MLFlowLogger | No
         tags["mlflow.parentRunId"] = str(lcfg.parent_run_id)
     if os.environ.get("SEQDEEPIPC_SWEEP_ID"):
         tags["sweep_id"] = os.environ["SEQDEEPIPC_SWEEP_ID"]
-    artifact_location = lcfg.get("artifact_location")
-    if artifact_location and "://" not in str(artifact_location):
-        Path(artifact_location).mkdir(parents=True, exist_ok=True)
-        artifact_location = Path(artifact_location).resolve().as_uri()
     return MLFlowLogger(
         experiment_name=lcfg.experiment_name,
         run_name=lcfg.run_name,
         tracking_uri=store_uri(str(lcfg.tracking_uri)),
-        artifact_location=artifact_location,
+        artifact_location=artifact_uri(lcfg.get("artifact_location"), str(lcfg.tracking_uri)),
         tags=tags if run_id is None else None,
         run_id=run_id,
     )

@@ -47,7 +47,7 @@ from seqdeepipc.config import CONF_DIR, check_seq  # noqa: E402
 from seqdeepipc.data import layout  # noqa: E402
 from seqdeepipc.data.datamodule import Go2DataModule  # noqa: E402
 from seqdeepipc.data.windows import WindowDataset, collate  # noqa: E402
-from seqdeepipc.figures import COMMAND_NAMES, bev_labels, colorize, draw_control, draw_plan  # noqa: E402
+from seqdeepipc.figures import COMMAND_NAMES, bev_labels, colorize, draw_control, draw_plan, projector_extent  # noqa: E402
 from seqdeepipc.nets.bev import BevProjector  # noqa: E402
 
 PROG = "python -m seqdeepipc.data.view"
@@ -361,11 +361,6 @@ def panel_arrays(
         if key in pred:
             out[f"pred_{key}"] = pred[key].numpy()
     return out
-
-
-def projector_extent(projector: BevProjector) -> tuple[float, float, float, float]:
-    """(left, right, near, far) metres of the BEV grid, for plotting in the robot frame."""
-    return -projector.lateral_m, projector.lateral_m, 0.0, projector.forward_m
 
 
 # Image columns of a window figure: (title, array key, kind); prediction columns only when present.
