@@ -44,9 +44,9 @@ demo: $(STAMP)  ## the main job: synthetic data if missing, train seq_deepipc K=
 	@test -f $(DATA)/dataset.yml || $(MAKE) --no-print-directory data
 	$(PY) -m seqdeepipc.demo $(ARGS)
 
-learn: $(STAMP)  ## learning check: every model with profile=quick vs trivial baselines
+learn: $(STAMP)  ## learning check: every model (K=1, profile=quick, 20 epochs, two at a time) vs trivial baselines
 	@test -f $(DATA)/dataset.yml || $(MAKE) --no-print-directory data
-	$(PY) -m seqdeepipc.learning_check $(ARGS)
+	$(PY) -m seqdeepipc.learning_check jobs=2 $(ARGS)
 
 sweep: $(STAMP)  ## MODELS x K=SEQS x SEEDS (PROFILE=paper|quick, ARGS=extra overrides), then the tables
 	@test -f $(DATA)/dataset.yml || $(MAKE) --no-print-directory data

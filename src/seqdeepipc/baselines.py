@@ -2,6 +2,10 @@
 
 mean waypoints and mean control (over the training windows), the majority class everywhere, the mean
 depth everywhere; scored on the test routes with the same metric classes as the networks.
+
+The blended (PID + MLP) control is not a learnt output: the authors' PID is a speed/turn controller
+with fixed gains, not a model of the operator's joystick. Its reference is the same PID on the TRUE
+waypoints (``pid_on_true_waypoints``), stepped in test order with the state reset per route.
 """
 
 from __future__ import annotations
@@ -9,6 +13,7 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
+from .control import ControlPolicy
 from .data.layout import N_CLASSES
 from .metrics import metric_collection
 
@@ -63,9 +68,33 @@ def score_trivial(stats: dict[str, Tensor], test_loader) -> dict[str, float]:
     return {f"test/{k}": float(v) for k, v in metrics.compute().items()}
 
 
-def trivial_baselines(datamodule) -> dict[str, float]:
-    """Fit on the training routes, score on the test routes."""
+@torch.no_grad()
+def pid_on_true_waypoints(
+    test_loader, turn_sign: float, control_dim: int = 3, reset_per_route: bool = True
+) -> float:
+    """Control MAE of the authors' PID driven by the ground-truth waypoints (the blend's reference)."""
+    policy = ControlPolicy(control_dim=control_dim, controller="pid_only", turn_sign=turn_sign)
+    total, n, last_route = 0.0, 0, None
+    for batch in test_loader:
+        for i, meta in enumerate(batch["meta"]):
+            if reset_per_route and meta["route"] != last_route:
+                policy.reset()
+            last_route = meta["route"]
+            u, _ = policy.step(batch["waypoints"][i : i + 1], None, batch["speed"][i : i + 1, 0])
+            total += float((u - batch["control"][i : i + 1]).abs().mean())
+            n += 1
+    if n == 0:
+        raise ValueError("trivial baselines: the test split has no windows")
+    return total / n
+
+
+def trivial_baselines(datamodule, turn_sign: float = -1.0, reset_per_route: bool = True) -> dict[str, float]:
+    """Fit on the training routes, score on the test routes; ``test/ctrl_mae_blended`` is the PID reference."""
     datamodule.setup("fit")
     stats = fit_trivial(datamodule.train_dataloader())
     datamodule.setup("test")
-    return score_trivial(stats, datamodule.test_dataloader())
+    scores = score_trivial(stats, datamodule.test_dataloader())
+    scores["test/ctrl_mae_blended"] = pid_on_true_waypoints(
+        datamodule.test_dataloader(), turn_sign, int(stats["control"].numel()), reset_per_route
+    )
+    return scores

@@ -23,9 +23,14 @@ def newest_result(log_dir: Path, since: float) -> Path:
     return max(results, key=lambda p: p.stat().st_mtime)
 
 
-def main(argv: list[str]) -> int:
+def with_defaults(defaults: list[str], argv: list[str]) -> list[str]:
+    """``defaults`` (``key=value``) whose key ``argv`` does not set, then ``argv``."""
     keys = {a.split("=", 1)[0] for a in argv}
-    overrides = [d for d in DEFAULTS if d.split("=", 1)[0] not in keys] + argv
+    return [d for d in defaults if d.split("=", 1)[0] not in keys] + argv
+
+
+def main(argv: list[str]) -> int:
+    overrides = with_defaults(DEFAULTS, argv)
     started = time.time()
     cmd = [sys.executable, "-m", "seqdeepipc.train", *overrides]
     print("$", " ".join(cmd), flush=True)

@@ -1,11 +1,18 @@
 """``make learn``: train every model with ``profile=quick`` and set its test metrics beside trivial
 baselines (mean waypoints / mean control / majority class / mean depth). A model that has learnt
-something beats them clearly. Extra ``key=value`` arguments go to every training run.
+something beats them clearly (by ``CLEAR_MARGIN``); the exit status is 1 unless every model does on every
+metric it has.
+
+``models=a,b`` picks models; ``jobs=N`` trains N models at once (each with cpu_count / N torch threads
+and one loader worker: on a 2-core CPU two single-threaded runs do 15-40 % more work than one run with
+two threads); other ``key=value`` arguments go to every training run. Each run's output goes to
+``logs/learning_check/<model>.log``; the table to ``logs/learning_check.md`` whenever a model finishes.
 """
 
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 import time
@@ -16,24 +23,79 @@ from hydra.utils import instantiate
 
 from .baselines import trivial_baselines
 from .config import CONF_DIR
-from .demo import newest_result
+from .demo import with_defaults
 
 MODELS = ("seq_deepipc", "deepipc", "aim_mt", "huang")
+# training cost per sample, relative (bench, 64x128): the longest start first when jobs > 1
+COST = {"seq_deepipc": 1.0, "deepipc": 1.4, "aim_mt": 1.7, "huang": 4.0}
+DEFAULTS = ["seq=1", "profile=quick", "trainer.max_epochs=20"]  # each can be overridden: ARGS="seq=3"
 COLUMNS = ("seg_iou", "seg_miou", "depth_mae", "wp_mae", "ctrl_mae", "ctrl_mae_blended")
 HIGHER_IS_BETTER = {"seg_iou", "seg_miou"}
+# the learnt outputs; ctrl_mae_blended is shown beside the PID on the true waypoints, not judged
+JUDGED = ("seg_iou", "seg_miou", "depth_mae", "wp_mae", "ctrl_mae")
+LOG_DIR = Path("logs")
 
 
-def run_model(model: str, extra: list[str]) -> dict:
-    started = time.time()
-    cmd = [sys.executable, "-m", "seqdeepipc.train", f"model={model}", "seq=3", "profile=quick", *extra]
-    print("$", " ".join(cmd), flush=True)
-    if subprocess.call(cmd) != 0:
-        return {"model": model, "metrics": {}, "failed": True}
-    return json.loads(newest_result(Path("logs"), started).read_text())
+class Run:
+    """One training subprocess; its run folder ends in a suffix unique to this check and model."""
+
+    def __init__(self, model: str, overrides: list[str], threads: int | None) -> None:
+        self.model, self.started = model, time.time()
+        self.suffix = f"learn{os.getpid()}-{model}"
+        env = dict(os.environ, SEQDEEPIPC_RUN_SUFFIX=self.suffix)
+        if threads is not None:
+            env["OMP_NUM_THREADS"] = str(threads)
+        cmd = [sys.executable, "-m", "seqdeepipc.train", f"model={model}", *overrides]
+        self.log = LOG_DIR / "learning_check" / f"{model}.log"
+        self.log.parent.mkdir(parents=True, exist_ok=True)
+        print(f"[learn] {model}: started (output in {self.log})\n  $ {' '.join(cmd)}", flush=True)
+        with self.log.open("w") as out:
+            self.proc = subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT, env=env)
+
+    def result(self) -> dict:
+        minutes = (time.time() - self.started) / 60
+        found = sorted(LOG_DIR.glob(f"runs/{self.model}-K*/*-{self.suffix}/result.json"))
+        if self.proc.returncode != 0 or not found:
+            print(f"[learn] {self.model}: FAILED after {minutes:.1f} min (see {self.log})", flush=True)
+            return {"model": self.model, "metrics": {}, "failed": True, "minutes": minutes}
+        print(f"[learn] {self.model}: finished in {minutes:.1f} min", flush=True)
+        return {**json.loads(found[-1].read_text()), "model": self.model, "minutes": minutes}
+
+
+def run_all(models: tuple[str, ...], overrides: list[str], jobs: int, on_result) -> list[dict]:
+    """Train ``models``, ``jobs`` at a time; ``on_result(results)`` after each; results in ``models`` order."""
+    threads = max(1, (os.cpu_count() or 1) // jobs) if jobs > 1 else None
+    if jobs > 1 and not any(o.startswith("data.num_workers=") for o in overrides):
+        overrides = [*overrides, "data.num_workers=1"]
+    queue = sorted(models, key=lambda m: -COST.get(m, 1.0)) if jobs > 1 else list(models)
+    running: list[Run] = []
+    done: dict[str, dict] = {}
+    while queue or running:
+        while queue and len(running) < jobs:
+            running.append(Run(queue.pop(0), overrides, threads))
+        time.sleep(2.0)
+        for run in [r for r in running if r.proc.poll() is not None]:
+            running.remove(run)
+            done[run.model] = run.result()
+            on_result([done[m] for m in models if m in done])
+    return [done[m] for m in models]
+
+
+CLEAR_MARGIN = 0.2  # "clearly better": at least 20 % lower error (or 20 % higher IoU) than the baseline
+
+
+def verdict(metric: str, value: float, base: float) -> str:
+    """✓ clearly better, ~ better by less than CLEAR_MARGIN, ✗ not better than the trivial baseline."""
+    if metric in HIGHER_IS_BETTER:
+        gain = value / base - 1.0 if base > 0 else float("inf")
+    else:
+        gain = 1.0 - value / base if base > 0 else -float("inf")
+    return "✓" if gain >= CLEAR_MARGIN else ("~" if gain > 0 else "✗")
 
 
 def table(results: list[dict], baseline: dict[str, float]) -> str:
-    lines = ["| model | " + " | ".join(COLUMNS) + " |", "|---|" + "---:|" * len(COLUMNS)]
+    """Markdown: one row per model (value, ratio to the baseline, verdict), then the baseline row."""
+    lines = ["| model | " + " | ".join(COLUMNS) + " | minutes |", "|---|" + "---:|" * (len(COLUMNS) + 1)]
     for r in results:
         cells = []
         for c in COLUMNS:
@@ -41,36 +103,63 @@ def table(results: list[dict], baseline: dict[str, float]) -> str:
             base = baseline.get(f"test/{c}")
             if v is None:
                 cells.append("–")
-                continue
-            better = base is None or (v > base if c in HIGHER_IS_BETTER else v < base)
-            cells.append(f"{v:.4f}" + ("" if better else " ✗"))
+            elif base is None:
+                cells.append(f"{v:.4f}")
+            else:
+                mark = f" {verdict(c, v, base)}" if c in JUDGED else ""
+                cells.append(f"{v:.4f} ({v / base:.2f}×){mark}")
         name = r["model"] + (" (failed)" if r.get("failed") else "")
-        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+        lines.append(f"| {name} | " + " | ".join(cells) + f" | {r.get('minutes', float('nan')):.1f} |")
     cells = [f"{baseline[f'test/{c}']:.4f}" if f"test/{c}" in baseline else "–" for c in COLUMNS]
-    lines.append("| trivial baseline | " + " | ".join(cells) + " |")
-    return "\n".join(lines) + "\n\n✗ = not better than the trivial baseline\n"
+    lines.append("| trivial baseline | " + " | ".join(cells) + " | |")
+    return "\n".join(lines) + (
+        "\n\n(ratio to the trivial baseline) ✓ clearly better (by ≥ 20 %), ~ better by less, ✗ not better.\n"
+        "ctrl_mae_blended: the baseline cell is the authors' PID on the TRUE waypoints (the blend's reference;\n"
+        "the PID is a fixed-gain controller, not a model of the joystick), shown as a ratio, not judged.\n"
+    )
+
+
+def all_clear(results: list[dict], baseline: dict[str, float]) -> bool:
+    """Every model finished and beats every baseline it has a metric for by the clear margin."""
+    for r in results:
+        if r.get("failed"):
+            return False
+        for c in JUDGED:
+            v, base = r["metrics"].get(f"test/{c}"), baseline.get(f"test/{c}")
+            if v is not None and base is not None and verdict(c, v, base) != "✓":
+                return False
+    return True
 
 
 def main(argv: list[str]) -> int:
-    models = MODELS
-    extra = []
+    models, jobs, extra = MODELS, 1, []
     for a in argv:
         if a.startswith("models="):
             models = tuple(a.split("=", 1)[1].split(","))
+        elif a.startswith("jobs="):
+            jobs = int(a.split("=", 1)[1])
         else:
             extra.append(a)
+    unknown = [m for m in models if m not in MODELS]
+    if unknown or jobs < 1:
+        raise SystemExit(f"learning_check: models must be among {list(MODELS)} and jobs >= 1, got {argv}")
+    overrides = with_defaults(DEFAULTS, extra)
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
-        cfg = compose(
-            "train", overrides=["profile=quick", "seq=3", "paths.root_dir=" + str(Path.cwd()), *extra]
-        )
-    baseline = trivial_baselines(instantiate(cfg.data))
-    results = [run_model(m, extra) for m in models]
-    text = table(results, baseline)
-    out = Path("logs") / "learning_check.md"
+        cfg = compose("train", overrides=["paths.root_dir=" + str(Path.cwd()), *overrides])
+    print("[learn] trivial baselines: fitting on the training routes, scoring on the test routes", flush=True)
+    baseline = trivial_baselines(
+        instantiate(cfg.data), float(cfg.variant.turn_sign), bool(cfg.variant.pid_reset_per_route)
+    )
+    out = LOG_DIR / "learning_check.md"
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(text)
-    print("\n" + text + f"\nwritten to {out}")
-    return 0 if not any(r.get("failed") for r in results) else 1
+    header = f"Learning check: {' '.join(overrides)}\n\n"
+
+    def write(results: list[dict]) -> None:  # after every model: a stopped check keeps what finished
+        out.write_text(header + table(results, baseline))
+
+    results = run_all(models, overrides, jobs, write)
+    print("\n" + out.read_text() + f"\nwritten to {out}")
+    return 0 if all_clear(results, baseline) else 1
 
 
 if __name__ == "__main__":

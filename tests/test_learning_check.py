@@ -1,0 +1,105 @@
+"""Trivial baselines (what a trained model must beat) and the learning check's verdicts."""
+
+import numpy as np
+import pytest
+import torch
+
+from seqdeepipc.baselines import fit_trivial, score_trivial, trivial_outputs
+from seqdeepipc.data.layout import N_CLASSES
+from seqdeepipc.learning_check import all_clear, table, verdict
+
+
+def fake_batch(rng: np.random.Generator, b: int = 3, k: int = 2, h: int = 4, w: int = 6) -> dict:
+    depth = rng.uniform(0, 1, size=(b, k, 1, h, w)).astype(np.float32)
+    depth[rng.uniform(size=depth.shape) < 0.2] = np.nan  # invalid points
+    return {
+        "rgb": torch.zeros(b, k, 3, h, w, dtype=torch.uint8),
+        "seg": torch.from_numpy(rng.choice([1, 2, 3, 9], p=[0.5, 0.2, 0.2, 0.1], size=(b, k, h, w))),
+        "depth": torch.from_numpy(depth),
+        "waypoints": torch.from_numpy(rng.normal(size=(b, 5, 2)).astype(np.float32)),
+        "control": torch.from_numpy(rng.uniform(-1, 1, size=(b, 3)).astype(np.float32)),
+    }
+
+
+def test_fit_trivial_matches_numpy_statistics():
+    rng = np.random.default_rng(0)
+    batches = [fake_batch(rng) for _ in range(4)]
+    stats = fit_trivial(batches)
+    wp = np.concatenate([b["waypoints"].numpy() for b in batches])
+    ctrl = np.concatenate([b["control"].numpy() for b in batches])
+    seg = np.concatenate([b["seg"][:, -1].numpy().ravel() for b in batches])  # current frame only
+    depth = np.concatenate([b["depth"][:, -1].numpy().ravel() for b in batches])
+    np.testing.assert_allclose(stats["waypoints"].numpy(), wp.mean(0), rtol=1e-6)
+    np.testing.assert_allclose(stats["control"].numpy(), ctrl.mean(0), rtol=1e-6)
+    assert int(stats["majority_class"]) == int(np.bincount(seg).argmax())
+    assert float(stats["depth"]) == pytest.approx(float(np.nanmean(depth)), rel=1e-6)
+
+
+def test_fit_trivial_refuses_an_empty_split():
+    with pytest.raises(ValueError, match="the training split has no windows"):
+        fit_trivial([])
+
+
+def test_trivial_scores_equal_closed_form_values():
+    rng = np.random.default_rng(1)
+    train = [fake_batch(rng) for _ in range(3)]
+    test = [fake_batch(rng) for _ in range(2)]
+    stats = fit_trivial(train)
+    out = trivial_outputs(stats, test[0])
+    assert out["seg"].shape == (3, 2, N_CLASSES, 4, 6) and out["control"].shape == (3, 3)
+    scores = score_trivial(stats, test)
+
+    m = int(stats["majority_class"])
+    ious, ctrl_err, wp_err, depth_err = [], [], [], []
+    for b in test:
+        for i in range(b["seg"].shape[0]):
+            labels = b["seg"][i, -1].numpy()
+            n, n_m = labels.size, int((labels == m).sum())
+            # one-hot prediction of the majority class: intersection n_m, union N + (N - n_m)
+            ious.append(n_m / (2 * n - n_m))
+            d = b["depth"][i, -1].numpy()
+            depth_err.append(np.nanmean(np.abs(d - float(stats["depth"]))))
+        ctrl_err.append(np.abs(b["control"].numpy() - stats["control"].numpy()))
+        wp_err.append(np.abs(b["waypoints"].numpy() - stats["waypoints"].numpy()))
+    assert scores["test/seg_iou"] == pytest.approx(np.mean(ious), rel=1e-6)
+    assert scores["test/ctrl_mae"] == pytest.approx(np.concatenate(ctrl_err).mean(), rel=1e-5)
+    assert scores["test/wp_mae"] == pytest.approx(np.concatenate(wp_err).mean(), rel=1e-5)
+    assert scores["test/depth_mae"] == pytest.approx(np.mean(depth_err), rel=1e-5)
+
+
+@pytest.mark.parametrize(
+    ("metric", "value", "base", "expected"),
+    [
+        ("ctrl_mae", 0.079, 0.1, "✓"),  # 21 % lower
+        ("ctrl_mae", 0.09, 0.1, "~"),
+        ("ctrl_mae", 0.1, 0.1, "✗"),
+        ("ctrl_mae", 0.2, 0.1, "✗"),
+        ("seg_iou", 0.13, 0.1, "✓"),  # 30 % higher
+        ("seg_iou", 0.11, 0.1, "~"),
+        ("seg_iou", 0.09, 0.1, "✗"),
+    ],
+)
+def test_verdict_needs_a_clear_margin(metric, value, base, expected):
+    assert verdict(metric, value, base) == expected
+
+
+def test_table_and_all_clear():
+    baseline = {"test/wp_mae": 0.6, "test/seg_iou": 0.13}
+    good = {"model": "seq_deepipc", "metrics": {"test/wp_mae": 0.3, "test/seg_iou": 0.8}, "minutes": 9.5}
+    weak = {"model": "huang", "metrics": {"test/wp_mae": 0.55, "test/seg_iou": 0.8}, "minutes": 30.0}
+    text = table([good, weak], baseline)
+    assert "| seq_deepipc | 0.8000 (6.15×) ✓ | – | – | 0.3000 (0.50×) ✓ | – | – | 9.5 |" in text
+    assert "0.5500 (0.92×) ~" in text
+    assert "| trivial baseline | 0.1300 | – | – | 0.6000 | – | – | |" in text
+    assert all_clear([good], baseline)
+    assert not all_clear([good, weak], baseline)
+    assert not all_clear([{"model": "aim_mt", "metrics": {}, "failed": True}], baseline)
+
+
+def test_unknown_model_or_jobs_is_refused_before_any_training():
+    from seqdeepipc.learning_check import main
+
+    with pytest.raises(SystemExit, match=r"models must be among \['seq_deepipc', 'deepipc', 'aim_mt', 'huang'\]"):
+        main(["models=seq_deepipc,resnet"])
+    with pytest.raises(SystemExit, match="jobs >= 1"):
+        main(["jobs=0"])
