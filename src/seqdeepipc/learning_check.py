@@ -6,7 +6,8 @@ metric it has.
 ``models=a,b`` picks models; ``jobs=N`` trains N models at once (each with cpu_count / N torch threads
 and one loader worker: on a 2-core CPU two single-threaded runs do 15-40 % more work than one run with
 two threads); other ``key=value`` arguments go to every training run. Each run's output goes to
-``logs/learning_check/<model>.log``; the table to ``logs/learning_check.md`` whenever a model finishes.
+``logs/learning_check/<model>.log``; the table to ``logs/learning_check.md`` and a bar chart of the
+ratios to the baselines to ``logs/learning_check.png`` whenever a model finishes.
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ from hydra.utils import instantiate
 from .baselines import trivial_baselines
 from .config import CONF_DIR
 from .demo import with_defaults
+from .figures import save_baseline_ratios
 
 MODELS = ("seq_deepipc", "deepipc", "aim_mt", "huang")
 # training cost per sample, relative (bench, 64x128): the longest start first when jobs > 1
@@ -156,6 +158,9 @@ def main(argv: list[str]) -> int:
 
     def write(results: list[dict]) -> None:  # after every model: a stopped check keeps what finished
         out.write_text(header + table(results, baseline))
+        save_baseline_ratios(
+            results, baseline, JUDGED, HIGHER_IS_BETTER, CLEAR_MARGIN, out.with_suffix(".png")
+        )
 
     results = run_all(models, overrides, jobs, write)
     print("\n" + out.read_text() + f"\nwritten to {out}")
