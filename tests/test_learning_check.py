@@ -99,7 +99,9 @@ def test_table_and_all_clear():
 def test_unknown_model_or_jobs_is_refused_before_any_training():
     from seqdeepipc.learning_check import main
 
-    with pytest.raises(SystemExit, match=r"models must be among \['seq_deepipc', 'deepipc', 'aim_mt', 'huang'\]"):
+    with pytest.raises(
+        SystemExit, match=r"models must be among \['seq_deepipc', 'deepipc', 'aim_mt', 'huang'\]"
+    ):
         main(["models=seq_deepipc,resnet"])
     with pytest.raises(SystemExit, match="jobs >= 1"):
         main(["jobs=0"])
@@ -109,6 +111,11 @@ def test_ratio_figure_is_written(tmp_path):
     from seqdeepipc.figures import save_baseline_ratios
 
     baseline = {"test/wp_mae": 0.6, "test/seg_iou": 0.13}
-    results = [{"model": "deepipc", "metrics": {"test/wp_mae": 0.3, "test/seg_iou": 0.8}}, {"model": "x", "metrics": {}}]
-    path = save_baseline_ratios(results, baseline, ("seg_iou", "wp_mae"), {"seg_iou"}, 0.2, tmp_path / "r.png")
+    results = [
+        {"model": "deepipc", "metrics": {"test/wp_mae": 0.3, "test/seg_iou": 0.8}},
+        {"model": "x", "metrics": {}},
+    ]
+    path = save_baseline_ratios(
+        results, baseline, ("seg_iou", "wp_mae"), {"seg_iou"}, 0.2, tmp_path / "r.png"
+    )
     assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
