@@ -353,3 +353,27 @@ def test_aim_mt_needs_only_rgb_and_route_points(nets):
     batch = make_batch(1, 2, *SMALL)
     out = run(nets["aim_mt"], {"rgb": batch["rgb"], "route_points": batch["route_points"]})
     assert out["waypoints"].shape == (1, 5, 2)
+
+
+@pytest.mark.parametrize("name", ["seq_deepipc", "deepipc"])
+def test_sigmoid_control_head_keeps_the_state_dict_and_bounds_the_output(name):
+    relu = build_net(name, control_activation="relu")
+    sig = build_net(name, control_activation="sigmoid")
+    assert sig.config["control_activation"] == "sigmoid"
+    assert list(relu.state_dict()) == list(sig.state_dict())
+    assert count_parameters(relu) == count_parameters(sig)
+    head = sig.control_heads.branches[0]
+    z = torch.linspace(-20, 20, 41).view(-1, 1).expand(-1, head[0].in_features)
+    u = sig.control_denorm(head(z.contiguous()))
+    assert bool(
+        (u[:, 0] >= -1).all() and (u[:, 0] <= 1).all() and (u[:, 1] >= 0).all() and (u[:, 1] <= 1).all()
+    )
+    dead = relu.control_denorm(torch.zeros(1, 3))  # a head whose ReLU is off says full left: x = -1
+    assert dead[0, 0].item() == -1.0
+
+
+def test_unknown_control_activation_is_refused():
+    with pytest.raises(
+        ValueError, match=r"deepipc: control_activation must be one of \['relu', 'sigmoid'\], got 'tanh'"
+    ):
+        build_net("deepipc", preset="xr14", control_activation="tanh")

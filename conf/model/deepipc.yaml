@@ -14,5 +14,6 @@ net:
   bev_grid: ${variant.bev_grid}
   temporal_fusion: ${variant.temporal_fusion}
   ema_alpha: ${variant.ema_alpha}
+  control_activation: relu  # the authors' head; sigmoid never dies (docs/variants.md, "Fixes off by default")
   bev_rows: ${data.input_size[0]}   # the authors' BEV has the image's size (zeros_like(seg))
   bev_cols: ${data.input_size[1]}

@@ -14,5 +14,6 @@ net:
   temporal_fusion: ${variant.temporal_fusion}
   ema_alpha: ${variant.ema_alpha}
   mgn_bottleneck: ${variant.mgn_bottleneck}   # which shared parameters MGN measures (rb15's index 209 hits a BN weight)
+  control_activation: relu  # the authors' head; sigmoid never dies (docs/variants.md, "Fixes off by default")
   bev_rows: ${data.input_size[0]}   # the authors' BEV has the image's size (zeros_like(seg))
   bev_cols: ${data.input_size[1]}

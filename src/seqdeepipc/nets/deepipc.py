@@ -187,12 +187,30 @@ class DeepIPC(DrivingNet):
         return out
 
 
-def command_heads(hidden_size: int, control_dim: int, n_commands: int) -> CommandHeads:
+# The head's output activation. "relu" is the authors' (rb15, xr14); with the de-normalisation 2u - 1 a
+# unit that is off outputs -1 and gets no gradient back (measured: docs/learning_check.md). "sigmoid" is
+# bounded and never dead; it has no parameters, so the state dict and the counts do not change.
+CONTROL_ACTIVATIONS = ("relu", "sigmoid")
+
+
+def control_activation_module(owner: str, name: str) -> nn.Module:
+    check_choice(owner, "control_activation", name, CONTROL_ACTIVATIONS)
+    return nn.ReLU() if name == "relu" else nn.Sigmoid()
+
+
+def command_heads(
+    hidden_size: int, control_dim: int, n_commands: int, activation: str = "relu"
+) -> CommandHeads:
     """rb15's ``mlp_controller``: ``n_commands`` x Sequential(Linear(hidden -> control_dim), ReLU)."""
     if n_commands < 1:
         raise ValueError(f"n_commands must be >= 1, got {n_commands}")
     return CommandHeads(
-        [nn.Sequential(nn.Linear(hidden_size, control_dim), nn.ReLU()) for _ in range(n_commands)]
+        [
+            nn.Sequential(
+                nn.Linear(hidden_size, control_dim), control_activation_module("command_heads", activation)
+            )
+            for _ in range(n_commands)
+        ]
     )
 
 
@@ -211,6 +229,7 @@ def deepipc(
     temporal_fusion: str = "ema",
     ema_alpha: float = 0.5,
     max_throttle: float = 1.0,
+    control_activation: str = "relu",
 ) -> DeepIPC:
     """Build DeepIPC: EfficientNet-B3 RGB encoder, B1 BEV encoder, fusion 2816 -> 384 -> 232.
 
@@ -223,6 +242,8 @@ def deepipc(
         bev_rows, bev_cols: BEV size, None = the grid's (128 x 256; xr14 256 x 512); must equal the
             input image size.
         max_throttle: xr14's throttle scale (unused by "legged").
+        control_activation: the control head's output activation, "relu" (as coded) or "sigmoid"
+            (never dead; see ``CONTROL_ACTIVATIONS``).
         Others: see ``DeepIPC``.
     """
     check_choice("deepipc", "preset", preset, PRESETS)
@@ -239,7 +260,8 @@ def deepipc(
         n_waypoints = 3 if n_waypoints is None else n_waypoints
         bev_grid = "xr14" if bev_grid is None else bev_grid
         speed_dim = 2
-        heads = CommandHeads([nn.Sequential(nn.Linear(232, 136), nn.Linear(136, 2), nn.ReLU())])
+        act = control_activation_module("deepipc", control_activation)
+        heads = CommandHeads([nn.Sequential(nn.Linear(232, 136), nn.Linear(136, 2), act)])
         denorm = ControlDenorm([2.0, float(max_throttle)], [-1.0, 0.0])
         input_keys = ("rgb", "points", "route_points", "speed")
     else:
@@ -252,7 +274,7 @@ def deepipc(
         n_waypoints = 5 if n_waypoints is None else n_waypoints
         bev_grid = "paper" if bev_grid is None else bev_grid
         speed_dim = 1
-        heads = command_heads(232, control_dim, n_commands)
+        heads = command_heads(232, control_dim, n_commands, control_activation)
         denorm = joystick_denorm(control_dim)
         input_keys = ("rgb", "points", "route_points", "speed", "command")
     config = {
@@ -269,6 +291,7 @@ def deepipc(
         "temporal_fusion": temporal_fusion,
         "ema_alpha": float(ema_alpha),
         "max_throttle": float(max_throttle),
+        "control_activation": control_activation,
     }
     # xr14 indices [335, 675]: the RGB head conv (last layer shared by the segmentation) and the fusion conv
     mgn = {

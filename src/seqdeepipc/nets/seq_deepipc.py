@@ -37,6 +37,7 @@ def seq_deepipc(
     temporal_fusion: str = "ema",
     ema_alpha: float = 0.5,
     mgn_bottleneck: str = "conv",
+    control_activation: str = "relu",
 ) -> SeqDeepIPC:
     """Build Seq-DeepIPC (12,290,648 parameters with control_dim 3; 12,291,227 with 4 = Table 2).
 
@@ -55,6 +56,8 @@ def seq_deepipc(
         mgn_bottleneck: "conv" (the RGB head conv ``features.8.0`` and the fusion conv, the xr14 pattern)
             or "as_coded" (rb15's indices [209, 500]: the head BN weight ``features.8.1`` and the fusion
             Linear ``fusion.3``).
+        control_activation: the command heads' output activation, "relu" (as coded: a unit that is off
+            gives -1 and no gradient) or "sigmoid" (never dead; same state dict).
     """
     check_choice("seq_deepipc", "rgb_order", rgb_order, RGB_ORDERS)
     check_choice("seq_deepipc", "rgb_scale", rgb_scale, RGB_SCALES)
@@ -76,6 +79,7 @@ def seq_deepipc(
         "temporal_fusion": temporal_fusion,
         "ema_alpha": float(ema_alpha),
         "mgn_bottleneck": mgn_bottleneck,
+        "control_activation": control_activation,
     }
     if mgn_bottleneck == "as_coded":
         perception, driving = "rgb_encoder.features.8.1.weight", "fusion.3.weight"
@@ -96,7 +100,7 @@ def seq_deepipc(
         hidden_size=192,
         speed_dim=1,
         n_waypoints=int(n_waypoints),
-        control_heads=command_heads(192, int(control_dim), int(n_commands)),
+        control_heads=command_heads(192, int(control_dim), int(n_commands), control_activation),
         control_denorm=joystick_denorm(int(control_dim)),
         pretrained=pretrained,
         rgb_order=rgb_order,
