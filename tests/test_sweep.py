@@ -250,7 +250,7 @@ def test_make_sweep_quick_composes_36_jobs():
             cfg = compose("train", [f"model={model}", "seq=3", "seed=2", *fixed])
             job = OmegaConf.to_container(cfg, resolve=False)
             assert cfg.model.name == model and cfg.data.seq_len == 3 and cfg.seed == 2
-            assert cfg.trainer.max_epochs == 2 and cfg.trainer.limit_train_batches == 60
+            assert cfg.trainer.max_epochs == 2 and cfg.trainer.limit_train_batches == 50
             assert (
                 list(cfg.data.input_size) == [64, 128]
                 and job["trainer"]["_target_"] == "lightning.pytorch.Trainer"
