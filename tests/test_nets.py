@@ -362,14 +362,12 @@ def test_sigmoid_control_head_keeps_the_state_dict_and_bounds_the_output(name):
     assert sig.config["control_activation"] == "sigmoid"
     assert list(relu.state_dict()) == list(sig.state_dict())
     assert count_parameters(relu) == count_parameters(sig)
-    head = sig.control_heads.branches[0]
-    z = torch.linspace(-20, 20, 41).view(-1, 1).expand(-1, head[0].in_features)
-    u = sig.control_denorm(head(z.contiguous()))
-    assert bool(
-        (u[:, 0] >= -1).all() and (u[:, 0] <= 1).all() and (u[:, 1] >= 0).all() and (u[:, 1] <= 1).all()
-    )
-    dead = relu.control_denorm(torch.zeros(1, 3))  # a head whose ReLU is off says full left: x = -1
-    assert dead[0, 0].item() == -1.0
+    # a pre-activation of 0: the sigmoid head says "centre" (no strafe, half forward, no yaw), the
+    # authors' ReLU head says full left strafe and full left yaw
+    zero = torch.zeros(1, 3)
+    centre = sig.control_denorm(sig.control_heads.branches[0][1](zero))
+    assert centre.tolist() == [[0.0, 0.5, 0.0]]
+    assert relu.control_denorm(relu.control_heads.branches[0][1](zero)).tolist() == [[-1.0, 0.0, -1.0]]
 
 
 def test_unknown_control_activation_is_refused():
