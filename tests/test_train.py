@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import lightning as L
 import pytest
 import torch
 from hydra import compose, initialize_config_dir
@@ -13,7 +14,7 @@ from hydra.core.hydra_config import HydraConfig
 from omegaconf import open_dict
 
 from seqdeepipc.config import CONF_DIR
-from seqdeepipc.train import train
+from seqdeepipc.train import best_checkpoint, build_trainer, train
 
 MODELS = ("seq_deepipc", "deepipc", "aim_mt", "huang")
 
@@ -116,6 +117,37 @@ def test_resume_matches_uninterrupted(synthetic_root, tmp_path):
     )
     for key in ("test/wp_mae", "test/seg_iou", "test/depth_mae"):
         assert resumed[key] == pytest.approx(full[key], rel=1e-5, abs=1e-6), key
+
+
+class WorseEveryEpoch(L.LightningModule):
+    """A one-weight module whose validation total grows every epoch: only epoch 0 is ever the best."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.w = torch.nn.Parameter(torch.zeros(1))
+
+    def training_step(self, batch, batch_idx):
+        return (self.w - batch[0]).pow(2).mean()
+
+    def validation_step(self, batch, batch_idx):
+        self.log("val/total", float(self.current_epoch))
+
+    def configure_optimizers(self):
+        return torch.optim.SGD(self.parameters(), lr=0.1)
+
+
+def test_last_checkpoint_is_the_final_epoch_when_validation_stops_improving(tmp_path):
+    # Lightning 2.6's save_last alone writes last.ckpt only on an improving epoch; resume needs the final one.
+    cfg = make_cfg(tmp_path, tmp_path / "run", "logger=none", "trainer.max_epochs=3")
+    trainer = build_trainer(cfg, None)
+    loader = torch.utils.data.DataLoader(torch.utils.data.TensorDataset(torch.ones(4, 1)), batch_size=2)
+    trainer.fit(WorseEveryEpoch(), train_dataloaders=loader, val_dataloaders=loader)
+    ckpts = tmp_path / "run" / "checkpoints"
+    assert sorted(p.name for p in ckpts.iterdir()) == ["best.ckpt", "last.ckpt"]
+    assert best_checkpoint(trainer) == str(ckpts / "best.ckpt")
+    best, last = (torch.load(ckpts / n, map_location="cpu", weights_only=False) for n in ("best.ckpt", "last.ckpt"))
+    assert (best["epoch"], best["global_step"]) == (0, 2)
+    assert (last["epoch"], last["global_step"]) == (2, 6)
 
 
 def test_checkpoint_of_another_model_is_refused(synthetic_root, tmp_path):

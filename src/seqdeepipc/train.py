@@ -43,6 +43,14 @@ def build_trainer(cfg: DictConfig, logger) -> L.Trainer:
     return instantiate(cfg.trainer, callbacks=callbacks, logger=logger if logger is not None else False)
 
 
+def best_checkpoint(trainer: L.Trainer) -> str:
+    """The monitored checkpoint's best path ('' before one is saved); the monitor-free one is last.ckpt."""
+    for cb in trainer.checkpoint_callbacks:
+        if getattr(cb, "monitor", None) is not None:
+            return cb.best_model_path
+    return ""
+
+
 def input_spec(cfg: DictConfig) -> dict:
     """What a checkpoint needs to be fed correctly later: K, frame gaps, input size, control layout."""
     data = OmegaConf.to_container(cfg.data, resolve=True)
@@ -155,7 +163,7 @@ def train(cfg: DictConfig) -> dict[str, float]:
             trainer.fit(module, datamodule=datamodule, ckpt_path=ckpt_path)
             metrics.update({k: float(v) for k, v in trainer.callback_metrics.items()})
         if cfg.test:
-            best = trainer.checkpoint_callback.best_model_path if trainer.checkpoint_callback else ""
+            best = best_checkpoint(trainer)
             trainer.test(module, datamodule=datamodule, ckpt_path=best or None)
             metrics.update({k: float(v) for k, v in trainer.callback_metrics.items()})
             if cfg.get("closed_loop") and best:
@@ -164,7 +172,7 @@ def train(cfg: DictConfig) -> dict[str, float]:
                 if logger is not None:
                     logger.log_metrics(closed)
         write_result(out_dir, cfg, net, metrics, logger)
-        best = trainer.checkpoint_callback.best_model_path if trainer.checkpoint_callback else ""
+        best = best_checkpoint(trainer)
         tracking.log_artifacts(
             logger, [out_dir / "config.yaml", out_dir / "result.json", out_dir / "test_frames.csv"]
         )
