@@ -150,6 +150,21 @@ def test_last_checkpoint_is_the_final_epoch_when_validation_stops_improving(tmp_
     assert (last["epoch"], last["global_step"]) == (2, 6)
 
 
+def test_resume_into_a_new_folder_keeps_the_earlier_best(tmp_path):
+    loader = torch.utils.data.DataLoader(torch.utils.data.TensorDataset(torch.ones(4, 1)), batch_size=2)
+    first = build_trainer(make_cfg(tmp_path, tmp_path / "a", "logger=none", "trainer.max_epochs=1"), None)
+    first.fit(WorseEveryEpoch(), train_dataloaders=loader, val_dataloaders=loader)
+    resumed = build_trainer(make_cfg(tmp_path, tmp_path / "b", "logger=none", "trainer.max_epochs=3"), None)
+    resumed.fit(WorseEveryEpoch(), loader, loader, ckpt_path=tmp_path / "a" / "checkpoints" / "last.ckpt")
+    # epochs 1 and 2 score worse than epoch 0, so the best stays epoch 0's, now also in the new folder
+    assert best_checkpoint(resumed) == str(tmp_path / "b" / "checkpoints" / "best.ckpt")
+    best = torch.load(best_checkpoint(resumed), map_location="cpu", weights_only=False)
+    assert best["epoch"] == 0
+    last = torch.load(tmp_path / "b" / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=False)
+    assert last["epoch"] == 2
+    assert sorted(p.name for p in (tmp_path / "a" / "checkpoints").iterdir()) == ["best.ckpt", "last.ckpt"]
+
+
 def test_checkpoint_of_another_model_is_refused(synthetic_root, tmp_path):
     common = ["seq=1", "logger=none", "test=false"]
     train(make_cfg(synthetic_root, tmp_path / "aim" / "a", "model=aim_mt", *common))
