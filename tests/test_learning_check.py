@@ -67,6 +67,27 @@ def test_trivial_scores_equal_closed_form_values():
     assert scores["test/depth_mae"] == pytest.approx(np.mean(depth_err), rel=1e-5)
 
 
+def test_mean_control_per_command_against_numpy():
+    rng = np.random.default_rng(2)
+    train = [fake_batch(rng, b=4) for _ in range(3)]
+    for b in train:  # straight and left only: right (2) never appears in training
+        b["command"] = torch.from_numpy(rng.choice([0, 1], size=4))
+    test = [fake_batch(rng, b=4) for _ in range(2)]
+    for b in test:
+        b["command"] = torch.tensor([0, 1, 2, 1])
+    stats = fit_trivial(train)
+    ctrl = np.concatenate([b["control"].numpy() for b in train])
+    cmd = np.concatenate([b["command"].numpy() for b in train])
+    expected = np.stack([ctrl[cmd == 0].mean(0), ctrl[cmd == 1].mean(0), ctrl.mean(0)])  # unseen: overall
+    np.testing.assert_allclose(stats["control_per_command"].numpy(), expected, rtol=1e-5)
+    err = [np.abs(b["control"].numpy() - expected[b["command"].numpy()]) for b in test]
+    scores = score_trivial(stats, test)
+    assert scores["test/ctrl_mae_command"] == pytest.approx(np.concatenate(err).mean(), rel=1e-5)
+    text = table([], {"test/ctrl_mae": 0.2, "test/ctrl_mae_command": 0.15})
+    assert "ctrl_mae from the command alone" in text and "0.1500 (0.75× the mean control)" in text
+    assert "command alone" not in table([], {"test/ctrl_mae": 0.2})
+
+
 @pytest.mark.parametrize(
     ("metric", "value", "base", "expected"),
     [

@@ -1,7 +1,9 @@
 """Trivial baselines for the learning check: what a model must beat to have learnt anything.
 
 mean waypoints and mean control (over the training windows), the majority class everywhere, the mean
-depth everywhere; scored on the test routes with the same metric classes as the networks.
+depth everywhere; scored on the test routes with the same metric classes as the networks. A reference
+for models whose control sees only the command (Huang et al.): the mean control per command
+(``test/ctrl_mae_command``).
 
 The blended (PID + MLP) control is not a learnt output: the authors' PID is a speed/turn controller
 with fixed gains, not a model of the operator's joystick. Its reference is the same PID on the TRUE
@@ -18,12 +20,16 @@ from .data.layout import N_CLASSES
 from .metrics import metric_collection
 
 TASKS = ("seg", "depth", "waypoints", "control")
+N_COMMANDS = 3  # 0 straight, 1 left, 2 right
 
 
 @torch.no_grad()
 def fit_trivial(train_loader) -> dict[str, Tensor]:
-    """Training-set statistics: mean waypoints (N×2), mean control (C), majority class, mean valid depth."""
-    wp_sum = ctrl_sum = None
+    """Training-set statistics: mean waypoints (N×2), mean control (C), majority class, mean valid depth,
+    and (when batches carry ``command``) the mean control per command (N_COMMANDS×C; a command never
+    seen in training gets the overall mean)."""
+    wp_sum = ctrl_sum = cmd_sum = None
+    cmd_n = torch.zeros(N_COMMANDS, dtype=torch.float64)
     n = 0
     class_counts = torch.zeros(N_CLASSES, dtype=torch.float64)
     depth_sum, depth_n = 0.0, 0
@@ -32,6 +38,10 @@ def fit_trivial(train_loader) -> dict[str, Tensor]:
         wp_sum = wp.sum(0) if wp_sum is None else wp_sum + wp.sum(0)
         ctrl_sum = ctrl.sum(0) if ctrl_sum is None else ctrl_sum + ctrl.sum(0)
         n += wp.shape[0]
+        if "command" in batch:
+            one_hot = torch.nn.functional.one_hot(batch["command"].long(), N_COMMANDS).double()
+            cmd_sum = one_hot.T @ ctrl if cmd_sum is None else cmd_sum + one_hot.T @ ctrl
+            cmd_n += one_hot.sum(0)
         class_counts += torch.bincount(batch["seg"][:, -1].reshape(-1), minlength=N_CLASSES).double()
         depth = batch["depth"][:, -1]
         valid = torch.isfinite(depth)
@@ -39,12 +49,16 @@ def fit_trivial(train_loader) -> dict[str, Tensor]:
         depth_n += int(valid.sum())
     if n == 0:
         raise ValueError("trivial baselines: the training split has no windows")
-    return {
+    stats = {
         "waypoints": (wp_sum / n).float(),
         "control": (ctrl_sum / n).float(),
         "majority_class": class_counts.argmax(),
         "depth": torch.tensor(depth_sum / max(depth_n, 1), dtype=torch.float32),
     }
+    if cmd_sum is not None:
+        per_cmd = cmd_sum / cmd_n.clamp(min=1).unsqueeze(1)
+        stats["control_per_command"] = torch.where(cmd_n.unsqueeze(1) > 0, per_cmd, ctrl_sum / n).float()
+    return stats
 
 
 def trivial_outputs(stats: dict[str, Tensor], batch: dict) -> dict[str, Tensor]:
@@ -63,9 +77,17 @@ def trivial_outputs(stats: dict[str, Tensor], batch: dict) -> dict[str, Tensor]:
 @torch.no_grad()
 def score_trivial(stats: dict[str, Tensor], test_loader) -> dict[str, float]:
     metrics = metric_collection(TASKS)
+    per_cmd = stats.get("control_per_command")
+    cmd_err, cmd_n = 0.0, 0
     for batch in test_loader:
         metrics.update(trivial_outputs(stats, batch), batch)
-    return {f"test/{k}": float(v) for k, v in metrics.compute().items()}
+        if per_cmd is not None and "command" in batch:
+            cmd_err += float((per_cmd[batch["command"].long()] - batch["control"]).abs().double().sum())
+            cmd_n += batch["control"].numel()
+    scores = {f"test/{k}": float(v) for k, v in metrics.compute().items()}
+    if cmd_n:
+        scores["test/ctrl_mae_command"] = cmd_err / cmd_n
+    return scores
 
 
 @torch.no_grad()

@@ -118,6 +118,18 @@ def table(results: list[dict], baseline: dict[str, float]) -> str:
         "\n\n(ratio to the trivial baseline) ✓ clearly better (by ≥ 20 %), ~ better by less, ✗ not better.\n"
         "ctrl_mae_blended: the baseline cell is the authors' PID on the TRUE waypoints (the blend's reference;\n"
         "the PID is a fixed-gain controller, not a model of the joystick), shown as a ratio, not judged.\n"
+        + command_reference(baseline)
+    )
+
+
+def command_reference(baseline: dict[str, float]) -> str:
+    """The line on what the command alone gives (Huang et al.'s control sees nothing else of the route)."""
+    ref, mean = baseline.get("test/ctrl_mae_command"), baseline.get("test/ctrl_mae")
+    if ref is None or mean is None:
+        return ""
+    return (
+        f"ctrl_mae from the command alone (the mean control per command, Huang et al.'s only route input):\n"
+        f"{ref:.4f} ({ref / mean:.2f}× the mean control).\n"
     )
 
 
