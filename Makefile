@@ -40,7 +40,7 @@ data: $(STAMP)  ## write the default synthetic dataset to $(DATA) and check it
 	$(PY) -m seqdeepipc.data.synthetic --out $(DATA)
 	$(PY) -m seqdeepipc.data.check $(DATA)
 
-demo: $(STAMP)  ## the main job: synthetic data if missing, train seq_deepipc K=3 (quick), test, MLflow
+demo: $(STAMP)  ## the main job: synthetic data if missing, train seq_deepipc K=3 (quick), test, MLflow, export
 	@test -f $(DATA)/dataset.yml || $(MAKE) --no-print-directory data
 	$(PY) -m seqdeepipc.demo $(ARGS)
 

@@ -1,8 +1,10 @@
 """``make demo``: the main job on the embedded default.
 
 Trains seq_deepipc with K = 3 under ``profile=quick`` on the synthetic dataset, tests it on the held-out
-routes, and prints the metrics and where the run is in MLflow. Extra ``key=value`` arguments are passed
-to ``seqdeepipc.train`` (e.g. ``python -m seqdeepipc.demo model=aim_mt``).
+routes, exports the best checkpoint to TorchScript for the robot (``<run>/export``, also logged to the
+run), and prints the metrics and where the run is in MLflow. Extra ``key=value`` arguments are passed
+to ``seqdeepipc.train`` (e.g. ``python -m seqdeepipc.demo model=aim_mt``); ``paths.*`` ones also to the
+export. ONNX is left to ``make export`` (the parity check often refuses it on CPU builds).
 """
 
 from __future__ import annotations
@@ -43,7 +45,17 @@ def main(argv: list[str]) -> int:
           f"  ({result['n_params']:,} parameters)")  # fmt: skip
     for key in sorted(k for k in result["metrics"] if k.startswith("test/")):
         print(f"  {key:26s} {result['metrics'][key]:.4f}")
-    print(f"\nrun folder: {result_path.parent}")
+    run_dir = result_path.parent
+    export_cmd = [
+        sys.executable, "-m", "seqdeepipc.export", f"ckpt_path={run_dir / 'checkpoints' / 'best.ckpt'}",
+        f"out_dir={run_dir / 'export'}", "format=torchscript", *[a for a in argv if a.startswith("paths.")],
+    ]  # fmt: skip
+    print("\n$", " ".join(export_cmd), flush=True)
+    rc = subprocess.call(export_cmd)
+    if rc != 0:
+        return rc
+    print(f"\nrun folder: {run_dir}")
+    print(f"robot artifact: {run_dir / 'export'} (TorchScript + manifest.json; see docs/deploy.md)")
     if result.get("mlflow_run_id"):
         print(f"MLflow run: {result['mlflow_run_id']} (experiment 'seqdeepipc'); browse with `make ui`")
     return 0

@@ -1,0 +1,27 @@
+"""``make demo`` end to end on the tiny synthetic dataset: train, test, export, and what it prints."""
+
+import json
+from pathlib import Path
+
+from seqdeepipc.demo import main, with_defaults
+
+
+def test_with_defaults_keeps_what_the_user_sets():
+    assert with_defaults(["model=seq_deepipc", "seq=3"], ["seq=1", "seed=2"]) == [
+        "model=seq_deepipc", "seq=1", "seed=2",
+    ]  # fmt: skip
+
+
+def test_demo_trains_tests_and_exports_the_best_checkpoint(synthetic_root, tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    assert main(["seq=1", "profile=smoke", f"data.root={synthetic_root}", "logger=none"]) == 0
+    out = capsys.readouterr().out
+    (run_dir,) = Path("logs/runs").glob("seq_deepipc-K1-s0-paper/*")
+    manifest = json.loads((run_dir / "export" / "manifest.json").read_text())
+    assert (manifest["model"], manifest["seq_len"]) == ("seq_deepipc", 1)
+    assert (run_dir / "export" / "seq_deepipc_K1.ts").is_file()
+    assert not list((run_dir / "export").glob("*.onnx"))  # the demo exports TorchScript only
+    result = json.loads((run_dir / "result.json").read_text())
+    for key in ("test/seg_iou", "test/ctrl_mae"):
+        assert f"  {key:26s} {result['metrics'][key]:.4f}" in out
+    assert f"robot artifact: {run_dir / 'export'}" in out
