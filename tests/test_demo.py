@@ -3,13 +3,22 @@
 import json
 from pathlib import Path
 
-from seqdeepipc.demo import main, with_defaults
+from seqdeepipc.demo import log_dir_of, main, with_defaults
 
 
 def test_with_defaults_keeps_what_the_user_sets():
     assert with_defaults(["model=seq_deepipc", "seq=3"], ["seq=1", "seed=2"]) == [
         "model=seq_deepipc", "seq=1", "seed=2",
     ]  # fmt: skip
+
+
+def test_log_dir_follows_the_paths_overrides(monkeypatch):
+    monkeypatch.delenv("SEQDEEPIPC_ROOT", raising=False)
+    assert log_dir_of(["seq=1"]) == Path("logs")
+    monkeypatch.setenv("SEQDEEPIPC_ROOT", "/env/root")
+    assert log_dir_of(["seq=1"]) == Path("/env/root/logs")
+    assert log_dir_of(["paths.root_dir=/data/x"]) == Path("/data/x/logs")
+    assert log_dir_of(["paths.root_dir=/data/x", "paths.log_dir=/mnt/logs"]) == Path("/mnt/logs")
 
 
 def test_demo_trains_tests_and_exports_the_best_checkpoint(synthetic_root, tmp_path, monkeypatch, capsys):

@@ -145,7 +145,9 @@ def test_last_checkpoint_is_the_final_epoch_when_validation_stops_improving(tmp_
     ckpts = tmp_path / "run" / "checkpoints"
     assert sorted(p.name for p in ckpts.iterdir()) == ["best.ckpt", "last.ckpt"]
     assert best_checkpoint(trainer) == str(ckpts / "best.ckpt")
-    best, last = (torch.load(ckpts / n, map_location="cpu", weights_only=False) for n in ("best.ckpt", "last.ckpt"))
+    best, last = (
+        torch.load(ckpts / n, map_location="cpu", weights_only=False) for n in ("best.ckpt", "last.ckpt")
+    )
     assert (best["epoch"], best["global_step"]) == (0, 2)
     assert (last["epoch"], last["global_step"]) == (2, 6)
 
