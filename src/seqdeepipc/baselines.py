@@ -17,10 +17,11 @@ from torch import Tensor
 
 from .control import ControlPolicy
 from .data.layout import N_CLASSES
+from .geo import COMMAND_NAMES
 from .metrics import metric_collection
 
 TASKS = ("seg", "depth", "waypoints", "control")
-N_COMMANDS = 3  # 0 straight, 1 left, 2 right
+N_COMMANDS = len(COMMAND_NAMES)
 
 
 @torch.no_grad()

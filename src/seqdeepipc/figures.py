@@ -13,9 +13,9 @@ import numpy as np  # noqa: E402
 from torch import Tensor  # noqa: E402
 
 from .data.layout import PALETTE  # noqa: E402
+from .geo import COMMAND_NAMES  # noqa: E402
 
 CONTROL_NAMES = ("x (lateral)", "y (forward)", "θ (yaw)", "ry")
-COMMAND_NAMES = ("straight", "left", "right")
 
 
 def colorize(labels: np.ndarray) -> np.ndarray:

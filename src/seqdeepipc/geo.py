@@ -41,6 +41,7 @@ AUTHORS_EQUATOR_CIRCUMFERENCE_M = 40_075_000.0
 CMD_STRAIGHT = 0
 CMD_LEFT = 1
 CMD_RIGHT = 2
+COMMAND_NAMES = ("straight", "left", "right")  # indexed by the command value
 
 # Go2 defaults (authors-code-deepipc.md §9.6): route point popped within 1 m; command thresholds
 # tau1 = rp1_close, tau2 = 2 * rp1_close; bearing and speed from fixes 5 frames apart at 1 Hz.

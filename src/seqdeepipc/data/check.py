@@ -31,10 +31,10 @@ from seqdeepipc.data.windows import (
     build_index,
     resolve_frame_rate,
 )
+from seqdeepipc.geo import COMMAND_NAMES
 
 SEQ_LENS = (1, 2, 3)
 DEFAULT_SEQ_LEN = 3
-COMMAND_NAMES = ("straight", "left", "right")
 
 
 @dataclass

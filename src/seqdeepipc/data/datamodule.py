@@ -227,9 +227,7 @@ class Go2DataModule(L.LightningDataModule):
                 "windows": len(ds),
                 "windows_per_route": per_route,
                 "skipped_routes": [{"route": n, "frames": f} for n, f in ix.skipped],
-                "commands": {
-                    c: int((ix.command == v).sum()) for v, c in enumerate(("straight", "left", "right"))
-                },
+                "commands": {c: int((ix.command == v).sum()) for v, c in enumerate(geo.COMMAND_NAMES)},
             }
         return out
 
