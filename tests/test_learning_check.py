@@ -140,3 +140,42 @@ def test_ratio_figure_is_written(tmp_path):
         results, baseline, ("seg_iou", "wp_mae"), {"seg_iou"}, 0.2, tmp_path / "r.png"
     )
     assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def pid_frames(rng: np.random.Generator, routes: list[str]) -> dict:
+    n = len(routes)
+    wp = np.cumsum(rng.uniform([-0.3, 0.1], [0.3, 0.6], size=(n, 5, 2)), axis=1)  # ahead, wandering
+    return {
+        "meta": [{"route": r} for r in routes],
+        "waypoints": torch.from_numpy(wp.astype(np.float32)),
+        "speed": torch.from_numpy(rng.uniform(0, 1.5, size=(n, 1)).astype(np.float32)),
+        "control": torch.from_numpy(rng.uniform(-1, 1, size=(n, 3)).astype(np.float32)),
+    }
+
+
+def split(batch: dict, sizes: list[int]) -> list[dict]:
+    out, start = [], 0
+    for size in sizes:
+        out.append({k: v[start : start + size] for k, v in batch.items()})
+        start += size
+    return out
+
+
+def run_pid(batches: list[dict], reset: bool = True) -> float:
+    from seqdeepipc.baselines import PidOnTrueWaypoints
+
+    pid = PidOnTrueWaypoints(turn_sign=-1.0, reset_per_route=reset)
+    for b in batches:
+        pid.update(b)
+    return pid.compute()
+
+
+def test_pid_reference_keeps_its_state_across_batches_and_resets_per_route():
+    frames = pid_frames(np.random.default_rng(3), ["a"] * 4 + ["b"] * 4)
+    whole = run_pid([frames])
+    assert run_pid(split(frames, [3, 2, 3])) == pytest.approx(whole, rel=1e-6)
+    route_a, route_b = split(frames, [4, 4])
+    assert whole == pytest.approx((run_pid([route_a]) + run_pid([route_b])) / 2, rel=1e-6)
+    assert run_pid([frames], reset=False) != pytest.approx(whole, rel=1e-6)  # the PID carries state
+    with pytest.raises(ValueError, match="the test split has no windows"):
+        run_pid([])

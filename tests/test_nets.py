@@ -370,8 +370,11 @@ def test_sigmoid_control_head_keeps_the_state_dict_and_bounds_the_output(name):
     assert relu.control_denorm(relu.control_heads.branches[0][1](zero)).tolist() == [[-1.0, 0.0, -1.0]]
 
 
-def test_unknown_control_activation_is_refused():
+@pytest.mark.parametrize(
+    ("name", "kw"), [("deepipc", {"preset": "xr14"}), ("deepipc", {}), ("seq_deepipc", {})]
+)
+def test_unknown_control_activation_is_refused_by_the_builder(name, kw):
     with pytest.raises(
-        ValueError, match=r"deepipc: control_activation must be one of \['relu', 'sigmoid'\], got 'tanh'"
+        ValueError, match=rf"^{name}: control_activation must be one of \['relu', 'sigmoid'\], got 'tanh'"
     ):
-        build_net("deepipc", preset="xr14", control_activation="tanh")
+        build_net(name, control_activation="tanh", **kw)

@@ -7,7 +7,7 @@ for models whose control sees only the command (Huang et al.): the mean control 
 
 The blended (PID + MLP) control is not a learnt output: the authors' PID is a speed/turn controller
 with fixed gains, not a model of the operator's joystick. Its reference is the same PID on the TRUE
-waypoints (``pid_on_true_waypoints``), stepped in test order with the state reset per route.
+waypoints (``PidOnTrueWaypoints``), stepped in test order with the state reset per route.
 """
 
 from __future__ import annotations
@@ -75,13 +75,41 @@ def trivial_outputs(stats: dict[str, Tensor], batch: dict) -> dict[str, Tensor]:
     }
 
 
+class PidOnTrueWaypoints:
+    """Control MAE of the authors' PID driven by the ground-truth waypoints (the blend's reference),
+    stepped frame by frame in test order; ``update`` per batch, ``compute`` at the end."""
+
+    def __init__(self, turn_sign: float, control_dim: int = 3, reset_per_route: bool = True) -> None:
+        self.policy = ControlPolicy(control_dim=control_dim, controller="pid_only", turn_sign=turn_sign)
+        self.reset_per_route = reset_per_route
+        self.total, self.n, self.last_route = 0.0, 0, None
+
+    @torch.no_grad()
+    def update(self, batch: dict) -> None:
+        for i, meta in enumerate(batch["meta"]):
+            if self.reset_per_route and meta["route"] != self.last_route:
+                self.policy.reset()
+            self.last_route = meta["route"]
+            u, _ = self.policy.step(batch["waypoints"][i : i + 1], None, batch["speed"][i : i + 1, 0])
+            self.total += float((u - batch["control"][i : i + 1]).abs().mean())
+            self.n += 1
+
+    def compute(self) -> float:
+        if self.n == 0:
+            raise ValueError("trivial baselines: the test split has no windows")
+        return self.total / self.n
+
+
 @torch.no_grad()
-def score_trivial(stats: dict[str, Tensor], test_loader) -> dict[str, float]:
+def score_trivial(stats: dict[str, Tensor], test_loader, also=()) -> dict[str, float]:
+    """The trivial predictions' test metrics; each of ``also`` gets ``update(batch)`` in the same pass."""
     metrics = metric_collection(TASKS)
     per_cmd = stats.get("control_per_command")
     cmd_err, cmd_n = 0.0, 0
     for batch in test_loader:
         metrics.update(trivial_outputs(stats, batch), batch)
+        for extra in also:
+            extra.update(batch)
         if per_cmd is not None and "command" in batch:
             cmd_err += float((per_cmd[batch["command"].long()] - batch["control"]).abs().double().sum())
             cmd_n += batch["control"].numel()
@@ -91,33 +119,13 @@ def score_trivial(stats: dict[str, Tensor], test_loader) -> dict[str, float]:
     return scores
 
 
-@torch.no_grad()
-def pid_on_true_waypoints(
-    test_loader, turn_sign: float, control_dim: int = 3, reset_per_route: bool = True
-) -> float:
-    """Control MAE of the authors' PID driven by the ground-truth waypoints (the blend's reference)."""
-    policy = ControlPolicy(control_dim=control_dim, controller="pid_only", turn_sign=turn_sign)
-    total, n, last_route = 0.0, 0, None
-    for batch in test_loader:
-        for i, meta in enumerate(batch["meta"]):
-            if reset_per_route and meta["route"] != last_route:
-                policy.reset()
-            last_route = meta["route"]
-            u, _ = policy.step(batch["waypoints"][i : i + 1], None, batch["speed"][i : i + 1, 0])
-            total += float((u - batch["control"][i : i + 1]).abs().mean())
-            n += 1
-    if n == 0:
-        raise ValueError("trivial baselines: the test split has no windows")
-    return total / n
-
-
 def trivial_baselines(datamodule, turn_sign: float = -1.0, reset_per_route: bool = True) -> dict[str, float]:
-    """Fit on the training routes, score on the test routes; ``test/ctrl_mae_blended`` is the PID reference."""
+    """Fit on the training routes, score on the test routes (one pass over them); ``test/ctrl_mae_blended``
+    is the PID reference."""
     datamodule.setup("fit")
     stats = fit_trivial(datamodule.train_dataloader())
     datamodule.setup("test")
-    scores = score_trivial(stats, datamodule.test_dataloader())
-    scores["test/ctrl_mae_blended"] = pid_on_true_waypoints(
-        datamodule.test_dataloader(), turn_sign, int(stats["control"].numel()), reset_per_route
-    )
+    pid = PidOnTrueWaypoints(turn_sign, int(stats["control"].numel()), reset_per_route)
+    scores = score_trivial(stats, datamodule.test_dataloader(), also=[pid])
+    scores["test/ctrl_mae_blended"] = pid.compute()
     return scores

@@ -162,8 +162,8 @@ def train(cfg: DictConfig) -> dict[str, float]:
         if cfg.train:
             trainer.fit(module, datamodule=datamodule, ckpt_path=ckpt_path)
             metrics.update({k: float(v) for k, v in trainer.callback_metrics.items()})
+        best = best_checkpoint(trainer)
         if cfg.test:
-            best = best_checkpoint(trainer)
             trainer.test(module, datamodule=datamodule, ckpt_path=best or None)
             metrics.update({k: float(v) for k, v in trainer.callback_metrics.items()})
             if cfg.get("closed_loop") and best:
@@ -172,7 +172,6 @@ def train(cfg: DictConfig) -> dict[str, float]:
                 if logger is not None:
                     logger.log_metrics(closed)
         write_result(out_dir, cfg, net, metrics, logger)
-        best = best_checkpoint(trainer)
         tracking.log_artifacts(
             logger, [out_dir / "config.yaml", out_dir / "result.json", out_dir / "test_frames.csv"]
         )

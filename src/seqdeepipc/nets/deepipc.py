@@ -193,8 +193,8 @@ class DeepIPC(DrivingNet):
 CONTROL_ACTIVATIONS = ("relu", "sigmoid")
 
 
-def control_activation_module(owner: str, name: str) -> nn.Module:
-    check_choice(owner, "control_activation", name, CONTROL_ACTIVATIONS)
+def control_activation_module(name: str) -> nn.Module:
+    check_choice("command_heads", "control_activation", name, CONTROL_ACTIVATIONS)
     return nn.ReLU() if name == "relu" else nn.Sigmoid()
 
 
@@ -206,9 +206,7 @@ def command_heads(
         raise ValueError(f"n_commands must be >= 1, got {n_commands}")
     return CommandHeads(
         [
-            nn.Sequential(
-                nn.Linear(hidden_size, control_dim), control_activation_module("command_heads", activation)
-            )
+            nn.Sequential(nn.Linear(hidden_size, control_dim), control_activation_module(activation))
             for _ in range(n_commands)
         ]
     )
@@ -249,6 +247,7 @@ def deepipc(
     check_choice("deepipc", "preset", preset, PRESETS)
     check_choice("deepipc", "rgb_order", rgb_order, RGB_ORDERS)
     check_choice("deepipc", "rgb_scale", rgb_scale, RGB_SCALES)
+    check_choice("deepipc", "control_activation", control_activation, CONTROL_ACTIVATIONS)
     xr14 = preset == "xr14"
     if xr14:
         if control_dim not in (None, 2) or n_commands not in (None, 1):
@@ -260,7 +259,7 @@ def deepipc(
         n_waypoints = 3 if n_waypoints is None else n_waypoints
         bev_grid = "xr14" if bev_grid is None else bev_grid
         speed_dim = 2
-        act = control_activation_module("deepipc", control_activation)
+        act = control_activation_module(control_activation)
         heads = CommandHeads([nn.Sequential(nn.Linear(232, 136), nn.Linear(136, 2), act)])
         denorm = ControlDenorm([2.0, float(max_throttle)], [-1.0, 0.0])
         input_keys = ("rgb", "points", "route_points", "speed")

@@ -13,7 +13,7 @@ from __future__ import annotations
 from typing import Optional
 
 from seqdeepipc.nets.blocks import RGB_ORDERS, RGB_SCALES, check_choice, joystick_denorm
-from seqdeepipc.nets.deepipc import DeepIPC, command_heads
+from seqdeepipc.nets.deepipc import CONTROL_ACTIVATIONS, DeepIPC, command_heads
 from seqdeepipc.nets.encoders import Pretrained
 
 MGN_BOTTLENECKS = ("conv", "as_coded")
@@ -61,6 +61,7 @@ def seq_deepipc(
     """
     check_choice("seq_deepipc", "rgb_order", rgb_order, RGB_ORDERS)
     check_choice("seq_deepipc", "rgb_scale", rgb_scale, RGB_SCALES)
+    check_choice("seq_deepipc", "control_activation", control_activation, CONTROL_ACTIVATIONS)
     check_choice("seq_deepipc", "mgn_bottleneck", mgn_bottleneck, MGN_BOTTLENECKS)
     if control_dim not in (3, 4):
         raise ValueError(
