@@ -2,6 +2,7 @@
 PY      := .venv/bin/python
 PIP     := .venv/bin/pip
 DATA    ?= data/synthetic
+ROUTES  ?= 16,5,5
 STAMP   := .venv/.install-stamp
 
 .PHONY: help install test test-full lint format data demo learn sweep compare export ui bench clean
@@ -36,8 +37,8 @@ format: $(STAMP)  ## ruff format + autofix
 	$(PY) -m ruff format src tests
 	$(PY) -m ruff check --fix src tests
 
-data: $(STAMP)  ## write the default synthetic dataset to $(DATA) and check it
-	$(PY) -m seqdeepipc.data.synthetic --out $(DATA)
+data: $(STAMP)  ## write the synthetic dataset (ROUTES=train,val,test; the paper's 16,5,5) to $(DATA) and check it
+	$(PY) -m seqdeepipc.data.synthetic --out $(DATA) --routes $(ROUTES)
 	$(PY) -m seqdeepipc.data.check $(DATA)
 
 demo: $(STAMP)  ## the main job: synthetic data if missing, train seq_deepipc K=3 (quick), test, MLflow, export
