@@ -3,19 +3,31 @@
 from __future__ import annotations
 
 import pytest
-from hydra import compose, initialize_config_dir
 from hydra.errors import ConfigCompositionException
 from omegaconf import OmegaConf
 
-from seqdeepipc.config import CONF_DIR, check_seq
+from seqdeepipc import config
+from seqdeepipc.config import check_seq
 
 MODELS = ("seq_deepipc", "deepipc", "aim_mt", "huang")
 
 
 def compose_train(*overrides: str):
-    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
-        cfg = compose(config_name="train", overrides=["paths.root_dir=/tmp/seqdeepipc", *overrides])
-    return cfg
+    return config.compose_train(["paths.root_dir=/tmp/seqdeepipc", *overrides])
+
+
+def test_paths_resolve_outside_a_run_as_a_run_resolves_them(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.delenv("SEQDEEPIPC_ROOT", raising=False)
+    assert config.compose_train(["seq=1"]).paths.log_dir == f"{tmp_path.resolve()}/logs"
+    monkeypatch.setenv("SEQDEEPIPC_ROOT", "/env/root")
+    assert config.compose_train([]).paths.log_dir == "/env/root/logs"
+    cfg = config.compose_train(["paths.root_dir=/data/x"])
+    assert (cfg.paths.log_dir, cfg.paths.data_dir) == ("/data/x/logs", "/data/x/data")
+    assert (
+        config.compose_train(["paths.root_dir=/data/x", "paths.log_dir=/mnt/logs"]).paths.log_dir
+        == "/mnt/logs"
+    )
 
 
 @pytest.mark.parametrize("model", MODELS)

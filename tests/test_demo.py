@@ -1,9 +1,8 @@
 """``make demo`` end to end on the tiny synthetic dataset: train, test, export, and what it prints."""
 
 import json
-from pathlib import Path
 
-from seqdeepipc.demo import log_dir_of, main, with_defaults
+from seqdeepipc.demo import main, with_defaults
 
 
 def test_with_defaults_keeps_what_the_user_sets():
@@ -12,20 +11,11 @@ def test_with_defaults_keeps_what_the_user_sets():
     ]  # fmt: skip
 
 
-def test_log_dir_follows_the_paths_overrides(monkeypatch):
-    monkeypatch.delenv("SEQDEEPIPC_ROOT", raising=False)
-    assert log_dir_of(["seq=1"]) == Path("logs")
-    monkeypatch.setenv("SEQDEEPIPC_ROOT", "/env/root")
-    assert log_dir_of(["seq=1"]) == Path("/env/root/logs")
-    assert log_dir_of(["paths.root_dir=/data/x"]) == Path("/data/x/logs")
-    assert log_dir_of(["paths.root_dir=/data/x", "paths.log_dir=/mnt/logs"]) == Path("/mnt/logs")
-
-
 def test_demo_trains_tests_and_exports_the_best_checkpoint(synthetic_root, tmp_path, monkeypatch, capsys):
     monkeypatch.chdir(tmp_path)
     assert main(["seq=1", "profile=smoke", f"data.root={synthetic_root}", "logger=none"]) == 0
     out = capsys.readouterr().out
-    (run_dir,) = Path("logs/runs").glob("seq_deepipc-K1-s0-paper/*")
+    (run_dir,) = (tmp_path / "logs/runs").glob("seq_deepipc-K1-s0-paper/*")
     manifest = json.loads((run_dir / "export" / "manifest.json").read_text())
     assert (manifest["model"], manifest["seq_len"]) == ("seq_deepipc", 1)
     assert (run_dir / "export" / "seq_deepipc_K1.ts").is_file()

@@ -6,9 +6,11 @@ entry points, the tests and a notebook.
 
 from __future__ import annotations
 
+import os
+from collections.abc import Sequence
 from pathlib import Path
 
-from omegaconf import OmegaConf
+from omegaconf import DictConfig, OmegaConf
 
 CONF_DIR = Path(__file__).resolve().parents[2] / "conf"
 ALLOWED_SEQ = (1, 2, 3)
@@ -26,9 +28,25 @@ def check_seq(k) -> int:
     return value
 
 
-def _pid() -> str:
-    import os
+def default_root_dir() -> Path:
+    """``paths.root_dir`` as conf/paths/default.yaml resolves it in a run: $SEQDEEPIPC_ROOT, else the cwd."""
+    return Path(os.environ.get("SEQDEEPIPC_ROOT") or Path.cwd()).resolve()
 
+
+def compose_train(overrides: Sequence[str] = ()) -> DictConfig:
+    """conf/train.yaml with ``overrides``, outside a Hydra run, its paths as ``seqdeepipc.train`` would
+    resolve them: ``${hydra:runtime.cwd}`` has no value here, so an un-overridden ``paths.root_dir`` is
+    set to :func:`default_root_dir` (after composing: a path needs no quoting that way)."""
+    from hydra import compose, initialize_config_dir
+
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+        cfg = compose("train", overrides=list(overrides))
+    if not any(o.split("=", 1)[0].lstrip("+~") == "paths.root_dir" for o in overrides):
+        cfg.paths.root_dir = str(default_root_dir())
+    return cfg
+
+
+def _pid() -> str:
     return str(os.getpid())
 
 

@@ -10,11 +10,12 @@ export. ONNX is left to ``make export`` (the parity check often refuses it on CP
 from __future__ import annotations
 
 import json
-import os
 import subprocess
 import sys
 import time
 from pathlib import Path
+
+from .config import compose_train
 
 DEFAULTS = ["model=seq_deepipc", "seq=3", "profile=quick"]
 
@@ -32,15 +33,6 @@ def with_defaults(defaults: list[str], argv: list[str]) -> list[str]:
     return [d for d in defaults if d.split("=", 1)[0] not in keys] + argv
 
 
-def log_dir_of(argv: list[str]) -> Path:
-    """Where the training run writes: ``paths.log_dir=``, else ``paths.root_dir=`` (or $SEQDEEPIPC_ROOT)
-    / logs, else ./logs, as conf/paths/default.yaml resolves them."""
-    values = dict(a.split("=", 1) for a in argv if "=" in a)
-    if "paths.log_dir" in values:
-        return Path(values["paths.log_dir"])
-    return Path(values.get("paths.root_dir", os.environ.get("SEQDEEPIPC_ROOT", "."))) / "logs"
-
-
 def main(argv: list[str]) -> int:
     overrides = with_defaults(DEFAULTS, argv)
     started = time.time()
@@ -49,7 +41,7 @@ def main(argv: list[str]) -> int:
     rc = subprocess.call(cmd)
     if rc != 0:
         return rc
-    result_path = newest_result(log_dir_of(argv), started)
+    result_path = newest_result(Path(compose_train(overrides).paths.log_dir), started)
     result = json.loads(result_path.read_text())
     print(f"\n{result['model']} K={result['seq']} seed={result['seed']} variant={result['variant']}"
           f"  ({result['n_params']:,} parameters)")  # fmt: skip

@@ -116,15 +116,10 @@ def git_state(path: Path) -> dict[str, str | bool]:
     return {"commit": commit, "dirty": UNKNOWN if status is None else bool(status)}
 
 
-def project_root_default() -> Path:
-    """conf/paths/default.yaml: root_dir = $SEQDEEPIPC_ROOT, else the working directory."""
-    return Path(os.environ.get("SEQDEEPIPC_ROOT") or os.getcwd()).resolve()
-
-
 def locations() -> dict[str, str | bool]:
-    from .config import CONF_DIR
+    from .config import CONF_DIR, default_root_dir
 
-    root = project_root_default()
+    root = default_root_dir()
     log_dir = root / "logs"
     return {
         "config_dir": str(CONF_DIR),

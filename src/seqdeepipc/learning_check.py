@@ -6,8 +6,8 @@ metric it has.
 ``models=a,b`` picks models; ``jobs=N`` trains N models at once (each with cpu_count / N torch threads
 and one loader worker: on a 2-core CPU two single-threaded runs do 15-40 % more work than one run with
 two threads); other ``key=value`` arguments go to every training run. Each run's output goes to
-``logs/learning_check/<model>.log``; the table to ``logs/learning_check.md`` and a bar chart of the
-ratios to the baselines to ``logs/learning_check.png`` whenever a model finishes.
+``<paths.log_dir>/learning_check/<model>.log``; the table to ``<paths.log_dir>/learning_check.md`` and a bar chart of the
+ratios to the baselines to ``learning_check.png`` beside it whenever a model finishes.
 """
 
 from __future__ import annotations
@@ -19,11 +19,10 @@ import sys
 import time
 from pathlib import Path
 
-from hydra import compose, initialize_config_dir
 from hydra.utils import instantiate
 
 from .baselines import trivial_baselines
-from .config import CONF_DIR
+from .config import compose_train
 from .demo import with_defaults
 from .figures import save_baseline_ratios
 
@@ -35,20 +34,19 @@ COLUMNS = ("seg_iou", "seg_miou", "depth_mae", "wp_mae", "ctrl_mae", "ctrl_mae_b
 HIGHER_IS_BETTER = {"seg_iou", "seg_miou"}
 # the learnt outputs; ctrl_mae_blended is shown beside the PID on the true waypoints, not judged
 JUDGED = ("seg_iou", "seg_miou", "depth_mae", "wp_mae", "ctrl_mae")
-LOG_DIR = Path("logs")
 
 
 class Run:
     """One training subprocess; its run folder ends in a suffix unique to this check and model."""
 
-    def __init__(self, model: str, overrides: list[str], threads: int | None) -> None:
-        self.model, self.started = model, time.time()
+    def __init__(self, model: str, overrides: list[str], threads: int | None, log_dir: Path) -> None:
+        self.model, self.started, self.log_dir = model, time.time(), log_dir
         self.suffix = f"learn{os.getpid()}-{model}"
         env = dict(os.environ, SEQDEEPIPC_RUN_SUFFIX=self.suffix)
         if threads is not None:
             env["OMP_NUM_THREADS"] = str(threads)
         cmd = [sys.executable, "-m", "seqdeepipc.train", f"model={model}", *overrides]
-        self.log = LOG_DIR / "learning_check" / f"{model}.log"
+        self.log = log_dir / "learning_check" / f"{model}.log"
         self.log.parent.mkdir(parents=True, exist_ok=True)
         print(f"[learn] {model}: started (output in {self.log})\n  $ {' '.join(cmd)}", flush=True)
         with self.log.open("w") as out:
@@ -56,7 +54,7 @@ class Run:
 
     def result(self) -> dict:
         minutes = (time.time() - self.started) / 60
-        found = sorted(LOG_DIR.glob(f"runs/{self.model}-K*/*-{self.suffix}/result.json"))
+        found = sorted(self.log_dir.glob(f"runs/{self.model}-K*/*-{self.suffix}/result.json"))
         if self.proc.returncode != 0 or not found:
             print(f"[learn] {self.model}: FAILED after {minutes:.1f} min (see {self.log})", flush=True)
             return {"model": self.model, "metrics": {}, "failed": True, "minutes": minutes}
@@ -64,7 +62,7 @@ class Run:
         return {**json.loads(found[-1].read_text()), "model": self.model, "minutes": minutes}
 
 
-def run_all(models: tuple[str, ...], overrides: list[str], jobs: int, on_result) -> list[dict]:
+def run_all(models: tuple[str, ...], overrides: list[str], jobs: int, log_dir: Path, on_result) -> list[dict]:
     """Train ``models``, ``jobs`` at a time; ``on_result(results)`` after each; results in ``models`` order."""
     threads = max(1, (os.cpu_count() or 1) // jobs) if jobs > 1 else None
     if jobs > 1 and not any(o.startswith("data.num_workers=") for o in overrides):
@@ -74,7 +72,7 @@ def run_all(models: tuple[str, ...], overrides: list[str], jobs: int, on_result)
     done: dict[str, dict] = {}
     while queue or running:
         while queue and len(running) < jobs:
-            running.append(Run(queue.pop(0), overrides, threads))
+            running.append(Run(queue.pop(0), overrides, threads, log_dir))
         time.sleep(2.0)
         for run in [r for r in running if r.proc.poll() is not None]:
             running.remove(run)
@@ -158,13 +156,13 @@ def main(argv: list[str]) -> int:
     if unknown or jobs < 1:
         raise SystemExit(f"learning_check: models must be among {list(MODELS)} and jobs >= 1, got {argv}")
     overrides = with_defaults(DEFAULTS, extra)
-    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
-        cfg = compose("train", overrides=["paths.root_dir=" + str(Path.cwd()), *overrides])
+    cfg = compose_train(overrides)
+    log_dir = Path(cfg.paths.log_dir)  # where the training runs write (paths.* overrides included)
     print("[learn] trivial baselines: fitting on the training routes, scoring on the test routes", flush=True)
     baseline = trivial_baselines(
         instantiate(cfg.data), float(cfg.variant.turn_sign), bool(cfg.variant.pid_reset_per_route)
     )
-    out = LOG_DIR / "learning_check.md"
+    out = log_dir / "learning_check.md"
     out.parent.mkdir(parents=True, exist_ok=True)
     header = f"Learning check: {' '.join(overrides)}\n\n"
 
@@ -174,7 +172,7 @@ def main(argv: list[str]) -> int:
             results, baseline, JUDGED, HIGHER_IS_BETTER, CLEAR_MARGIN, out.with_suffix(".png")
         )
 
-    results = run_all(models, overrides, jobs, write)
+    results = run_all(models, overrides, jobs, log_dir, write)
     print("\n" + out.read_text() + f"\nwritten to {out}")
     return 0 if all_clear(results, baseline) else 1
 

@@ -26,7 +26,6 @@ w<index>_<stem>.png`` and ``<out>/<split>/<route>.gif``.
 from __future__ import annotations
 
 import inspect
-import os
 import sys
 import warnings
 from dataclasses import dataclass, field
@@ -43,7 +42,7 @@ from matplotlib.animation import PillowWriter  # noqa: E402
 from matplotlib.patches import Patch  # noqa: E402
 from torch import Tensor, nn  # noqa: E402
 
-from seqdeepipc.config import CONF_DIR, check_seq  # noqa: E402
+from seqdeepipc.config import check_seq, compose_train, default_root_dir  # noqa: E402
 from seqdeepipc.data import layout  # noqa: E402
 from seqdeepipc.data.datamodule import Go2DataModule  # noqa: E402
 from seqdeepipc.data.windows import WindowDataset, collate  # noqa: E402
@@ -188,25 +187,16 @@ def pick_windows(n_windows: int, spec: int | list[int] | None, route: str) -> li
 # ---------------------------------------------------------------------------------------------
 
 
-def repo_root_dir() -> Path:
-    """``paths.root_dir`` as conf/paths/default.yaml resolves it: ``$SEQDEEPIPC_ROOT`` or the working dir."""
-    return Path(os.environ.get("SEQDEEPIPC_ROOT") or Path.cwd())
-
-
 def default_options(seq: int = 3, variant: str = "paper") -> tuple[dict[str, Any], dict[str, Any], Path]:
     """(data options, variant switches, paths.log_dir) of the training config for K = ``seq``.
 
     Composes conf/train.yaml, so the viewer's defaults are the training defaults by construction.
     """
-    from hydra import compose, initialize_config_dir
     from omegaconf import OmegaConf
 
     if variant not in ("paper", "authors"):
         raise ValueError(f"variant={variant!r}: expected paper or authors")
-    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
-        cfg = compose(config_name="train", overrides=[f"seq={seq}", f"variant={variant}"])
-    # set after composing: a path needs no quoting this way, and hydra:runtime is never resolved
-    cfg.paths.root_dir = str(repo_root_dir())
+    cfg = compose_train([f"seq={seq}", f"variant={variant}"])
     data = OmegaConf.to_container(cfg.data, resolve=True)
     return data, OmegaConf.to_container(cfg.variant, resolve=True), Path(cfg.paths.log_dir)
 
@@ -522,7 +512,9 @@ def select_routes(dataset: WindowDataset, routes: list[str] | None, max_routes: 
 
 def default_out_dir(root: str | Path, log_dir: Path | None = None) -> Path:
     """``<paths.log_dir>/view/<dataset name>``."""
-    return (log_dir if log_dir is not None else repo_root_dir() / "logs") / "view" / Path(root).resolve().name
+    return (
+        (log_dir if log_dir is not None else default_root_dir() / "logs") / "view" / Path(root).resolve().name
+    )
 
 
 def view(
