@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import torch
 
-from seqdeepipc.baselines import fit_trivial, score_trivial, trivial_outputs
+from seqdeepipc.baselines import MeanControlPerCommand, fit_trivial, score_trivial, trivial_outputs
 from seqdeepipc.data.layout import N_CLASSES
 from seqdeepipc.learning_check import all_clear, table, verdict
 
@@ -81,8 +81,9 @@ def test_mean_control_per_command_against_numpy():
     expected = np.stack([ctrl[cmd == 0].mean(0), ctrl[cmd == 1].mean(0), ctrl.mean(0)])  # unseen: overall
     np.testing.assert_allclose(stats["control_per_command"].numpy(), expected, rtol=1e-5)
     err = [np.abs(b["control"].numpy() - expected[b["command"].numpy()]) for b in test]
-    scores = score_trivial(stats, test)
-    assert scores["test/ctrl_mae_command"] == pytest.approx(np.concatenate(err).mean(), rel=1e-5)
+    reference = MeanControlPerCommand(stats["control_per_command"])
+    score_trivial(stats, test, also=[reference])
+    assert reference.compute() == pytest.approx(np.concatenate(err).mean(), rel=1e-5)
     text = table([], {"test/ctrl_mae": 0.2, "test/ctrl_mae_command": 0.15})
     assert "ctrl_mae from the command alone" in text and "0.1500 (0.75× the mean control)" in text
     assert "command alone" not in table([], {"test/ctrl_mae": 0.2})
@@ -179,3 +180,19 @@ def test_pid_reference_keeps_its_state_across_batches_and_resets_per_route():
     assert run_pid([frames], reset=False) != pytest.approx(whole, rel=1e-6)  # the PID carries state
     with pytest.raises(ValueError, match="the test split has no windows"):
         run_pid([])
+
+
+def test_trivial_baselines_score_both_references_in_the_test_pass(synthetic_root):
+    from seqdeepipc.baselines import PidOnTrueWaypoints, trivial_baselines
+    from seqdeepipc.data.datamodule import Go2DataModule
+
+    dm = Go2DataModule(synthetic_root, seq_len=1, batch_size=4, num_workers=0, input_size=(16, 32))
+    scores = trivial_baselines(dm, turn_sign=-1.0)
+    stats = fit_trivial(dm.train_dataloader())
+    pid, command = PidOnTrueWaypoints(-1.0), MeanControlPerCommand(stats["control_per_command"])
+    for batch in dm.test_dataloader():
+        pid.update(batch)
+        command.update(batch)
+    assert scores["test/ctrl_mae_blended"] == pytest.approx(pid.compute(), rel=1e-6)
+    assert scores["test/ctrl_mae_command"] == pytest.approx(command.compute(), rel=1e-6)
+    assert {"test/ctrl_mae", "test/wp_mae", "test/seg_iou"} <= set(scores)

@@ -100,23 +100,35 @@ class PidOnTrueWaypoints:
         return self.total / self.n
 
 
+class MeanControlPerCommand:
+    """Control MAE of the training routes' mean control per command (``test/ctrl_mae_command``): what a
+    control head that sees nothing of the route but the command can reach; ``update`` per batch."""
+
+    def __init__(self, per_command: Tensor) -> None:
+        self.per_command = per_command
+        self.total, self.n = 0.0, 0
+
+    @torch.no_grad()
+    def update(self, batch: dict) -> None:
+        pred = self.per_command[batch["command"].long()]
+        self.total += float((pred - batch["control"]).abs().double().sum())
+        self.n += batch["control"].numel()
+
+    def compute(self) -> float:
+        if self.n == 0:
+            raise ValueError("trivial baselines: the test split has no windows")
+        return self.total / self.n
+
+
 @torch.no_grad()
 def score_trivial(stats: dict[str, Tensor], test_loader, also=()) -> dict[str, float]:
     """The trivial predictions' test metrics; each of ``also`` gets ``update(batch)`` in the same pass."""
     metrics = metric_collection(TASKS)
-    per_cmd = stats.get("control_per_command")
-    cmd_err, cmd_n = 0.0, 0
     for batch in test_loader:
         metrics.update(trivial_outputs(stats, batch), batch)
         for extra in also:
             extra.update(batch)
-        if per_cmd is not None and "command" in batch:
-            cmd_err += float((per_cmd[batch["command"].long()] - batch["control"]).abs().double().sum())
-            cmd_n += batch["control"].numel()
-    scores = {f"test/{k}": float(v) for k, v in metrics.compute().items()}
-    if cmd_n:
-        scores["test/ctrl_mae_command"] = cmd_err / cmd_n
-    return scores
+    return {f"test/{k}": float(v) for k, v in metrics.compute().items()}
 
 
 def trivial_baselines(datamodule, turn_sign: float = -1.0, reset_per_route: bool = True) -> dict[str, float]:
@@ -125,7 +137,10 @@ def trivial_baselines(datamodule, turn_sign: float = -1.0, reset_per_route: bool
     datamodule.setup("fit")
     stats = fit_trivial(datamodule.train_dataloader())
     datamodule.setup("test")
-    pid = PidOnTrueWaypoints(turn_sign, int(stats["control"].numel()), reset_per_route)
-    scores = score_trivial(stats, datamodule.test_dataloader(), also=[pid])
-    scores["test/ctrl_mae_blended"] = pid.compute()
-    return scores
+    references = {
+        "test/ctrl_mae_blended": PidOnTrueWaypoints(turn_sign, int(stats["control"].numel()), reset_per_route)
+    }
+    if "control_per_command" in stats:
+        references["test/ctrl_mae_command"] = MeanControlPerCommand(stats["control_per_command"])
+    scores = score_trivial(stats, datamodule.test_dataloader(), also=references.values())
+    return scores | {key: ref.compute() for key, ref in references.items()}
