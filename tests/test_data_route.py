@@ -187,3 +187,33 @@ def test_dataset_raises_every_problem_of_every_route_at_once(root, write_route):
     assert "a/meta/00005.yml: local_position_xyz: expected a list of 3 numbers, got 1" in text
     assert "b/camera/depth/cld_interp: cloud: missing for frames 00002" in text
     assert isinstance(info.value, ValueError)
+
+
+def test_cloud_header_is_parsed_under_the_lock_and_interpreter_faults_are_not_called_bad_files(
+    tmp_path, monkeypatch
+):
+    from seqdeepipc.data import route
+
+    path = tmp_path / "000000.npy"
+    np.save(path, np.ones((2, 3, 3), np.float32))
+    real_load = np.load
+    held = []
+
+    def load(*args, **kwargs):
+        held.append(route._NPY_HEADER_LOCK.locked())
+        return real_load(*args, **kwargs)
+
+    monkeypatch.setattr(np, "load", load)
+    assert route.read_cloud(path).shape == (2, 3, 3) and route.cloud_shape(path) == (2, 3, 3)
+    assert held == [True, True]
+
+    def fault(*args, **kwargs):  # what CPython 3.11's AST race raises for a healthy file (gh-106905)
+        raise SystemError("AST constructor recursion depth mismatch (before=39, after=35)")
+
+    monkeypatch.setattr(np, "load", fault)
+    with pytest.raises(SystemError, match="recursion depth mismatch"):
+        route.read_cloud(path)
+    path.write_bytes(b"not a numpy file")
+    monkeypatch.setattr(np, "load", real_load)
+    with pytest.raises(ValueError, match=r"000000\.npy: cloud: cannot read as \.npy"):
+        route.read_cloud(path)

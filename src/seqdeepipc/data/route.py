@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 import os
 import re
+import threading
 from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
@@ -99,6 +100,25 @@ def read_seg(path: Path) -> np.ndarray:
     return np.ascontiguousarray(ids)
 
 
+# np.load parses the .npy header with ast.literal_eval, whose AST constructor keeps a recursion counter
+# that CPython 3.11 does not guard across threads (cpython gh-106905): under the data check's thread
+# pool a healthy file sporadically failed with "AST constructor recursion depth mismatch". With
+# mmap_mode np.load reads only the header, so one lock around it costs the threads next to nothing.
+_NPY_HEADER_LOCK = threading.Lock()
+
+
+def open_cloud(path: Path) -> np.ndarray:
+    """A stored cloud as a read-only memory map (header read and checked, data not yet read)."""
+    _require_file(path, "cloud")
+    try:
+        with _NPY_HEADER_LOCK:
+            return np.load(path, mmap_mode="r", allow_pickle=False)
+    except (ValueError, OSError, EOFError) as e:  # what numpy raises for truncated or foreign files
+        raise ValueError(
+            f"{path}: cloud: cannot read as .npy ({e}); expected an H x W x 3 float array"
+        ) from None
+
+
 def read_cloud(
     path: Path,
     rows: np.ndarray | None = None,
@@ -112,13 +132,7 @@ def read_cloud(
     Non-finite values are returned as stored.
     """
     path = Path(path)
-    _require_file(path, "cloud")
-    try:
-        arr = np.load(path, mmap_mode="r", allow_pickle=False)
-    except Exception as e:  # numpy raises ValueError/OSError/EOFError for truncated or foreign files
-        raise ValueError(
-            f"{path}: cloud: cannot read as .npy ({e}); expected an H x W x 3 float array"
-        ) from None
+    arr = open_cloud(path)
     if arr.ndim != 3 or arr.shape[2] < 3 or arr.dtype.kind != "f":
         raise ValueError(
             f"{path}: cloud: expected an H x W x 3 float array (XYZ), got dtype {arr.dtype} shape {arr.shape}"
@@ -139,14 +153,7 @@ def read_cloud(
 
 def cloud_shape(path: Path) -> tuple[int, ...]:
     """Shape of a stored cloud without reading its data (raises like :func:`read_cloud`)."""
-    path = Path(path)
-    _require_file(path, "cloud")
-    try:
-        return tuple(np.load(path, mmap_mode="r", allow_pickle=False).shape)
-    except Exception as e:
-        raise ValueError(
-            f"{path}: cloud: cannot read as .npy ({e}); expected an H x W x 3 float array"
-        ) from None
+    return tuple(open_cloud(Path(path)).shape)
 
 
 # ---------------------------------------------------------------------------------------------
