@@ -12,7 +12,8 @@ from pathlib import Path
 
 from omegaconf import DictConfig, OmegaConf
 
-CONF_DIR = Path(__file__).resolve().parents[2] / "conf"
+# Shipped inside the package, so a wheel install finds them from any folder.
+CONF_DIR = Path(__file__).resolve().parent / "conf"
 ALLOWED_SEQ = (1, 2, 3)
 
 
