@@ -40,13 +40,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Sequence
 
-import hydra
 import numpy as np
 import yaml
 from omegaconf import DictConfig
 
 from . import stats
-from .config import CONF_DIR
+from .config import hydra_main
 
 MODEL_ORDER = ("huang", "aim_mt", "deepipc", "seq_deepipc")  # the paper's row order
 DISPLAY = {"huang": "Huang et al.", "aim_mt": "AIM-MT", "deepipc": "DeepIPC", "seq_deepipc": "Seq-DeepIPC"}
@@ -1008,7 +1007,7 @@ def cli_argv(argv: Sequence[str]) -> list[str]:
     ]
 
 
-@hydra.main(version_base="1.3", config_path=str(CONF_DIR), config_name="compare")
+@hydra_main("compare")
 def main(cfg: DictConfig) -> None:
     compare(cfg)
 

@@ -1,4 +1,5 @@
-"""Hydra/OmegaConf glue shared by the entry points: the config folder and the resolvers.
+"""Hydra/OmegaConf glue shared by the entry points: the config folder, the resolvers, and the check of the
+user's own config folders.
 
 Importing this module registers the resolvers, so a composed config resolves the same way in the
 entry points, the tests and a notebook.
@@ -6,8 +7,10 @@ entry points, the tests and a notebook.
 
 from __future__ import annotations
 
+import functools
 import os
-from collections.abc import Sequence
+import sys
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from omegaconf import DictConfig, OmegaConf
@@ -45,6 +48,66 @@ def compose_train(overrides: Sequence[str] = ()) -> DictConfig:
     if not any(o.split("=", 1)[0].lstrip("+~") == "paths.root_dir" for o in overrides):
         cfg.paths.root_dir = str(default_root_dir())
     return cfg
+
+
+def user_config_dirs(argv: Sequence[str]) -> list[tuple[str, str]]:
+    """The user's config folders named on a command line, as (option, folder): every ``file://`` entry of
+    ``hydra.searchpath=[...]`` and the ``--config-dir`` / ``-cd`` folder (``pkg://`` entries are packages)."""
+    found: list[tuple[str, str]] = []
+    args = list(argv)
+    for i, arg in enumerate(args):
+        key, _, value = arg.partition("=")
+        if key.lstrip("+~") == "hydra.searchpath":
+            for entry in value.strip().strip("[]").split(","):
+                entry = entry.strip().strip("'\"")
+                if entry.startswith("file://"):
+                    found.append(("hydra.searchpath", entry.removeprefix("file://")))
+                elif entry and "://" not in entry:
+                    found.append(("hydra.searchpath", entry))
+        elif key in ("--config-dir", "-cd"):
+            folder = value if value else (args[i + 1] if i + 1 < len(args) else "")
+            found.append((key, folder))
+    return found
+
+
+def check_user_config_dirs(argv: Sequence[str]) -> None:
+    """Refuse a user config folder that is missing or unreadable: Hydra would skip it silently and then
+    report the user's own ``data=`` / ``experiment=`` choice as an unknown option."""
+    for option, folder in user_config_dirs(argv):
+        path = Path(folder).expanduser()
+        if not folder:
+            problem = "is empty (expected a folder path)"
+        elif not path.exists():
+            problem = "does not exist"
+        elif not path.is_dir():
+            problem = "is not a folder"
+        elif not os.access(path, os.R_OK | os.X_OK):
+            problem = "is not readable"
+        else:
+            continue
+        raise SystemExit(
+            f"error: {option}: the user config folder {folder!r} {problem}; expected a folder of config "
+            f"groups, e.g. {folder or 'DIR'}/data/<name>.yaml (see docs/configs.md)"
+        )
+
+
+def hydra_main(config_name: str) -> Callable:
+    """``hydra.main`` on the package's config folder, after :func:`check_user_config_dirs` on the command
+    line: the one decorator of every entry point."""
+    import hydra
+
+    def decorate(fn: Callable) -> Callable:
+        run = hydra.main(version_base="1.3", config_path=str(CONF_DIR), config_name=config_name)(fn)
+
+        @functools.wraps(fn)
+        def main(*args, **kwargs):
+            if not args and not kwargs:  # a command line, not a call with a config
+                check_user_config_dirs(sys.argv[1:])
+            return run(*args, **kwargs)
+
+        return main
+
+    return decorate
 
 
 def _pid() -> str:

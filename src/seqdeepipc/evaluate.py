@@ -9,14 +9,13 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-import hydra
 import lightning as L
 from hydra.utils import instantiate
 from omegaconf import DictConfig, open_dict
 
 from . import tracking
 from .bundle import read_bundle
-from .config import CONF_DIR
+from .config import hydra_main
 from .nets import build_net
 from .train import build_module, build_trainer
 
@@ -60,7 +59,7 @@ def evaluate(cfg: DictConfig) -> dict[str, float]:
     return metrics
 
 
-@hydra.main(version_base="1.3", config_path=str(CONF_DIR), config_name="evaluate")
+@hydra_main("evaluate")
 def main(cfg: DictConfig) -> None:
     metrics = evaluate(cfg)
     for key in sorted(k for k in metrics if k.startswith("test/")):

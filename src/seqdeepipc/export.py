@@ -764,11 +764,9 @@ def main_from_config(cfg) -> ExportResult:
 
 
 def _hydra_main() -> None:
-    import hydra
+    from seqdeepipc.config import hydra_main
 
-    from seqdeepipc.config import CONF_DIR
-
-    @hydra.main(version_base="1.3", config_path=str(CONF_DIR), config_name="export")
+    @hydra_main("export")
     def main(cfg) -> None:
         main_from_config(cfg)
 

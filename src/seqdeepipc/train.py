@@ -12,7 +12,6 @@ import subprocess
 import sys
 from pathlib import Path
 
-import hydra
 import lightning as L
 import torch
 from hydra.utils import instantiate
@@ -20,7 +19,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from . import tracking
 from .bundle import read_bundle
-from .config import CONF_DIR
+from .config import hydra_main
 from .info import git_state
 from .lit import NavModule
 
@@ -184,7 +183,7 @@ def train(cfg: DictConfig) -> dict[str, float]:
     return metrics
 
 
-@hydra.main(version_base="1.3", config_path=str(CONF_DIR), config_name="train")
+@hydra_main("train")
 def main(cfg: DictConfig) -> float | None:
     metrics = train(cfg)
     return metrics.get("val/total")

@@ -97,11 +97,9 @@ def main_from_config(cfg: DictConfig) -> ClosedLoopRun:
 
 
 def _hydra_main() -> None:
-    import hydra
+    from seqdeepipc.config import hydra_main
 
-    from seqdeepipc.config import CONF_DIR
-
-    @hydra.main(version_base="1.3", config_path=str(CONF_DIR), config_name="closed_loop")
+    @hydra_main("closed_loop")
     def main(cfg: DictConfig) -> None:
         main_from_config(cfg)
 
