@@ -50,5 +50,5 @@ def test_wheel_installs_and_trains_from_an_empty_folder(tmp_path, synthetic_root
     metrics = json.loads(result.read_text())["metrics"]
     assert {"test/seg_iou", "test/ctrl_mae"} <= set(metrics)
     assert (work / "logs" / "mlflow" / "mlflow.db").is_file()
-    written = {p.name for p in (venv_site / "seqdeepipc").iterdir()}
-    assert not {"logs", "data", "outputs", "mlruns"} & written
+    written = {p.name for p in (venv_site / "seqdeepipc").rglob("*")}
+    assert not {"logs", "outputs", "mlruns", "mlflow.db", "result.json"} & written
