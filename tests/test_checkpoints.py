@@ -1,7 +1,7 @@
 """The authors' state-dict layouts load strictly; errors name the keys; net files and the CLI round-trip.
 
-The layouts are the reference JSONs (``tests/data/authors_state_dicts``, copied from
-``shared/reference/state_dicts``): ordered ``[key, shape, dtype]`` lists of the authors' models as
+The layouts are the reference JSONs (``tests/data/authors_state_dicts``, described in
+docs/authors_code.md#state-dict-layouts): ordered ``[key, shape, dtype]`` lists of the authors' models as
 their code builds them.
 """
 

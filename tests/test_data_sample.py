@@ -1,4 +1,4 @@
-"""``WindowDataset.__getitem__``: the DESIGN.md schema, conversions, the two switches, bad frame files."""
+"""``WindowDataset.__getitem__``: the docs/batch.md schema, conversions, the two switches, bad frame files."""
 
 from __future__ import annotations
 

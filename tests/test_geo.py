@@ -8,7 +8,7 @@ import pytest
 from seqdeepipc import geo
 
 DEG = math.pi / 180.0
-LAT0, LON0 = 34.70, 137.41  # Toyohashi campus (synthetic-world-facts.md)
+LAT0, LON0 = 34.70, 137.41  # Toyohashi campus (docs/frames.md#gnss-latitude-and-longitude)
 
 
 # --------------------------------------------------------------------------------------- bearing

@@ -28,7 +28,7 @@ COUNTS = [
 
 
 def make_batch(b: int, k: int, h: int, w: int, speed_dim: int = 1, seed: int = 0) -> Dict[str, torch.Tensor]:
-    """A batch in DESIGN.md's schema; points inside the authors' and the paper's BEV grids."""
+    """A batch in the schema of docs/batch.md; points inside the authors' and the paper's BEV grids."""
     g = torch.Generator().manual_seed(seed)
     lateral = torch.rand(b, k, h, w, generator=g) * 14 - 7
     forward = torch.rand(b, k, h, w, generator=g) * 14 + 0.5

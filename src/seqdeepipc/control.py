@@ -2,19 +2,20 @@
 
 Pure torch and TorchScript-friendly (the onboard runtime scripts it): typed attributes, the PID
 window is a B x n tensor, batch-wise branches are ``torch.where``. State persists across frames
-until :meth:`reset` (per route; the authors never reset, quirk #8 of authors-code-deepipc.md §15).
+until :meth:`reset` (per route; the authors never reset, docs/authors_code.md#pid-and-blending).
 
 Control vector u: C = 3 (x lateral, y forward, theta yaw) or C = 4 joystick (lx, ly, rx, ry),
-the Go2 convention: negative x / rx = left (synthetic-world-facts.md; paper Fig. 5).
+the Go2 convention: negative x / rx = left (docs/frames.md#control-vector; paper Fig. 5).
 
 Switches (``variant`` presets in :class:`ControlPolicy`):
 
-- ``turn_sign``: the turn PID is positive for an aim point to the LEFT (§3). ``-1.0`` (paper)
-  makes theta_PID follow the joystick convention (left negative); ``+1.0`` (authors) feeds the raw
-  PID output into the yaw channel as rb15 does (§8), i.e. with the opposite sign to the MLP's.
+- ``turn_sign``: the turn PID is positive for an aim point to the LEFT
+  (docs/authors_code.md#pid-and-blending). ``-1.0`` (paper) makes theta_PID follow the joystick
+  convention (left negative); ``+1.0`` (authors) feeds the raw PID output
+  into the yaw channel as rb15 does, i.e. with the opposite sign to the MLP's.
 - ``Blender.policy``: ``"paper"`` (eq. "blend": norm gating, per-channel beta blend),
-  ``"authors"`` (rb15 ``mlp_pid_control``, xr14 ``one_of`` branches, §3 and §8), ``"pid_only"``
-  (AIM-MT, authors-code-baselines.md §4), ``"mlp_only"`` (Huang et al.).
+  ``"authors"`` (rb15 ``mlp_pid_control``, xr14 ``one_of`` branches), ``"pid_only"``
+  (AIM-MT, docs/authors_code.md#networks), ``"mlp_only"`` (Huang et al.).
 """
 
 import math
@@ -23,7 +24,7 @@ from typing import Dict, Optional, Tuple
 import torch
 from torch import Tensor, nn
 
-# authors-code-deepipc.md §3 (xr14 config, reused by rb15 §8 and aim_mt): (K_P, K_I, K_D), window n.
+# docs/authors_code.md#pid-and-blending (xr14 config, reused by rb15 and aim_mt): (K_P, K_I, K_D), window n.
 TURN_GAINS = (0.5, 0.25, 0.15)
 SPEED_GAINS = (1.5, 0.25, 0.5)
 PID_WINDOW = 15
@@ -31,8 +32,8 @@ ERR_ANGLE_MUL = 0.075  # aim-angle error (degrees) -> turn PID input
 DES_SPEED_MUL = 1.75  # desired speed = 1.75 * ||wp[1] - wp[0]|| (waypoints 1 s apart)
 MAX_THROTTLE = 1.0  # PID forward output clipped to [0, MAX_THROTTLE]
 MIN_ACT_THRT = 0.1  # `min_act_thrt`: gating threshold of the authors' blend (and the paper's epsilon)
-BLEND_WEIGHT_PID = 0.5  # rb15 fixes cw_pid = cw_mlp = 0.5 (§8); xr14 derives it from lws = [1, 1, 1]
-WHEEL_RADIUS_M = 0.15  # xr14 WHILL wheel radius (§3 step 3)
+BLEND_WEIGHT_PID = 0.5  # rb15 fixes cw_pid = cw_mlp = 0.5; xr14 derives it from lws = [1, 1, 1]
+WHEEL_RADIUS_M = 0.15  # xr14 WHILL wheel radius
 
 # Turn-sign presets (see module docstring).
 TURN_SIGN_PAPER = -1.0
@@ -48,7 +49,9 @@ POLICIES = ("paper", "authors", "pid_only", "mlp_only")
 
 
 def blend_weights_from_loss_weights(lw_wp: float, lw_str: float, lw_thr: float) -> Tuple[float, float]:
-    """PID weights (steering/lateral, throttle/forward) from task loss weights (xr14, §3 step 6).
+    """PID weights (steering/lateral, throttle/forward) from task loss weights.
+
+    xr14's rule (docs/authors_code.md#pid-and-blending).
 
     cw_pid = [lw_wp / (lw_wp + lw_str), lw_wp / (lw_wp + lw_thr)]; the MLP gets 1 - cw_pid.
     """
@@ -64,7 +67,7 @@ def wheel_speed_to_linear(lr_velo: Tensor, wheel_radius: float = WHEEL_RADIUS_M)
 
 
 class PID(nn.Module):
-    """The authors' windowed PID on B independent error streams (§3).
+    """The authors' windowed PID on B independent error streams (docs/authors_code.md#pid-and-blending).
 
     Each step appends the error to a window initialised with zeros (length n, oldest first);
     integral = MEAN of the window, derivative = newest - previous;
@@ -125,7 +128,7 @@ class PID(nn.Module):
 
 
 class PIDController(nn.Module):
-    """Turn and speed PIDs on the predicted waypoints, mapped to the robot control (§3, paper Psi).
+    """Turn and speed PIDs on the predicted waypoints, mapped to the robot control (paper Psi).
 
     aim = (w1 + w2) / 2; angle = clip(atan2(aim_y, aim_x), 0, pi) in degrees (90 = straight);
     turn = clip(PID_turn((angle - 90) * 0.075), -1, 1) (positive = aim to the left);
@@ -226,7 +229,7 @@ class Blender(nn.Module):
       beta10 = w_lat) for the lateral group (x, theta, ry: the u_lat pathway of Psi) and row 1
       (beta01 = 1 - w_lon, beta11 = w_lon) for the forward channel y (u_lon). Only MLP -> u_MLP; only
       PID -> u_PID; neither -> 0. No clipping.
-    - ``"authors"`` (rb15 ``mlp_pid_control`` = xr14 ``one_of``, §3 step 4-5, §8): MLP yaw clipped
+    - ``"authors"`` (rb15 ``mlp_pid_control`` = xr14 ``one_of``): MLP yaw clipped
       to [-1, 1], MLP forward to [0, 1] (inferred from "as in xr14"); a throttle is active when its
       forward >= eps. Both active: yaw = the PID's if only |PID yaw| >= eps, the MLP's if only
       |MLP yaw| >= eps, else the weighted sum; forward = weighted sum. Only PID: PID yaw and

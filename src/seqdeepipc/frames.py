@@ -10,12 +10,13 @@ from functools import lru_cache
 
 import numpy as np
 
-# Depth target = range / DEPTH_RANGE_M clipped to [0, 1] (DESIGN.md: "/40"). The authors divide by
+# Depth target = range / DEPTH_RANGE_M clipped to [0, 1] (docs/batch.md: "/40"). The authors divide by
 # 39.99999 (AUTHORS_DEPTH_RANGE_M), the same number they substitute for +inf.
 DEPTH_RANGE_M = 40.0
 AUTHORS_DEPTH_RANGE_M = 39.99999
 INVALID_POINTS = ("nan", "authors")
-# The authors' nan_to_num of the cloud (authors-code-deepipc.md §9.3), as the data module's "authors" mode.
+# The authors' nan_to_num of the cloud, as the data module's "authors" mode
+# (docs/authors_code.md#per-sample-conversions).
 AUTHORS_NAN_M = 0.0
 AUTHORS_POSINF_M = 39.99999
 AUTHORS_NEGINF_M = 0.2

@@ -4,16 +4,16 @@ Pure numpy (the onboard runtime imports it). Every function takes plain floats o
 broadcasts; a 0-d result comes back as a numpy scalar (``np.float64`` is a ``float``).
 
 Angles are radians unless a name says ``_deg``; latitudes and longitudes are degrees.
-Local robot frame: x = right, y = forward, metres (DESIGN.md).
+Local robot frame: x = right, y = forward, metres (docs/frames.md#robot-frame).
 
 Two switches run the whole chain either way and give the same local points:
 
 - ``convention``: ``"paper"`` bearings are the forward azimuth, clockwise-positive from north
   (paper eq. "bearing"); ``"authors"`` bearings are its negative, counter-clockwise-positive
-  (authors-code-deepipc.md §10.1, §10.3).
+  (docs/authors_code.md#geodesy; docs/frames.md#bearing).
 - ``constants``: ``"wgs84"`` uses the WGS84 meridional / prime-vertical radii of curvature at the
   robot's latitude (paper, the local transform after eq. "bearing"); ``"authors"`` uses the
-  authors' fixed circumferences 40 008 000 m and 40 075 000 m (§10.1).
+  authors' fixed circumferences 40 008 000 m and 40 075 000 m (docs/authors_code.md#geodesy).
 """
 
 from __future__ import annotations
@@ -33,17 +33,17 @@ WGS84_A = 6378137.0
 WGS84_F = 1.0 / 298.257223563
 WGS84_E2 = WGS84_F * (2.0 - WGS84_F)  # first eccentricity squared, 0.00669437999014
 
-# The authors' metre conversion (authors-code-deepipc.md §10.1, identical in all their repos).
+# The authors' metre conversion (docs/authors_code.md#geodesy; the same in all their repositories).
 AUTHORS_MERIDIAN_CIRCUMFERENCE_M = 40_008_000.0
 AUTHORS_EQUATOR_CIRCUMFERENCE_M = 40_075_000.0
 
-# Commands (DESIGN.md batch schema; authors-code-deepipc.md §9.6).
+# Commands (docs/batch.md; docs/authors_code.md#route-points-and-command).
 CMD_STRAIGHT = 0
 CMD_LEFT = 1
 CMD_RIGHT = 2
 COMMAND_NAMES = ("straight", "left", "right")  # indexed by the command value
 
-# Go2 defaults (authors-code-deepipc.md §9.6): route point popped within 1 m; command thresholds
+# Go2 defaults (docs/authors_code.md#the-go2-loader): route point popped within 1 m; command thresholds
 # tau1 = rp1_close, tau2 = 2 * rp1_close; bearing and speed from fixes 5 frames apart at 1 Hz.
 GO2_RP_CLOSE_M = 1.0
 GO2_TAU1_M = 1.0
@@ -112,7 +112,9 @@ def bearing(lat1: ArrayLike, lon1: ArrayLike, lat2: ArrayLike, lon2: ArrayLike) 
 def authors_bearing(
     lat_prev: ArrayLike, lon_prev: ArrayLike, lat_curr: ArrayLike, lon_curr: ArrayLike
 ) -> np.ndarray:
-    """The authors' bearing: the negated forward azimuth, counter-clockwise-positive (§10.3).
+    """The authors' bearing: the negated forward azimuth, counter-clockwise-positive.
+
+    See docs/authors_code.md#geodesy.
 
     Their ``latlon_to_yaw`` adds and removes a pi/2 offset, so their raw value lies in
     [-3pi/2, pi/2); it only enters through sin / cos, so it is returned wrapped to (-pi, pi].
@@ -147,7 +149,8 @@ def enu_offset(
     """(east, north) metres of point (lat, lon) from origin (lat0, lon0), equirectangular.
 
     ``"wgs84"``: dE = C_e cos(phi0) dlambda, dN = C_m dphi (radians, radii at phi0; paper).
-    ``"authors"``: dN = dlat * 40008000 / 360, dE = dlon * 40075000 cos(lat0) / 360 (degrees; §10.1).
+    ``"authors"``: dN = dlat * 40008000 / 360, dE = dlon * 40075000 cos(lat0) / 360 (degrees;
+    docs/authors_code.md#geodesy).
     The longitude difference is wrapped across the antimeridian in both (the authors' code does
     not wrap; that only matters within a few metres of +-180 deg).
     """
@@ -179,7 +182,10 @@ def _rotate_paper(east, north, beta):
 
 
 def _rotate_authors(east, north, b):
-    """Authors (§10.1): [x; y] = R(b)^T [dE; dN] with R(b) = [[cos, -sin], [sin, cos]], b CCW."""
+    """Authors: [x; y] = R(b)^T [dE; dN] with R(b) = [[cos, -sin], [sin, cos]], b CCW.
+
+    See docs/authors_code.md#geodesy.
+    """
     c, s = np.cos(b), np.sin(b)
     return c * east + s * north, -s * east + c * north
 
@@ -282,7 +288,7 @@ def bearing_series(
     convention: Convention = "paper",
     constants: Constants = "wgs84",
 ) -> np.ndarray:
-    """Bearing at every frame i from fix i-gap to fix i (§9.6 ``gap_bearing = 5``); never NaN.
+    """Bearing at every frame i from fix i-gap to fix i (the authors' ``gap_bearing = 5``); never NaN.
 
     Where the two fixes are identical or closer than ``min_baseline_m`` (see
     :func:`bearing_validity`), the previous valid bearing is held. Frames before the first valid
@@ -317,7 +323,7 @@ def speed_from_fixes(
 
     ``"mps"``: distance / (gap / hz). ``"kmh"``: the same in km/h. ``"authors_kmh_x25"``: the
     released loader's value, distance / (1 / (hz * gap)) * 3.6 = distance * hz * gap * 3.6, which is
-    gap^2 (= 25) times the correct km/h (§9.6, quirk #11). Frames i < gap have no fix i-gap and
+    gap^2 (= 25) times the correct km/h (docs/authors_code.md#speed). Frames i < gap have no fix i-gap and
     take the value of frame ``gap`` (the first one available).
     """
     la, lo = _check_fixes(lats, lons, gap, "speed_from_fixes")
@@ -342,7 +348,9 @@ def speed_from_fixes(
 
 
 class RouteTracker:
-    """The next two route points along a route, popped as the robot reaches them (§9.5 steps 1-4).
+    """The next two route points along a route, popped as the robot reaches them.
+
+    The authors' rule: docs/authors_code.md#route-points-and-command.
 
     ``lats``/``lons`` are the route points with the goal as the last entry (the loader appends the
     yml's ``last_point``). Each :meth:`update` measures the distance to rp1 (metres, ``constants``)
@@ -433,7 +441,8 @@ def infer_command(
 
     left if rp1_x <= -tau1 or rp2_x <= -tau2; right if rp1_x >= tau1 or rp2_x >= tau2; else
     straight. The paper's case list is read top to bottom, so left is tested first
-    (``"left_first"``, default); the authors' loader tests right first (``"right_first"``, §9.6).
+    (``"left_first"``, default); the authors' loader tests right first (``"right_first"``,
+    docs/authors_code.md#route-points-and-command).
     They differ only when rp1 and rp2 lie on opposite sides beyond their thresholds.
     """
     _check_choice("priority", priority, ("left_first", "right_first"))
@@ -467,7 +476,7 @@ def odometry_to_local(
     ref: int | Sequence[float],
     points: Sequence[int] | np.ndarray | None = None,
 ) -> np.ndarray:
-    """Odometry positions in the local frame of a reference pose (§10.2): M x 2.
+    """Odometry positions in a reference pose's local frame, M x 2 (docs/authors_code.md#waypoint-targets).
 
     ``local_j = Rot(pi/2 - theta0) (p_j - p0)``, so odometry-forward maps to +y and
     odometry-left to -x. ``positions`` is N x 2 (odometry x, y); ``ref`` is either an index into

@@ -3,7 +3,7 @@
 Every metric reads the net's ``outputs`` dict and the ``batch`` dict and looks at the LAST (current)
 frame of a window only, as the authors' Seq-DeepIPC / AIM-MT / Huang ``test.py`` do.
 
-Definitions (``authors-code-*.md`` §11 and the paper's "Evaluation Settings"):
+Definitions (docs/authors_code.md#evaluation and the paper's "Evaluation Settings"):
 
 - ``seg_iou`` (:class:`GlobalIoU`): the authors' IoU, ``|(p>0.5) & (t>0.5)| / |(p>0.5) | (t>0.5)|`` over
   the whole flattened 20-channel one-hot tensor of a frame (one global binary IoU, class 0 included).

@@ -250,7 +250,7 @@ class AdaptiveWeighting(TaskWeighting):
 
 
 class MGNAsCoded(AdaptiveWeighting):
-    """The authors' "modified gradient normalisation", exactly as coded (authors-code-deepipc.md §7.2).
+    """The authors' "modified gradient normalisation", exactly as coded (docs/authors_code.md#mgn-as-coded).
 
     On the last batch: ``G_i = ||dL_i/d theta_i||`` of the UNWEIGHTED losses (``create_graph=True``),
     ``G_bar = mean G``, ``r_i = (L_i/L_i(0)) / mean``, ``C_i = (G_bar r_i)^alpha`` detached,
@@ -312,7 +312,9 @@ class MGNAsCoded(AdaptiveWeighting):
 
 
 class GradNorm(AdaptiveWeighting):
-    """GradNorm as intended (compact-perception, §7.4; Chen et al. 2018).
+    """GradNorm as intended (compact-perception; Chen et al. 2018).
+
+    See docs/authors_code.md#the-intended-gradnorm.
 
     ``G_i = w_i ||dL_i/d theta_i||`` (weighted), target ``C_i = G_bar r_i^alpha`` (detached),
     ``L_grad = sum |G_i - C_i|``; its gradient goes to the weights only (the model's gradients are left

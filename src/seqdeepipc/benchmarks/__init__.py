@@ -1,7 +1,7 @@
 """The benchmarks behind ``python -m seqdeepipc.bench`` (one module per family of measurements).
 
 - ``common``: records, repeated timing, devices and precision variants, peak-memory probes;
-- ``inputs``: random batches in the DESIGN.md schema, sized for a net;
+- ``inputs``: random batches in the docs/batch.md schema, sized for a net;
 - ``models``: the nets under test, built once per process and reused across K;
 - ``cost``: parameters, GFLOPs per step (torch's FLOP counter), inference peak memory;
 - ``latency``: control-step latency, eager / TorchScript / streaming with a per-frame feature cache;

@@ -1,4 +1,4 @@
-"""Random inputs in DESIGN.md's batch schema, so a benchmark needs no dataset.
+"""Random inputs in the batch schema of docs/batch.md, so a benchmark needs no dataset.
 
 Values are plausible rather than meaningful: uint8 images, points spread over the paper's BEV grid
 (forward 0..16 m, lateral -16..16 m) with a tenth invalid (NaN) as a real cloud has, so the BEV

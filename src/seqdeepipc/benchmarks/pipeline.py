@@ -110,7 +110,7 @@ def _time_loader(loader, batches: int, repeats: int) -> list[float]:
 
 
 def bench_data(args: BenchArgs) -> list[dict[str, Any]]:
-    """Training-loader samples/s for each K and worker count (DESIGN.md batch schema, input ``size``)."""
+    """Training-loader samples/s for each K, worker count and cache (docs/batch.md schema, input ``size``)."""
     from seqdeepipc.data.datamodule import Go2DataModule
 
     records = []

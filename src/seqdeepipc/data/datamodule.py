@@ -58,12 +58,12 @@ def seed_worker(worker_id: int) -> None:
 
 
 def authors_drop_last(n_samples: int, batch_size: int) -> bool:
-    """The authors' rule (§5): drop the last batch only when it would hold a single sample."""
+    """The authors' drop_last: only a last batch of one sample (docs/authors_code.md#training-loop)."""
     return n_samples % batch_size == 1
 
 
 class Go2DataModule(L.LightningDataModule):
-    """Train/val/test windows of a Go2 dataset root (DESIGN.md batch schema)."""
+    """Train/val/test windows of a Go2 dataset root (the docs/batch.md schema)."""
 
     def __init__(
         self,

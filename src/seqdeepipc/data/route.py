@@ -312,7 +312,8 @@ class Route:
     ) -> np.ndarray:
         """GNSS speed at each frame from fix i-gap to fix i.
 
-        ``unit`` "mps" (correct) or "authors_kmh_x25" (the released loader's value, §9.6).
+        ``unit`` "mps" (correct) or "authors_kmh_x25" (the released loader's value,
+        docs/authors_code.md#speed).
         """
         if self.n_frames <= gap:
             return np.zeros(self.n_frames)

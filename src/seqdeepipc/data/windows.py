@@ -1,6 +1,6 @@
 """K-frame windows over routes: the authors' sampling, a pickle-free index cache and the Dataset.
 
-Sampling (authors-code-deepipc.md §9.6, ``Go2_Data``): for a route of N sorted frames the loader runs
+Sampling (docs/authors_code.md#sampling, ``Go2_Data``): for a route of N sorted frames the loader runs
 ``for i in range(bearing_gap, N - (K-1)*seq_gap - n_waypoints*wp_gap)``; the upper bound is
 **exclusive** (Python ``range``), so the last start is N - (K-1)*seq_gap - n_waypoints*wp_gap - 1 and
 its last waypoint frame is exactly N - 1. A window starting at i has input frames
@@ -396,7 +396,7 @@ def resolve_frame_rate(root: str | Path, frame_rate_hz: float | None) -> float:
 
 
 class WindowDataset(Dataset):
-    """The windows of one split; ``__getitem__`` returns the DESIGN.md batch schema without the B axis.
+    """The windows of one split; ``__getitem__`` returns the docs/batch.md schema without the B axis.
 
     Keys: rgb K x 3 x H x W uint8 (RGB), points K x 2 x H x W float32, depth K x 1 x H x W float32,
     seg K x H x W int64, route_points 2 x 2, speed (1,), command () int64, waypoints N x 2,

@@ -107,7 +107,7 @@ class DrivingNet(nn.Module):
         raise NotImplementedError
 
     def forward(self, batch: Dict[str, Tensor]) -> Dict[str, Tensor]:
-        """``batch``: DESIGN.md's schema (``rgb`` B x K x 3 x H x W RGB 0..255, ...); returns the outputs."""
+        """``batch``: the docs/batch.md schema (``rgb`` B x K x 3 x H x W RGB 0..255, ...) -> the outputs."""
         if "rgb" not in batch:
             raise ValueError(self.name + ": batch lacks 'rgb' (B x K x 3 x H x W)")
         rgb = batch["rgb"]

@@ -2,7 +2,8 @@
 
 Our modules keep the authors' inner structure, so an authors' key maps onto ours by renaming its
 top-level prefix (``conv3_ss_f.conv_block0.conv.weight`` -> ``seg_decoder.block3.conv_block0.conv.weight``).
-A layout names the authors' model (``reference/state_dicts/<layout>.json``), the net and options that
+A layout names the authors' model (``tests/data/authors_state_dicts/<layout>.json``,
+docs/authors_code.md#state-dict-layouts), the net and options that
 reproduce it (the authors' input normalisation, BEV grid and rounding, summed features, head
 de-normalisation) and the prefix map. Loading is always strict: any missing, unexpected or mis-shaped
 key raises a ValueError that lists them under both names.

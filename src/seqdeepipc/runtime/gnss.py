@@ -21,8 +21,8 @@ from dataclasses import dataclass
 
 from seqdeepipc import geo
 
-# RTK fixes jitter by 1-2 cm at rest (synthetic-world-facts.md); 0.1 m is far above that and far
-# below a walking baseline (>= 0.3 m over 1.25 s), so it only matters when the robot stands.
+# RTK fixes jitter by 1-2 cm at rest (docs/frames.md#gnss-latitude-and-longitude); 0.1 m is far above
+# that and far below a walking baseline (>= 0.3 m over 1.25 s), so it only matters when the robot stands.
 MIN_BASELINE_M = 0.1
 
 
