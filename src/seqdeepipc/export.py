@@ -760,6 +760,16 @@ def main_from_config(cfg) -> ExportResult:
         print(f"{fmt:12s} {reason}")
     if result.mlflow_logged:
         print(f"logged to MLflow run {source.mlflow_run_id} under export/")
+    runtimes = cfg.get("check_runtimes")
+    if runtimes:  # measured portability: load + forward under each runtime torch (manifest "portability")
+        from seqdeepipc.runtime.portability import measure_and_record
+
+        section = measure_and_record(out_dir, [str(p) for p in runtimes])
+        result.manifest["portability"] = section
+        for entry in section["checked"]:
+            state = "loaded" if entry.get("reproduced") else f"refused: {entry.get('error')}"
+            print(f"{'runtime':12s} torch {entry.get('torch')}: {state}")
+        print(f"{'runtime':12s} oldest torch that loads it: {section['oldest_loaded']}")
     return result
 
 

@@ -16,6 +16,7 @@ tolerance: 1.0e-5         # max abs diff allowed between the exported graph and 
 mlflow: true              # log the files to the checkpoint's training run (when it names one)
 require_onnx: false       # true: an ONNX graph that cannot be made or fails the parity check fails the export
 frame_rate_hz: null       # override the training frame rate (only needed when the checkpoint cannot tell it)
+check_runtimes: null      # python interpreters (torch + numpy) to load + run the artifact in; manifest.json "portability" (make export fills in .venv-runtime-*)
 
 # Only for a net file (e.g. an authors' checkpoint converted with seqdeepipc.nets.convert): it carries no
 # input spec, so say how the network was trained. Defaults: the authors' released setup (K = 3 frames

@@ -9,6 +9,7 @@ from __future__ import annotations
 import hashlib
 import json
 import warnings
+import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Dict
@@ -95,8 +96,10 @@ def load_artifact(
 ) -> Artifact:
     """Load the TorchScript network of an artifact (a folder, its ``.ts`` or its ``manifest.json``).
 
-    ``verify`` checks the ``.ts`` file's sha256 against the manifest. A warning says when the artifact
-    was written by a newer torch than this one (serialized TorchScript is not forward compatible).
+    ``verify`` checks the ``.ts`` file's size and sha256 against the manifest. A warning says when the
+    artifact was written by a newer torch than this one (serialized TorchScript is not forward
+    compatible); a file torch cannot load raises :class:`ArtifactLoadError` naming the file, what is
+    wrong with it and both torch versions, not torch's C++ trace.
     """
     path = Path(path)
     manifest = read_manifest(path)
@@ -109,17 +112,102 @@ def load_artifact(
         raise FileNotFoundError(
             f"{ts_file}: the TorchScript file named by {folder / MANIFEST_FILE} is missing"
         )
-    if verify and entry.get("sha256") and sha256_file(ts_file) != entry["sha256"]:
-        raise ValueError(
-            f"{ts_file}: sha256 differs from files.torchscript.sha256 in the manifest (file changed?)"
-        )
+    if verify:
+        check_file(ts_file, entry, "files.torchscript", folder / MANIFEST_FILE)
     exported = str(manifest.get("torch_version", ""))
-    if exported and _version_tuple(exported)[:2] > _version_tuple(torch.__version__)[:2]:
+    newer = bool(exported) and _version_tuple(exported)[:2] > _version_tuple(torch.__version__)[:2]
+    if newer:
         warnings.warn(
             f"{ts_file}: exported with torch {exported}, newer than this torch {torch.__version__}; "
             "TorchScript files are not forward compatible, export with a torch no newer than the robot's",
             stacklevel=2,
         )
-    module = torch.jit.load(str(ts_file), map_location=map_location)
+    try:
+        module = torch.jit.load(str(ts_file), map_location=map_location)
+    except Exception as e:  # torch's C++ reader raises RuntimeError with a C++ trace; say what it means
+        raise ArtifactLoadError(describe_load_failure(ts_file, manifest, e)) from None
     module.eval()
     return Artifact(module=module, manifest=manifest, path=ts_file)
+
+
+class ArtifactLoadError(RuntimeError):
+    """An artifact file that this torch cannot load: names the file, both torch versions and the remedy."""
+
+
+ZIP_MAGIC = b"PK\x03\x04"
+# What a foreign file most likely is, by its first bytes (a TorchScript file is a zip archive).
+FILE_MAGIC = {
+    b"\x89PNG": "a PNG image",
+    b"\xff\xd8\xff": "a JPEG image",
+    b"\x80\x02": "a legacy (non-zip) torch.save pickle",
+    b"\x93NUMPY": "a numpy .npy array",
+    b"\x08": "an ONNX or other protobuf file",
+    b"{": "a JSON file",
+    b"%PDF": "a PDF document",
+}
+
+
+def check_file(path: Path, entry: Dict[str, Any], field: str, manifest_file: Path) -> None:
+    """The file's size and sha256 against its manifest entry (``bytes``, ``sha256``); a clear error if not."""
+    size = path.stat().st_size
+    expected_size = entry.get("bytes")
+    if isinstance(expected_size, int) and size != expected_size:
+        raise ValueError(
+            f"{path}: {size} bytes, but {manifest_file} says {field}.bytes = {expected_size}"
+            + (" (truncated or incomplete copy?)" if size < expected_size else " (a different file?)")
+        )
+    expected_sha = entry.get("sha256")
+    if expected_sha:
+        got = sha256_file(path)
+        if got != expected_sha:
+            raise ValueError(
+                f"{path}: sha256 differs from {field}.sha256 in the manifest {manifest_file} "
+                f"(file changed?): file {got}, manifest {expected_sha}"
+            )
+
+
+def describe_load_failure(path: Path, manifest: Dict[str, Any], error: Exception) -> str:
+    """One message for a failed ``torch.jit.load``: what the file is, and which torch wrote and reads it."""
+    running = torch.__version__
+    exported = str(manifest.get("torch_version") or "unknown")
+    size = path.stat().st_size
+    with open(path, "rb") as f:
+        head = f.read(8)
+    if not head.startswith(ZIP_MAGIC):
+        kind = next((what for magic, what in FILE_MAGIC.items() if head.startswith(magic)), None)
+        return (
+            f"{path}: not a TorchScript file ({size} bytes; a TorchScript file is a zip archive, this one "
+            f"{'looks like ' + kind if kind else 'starts with ' + repr(head)}); "
+            "re-export it with python -m seqdeepipc.export"
+        )
+    try:
+        with zipfile.ZipFile(path) as archive:
+            names = archive.namelist()
+    except zipfile.BadZipFile as e:
+        return (
+            f"{path}: damaged TorchScript file ({size} bytes, {e}; truncated or incomplete copy?); "
+            "copy the artifact again"
+        )
+    if not any(n.endswith("/data.pkl") for n in names) or not any("/code/" in n for n in names):
+        return f"{path}: a zip archive but not a TorchScript module (no data.pkl / code/ records)"
+    reason = _first_line(error)
+    if exported != "unknown" and _version_tuple(exported)[:2] > _version_tuple(running)[:2]:
+        return (
+            f"{path}: torch {running} cannot load this TorchScript file, exported with torch {exported} "
+            f"(manifest torch_version); TorchScript is not forward compatible. Export it under this torch: "
+            f"make export CKPT=<checkpoint> TORCH={running.split('+')[0]} (see docs/deploy.md, Portability). "
+            f"torch said: {reason}"
+        )
+    return (
+        f"{path}: torch {running} cannot load this TorchScript file (exported with torch {exported}): "
+        f"{reason}"
+    )
+
+
+def _first_line(error: Exception) -> str:
+    """The informative line of torch's error, without the C++ stack trace that follows it."""
+    lines = [ln.strip() for ln in str(error).splitlines() if ln.strip()]
+    for ln in lines:
+        if not ln.startswith(("Exception raised from", "frame #", "Traceback")):
+            return ln[:500]
+    return type(error).__name__

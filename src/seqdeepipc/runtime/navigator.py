@@ -18,8 +18,8 @@ Whenever an input is unusable it returns a zero command and says why (``diagnost
 ``bearing_gap + (K-1) * seq_gap`` frames) it does not engage, so a replay steps the PID on exactly the
 frames the offline evaluation does. During a fallback the PID is not stepped.
 
-Torch, numpy and ``seqdeepipc.geo`` / ``seqdeepipc.control`` only (PyYAML, lazily, for a ``.yml`` route
-file; a ``.json`` route file needs nothing).
+Torch, numpy and ``seqdeepipc.geo`` / ``seqdeepipc.control`` only: a ``.yml`` route file is read with
+PyYAML when installed, else with :mod:`.miniyaml` (the subset the dataset's files use).
 """
 
 from __future__ import annotations
@@ -37,6 +37,7 @@ from seqdeepipc.control import ControlPolicy
 from seqdeepipc.runtime.artifact import Artifact, load_artifact
 from seqdeepipc.runtime.buffer import FrameBuffer
 from seqdeepipc.runtime.gnss import MIN_BASELINE_M, GnssHeading
+from seqdeepipc.runtime.miniyaml import read_yaml_file
 from seqdeepipc.runtime.preprocess import FrameError, prepare_frame
 
 KMH_PER_MPS = geo.KMH_PER_MPS
@@ -58,17 +59,13 @@ def read_route_file(route: str | Path) -> Tuple[list[float], list[float]]:
         raise FileNotFoundError(
             f"{path}: no route file (expected the route's routepoint_list.yml or a .json)"
         )
-    text = path.read_text()
     if path.suffix == ".json":
-        data = json.loads(text)
-    else:
         try:
-            import yaml
-        except ImportError:
-            raise ImportError(
-                f"{path}: reading a YAML route file needs PyYAML; or give the same as .json"
-            ) from None
-        data = yaml.safe_load(text)
+            data = json.loads(path.read_text())
+        except (json.JSONDecodeError, UnicodeDecodeError) as e:
+            raise ValueError(f"{path}: not valid JSON ({e})") from None
+    else:
+        data = read_yaml_file(path)  # PyYAML when installed, else the runtime's reader of this subset
     if not isinstance(data, dict):
         raise ValueError(
             f"{path}: expected a mapping with route_point and last_point, got {type(data).__name__}"

@@ -9,8 +9,9 @@ recorded control, command, route points, fallback reason per frame), ``trace.png
 recorded controls over time and the path on a local map) and ``summary.json`` (control MAE over the
 frames the runtime controlled, fallbacks by reason) to ``out`` (default ``<artifact dir>/replay/<route>``).
 
-Reading the route uses :mod:`seqdeepipc.data.route` (OpenCV, PyYAML) and the plot matplotlib, imported
-here only: the runtime itself needs neither.
+The route is read by :mod:`.recording` (OpenCV and PyYAML when installed, else the runtime's own PNG
+and YAML readers), so a replay runs on a robot with torch and numpy only; the plot needs matplotlib
+and is skipped with a message without it.
 """
 
 from __future__ import annotations
@@ -31,6 +32,7 @@ from seqdeepipc import geo
 from seqdeepipc.runtime.artifact import Artifact, load_artifact
 from seqdeepipc.runtime.gnss import MIN_BASELINE_M
 from seqdeepipc.runtime.navigator import Navigator
+from seqdeepipc.runtime.recording import METADATA_FILE, RecordedRoute, recorded_frame_rate
 
 USAGE = (
     "usage: python -m seqdeepipc.runtime.replay ARTIFACT ROUTE_DIR "
@@ -61,17 +63,12 @@ class ReplayResult:
 
 def _route_frame_rate(route_dir: Path, manifest_rate: float) -> float:
     """The recording's frame rate (its dataset.yml), else the trained one from the manifest."""
-    from seqdeepipc.data import layout
-
-    root = route_dir.parent.parent
-    stored = (
-        layout.read_metadata(root).get("frame_rate_hz") if (root / layout.METADATA_FILE).is_file() else None
-    )
+    stored = recorded_frame_rate(route_dir)
     if stored is None:
         return manifest_rate
     if float(stored) != manifest_rate:
         warnings.warn(
-            f"{root / layout.METADATA_FILE}: recorded at {stored} Hz, "
+            f"{route_dir.parent.parent / METADATA_FILE}: recorded at {stored} Hz, "
             f"the network was trained at {manifest_rate} Hz; "
             "the runtime still spaces frames by the trained seconds",
             stacklevel=3,
@@ -88,11 +85,9 @@ def replay(
     plot: bool = True,
 ) -> ReplayResult:
     """Replay ``route_dir`` through a fresh :class:`Navigator`; write the trace (see the module docstring)."""
-    from seqdeepipc.data.route import Route, read_cloud, read_rgb
-
     art = artifact if isinstance(artifact, Artifact) else load_artifact(artifact)
     route_dir = Path(route_dir)
-    route = Route.load(route_dir)
+    route = RecordedRoute.load(route_dir)
     rate = _route_frame_rate(route_dir, float(art.manifest["timing"]["frame_rate_hz"]))
     nav = Navigator(art, (route.rp_lats, route.rp_lons), min_baseline_m=min_baseline_m)
     channels = list(art.manifest["control"]["channels"])
@@ -100,9 +95,8 @@ def replay(
     n = route.n_frames if max_frames is None else min(route.n_frames, int(max_frames))
     rows: List[Dict[str, Any]] = []
     for i in range(n):
-        files = route.frame_files(i)
-        rgb = read_rgb(files["rgb"])
-        cloud = read_cloud(files["cloud"], expected_hw=rgb.shape[:2]) if nav.reads_cloud else None
+        rgb = route.rgb(i)
+        cloud = route.cloud(i, expected_hw=rgb.shape[:2]) if nav.reads_cloud else None
         lat, lon = route.latlon[i]
         u, diag = nav.step(rgb, cloud, (float(lat), float(lon)), None, i / rate)
         recorded = route.ctrl[i, :c]
