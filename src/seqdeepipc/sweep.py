@@ -1,11 +1,15 @@
 """The comparison study as one Hydra multirun: an MLflow parent run per sweep, the tables at its end.
 
     python -m seqdeepipc.sweep model=seq_deepipc,deepipc,aim_mt,huang seq=1,2,3 seed=0,1,2 [overrides]
+    python -m seqdeepipc.sweep resume=logs/sweeps/<id> [hydra overrides, e.g. hydra/launcher=gpus]
+    python -m seqdeepipc.sweep ... hydra/launcher=gpus [jobs_per_gpu=4] [gpus=2]
 
 runs ``python -m seqdeepipc.train -m <overrides>`` in this process with a unique sweep id (time + pid, so
 two sweeps started in the same second get two folders) and builds the tables even when a job failed.
 Hydra skips ``on_multirun_end`` when any job fails; :func:`main` then runs the comparison itself, so a
-failing job never loses the others. ``make sweep`` calls this.
+failing job never loses the others. ``make sweep`` calls this. ``resume=`` runs only what a sweep folder
+is missing (:mod:`seqdeepipc.sweep_resume`); ``jobs_per_gpu=`` / ``gpus=`` are short for
+``hydra.callbacks.gpus.jobs_per_gpu=`` / ``.gpus=`` of ``hydra/launcher=gpus`` (:mod:`seqdeepipc.gpu_slots`).
 
 :class:`SweepCallback` (``conf/hydra/default.yaml``) does the rest for any launcher:
 
@@ -14,14 +18,18 @@ failing job never loses the others. ``make sweep`` calls this.
   cells that never started), writes ``<sweep_dir>/parent_run_id``, and exports
   ``SEQDEEPIPC_PARENT_RUN_ID`` and ``SEQDEEPIPC_SWEEP_ID``. Launchers start their workers afterwards
   (joblib's loky processes, submitit's local processes or SLURM jobs) and they inherit both, so every
-  job resolves the same sweep folder and tags its run as a child (``conf/logger/mlflow.yaml``).
+  job resolves the same sweep folder and tags its run as a child (``conf/logger/mlflow.yaml``). It also
+  records the request in ``<sweep_dir>/sweep.yaml`` (what a resume reads) and holds ``<sweep_dir>/.sweep.lock``
+  while the sweep runs, so a resume cannot start beside it.
 - ``on_multirun_end``: the tables from MLflow (``parent_run``), or from the folder when there is no
   tracking URI (``logger=none``), logged to the parent run, which is then FINISHED.
 """
 
 from __future__ import annotations
 
+import fcntl
 import os
+import socket
 import sys
 import time
 from dataclasses import dataclass
@@ -31,8 +39,12 @@ from hydra.core.hydra_config import HydraConfig
 from hydra.experimental.callback import Callback
 from omegaconf import DictConfig, OmegaConf
 
+from .sweep_resume import write_spec
+
 SWEEP_ID_ENV = "SEQDEEPIPC_SWEEP_ID"
 PARENT_ENV = "SEQDEEPIPC_PARENT_RUN_ID"
+LOCK_FILE = ".sweep.lock"
+GPU_SHORTHANDS = ("jobs_per_gpu", "gpus")  # python -m seqdeepipc.sweep jobs_per_gpu=4 gpus=2
 STATS_KEYS = ("reference", "n_boot", "n_perm", "ci_level", "alpha", "seed")
 
 
@@ -52,6 +64,7 @@ class SweepRecord:
     log_dir: str
     compare_options: dict
     tables_built: bool = False
+    lock_fd: int | None = None  # <sweep_dir>/.sweep.lock, held while the sweep runs
 
 
 class SweepCallback(Callback):
@@ -84,13 +97,16 @@ class SweepCallback(Callback):
         check_launcher(config)
         sweep_dir = Path(str(config.hydra.sweep.dir)).resolve()
         sweep_dir.mkdir(parents=True, exist_ok=True)
+        lock_fd = lock_sweep(sweep_dir)
         sweep_id = os.environ.setdefault(SWEEP_ID_ENV, sweep_dir.name)  # workers resolve the same folder
         uri = config.logger.get("tracking_uri")
         record = SweepRecord(
             sweep_dir, os.environ.get(PARENT_ENV) or None, str(uri) if uri else None,
             config.logger.get("experiment_name"), str(config.paths.log_dir), self.compare,
         )  # fmt: skip
+        record.lock_fd = lock_fd
         SweepCallback.last = record  # set first: without a parent run the tables come from the folder
+        write_spec(sweep_dir, config, self.compare)
         if uri and record.parent_run is None:
             record.parent_run = create_parent_run(config, sweep_dir, sweep_id)
             os.environ[PARENT_ENV] = record.parent_run
@@ -101,6 +117,32 @@ class SweepCallback(Callback):
         record = SweepCallback.last
         if record is not None:
             build_tables(record)
+            unlock_sweep(record)
+
+
+def lock_sweep(sweep_dir: Path) -> int:
+    """Hold ``<sweep_dir>/.sweep.lock`` (released when this process ends): one process per sweep folder."""
+    path = Path(sweep_dir) / LOCK_FILE
+    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        holder = os.pread(fd, 200, 0).decode(errors="replace").strip() or "another process"
+        os.close(fd)
+        # SystemExit: Hydra turns an exception raised in a callback into a warning and goes on
+        raise SystemExit(
+            f"seqdeepipc.sweep: {sweep_dir} is in use by {holder} (it holds {path}); wait for that sweep to "
+            "end, or stop it, before resuming it"
+        ) from None
+    os.ftruncate(fd, 0)
+    os.pwrite(fd, f"pid {os.getpid()} on {socket.gethostname()}\n".encode(), 0)
+    return fd
+
+
+def unlock_sweep(record: SweepRecord) -> None:
+    if record.lock_fd is not None:
+        os.close(record.lock_fd)
+        record.lock_fd = None
 
 
 def check_launcher(config: DictConfig) -> None:
@@ -144,7 +186,7 @@ def create_parent_run(config: DictConfig, sweep_dir: Path, sweep_id: str) -> str
         )
     else:
         experiment_id = experiment.experiment_id
-    overrides = list(config.hydra.overrides.task)
+    overrides = [str(o) for o in OmegaConf.to_container(config.hydra.overrides.task, resolve=False)]
     cells = grid_from_overrides(overrides, (config.model.name, config.seq, config.seed))
     tags = {
         "kind": "sweep",
@@ -190,23 +232,76 @@ def build_tables(record: SweepRecord) -> list[Path]:
     return paths
 
 
+def split_args(argv: list[str]) -> tuple[str | None, list[str]]:
+    """``resume=DIR`` apart from the rest; ``jobs_per_gpu=`` / ``gpus=`` spelt out for ``hydra/launcher=gpus``."""
+    resume, rest = None, []
+    for arg in argv:
+        key, sep, value = arg.partition("=")
+        if key == "resume" and sep:
+            if resume is not None or not value:
+                raise SystemExit(f"seqdeepipc.sweep: resume= takes one sweep folder, got {arg!r}")
+            resume = value
+        elif key in GPU_SHORTHANDS and sep:
+            rest.append(f"hydra.callbacks.gpus.{key}={value}")
+        else:
+            rest.append(arg)
+    return resume, rest
+
+
+def check_gpu_options(argv: list[str]) -> None:
+    """The gpus callback's options exist only under hydra/launcher=gpus: say so instead of Hydra's
+    'Key not in' error."""
+    options = [a for a in argv if a.lstrip("+").startswith("hydra.callbacks.gpus.")]
+    if options and "hydra/launcher=gpus" not in argv:
+        shown = ", ".join(o.rsplit(".", 1)[-1] for o in options)
+        raise SystemExit(
+            f"seqdeepipc.sweep: {shown}: option(s) of hydra/launcher=gpus, which is not selected; add "
+            "hydra/launcher=gpus (make sweep LAUNCHER=gpus)"
+        )
+
+
 def main(argv: list[str] | None = None) -> int:
-    """``python -m seqdeepipc.train -m <argv>``, then the tables if a failed job made Hydra skip them."""
+    """``python -m seqdeepipc.train -m <argv>``, then the tables if a failed job made Hydra skip them;
+    with ``resume=DIR``, the recorded multirun of that folder, restricted to what is missing."""
+    from . import sweep_resume
+
+    resume, argv = split_args(list(sys.argv[1:] if argv is None else argv))
+    if resume is None:
+        check_gpu_options(argv)
+        return run_multirun(argv)
+    sweep_dir = Path(resume).resolve()
+    spec = sweep_resume.read_spec(sweep_dir)
+    check_gpu_options(sweep_resume.resume_argv(spec, argv, sweep_dir))
+    os.close(lock_sweep(sweep_dir))  # refuse a sweep in progress before anything is moved
+    prepared = sweep_resume.prepare(sweep_dir, argv)
+    with sweep_resume.only_cells(prepared.plan, prepared.spec.base):
+        return run_multirun(prepared.argv, prepared.env, cwd=prepared.spec.cwd)
+
+
+def run_multirun(argv: list[str], env: dict[str, str] | None = None, cwd: str | None = None) -> int:
+    """The multirun in this process (``env`` set and ``cwd`` entered for its duration), then the tables if
+    a failed job made Hydra skip them; returns the exit code."""
     from . import train
+    from .gpu_slots import DEVICES_ENV
     from .sweep import SweepCallback as Registered  # under `python -m` this file is also __main__
 
-    argv = list(sys.argv[1:] if argv is None else argv)
-    saved_env = {name: os.environ.get(name) for name in (SWEEP_ID_ENV, PARENT_ENV)}
+    names = (SWEEP_ID_ENV, PARENT_ENV, DEVICES_ENV, *(env or {}))
+    saved_env = {name: os.environ.get(name) for name in names}
+    os.environ.update(env or {})
     os.environ.setdefault(SWEEP_ID_ENV, new_sweep_id())
     Registered.last = None
+    saved_cwd = os.getcwd()
     saved_argv, sys.argv = sys.argv, ["seqdeepipc.train", "-m", *argv]
     try:
+        if cwd is not None:
+            os.chdir(cwd)
         train.main()
         code = 0
     except SystemExit as exit_:  # Hydra exits 1 when a job raised (after running the others)
         code = exit_.code if isinstance(exit_.code, int) else 1
     finally:
         sys.argv = saved_argv
+        os.chdir(saved_cwd)
         for name, value in saved_env.items():  # a second sweep in this process gets its own id and parent
             if value is None:
                 os.environ.pop(name, None)
@@ -216,6 +311,8 @@ def main(argv: list[str] | None = None) -> int:
     if code and record is not None and not record.tables_built:
         print(f"seqdeepipc.sweep: a job failed (exit {code}); building the tables from what finished")
         build_tables(record)
+    if record is not None:
+        unlock_sweep(record)
     return code
 
 
