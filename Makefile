@@ -60,9 +60,12 @@ learn: $(STAMP)  ## learning check: every model (K=1, profile=quick, 20 epochs, 
 	@test -f $(DATA)/dataset.yml || $(MAKE) --no-print-directory data
 	$(PY) -m seqdeepipc.learning_check jobs=2 $(ARGS)
 
-sweep: $(STAMP)  ## MODELS x K=SEQS x SEEDS (PROFILE=paper|quick, ARGS=extra overrides), then the tables
-	@test -f $(DATA)/dataset.yml || $(MAKE) --no-print-directory data
-	$(PY) -m seqdeepipc.sweep model=$(MODELS) seq=$(SEQS) seed=$(SEEDS) profile=$(PROFILE) $(ARGS)
+# LAUNCHER=gpus [JOBS_PER_GPU=4] [GPUS=n]: several jobs per GPU, one GPU per job (docs/sweeps.md);
+# RESUME=logs/sweeps/<id>: run only what that sweep is missing, with the overrides it recorded.
+SWEEP_LAUNCH = $(if $(LAUNCHER),hydra/launcher=$(LAUNCHER)) $(if $(JOBS_PER_GPU),jobs_per_gpu=$(JOBS_PER_GPU)) $(if $(GPUS),gpus=$(GPUS))
+sweep: $(STAMP)  ## MODELS x K=SEQS x SEEDS (PROFILE=paper|quick, LAUNCHER=gpus, ARGS=...), then the tables; RESUME=<sweep dir>
+	@test -n "$(RESUME)" || test -f $(DATA)/dataset.yml || $(MAKE) --no-print-directory data
+	$(PY) -m seqdeepipc.sweep $(if $(RESUME),resume=$(RESUME),model=$(MODELS) seq=$(SEQS) seed=$(SEEDS) profile=$(PROFILE)) $(SWEEP_LAUNCH) $(ARGS)
 
 compare: $(STAMP)  ## the tables again: SWEEP=logs/sweeps/<id> | PARENT=<run id> | EXPERIMENT=<name> (default: newest sweep)
 	$(PY) -m seqdeepipc.compare $(or $(if $(SWEEP),sweep_dir=$(SWEEP)),$(if $(PARENT),parent_run=$(PARENT)),$(if $(EXPERIMENT),experiment=$(EXPERIMENT)),sweep_dir=$$(ls -1dt logs/sweeps/*/ 2>/dev/null | head -1)) $(ARGS)

@@ -346,6 +346,22 @@ def collect_mlflow(
     return Collected(results, frames or None, missing, notes, sweep_dir, parent_run)
 
 
+def child_runs(tracking_uri: str, parent_run: str) -> dict[Cell, list]:
+    """The training runs under a sweep's parent run by (model, K, seed), oldest first (the sweep's resume
+    reads their status)."""
+    from mlflow.tracking import MlflowClient
+
+    client = MlflowClient(tracking_uri)
+    experiment_id = client.get_run(parent_run).info.experiment_id
+    runs = _search_all(client, [experiment_id], f"tags.`mlflow.parentRunId` = '{parent_run}'")
+    by_cell: dict[Cell, list] = {}
+    for run in sorted(runs, key=lambda r: r.info.start_time or 0):
+        cell = _cell_of(run)
+        if cell is not None and run.data.tags.get("kind") != "sweep":
+            by_cell.setdefault(cell, []).append(run)
+    return by_cell
+
+
 def _search_all(client, experiment_ids: list[str], filter_string: str) -> list:
     runs, token = [], None
     while True:

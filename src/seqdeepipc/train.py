@@ -144,6 +144,8 @@ def train(cfg: DictConfig) -> dict[str, float]:
     net = instantiate(cfg.model.net)
     module = build_module(cfg, net, out_dir)
     logger = tracking.make_logger(cfg, run_id=resume_run_id)
+    if logger is not None and resume_run_id is not None:  # a killed (RUNNING) or FAILED run goes on
+        logger.experiment.update_run(resume_run_id, status="RUNNING")
     n_params = count_params(net)
     module.bundle_extra = {
         "input_spec": input_spec(cfg) | {"frame_rate_hz": float(datamodule.frame_rate_hz)},
