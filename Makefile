@@ -5,7 +5,7 @@ DATA    ?= data/synthetic
 ROUTES  ?= 16,5,5
 STAMP   := .venv/.install-stamp
 
-.PHONY: help install test test-full test-oldest lint format data demo learn sweep compare export ui bench clean
+.PHONY: help install test test-full test-oldest lint format data demo learn sweep compare export runtime-check ui bench clean
 PROFILE ?= paper
 ARGS    ?=
 MODELS  ?= seq_deepipc,deepipc,aim_mt,huang
@@ -70,8 +70,49 @@ sweep: $(STAMP)  ## MODELS x K=SEQS x SEEDS (PROFILE=paper|quick, LAUNCHER=gpus,
 compare: $(STAMP)  ## the tables again: SWEEP=logs/sweeps/<id> | PARENT=<run id> | EXPERIMENT=<name> (default: newest sweep)
 	$(PY) -m seqdeepipc.compare $(or $(if $(SWEEP),sweep_dir=$(SWEEP)),$(if $(PARENT),parent_run=$(PARENT)),$(if $(EXPERIMENT),experiment=$(EXPERIMENT)),sweep_dir=$$(ls -1dt logs/sweeps/*/ 2>/dev/null | head -1)) $(ARGS)
 
-export: $(STAMP)  ## TorchScript (+ ONNX) artifact of a checkpoint: make export CKPT=path [ARGS=...]
-	$(PY) -m seqdeepipc.export ckpt_path=$(CKPT) $(ARGS)
+# The robot's torch: TORCH=<version> exports inside .venv-export-<version> (that torch, its torchvision for
+# the network definitions, numpy, pyyaml, hydra-core; this package without dependencies), and the
+# artifact is checked in every .venv-runtime-* there is (loaded + forward; manifest.json "portability").
+comma   := ,
+empty   :=
+space   := $(empty) $(empty)
+RUNTIME_PYTHONS = $(wildcard .venv-runtime-*/bin/python)
+CHECK_RUNTIMES = $(if $(RUNTIME_PYTHONS),check_runtimes=[$(subst $(space),$(comma),$(strip $(RUNTIME_PYTHONS)))])
+
+export: $(STAMP)  ## TorchScript (+ ONNX) artifact of a checkpoint: make export CKPT=path [TORCH=robot's version] [ARGS=...]
+ifeq ($(TORCH),)
+	$(PY) -m seqdeepipc.export ckpt_path=$(CKPT) $(CHECK_RUNTIMES) $(ARGS)
+else
+	test -x .venv-export-$(TORCH)/bin/python || python3 -m venv .venv-export-$(TORCH)
+	.venv-export-$(TORCH)/bin/pip install -q torch==$(TORCH) torchvision numpy pyyaml 'hydra-core>=1.3.2,<1.4'
+	.venv-export-$(TORCH)/bin/pip install -q --no-deps --force-reinstall .
+	cd /tmp && $(CURDIR)/.venv-export-$(TORCH)/bin/python -m seqdeepipc.export ckpt_path=$(abspath $(CKPT)) \
+		paths.log_dir=$(CURDIR)/logs mlflow=false format=torchscript $(ARGS)
+endif
+
+# The onboard runtime with torch + numpy only: .venv-runtime-<TORCH> (pip install torch==TORCH numpy, then
+# this package --no-deps, not editable) runs a route through the Navigator and must reproduce the project
+# venv's outputs with no training-stack module imported. Default: a fresh Seq-DeepIPC exported here and
+# one synthetic route; or ARTIFACT=dir ROUTE=route_dir.
+RT_TORCH ?= $(or $(TORCH),2.13.0)
+RT_VENV  := .venv-runtime-$(RT_TORCH)
+RT_DIR   ?= logs/runtime-check
+RT_ART    = $(or $(ARTIFACT),$(RT_DIR)/artifact)
+RT_ROUTE  = $(or $(ROUTE),$(RT_DIR)/data/test_routes/r00_sunny)
+
+runtime-check: $(STAMP)  ## the runtime in a venv with torch + numpy only: make runtime-check [TORCH=2.13.0] [ARTIFACT=dir ROUTE=dir]
+	test -x $(RT_VENV)/bin/python || python3 -m venv $(RT_VENV)
+	$(RT_VENV)/bin/pip install -q torch==$(RT_TORCH) numpy
+	$(RT_VENV)/bin/pip install -q --no-deps --force-reinstall .
+ifeq ($(ARTIFACT),)
+	$(PY) -m seqdeepipc.runtime.selfcheck prepare $(RT_DIR)
+	$(PY) -m seqdeepipc.export ckpt_path=$(RT_DIR)/net.pt out_dir=$(RT_DIR)/artifact format=torchscript \
+		mlflow=false net_file.input_size=[32,64] net_file.frame_rate_hz=4.0 $(ARGS)
+endif
+	$(PY) -m seqdeepipc.runtime.selfcheck record $(RT_ART) $(RT_ROUTE) $(RT_DIR)/reference.json
+	cd /tmp && $(CURDIR)/$(RT_VENV)/bin/python -I -m seqdeepipc.runtime.selfcheck check $(abspath $(RT_ART)) \
+		$(abspath $(RT_ROUTE)) $(CURDIR)/$(RT_DIR)/reference.json out=$(CURDIR)/$(RT_DIR)/result-$(RT_TORCH).json
+	$(PY) -m seqdeepipc.runtime.portability $(RT_ART) $(CURDIR)/$(RT_VENV)/bin/python
 
 ui: $(STAMP)  ## the MLflow UI on the project's store, bound to 127.0.0.1 (PORT=5000)
 	@mkdir -p logs/mlflow

@@ -96,15 +96,13 @@ def run_route(artifact_dir: str | Path, route_dir: str | Path) -> Dict[str, Any]
 
 
 def readers() -> Dict[str, str]:
-    """Which YAML and PNG readers this install uses (the library, or the runtime's own)."""
-    out = {}
-    for name, module in (("yaml", "yaml"), ("png", "cv2")):
-        try:
-            __import__(module)
-            out[name] = module
-        except ImportError:
-            out[name] = "seqdeepipc.runtime"
-    return out
+    """Which YAML and PNG readers this install uses (the library, or the runtime's own); imports nothing."""
+    from importlib.util import find_spec
+
+    return {
+        name: module if find_spec(module) is not None else "seqdeepipc.runtime"
+        for name, module in (("yaml", "yaml"), ("png", "cv2"))
+    }
 
 
 def compare(reference: Dict[str, Any], got: Dict[str, Any], tolerance: float) -> Dict[str, Any]:
