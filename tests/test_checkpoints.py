@@ -253,7 +253,7 @@ def test_load_net_is_strict_and_checks_fields(tmp_path):
     torch.save(state, tmp_path / "raw.pth")
     with pytest.raises(ValueError, match="raw.pth: field 'format' must be 'seqdeepipc-net'"):
         load_net(tmp_path / "raw.pth")
-    with pytest.raises(ValueError, match="no such net file"):
+    with pytest.raises(ValueError, match=r"absent.pt: no such file .*; expected a seqdeepipc-net file"):
         load_net(tmp_path / "absent.pt")
 
 

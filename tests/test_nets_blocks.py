@@ -249,8 +249,14 @@ def test_pretrained_from_a_local_file(tmp_path):
 
 
 def test_pretrained_errors(tmp_path):
-    with pytest.raises(ValueError, match="neither an existing file nor one of the weights"):
+    with pytest.raises(
+        ValueError, match=r"no/such/file.pth: no such file \(no folder no/such\); expected pretrained"
+    ):
         EfficientNetEncoder("b0", pretrained="no/such/file.pth")
+    with pytest.raises(
+        ValueError, match="pretrained='IMAGENET9' is neither an existing file nor one of the weights"
+    ):
+        EfficientNetEncoder("b0", pretrained="IMAGENET9")
     wrong = tmp_path / "wrong.pth"
     torch.save({"foo": torch.zeros(1)}, wrong)
     with pytest.raises(ValueError, match="wrong.pth: not a resnet34 state dict"):

@@ -14,7 +14,7 @@ from hydra.utils import instantiate
 from omegaconf import DictConfig, open_dict
 
 from . import tracking
-from .bundle import read_bundle
+from .bundle import read_bundle, require_fields
 from .config import hydra_main
 from .nets import build_net
 from .train import build_module, build_trainer
@@ -23,9 +23,9 @@ from .train import build_module, build_trainer
 def evaluate(cfg: DictConfig) -> dict[str, float]:
     L.seed_everything(int(cfg.seed), workers=True)
     ckpt_path = str(cfg.ckpt_path)
-    if not Path(ckpt_path).is_file():
-        raise FileNotFoundError(f"ckpt_path={ckpt_path}: no such checkpoint file")
-    bundle = read_bundle(ckpt_path)
+    # refuses a missing, cut-short or foreign file by name before any data is read
+    bundle = read_bundle(ckpt_path, require=("state_dict",), purpose="to test its weights")
+    require_fields(ckpt_path, bundle, ("input_spec",))
     out_dir = Path(cfg.paths.output_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     with open_dict(cfg):

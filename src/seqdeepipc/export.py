@@ -34,6 +34,7 @@ from torch import Tensor, nn
 
 from seqdeepipc import control
 from seqdeepipc.bundle import BUNDLE_KEY, read_checkpoint
+from seqdeepipc.checkpoint_io import load_checkpoint
 from seqdeepipc.nets import count_parameters, load_net, variant_options
 from seqdeepipc.nets.blocks import IMAGENET_MEAN, IMAGENET_STD
 from seqdeepipc.runtime.artifact import MANIFEST_FILE, MANIFEST_FORMAT, MANIFEST_VERSION, sha256_file
@@ -201,12 +202,12 @@ def source_from_net_file(
 
 
 def is_training_checkpoint(path: str | Path) -> bool:
-    """True for a file with the ``seqdeepipc`` bundle section, False for a net file."""
-    try:
-        read_checkpoint(path)
-    except ValueError:
-        return False
-    return True
+    """True for a file with the ``seqdeepipc`` bundle section, False for a net file.
+
+    A file that is no readable PyTorch dict at all (missing, cut short, foreign) is refused here, by name.
+    """
+    what = "a training checkpoint (.ckpt) or a seqdeepipc net file (ckpt_path=)"
+    return BUNDLE_KEY in load_checkpoint(path, what=what, remedy="re-copy it, or re-run training")
 
 
 # ------------------------------------------------------------------------------------------ manifest
@@ -717,9 +718,7 @@ def source_from_config(cfg) -> Source:
 
     from seqdeepipc.config import CONF_DIR
 
-    path = Path(str(cfg.ckpt_path))
-    if not path.is_file():
-        raise FileNotFoundError(f"ckpt_path={path}: no such file")
+    path = Path(str(cfg.ckpt_path))  # is_training_checkpoint refuses a missing or unreadable file by name
     rate = cfg.get("frame_rate_hz")
     if is_training_checkpoint(path):
         return source_from_checkpoint(path, None if rate is None else float(rate))

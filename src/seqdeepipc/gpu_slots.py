@@ -151,6 +151,12 @@ def claim_slot(lock_dir: Path, n_slots: int, wait_s: float = 600.0, poll_s: floa
         time.sleep(poll_s)
 
 
+def slot_device(slot: int, devices: list[str]) -> str:
+    """Slot ``s`` runs on GPU ``s mod len(devices)``: the first workers spread over the GPUs before any
+    GPU gets a second job."""
+    return devices[slot % len(devices)]
+
+
 def release_slot() -> None:
     """Give this process's slot back (a worker's slot is otherwise released when it exits)."""
     global _HELD
@@ -185,9 +191,10 @@ class GpuSlots(Callback):
         check_single_device(config)
         self.devices = devices = device_list(self.gpus)
         os.environ[DEVICES_ENV] = ",".join(devices)  # also for workers that do not get this object
-        log.info(
+        print(
             f"hydra/launcher=gpus: {len(devices)} GPU(s) [{', '.join(devices)}] x {self.jobs_per_gpu} job(s) "
-            f"each = {len(devices) * self.jobs_per_gpu} concurrent jobs"
+            f"each = {len(devices) * self.jobs_per_gpu} concurrent jobs",
+            flush=True,
         )
 
     def on_multirun_end(self, config: DictConfig, **kwargs) -> None:
@@ -197,7 +204,7 @@ class GpuSlots(Callback):
         devices = self.devices or device_list(self.gpus)
         n_slots = len(devices) * self.jobs_per_gpu
         slot = claim_slot(Path(str(config.hydra.sweep.dir)) / SLOT_DIR, n_slots, self.wait_s)
-        device = devices[slot % len(devices)]
+        device = slot_device(slot, devices)
         assign_device(device)
         threads = self.threads_per_job or max(1, (os.cpu_count() or 1) // n_slots)
         import torch

@@ -56,14 +56,16 @@ def input_spec(cfg: DictConfig) -> dict:
     return {k: data[k] for k in INPUT_SPEC_KEYS} | {"channel_order": "rgb", "rgb_dtype": "uint8 0..255"}
 
 
+# What Lightning restores from ckpt_path= (a weights-only file has no optimizer or loop state to resume).
+RESUME_KEYS = ("state_dict", "optimizer_states", "lr_schedulers", "loops")
+
+
 def resolve_ckpt_path(cfg: DictConfig) -> str | None:
     """``ckpt_path=last``: the newest ``last.ckpt`` of an earlier run of this model/K/seed/variant."""
     if cfg.ckpt_path in (None, "", "null"):
         return None
     if cfg.ckpt_path != "last":
-        if not Path(cfg.ckpt_path).is_file():
-            raise FileNotFoundError(f"ckpt_path={cfg.ckpt_path}: no such checkpoint file")
-        return str(cfg.ckpt_path)
+        return str(cfg.ckpt_path)  # train() reads it first: a missing or bad file is refused by name there
     family = Path(cfg.paths.output_dir).parent
     here = Path(cfg.paths.output_dir).resolve()
     found = sorted(
@@ -138,7 +140,10 @@ def train(cfg: DictConfig) -> dict[str, float]:
     out_dir = Path(cfg.paths.output_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     ckpt_path = resolve_ckpt_path(cfg)
-    resume_run_id = read_bundle(ckpt_path).get("mlflow_run_id") if ckpt_path else None
+    resume_run_id = None
+    if ckpt_path:  # read before any data or logger is set up: a truncated last.ckpt fails here, by name
+        resume = read_bundle(ckpt_path, require=RESUME_KEYS, purpose="to resume training (ckpt_path=)")
+        resume_run_id = resume.get("mlflow_run_id")
 
     datamodule = instantiate(cfg.data)
     net = instantiate(cfg.model.net)

@@ -22,6 +22,7 @@ from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple, Union
 import torch
 from torch import Tensor
 
+from seqdeepipc.checkpoint_io import load_checkpoint
 from seqdeepipc.nets.base import DrivingNet
 from seqdeepipc.nets.registry import NETS, build_net, variant_options
 
@@ -292,13 +293,13 @@ def save_net(net: DrivingNet, path: Union[str, Path]) -> Path:
 def load_net(path: Union[str, Path], map_location: Union[str, torch.device] = "cpu") -> DrivingNet:
     """Rebuild the net a ``save_net`` file describes and load its weights strictly (``weights_only``)."""
     path = Path(path)
-    if not path.is_file():
-        raise ValueError(f"{path}: no such net file")
-    try:
-        payload = torch.load(path, map_location=map_location, weights_only=True)
-    except Exception as err:  # pickle errors of every kind: say which file and what was expected
-        raise ValueError(f"{path}: not a readable {NET_FILE_FORMAT} file ({err})") from err
-    if not isinstance(payload, dict) or payload.get("format") != NET_FILE_FORMAT:
+    payload = load_checkpoint(  # a missing, cut-short or foreign file: a ValueError naming it
+        path,
+        what=f"a {NET_FILE_FORMAT} file (save_net, python -m seqdeepipc.nets.convert)",
+        remedy="re-copy it, or write it again",
+        map_location=map_location,
+    )
+    if payload.get("format") != NET_FILE_FORMAT:
         raise ValueError(f"{path}: field 'format' must be {NET_FILE_FORMAT!r} (is this an authors' .pth? "
                          f"convert it with python -m seqdeepipc.nets.convert)")  # fmt: skip
     if payload.get("version") != NET_FILE_VERSION:

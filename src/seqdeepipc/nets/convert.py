@@ -4,7 +4,8 @@
     python -m seqdeepipc.nets.convert OURS.pt AUTHORS.pth --layout seq_deepipc_rb15 --to-authors
 
 IN is read with ``torch.load(weights_only=True)``; the authors' file must be a plain state dict (what
-their ``torch.save(model.state_dict())`` wrote). Loading is strict: a key that does not fit is an error.
+their ``torch.save(model.state_dict())`` wrote). Loading is strict: a key that does not fit is an error,
+named with the file (and the layouts the keys do fit, when --layout is the wrong one).
 """
 
 from __future__ import annotations
@@ -16,27 +17,44 @@ from typing import List, Optional
 
 import torch
 
+from seqdeepipc.checkpoint_io import load_checkpoint
 from seqdeepipc.nets.base import count_parameters
 from seqdeepipc.nets.checkpoints import (
     LAYOUTS,
+    authors_key_to_ours,
     load_authors_state_dict,
     load_net,
     save_net,
     to_authors_state_dict,
 )
 
+AUTHORS_FILE = "a state dict (str -> Tensor, what the authors' torch.save(model.state_dict()) writes)"
+
 
 def read_authors_state_dict(path: Path) -> dict:
     """The authors' ``.pth`` state dict at ``path`` (ValueError naming the file otherwise)."""
-    if not path.is_file():
-        raise ValueError(f"{path}: no such file")
-    try:
-        state = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as err:  # unpickling refuses anything but tensors and plain containers
-        raise ValueError(f"{path}: not a state dict readable with weights_only=True ({err})") from err
-    if not isinstance(state, dict):
-        raise ValueError(f"{path}: expected a state dict (str -> Tensor), got {type(state).__name__}")
+    state = load_checkpoint(path, what=AUTHORS_FILE, remedy="re-copy it")
+    if "seqdeepipc" in state:
+        raise ValueError(
+            f"{path}: a seqdeepipc training checkpoint, not an authors' state dict: export it directly "
+            "(python -m seqdeepipc.export ckpt_path=...) or load it with seqdeepipc.load"
+        )
+    if state.get("format") == "seqdeepipc-net":
+        raise ValueError(f"{path}: already a seqdeepipc net file; --to-authors converts it back")
     return state
+
+
+def fitting_layouts(state: dict) -> list[str]:
+    """The authors' layouts whose key names ``state`` has: every key under one of the layout's prefixes,
+    every prefix used (the hint for a wrong --layout; names only, so it is instant)."""
+    keys = [k for k in state if isinstance(k, str)]
+    return [
+        name
+        for name, spec in sorted(LAYOUTS.items())
+        if keys
+        and all(authors_key_to_ours(name, k) is not None for k in keys)
+        and all(any(k.startswith(old) for k in keys) for old, _ in spec.prefixes)
+    ]
 
 
 def convert(src: Path, dst: Path, layout: str, to_authors: bool = False) -> str:
@@ -46,7 +64,13 @@ def convert(src: Path, dst: Path, layout: str, to_authors: bool = False) -> str:
         dst.parent.mkdir(parents=True, exist_ok=True)
         torch.save(to_authors_state_dict(net, layout), dst)
         return f"wrote {dst}: authors' layout {layout} from {net.name} ({count_parameters(net):,} parameters)"
-    net = load_authors_state_dict(layout, read_authors_state_dict(src))
+    state = read_authors_state_dict(src)
+    try:
+        net = load_authors_state_dict(layout, state)
+    except ValueError as err:  # name the file, and the layout it is when --layout is wrong
+        fits = [name for name in fitting_layouts(state) if name != layout]
+        hint = f"\nits key names are those of --layout {' or '.join(fits)}" if fits else ""
+        raise ValueError(f"{src}: {err}{hint}") from err
     save_net(net, dst)
     return f"wrote {dst}: {net.name} ({count_parameters(net):,} parameters) from authors' layout {layout}"
 

@@ -19,6 +19,7 @@ import torch
 from torch import Tensor, nn
 from torchvision import models
 
+from seqdeepipc.checkpoint_io import load_checkpoint
 from seqdeepipc.nets.blocks import kaiming_init_
 
 Pretrained = Union[bool, str, None]
@@ -47,15 +48,13 @@ def _torchvision_model(
             f"{owner}: pretrained must be False, True, a weights name or a file path, got {pretrained!r}"
         )
     path = Path(pretrained).expanduser()
-    if path.is_file():
-        model = builder(weights=None)
-        state = torch.load(path, map_location="cpu", weights_only=True)
-        if isinstance(state, dict) and "state_dict" in state and isinstance(state["state_dict"], dict):
+    names = [w.name for w in weights_enum] + ["DEFAULT"]
+    if path.is_file() or (pretrained not in names and (path.exists() or path.suffix or len(path.parts) > 1)):
+        # a file path (or one that looks like it): load_checkpoint names a missing, cut or foreign file
+        state = load_checkpoint(path, what=f"pretrained weights (a {builder.__name__} state dict)")
+        if isinstance(state.get("state_dict"), dict):
             state = state["state_dict"]
-        if not isinstance(state, dict):
-            raise ValueError(
-                f"{path}: pretrained weights file must hold a state dict, got {type(state).__name__}"
-            )
+        model = builder(weights=None)
         result = model.load_state_dict(state, strict=False)
         if result.missing_keys or result.unexpected_keys:
             raise ValueError(
@@ -63,7 +62,6 @@ def _torchvision_model(
                 f"unexpected {result.unexpected_keys[:5]})"
             )
         return model
-    names = [w.name for w in weights_enum] + ["DEFAULT"]
     if pretrained in names:
         return builder(weights=weights_enum[pretrained])
     raise ValueError(
