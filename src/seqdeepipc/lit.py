@@ -41,6 +41,24 @@ def tensors_of(batch: dict) -> dict[str, Tensor]:
     return {k: v for k, v in batch.items() if isinstance(v, Tensor)}
 
 
+# The per-frame image inputs (B x K x C x H x W) a network's convolutions read.
+IMAGE_KEYS = ("rgb", "points", "depth")
+
+
+def frames_channels_last(x: Tensor) -> Tensor:
+    """A B x K x C x H x W tensor, same shape and values, stored frame-major (K, B, H, W, C) so that each
+    frame ``x[:, k]`` the network slices out is a channels_last-contiguous B x C x H x W tensor."""
+    return x.permute(1, 0, 3, 4, 2).contiguous().permute(1, 0, 4, 2, 3)
+
+
+def grad_scale_of(trainer) -> float:
+    """The loss scale of the trainer's GradScaler (``16-mixed``), 1.0 without one."""
+    scaler = getattr(getattr(trainer, "precision_plugin", None), "scaler", None)
+    if scaler is None or not scaler.is_enabled():
+        return 1.0
+    return float(scaler.get_scale())
+
+
 class NavModule(L.LightningModule):
     """Trains, validates and tests any network of ``seqdeepipc.nets``.
 
@@ -51,6 +69,8 @@ class NavModule(L.LightningModule):
             lr_factor, min_lr, blend_policy, turn_sign, pid_reset_per_route).
         figures: how many qualitative test figures to draw.
         out_dir: where test artefacts (per-frame CSV, figures) go.
+        channels_last: keep the network's 4-D weights and every batch's image frames in NHWC memory
+            format (faster convolutions on tensor-core GPUs; the same numbers up to rounding).
     """
 
     def __init__(
@@ -60,9 +80,13 @@ class NavModule(L.LightningModule):
         protocol: dict,
         figures: int = 0,
         out_dir: str | None = None,
+        channels_last: bool = False,
     ) -> None:
         super().__init__()
         self.automatic_optimization = False
+        self.channels_last = bool(channels_last)
+        if self.channels_last:
+            net = net.to(memory_format=torch.channels_last)
         self.net = net
         self.protocol = dict(protocol)
         self.loss_tasks = [t for t in LOSS_TASKS if t in net.tasks]
@@ -85,7 +109,12 @@ class NavModule(L.LightningModule):
 
     # ----------------------------------------------------------------------------------------- training
     def forward(self, batch: dict) -> dict[str, Tensor]:
-        return self.net(tensors_of(batch))
+        inputs = tensors_of(batch)
+        if self.channels_last:  # on the device already: the layout change runs there, not in the workers
+            for key in IMAGE_KEYS:
+                if key in inputs and inputs[key].dim() == 5:
+                    inputs[key] = frames_channels_last(inputs[key])
+        return self.net(inputs)
 
     def _losses(self, batch: dict) -> tuple[dict[str, Tensor], dict[str, Tensor]]:
         outputs = self(batch)
@@ -109,7 +138,10 @@ class NavModule(L.LightningModule):
                 name: self.net.get_parameter(self.net.mgn_params[members[0]])
                 for name, members in self.weighting.members.items()
             }
-            diagnostics = self.weighting.on_last_batch(losses, shared, total, lr=self._lr())
+            # 16-mixed: manual_backward scaled the total; the weighting scales its own gradients alike
+            diagnostics = self.weighting.on_last_batch(
+                losses, shared, total, lr=self._lr(), grad_scale=grad_scale_of(self.trainer)
+            )
             self.log_dict({f"train/{k}": float(v) for k, v in diagnostics.items()}, on_epoch=True)
         optimizer.step()
         bs = batch["rgb"].shape[0]
@@ -166,8 +198,9 @@ class NavModule(L.LightningModule):
             self._test_rows.append(row)
         if len(self._figure_samples) < self.figures:
             keep = {k: (v[:1].detach().cpu() if isinstance(v, Tensor) else v[:1]) for k, v in batch.items()}
-            pred = {k: v[:1].detach().cpu() for k, v in outputs.items()}
-            self._figure_samples.append((keep, pred, None if blended is None else blended[:1].cpu()))
+            # float32: under bf16 / fp16 autocast the outputs are half precision, which numpy cannot hold
+            pred = {k: _float_cpu(v[:1]) for k, v in outputs.items()}
+            self._figure_samples.append((keep, pred, None if blended is None else _float_cpu(blended[:1])))
 
     def _blended_control(self, outputs: dict[str, Tensor], batch: dict) -> Tensor | None:
         """PID (+ MLP) control, stepped frame by frame in test order; PID state reset per route if asked."""
@@ -187,7 +220,7 @@ class NavModule(L.LightningModule):
         metrics = {f"test/{k}": v for k, v in self.test_metrics.compute().items()}
         if self._test_rows and "ctrl_mae_blended" in self._test_rows[0]:
             values = [r["ctrl_mae_blended"] for r in self._test_rows]
-            metrics["test/ctrl_mae_blended"] = torch.tensor(sum(values) / len(values))
+            metrics["test/ctrl_mae_blended"] = torch.tensor(sum(values) / len(values), device=self.device)
         self.log_dict(metrics)
         self.test_metrics.reset()
         if self.out_dir is not None:
@@ -256,6 +289,11 @@ class NavModule(L.LightningModule):
         rng = info.get("rng", {}).get("torch")
         if rng is not None:
             torch.set_rng_state(rng)
+
+
+def _float_cpu(x: Tensor) -> Tensor:
+    x = x.detach().cpu()
+    return x.float() if x.is_floating_point() else x
 
 
 def _nan_safe(stat, values: list[float]) -> float:

@@ -15,6 +15,7 @@ NaN to 0, so nothing is masked and the authors' behaviour follows from the data 
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterable, Mapping, Sequence
 
 import torch
@@ -206,5 +207,5 @@ def check_finite(losses: Mapping[str, Tensor], meta: Sequence[Mapping] | None = 
     if bool(torch.isfinite(values).all()):
         return
     for task, value in zip(losses, values.tolist()):
-        if not torch.isfinite(torch.tensor(value)):
+        if not math.isfinite(value):
             raise ValueError(f"non-finite {task} loss ({value}){describe_batch(meta)}")

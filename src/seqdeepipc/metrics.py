@@ -147,7 +147,7 @@ class PerFrameMean(Metric):
     def compute(self) -> Tensor:
         # accumulated in float64, reported in float32 (what loggers expect)
         if int(self.frames) == 0:
-            return torch.tensor(float("nan"))
+            return torch.tensor(float("nan"), device=self.frames.device)
         return (self.value_sum / self.frames).float()
 
 

@@ -29,15 +29,45 @@ PROTOCOL_KEYS = (
 INPUT_SPEC_KEYS = ("seq_len", "seq_gap", "wp_gap", "n_waypoints", "bearing_gap", "input_size", "control_dim")
 
 
+MATMUL_PRECISIONS = ("highest", "high", "medium")
+
+
+def config_flag(cfg: DictConfig, key: str, default: bool = False) -> bool:
+    """A top-level true/false switch (set by e.g. trainer=gpu), refused by name when not a boolean."""
+    value = cfg.get(key, default)
+    if not isinstance(value, bool):
+        raise ValueError(f"config {key}={value!r}: expected true or false")
+    return value
+
+
+def apply_backend_switches(cfg: DictConfig) -> None:
+    """Process-wide torch switches of the config (``float32_matmul_precision``; trainer=gpu sets it).
+
+    ``cudnn.benchmark`` is the Trainer's own ``trainer.benchmark``.
+    """
+    precision = cfg.get("float32_matmul_precision")
+    if precision is None:
+        return
+    if precision not in MATMUL_PRECISIONS:
+        raise ValueError(f"config float32_matmul_precision={precision!r}: expected one of {MATMUL_PRECISIONS}")
+    torch.set_float32_matmul_precision(precision)
+
+
 def build_module(cfg: DictConfig, net: torch.nn.Module, out_dir: Path) -> NavModule:
     protocol = {k: cfg.variant[k] for k in PROTOCOL_KEYS}
     figures = int(cfg.logger.get("figures", 0) or 0)
     return NavModule(
-        net, weighting=instantiate(cfg.weighting), protocol=protocol, figures=figures, out_dir=out_dir
+        net,
+        weighting=instantiate(cfg.weighting),
+        protocol=protocol,
+        figures=figures,
+        out_dir=out_dir,
+        channels_last=config_flag(cfg, "channels_last"),
     )
 
 
 def build_trainer(cfg: DictConfig, logger) -> L.Trainer:
+    apply_backend_switches(cfg)
     callbacks = [instantiate(c) for c in cfg.callbacks.values() if c is not None and "_target_" in c]
     return instantiate(cfg.trainer, callbacks=callbacks, logger=logger if logger is not None else False)
 

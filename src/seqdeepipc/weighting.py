@@ -5,8 +5,8 @@ All three share one interface, driven by a LightningModule with manual optimisat
     on_epoch_start()
     batch 0:        on_first_batch(losses)              # adaptive: reference losses L_i(0)
     every batch:    total = total(losses); total.backward(retain_graph=<last batch and adaptive>)
-    last batch:     on_last_batch(losses, shared_params, total, lr=<model lr>)   # adaptive: weight step
-                    model_optimizer.step()
+    last batch:     on_last_batch(losses, shared_params, total, lr=<model lr>, grad_scale=<loss scale>)
+                    model_optimizer.step()                             # adaptive: weight step above
     on_epoch_end()                                      # adaptive: w <- w * sum(w_init) / sum(w)
 
 ``losses`` maps task -> unweighted loss; ``shared_params`` maps task (or group) -> the shared parameter
@@ -14,6 +14,12 @@ tensor whose gradient norm balances that task (the net's ``mgn_params``, resolve
 
 ``groups`` (all strategies) weights groups of tasks instead of single tasks: the paper weights
 ``L_percep = L_seg + L_depth`` with one ``alpha_percep``; the authors' code weights every task.
+
+Mixed precision: under fp16 autocast with loss scaling (Lightning's ``16-mixed`` GradScaler) the model's
+``total`` backward is scaled by ``grad_scale``. The gradient norms are then taken of ``grad_scale * L_i``
+and divided back (so fp16 activation gradients do not underflow), MGN's second-order backward is scaled
+the same way (the scaler unscales every model gradient before the step), and a step whose norms
+overflowed is skipped, as the scaler skips the model step. ``grad_scale=1`` is the plain path.
 """
 
 from __future__ import annotations
@@ -135,8 +141,10 @@ class TaskWeighting(nn.Module):
         shared_params: Mapping[str, Tensor],
         total: Tensor | None = None,
         lr: float | None = None,
+        grad_scale: float = 1.0,
     ) -> dict[str, float]:
-        """Called on the last batch after ``total.backward(retain_graph=True)``; returns diagnostics."""
+        """Called on the last batch after ``(grad_scale * total).backward(retain_graph=True)``;
+        returns diagnostics."""
         return {}
 
     def on_epoch_end(self) -> None:
@@ -197,16 +205,23 @@ class AdaptiveWeighting(TaskWeighting):
         )
 
     def grad_norms(
-        self, losses: Mapping[str, Tensor], shared_params: Mapping[str, Tensor], create_graph: bool
+        self,
+        losses: Mapping[str, Tensor],
+        shared_params: Mapping[str, Tensor],
+        create_graph: bool,
+        grad_scale: float = 1.0,
     ):
         """``||dL_i/d theta_i||_2`` per weight, from the UNWEIGHTED (group) losses.
 
         Differentiates each group loss itself, not a slice of a stack (which would hide an unused param).
+        ``grad_scale``: differentiate ``grad_scale * L_i`` and divide the norm back (fp16 loss scaling).
         """
         norms = []
         for name in self.tasks:
             param = self.shared_param(name, shared_params)
             loss = self.group_loss(losses, name)
+            if grad_scale != 1.0:
+                loss = loss * grad_scale
             (grad,) = torch.autograd.grad(
                 loss, param, retain_graph=True, create_graph=create_graph, allow_unused=True
             )
@@ -215,7 +230,9 @@ class AdaptiveWeighting(TaskWeighting):
                     f"{type(self).__name__}: the {name} loss does not depend on its shared parameter "
                     f"(shape {tuple(param.shape)}); check the net's mgn_params"
                 )
-            norms.append(grad.norm())
+            # the norm in float32: an fp16 gradient's squared sum overflows long before its entries do
+            norm = grad.float().norm()
+            norms.append(norm / grad_scale if grad_scale != 1.0 else norm)
         return torch.stack(norms)
 
     def loss_ratios(self, stacked: Tensor) -> Tensor:
@@ -226,13 +243,28 @@ class AdaptiveWeighting(TaskWeighting):
         return rel / rel.mean()
 
     def _step(
-        self, grad: Tensor, lr: float, diagnostics: dict[str, float], floor: float | None = None
+        self,
+        grad: Tensor,
+        lr: float,
+        diagnostics: dict[str, float],
+        floor: float | None = None,
+        grad_scale: float = 1.0,
+        norms: Tensor | None = None,
     ) -> None:
         with torch.no_grad():
             new = self.w - lr * grad.to(self.w.dtype)
             if floor is not None:
                 new = new.clamp_min(floor)
-            if not bool(torch.isfinite(new).all()):
+            finite = bool(torch.isfinite(new).all())
+            if norms is not None and grad_scale != 1.0:  # overflowed scaled norms: skip, as the scaler does
+                finite = finite and bool(torch.isfinite(norms).all())
+            if not finite and grad_scale != 1.0:
+                # loss scaling overflowed this step: the GradScaler skips the model step, so do the weights
+                diagnostics["weight_step_skipped"] = 1.0
+                self.w.grad = None
+                return
+            diagnostics["weight_step_skipped"] = 0.0
+            if not finite:
                 raise ValueError(
                     f"{type(self).__name__}: non-finite task weights {new.tolist()}; {diagnostics}"
                 )
@@ -279,17 +311,18 @@ class MGNAsCoded(AdaptiveWeighting):
         self.second_order_into_model = bool(second_order_into_model)
 
     def grad_loss(
-        self, losses: Mapping[str, Tensor], shared_params: Mapping[str, Tensor]
+        self, losses: Mapping[str, Tensor], shared_params: Mapping[str, Tensor], grad_scale: float = 1.0
     ) -> tuple[Tensor, Tensor, Tensor, Tensor]:
         """``(L_grad, G, C, r)`` as coded; L_grad keeps its graph into the model (not into w)."""
         stacked = self.stacked(losses)
-        norms = self.grad_norms(losses, shared_params, create_graph=True)
+        norms = self.grad_norms(losses, shared_params, create_graph=True, grad_scale=grad_scale)
         ratios = self.loss_ratios(stacked)
         targets = (norms.mean() * ratios).pow(self.alpha).detach()
         return (norms - targets).abs().sum(), norms, targets, ratios
 
-    def on_last_batch(self, losses, shared_params, total=None, lr=None):
+    def on_last_batch(self, losses, shared_params, total=None, lr=None, grad_scale=1.0):
         lr = self.lr if lr is None else float(lr)
+        grad_scale = float(grad_scale)
         if total is None:
             total = self.total(losses)
         # the weights' gradient of the last batch's total.backward() (optima_lw.zero_grad() came just before)
@@ -300,14 +333,15 @@ class MGNAsCoded(AdaptiveWeighting):
                 "MGNAsCoded: the last batch's graph is gone; call total.backward(retain_graph=True) on the "
                 f"last batch, with total from this weighting's total() ({err})"
             ) from err
-        lgrad, norms, targets, ratios = self.grad_loss(losses, shared_params)
+        lgrad, norms, targets, ratios = self.grad_loss(losses, shared_params, grad_scale)
         self.w.grad = None
         if self.second_order_into_model:
-            lgrad.backward()
-        dw_lgrad = self.w.grad if self.w.grad is not None else torch.zeros_like(dw_total)
+            # scaled like the total's backward: the GradScaler unscales the sum of both before the step
+            (lgrad * grad_scale if grad_scale != 1.0 else lgrad).backward()
+        dw_lgrad = self.w.grad / grad_scale if self.w.grad is not None else torch.zeros_like(dw_total)
         grad = dw_total + dw_lgrad
         diagnostics = self._diagnostics(lgrad, norms, targets, ratios, grad, lr)
-        self._step(grad, lr, diagnostics)
+        self._step(grad, lr, diagnostics, grad_scale=grad_scale, norms=norms)
         return diagnostics
 
 
@@ -354,20 +388,21 @@ class GradNorm(AdaptiveWeighting):
             super().on_first_batch(losses)
 
     def grad_loss(
-        self, losses: Mapping[str, Tensor], shared_params: Mapping[str, Tensor]
+        self, losses: Mapping[str, Tensor], shared_params: Mapping[str, Tensor], grad_scale: float = 1.0
     ) -> tuple[Tensor, Tensor, Tensor, Tensor]:
         """``(L_grad, G, C, r)``; L_grad depends on the model only through detached norms, so on w only."""
         stacked = self.stacked(losses)
-        norms = self.grad_norms(losses, shared_params, create_graph=False).detach()
+        norms = self.grad_norms(losses, shared_params, create_graph=False, grad_scale=grad_scale).detach()
         weighted = self.w.to(norms.dtype) * norms
         ratios = self.loss_ratios(stacked)
         targets = (weighted.mean() * ratios.pow(self.alpha)).detach()
         return (weighted - targets).abs().sum(), weighted, targets, ratios
 
-    def on_last_batch(self, losses, shared_params, total=None, lr=None):
+    def on_last_batch(self, losses, shared_params, total=None, lr=None, grad_scale=1.0):
         lr = float(lr) if (self.follow_model_lr and lr is not None) else self.lr
-        lgrad, weighted, targets, ratios = self.grad_loss(losses, shared_params)
+        grad_scale = float(grad_scale)
+        lgrad, weighted, targets, ratios = self.grad_loss(losses, shared_params, grad_scale)
         (grad,) = torch.autograd.grad(lgrad, self.w)
         diagnostics = self._diagnostics(lgrad, weighted, targets, ratios, grad, lr)
-        self._step(grad, lr, diagnostics, floor=self.min_weight)
+        self._step(grad, lr, diagnostics, floor=self.min_weight, grad_scale=grad_scale, norms=weighted)
         return diagnostics
