@@ -262,6 +262,41 @@ def test_make_sweep_resume_and_launcher():
     assert argv[3:] == ["resume=logs/sweeps/x", "hydra/launcher=gpus"]
 
 
+def test_resume_with_nothing_missing_only_rebuilds_the_tables(tmp_path):
+    origin, sweep_dir = tmp_path / "origin", tmp_path / "origin" / "logs" / "sweeps" / "s1"
+    task = ["model=deepipc", "seq=1", "seed=0,1", "logger=none", "data.root=data/nowhere"]  # relative root
+    spec = spec_of(sweep_id="s1", cwd=str(origin), task_overrides=task, base=["seq_deepipc", 3, 0],
+                   cells=["deepipc:1:0", "deepipc:1:1"], hydra_overrides=["hydra.mode=MULTIRUN"],
+                   log_dir=str(origin / "logs"))  # fmt: skip
+    sweep_dir.mkdir(parents=True)
+    sweep_resume.save_spec(sweep_dir / "sweep.yaml", spec)
+    for seed, wp in ((0, 1.0), (1, 2.0)):
+        record = {"model": "deepipc", "seq": 1, "seed": seed, "variant": "paper", "n_params": 20952567,
+                  "state_dict_bytes": 84000000, "tasks": ["seg", "waypoints", "control"], "mlflow_run_id": None,
+                  "metrics": {"test/wp_mae": wp, "test/seg_iou": 0.5}}  # fmt: skip
+        job_folder(sweep_dir, f"deepipc-K1-s{seed}", {"result.json": record})
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    args = [sys.executable, "-m", "seqdeepipc.sweep", f"resume={sweep_dir}",
+            "hydra.callbacks.sweep.compare.n_boot=100"]  # fmt: skip
+    code = run(args, clean_env(), tmp_path / "resume.log", timeout=300, cwd=elsewhere)
+    log = (tmp_path / "resume.log").read_text()
+    assert code == 0, tail(tmp_path / "resume.log")
+    assert (
+        "(2 cells): 2 finished (kept), 0 to finish logging, 0 interrupted (resumed from last.ckpt), 0 to run"
+        in log
+    )
+    assert "Launching" not in log  # no job at all
+    md = (sweep_dir / "comparison.md").read_text()
+    assert "| DeepIPC | 1 | **0.500 ± 0.000** | – | **1.500 ± 0.707** |" in md  # both seeds, from the folder
+    saved = sweep_resume.read_spec(sweep_dir)
+    assert saved.task_overrides == task  # the record is the first request, not the resume's
+    assert [{k: v for k, v in r.items() if k != "at"} for r in saved.resumes] == [
+        {"keep": 2, "finish": 0, "resume": 0, "run": 0}
+    ]
+    assert not (elsewhere / "logs").exists()  # the multirun ran where the sweep was started
+
+
 # ------------------------------------------------------------------------- killed mid-training, resumed
 
 KILLED = "seq_deepipc-K1-s1"
