@@ -76,7 +76,7 @@ compare: $(STAMP)  ## the tables again: SWEEP=logs/sweeps/<id> | PARENT=<run id>
 comma   := ,
 empty   :=
 space   := $(empty) $(empty)
-RUNTIME_PYTHONS = $(wildcard .venv-runtime-*/bin/python)
+RUNTIME_PYTHONS = $(abspath $(wildcard .venv-runtime-*/bin/python))
 CHECK_RUNTIMES = $(if $(RUNTIME_PYTHONS),check_runtimes=[$(subst $(space),$(comma),$(strip $(RUNTIME_PYTHONS)))])
 
 export: $(STAMP)  ## TorchScript (+ ONNX) artifact of a checkpoint: make export CKPT=path [TORCH=robot's version] [ARGS=...]
@@ -87,7 +87,7 @@ else
 	.venv-export-$(TORCH)/bin/pip install -q torch==$(TORCH) torchvision numpy pyyaml 'hydra-core>=1.3.2,<1.4'
 	.venv-export-$(TORCH)/bin/pip install -q --no-deps --force-reinstall .
 	cd /tmp && $(CURDIR)/.venv-export-$(TORCH)/bin/python -m seqdeepipc.export ckpt_path=$(abspath $(CKPT)) \
-		paths.log_dir=$(CURDIR)/logs mlflow=false format=torchscript $(ARGS)
+		paths.log_dir=$(CURDIR)/logs mlflow=false format=torchscript $(CHECK_RUNTIMES) $(ARGS)
 endif
 
 # The onboard runtime with torch + numpy only: .venv-runtime-<TORCH> (pip install torch==TORCH numpy, then
