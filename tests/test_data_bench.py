@@ -54,12 +54,12 @@ def test_benchmarks_registry_is_pluggable():
 def test_data_benchmark_writes_results(root, write_route, tmp_path):
     write_route("train", "r0", 33)  # K=1: 3 windows
     out = tmp_path / "bench"
-    records = bench.main(
-        ["what=data", "seq=1", f"root={root}", f"out={out}", "repeats=2", "batches=1", "workers=0"]
-    )
-    assert len(records) == 1
+    argv = ["what=data", "seq=1", f"root={root}", f"out={out}", "repeats=2", "batches=1", "workers=0"]
+    records = bench.main([*argv, "cache=none"])
+    assert len(records) == 1  # the packed cache: tests/test_data_pack_bench.py
     r = records[0]
     assert (r["what"], r["seq"], r["unit"], r["workers"], r["batch_size"]) == ("data", 1, "samples/s", 0, 5)
+    assert r["cache"] == "none"
     assert 0 < r["min"] <= r["median"] <= r["max"]
     assert json.loads((out / "results.json").read_text()) == records
     assert "| data |" in (out / "results.md").read_text()

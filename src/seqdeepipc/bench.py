@@ -18,7 +18,8 @@ Benchmarks (``what=``; modules in ``seqdeepipc.benchmarks``):
   encoded), eager and scripted, both temporal fusions of the BEV nets (``fusions=ema,sum``);
 - ``train``: training samples/s at ``batch_size`` (5), share of the matmul peak, GFLOPs and peak
   memory of a step; ``matmul``: the measured matmul peak (GFLOP/s);
-- ``bev``: BEV projection ms per training batch; ``data``: loader samples/s with ``workers=0,2``;
+- ``bev``: BEV projection ms per training batch; ``data``: loader samples/s with ``workers=0,2``
+  from the raw files and the packed cache (``cache=none,packed``), and the cache's MB per frame;
   ``synthetic``: generator frames/s.
 
 Other keys: ``size=128x256`` (input H x W, multiples of 32), ``repeats=3``, ``min_time=1`` (seconds

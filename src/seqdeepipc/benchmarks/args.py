@@ -28,6 +28,7 @@ VARIANTS = (
     "bf16_cl",
 )  # precision (autocast) x memory format (_cl = channels_last)
 FUSIONS = ("ema", "sum")
+CACHES = ("none", "packed")
 DEFAULT_OUT = Path("logs") / "bench"
 DEFAULT_SIZE = (128, 256)
 # quick=true: the same measurements with the fewest repeats (explicit arguments still win)
@@ -58,6 +59,7 @@ class BenchArgs:
     train_repeats: int = 2
     batches: int = 20
     workers: list[int] = field(default_factory=lambda: [0, 2])
+    cache: list[str] = field(default_factory=lambda: list(CACHES))  # data: raw files and the packed cache
     batch_size: int = 5
     frames: int = 60  # frames per route of generated datasets
     threads: int = 0  # 0 = torch's default
@@ -106,11 +108,19 @@ PARSERS: dict[str, Any] = {
     "workers": _ints,
     "variants": _list,
     "fusions": _list,
+    "cache": _list,
     "quick": _bool,
     "profile": _bool,
     "min_time": float,
 }
-CHOICES = {"what": WHATS, "models": MODELS, "device": DEVICES, "variants": VARIANTS, "fusions": FUSIONS}
+CHOICES = {
+    "what": WHATS,
+    "models": MODELS,
+    "device": DEVICES,
+    "variants": VARIANTS,
+    "fusions": FUSIONS,
+    "cache": CACHES,
+}
 
 
 def parse_args(argv: list[str]) -> BenchArgs:

@@ -2,8 +2,10 @@
 
 - ``bev``: ms to project one training batch (``batch_size`` samples x K frames, one
   ``BevProjector`` call per frame as ``encode_frame`` does) at the input size, paper grid.
-- ``data``: training-loader samples/s for each K with 0 and 2 workers, batch 5, median / min / max
-  over repeated timed passes after a warm-up pass. Uses ``root=`` or a small generated dataset.
+- ``data``: training-loader samples/s for each K with 0 and 2 workers, batch 5, from the raw files
+  (``cache=none``) and from the packed cache (``cache=packed``, packed before timing), the two timed in
+  alternating passes after a warm-up pass (median / min / max), plus the packed cache's MB per frame
+  (``data_cache``). Uses ``root=`` (its cache folder) or a small generated dataset.
 - ``synthetic``: frames/s of the synthetic generator (a few short routes into a temporary folder) at
   its default image size, or at ``size`` when one other than the default is given.
 """
@@ -89,24 +91,39 @@ def bench_synthetic(args: BenchArgs) -> list[dict[str, Any]]:
     ]
 
 
-def _time_loader(loader, batches: int, repeats: int) -> list[float]:
-    """Samples/s of ``repeats`` timed passes over up to ``batches`` batches, after one warm-up pass."""
-
-    def one_pass() -> tuple[int, float]:
-        t0 = time.perf_counter()
-        n = 0
-        for b, batch in enumerate(loader):
+def _one_pass(loader, batches: int) -> tuple[int, float]:
+    """(samples, seconds) of ``batches`` batches, starting new epochs of the loader as needed."""
+    t0 = time.perf_counter()
+    n = b = 0
+    while b < batches:
+        for batch in loader:
             n += batch["rgb"].shape[0]
-            if b + 1 >= batches:
+            b += 1
+            if b >= batches:
                 break
-        return n, time.perf_counter() - t0
+    return n, time.perf_counter() - t0
 
-    one_pass()  # warm-up: worker start, page cache, lazy imports
-    rates = []
+
+def _time_loaders(loaders: dict[str, Any], batches: int, repeats: int) -> dict[str, list[float]]:
+    """Samples/s of each loader over ``repeats`` passes, in rounds (A, B, A, B, ...) after one
+    warm-up pass each, so drifting load from other processes hits them alike."""
+    for loader in loaders.values():
+        _one_pass(loader, batches)  # warm-up: worker start, page cache, lazy imports
+    rates: dict[str, list[float]] = {key: [] for key in loaders}
     for _ in range(repeats):
-        n, dt = one_pass()
-        rates.append(n / dt)
+        for key, loader in loaders.items():
+            n, dt = _one_pass(loader, batches)
+            rates[key].append(n / dt)
     return rates
+
+
+def _cache_mb_per_frame(dm) -> tuple[float, int]:
+    """(MB a frame, frames) of the packed cache's files for the data module's routes."""
+    status = dm.cache_status()
+    entries = [e for e in (status.manifest or {}).get("routes", {}).values()]
+    frames = sum(e["frames"] for e in entries)
+    size = sum((status.folder / s["file"]).stat().st_size for e in entries for s in e["shards"].values())
+    return size / max(frames, 1) / 1e6, frames
 
 
 def bench_data(args: BenchArgs) -> list[dict[str, Any]]:
@@ -114,40 +131,54 @@ def bench_data(args: BenchArgs) -> list[dict[str, Any]]:
     from seqdeepipc.data.datamodule import Go2DataModule
 
     records = []
+    size = "x".join(map(str, args.size))
     with tempfile.TemporaryDirectory(prefix="seqdeepipc-bench-") as tmp:
         root = args.root
         if root is None:
             root = Path(tmp) / "data"
             _generate(root, (2, 1, 1), args.frames, _generator_size(args))
+        sized = None
         for k in args.seq:
             for w in args.workers:
-                with warnings.catch_warnings():
-                    warnings.simplefilter("ignore")
-                    dm = Go2DataModule(
-                        root,
-                        seq_len=k,
-                        batch_size=args.batch_size,
-                        num_workers=w,
-                        input_size=tuple(args.size),
-                    )
-                    loader = dm.train_dataloader()
-                if len(loader) == 0:
+                loaders, modules = {}, {}
+                for cache in args.cache:
+                    with warnings.catch_warnings():
+                        warnings.simplefilter("ignore")
+                        modules[cache] = Go2DataModule(
+                            root,
+                            seq_len=k,
+                            batch_size=args.batch_size,
+                            num_workers=w,
+                            input_size=tuple(args.size),
+                            cache=cache,
+                        )
+                        loaders[cache] = modules[cache].train_dataloader()  # packs first, untimed
+                if any(len(loader) == 0 for loader in loaders.values()):
                     print(f"bench data: no K={k} training windows in {root}; skipped", file=sys.stderr)
                     continue
-                rates = _time_loader(loader, args.batches, args.repeats)
-                records.append(
-                    record(
-                        "data",
-                        k,
-                        rates,
-                        "samples/s",
-                        workers=w,
-                        batch_size=args.batch_size,
-                        size="x".join(map(str, args.size)),
-                        root=str(root),
+                rates = _time_loaders(loaders, args.batches, args.repeats)
+                for cache, values in rates.items():
+                    records.append(
+                        record(
+                            "data",
+                            k,
+                            values,
+                            "samples/s",
+                            cache=cache,
+                            workers=w,
+                            batch_size=args.batch_size,
+                            size=size,
+                            root=str(root),
+                        )
                     )
-                )
-                del loader, dm
+                if "packed" in modules and sized is None:
+                    sized = _cache_mb_per_frame(modules["packed"])
+                del loaders, modules
+        if sized is not None:
+            mb, frames = sized
+            records.append(
+                record("data_cache", None, [mb], "MB/frame", size=size, frames=frames, root=str(root))
+            )
     return records
 
 

@@ -14,6 +14,9 @@ HIDDEN_COLUMNS = {"root", "threads", "measure"}  # constant per run: stated in t
 STREAMING_RATIO = 1.2
 LOADER_FACTOR = 3.0
 BEV_SHARE_PCT = 5.0
+PACKED_FACTOR = 10.0  # packed loader >= 10 x the raw loader (K=3, 2 workers)
+PACKED_RATE = 1000.0  # samples/s
+CACHE_MB_PER_FRAME = 0.7
 
 
 def _cell(value: Any) -> str:
@@ -149,7 +152,9 @@ def loader_targets(records: list[dict[str, Any]]) -> list[TargetCheck]:
         return [_missing(name, "-", limit, "train records and data records with workers=2")]
     checks = []
     for train in trains:
-        data = _one(records, what="data", seq=train["seq"], workers=2)
+        data = _one(records, what="data", seq=train["seq"], workers=2, cache="packed") or _one(
+            records, what="data", seq=train["seq"], workers=2
+        )  # the default loader (packed) when both were measured
         subject = f"{train['model']} K={train['seq']} {_variant_label(train)}"
         if data is None:
             checks.append(_missing(name, subject, limit, f"a data record with K={train['seq']}, workers=2"))
@@ -197,6 +202,38 @@ def bev_targets(records: list[dict[str, Any]]) -> list[TargetCheck]:
     return checks
 
 
+def packed_targets(records: list[dict[str, Any]]) -> list[TargetCheck]:
+    """The packed cache at K=3, 2 workers: >= 10 x the raw loader, >= 1000 samples/s; <= 0.7 MB a frame.
+    Only when the data benchmark measured the caches (records with a ``cache`` field)."""
+    if not any("cache" in r for r in select(records, what="data")):
+        return []
+    checks = []
+    packed = _one(records, what="data", seq=3, workers=2, cache="packed")
+    raw = _one(records, what="data", seq=3, workers=2, cache="none")
+    name, subject = "packed loader >= 10 x raw", "K=3, 2 workers"
+    if packed is None or raw is None:
+        checks.append(_missing(name, subject, f">= {PACKED_FACTOR:g}x", "K=3 data records of both caches"))
+    else:
+        numbers = f"packed {packed['median']:.0f} / raw {raw['median']:.1f} samples/s"
+        checks.append(_ratio_check(name, subject, packed, raw, PACKED_FACTOR, at_most=False, numbers=numbers))
+    name, one = f"packed loader >= {PACKED_RATE:g} samples/s", {"median": 1.0, "min": 1.0, "max": 1.0}
+    if packed is None:
+        checks.append(_missing(name, subject, f">= {PACKED_RATE:g} samples/s", "a K=3 packed data record"))
+    else:
+        checks.append(
+            _ratio_check(name, subject, packed, one, PACKED_RATE, at_most=False, unit=" samples/s",
+                         numbers=f"{packed['median']:.0f} samples/s (min {packed['min']:.0f})")
+        )  # fmt: skip
+    for size in select(records, what="data_cache"):
+        checks.append(
+            _ratio_check(
+                f"packed cache <= {CACHE_MB_PER_FRAME:g} MB a frame", size["size"], size, one,
+                CACHE_MB_PER_FRAME, at_most=True, unit=" MB", numbers=f"{size['frames']} frames",
+            )
+        )  # fmt: skip
+    return checks
+
+
 def evaluate_targets(records: list[dict[str, Any]]) -> list[TargetCheck]:
     """Every target of the benchmark issue, computed from the records alone."""
     return (
@@ -204,6 +241,7 @@ def evaluate_targets(records: list[dict[str, Any]]) -> list[TargetCheck]:
         + torchscript_targets(records)
         + loader_targets(records)
         + bev_targets(records)
+        + packed_targets(records)
     )
 
 
@@ -216,6 +254,8 @@ def targets_markdown(checks: list[TargetCheck]) -> str:
         value = (
             "-" if c.value is None else (f"{c.value:.2f} %" if c.limit.endswith("%") else f"{c.value:.2f}x")
         )
+        if c.value is not None and not c.limit.endswith(("%", "x")):  # an absolute limit: its own unit
+            value = f"{c.value:.3g} {c.limit.split(' ', 2)[-1]}"
         lines.append(f"| {c.target} | {c.subject} | {value} | {c.limit} | {c.status} | {c.numbers} |")
     met = sum(c.met is True for c in checks)
     missed = sum(c.met is False for c in checks)

@@ -4,6 +4,10 @@ Constructor arguments are flat (Hydra instantiates it from YAML). Splits are the
 ``train_routes``, ``val_routes``, ``test_routes``; never by frame. Training order is a function of
 ``seed`` and the epoch alone (a seeded sampler Lightning advances with ``set_epoch``); validation and
 test run in frame order.
+
+``cache="packed"`` (the default) reads frames from the memory-mapped packed cache
+(:mod:`seqdeepipc.data.packed`), packing what is missing or stale on first use; ``cache="none"``
+decodes the raw files for every window. Both give identical batches.
 """
 
 from __future__ import annotations
@@ -22,7 +26,19 @@ from torch.utils.data import DataLoader, Sampler
 
 from seqdeepipc import geo
 from seqdeepipc.data import layout
+from seqdeepipc.data.pack import ensure_packed, route_folders
+from seqdeepipc.data.packed import (
+    FLOAT_DTYPES,
+    CacheStatus,
+    PackedWindowDataset,
+    Preprocessing,
+    ThreadedDataLoader,
+    inspect_cache,
+    pack_dir,
+)
 from seqdeepipc.data.windows import DEPTH_RANGE_M, WindowDataset, WindowParams, collate, resolve_frame_rate
+
+CACHE_MODES = ("packed", "none")
 
 
 class EpochShuffleSampler(Sampler[int]):
@@ -76,7 +92,8 @@ class Go2DataModule(L.LightningDataModule):
         input_size: tuple[int, int] | list[int] = (128, 256),
         batch_size: int = 5,
         num_workers: int = 0,
-        pin_memory: bool = False,
+        pin_memory: bool | None = None,
+        persistent_workers: bool = True,
         control_dim: int = 3,
         rp_close: float = geo.GO2_RP_CLOSE_M,
         tau1: float = geo.GO2_TAU1_M,
@@ -92,13 +109,19 @@ class Go2DataModule(L.LightningDataModule):
         depth_range_m: float = DEPTH_RANGE_M,
         bearing_hold: bool = True,
         rp_track_from: Literal["route_start", "first_window"] = "route_start",
-        cache: bool = True,
+        cache: Literal["packed", "none"] = "packed",
+        cache_build: bool = True,
+        cache_dtype: Literal["float32", "float16"] = "float32",
         cache_dir: str | Path | None = None,
     ) -> None:
         super().__init__()
         self.save_hyperparameters()  # stored in checkpoints with the dataset fingerprint
         if drop_last != "authors" and not isinstance(drop_last, bool):
             raise ValueError(f"drop_last must be 'authors', True or False, got {drop_last!r}")
+        if cache not in CACHE_MODES:
+            raise ValueError(f"data.cache must be one of {CACHE_MODES}, got {cache!r}")
+        if cache_dtype not in FLOAT_DTYPES:
+            raise ValueError(f"data.cache_dtype must be one of {FLOAT_DTYPES}, got {cache_dtype!r}")
         if batch_size < 1:
             raise ValueError(f"batch_size must be >= 1, got {batch_size!r}")
         self.root = Path(root)
@@ -126,7 +149,8 @@ class Go2DataModule(L.LightningDataModule):
         self.input_size = tuple(int(v) for v in input_size)
         self.batch_size = int(batch_size)
         self.num_workers = int(num_workers)
-        self.pin_memory = bool(pin_memory)
+        self.pin_memory = None if pin_memory is None else bool(pin_memory)
+        self.persistent_workers = bool(persistent_workers)
         self.control_dim = int(control_dim)
         self.invalid_points = invalid_points
         self.depth_range_m = float(depth_range_m)
@@ -134,6 +158,8 @@ class Go2DataModule(L.LightningDataModule):
         self.seed = int(seed)
         self.limit_routes = limit_routes
         self.cache = cache
+        self.cache_build = bool(cache_build)
+        self.cache_dtype = cache_dtype
         self.cache_dir = cache_dir
         self.datasets: dict[str, WindowDataset] = {}
 
@@ -143,10 +169,20 @@ class Go2DataModule(L.LightningDataModule):
         names = layout.route_names(self.root, split)
         return names if self.limit_routes is None else names[: int(self.limit_routes)]
 
+    def preprocessing(self) -> Preprocessing:
+        """The per-frame options the packed cache is keyed by."""
+        return Preprocessing(self.input_size, self.invalid_points, self.depth_range_m, self.cache_dtype)
+
+    def cache_status(self, splits: tuple[str, ...] = layout.SPLITS) -> CacheStatus:
+        """The packed cache's state for the routes of ``splits`` (nothing is written)."""
+        prep = self.preprocessing()
+        routes = route_folders(self.root, {s: self.route_names(s) for s in splits})
+        return inspect_cache(pack_dir(self.root, prep, self.cache_dir), prep, routes)
+
     def dataset(self, split: str) -> WindowDataset:
-        """The split's dataset, built (and its index cached) on first use."""
+        """The split's dataset, built (its index cached, its frames packed) on first use."""
         if split not in self.datasets:
-            self.datasets[split] = WindowDataset(
+            ds = WindowDataset(
                 self.root,
                 split,
                 self.params,
@@ -155,9 +191,22 @@ class Go2DataModule(L.LightningDataModule):
                 invalid_points=self.invalid_points,
                 depth_range_m=self.depth_range_m,
                 route_names=self.route_names(split),
-                cache=self.cache,
+                cache=True,
                 cache_dir=self.cache_dir,
             )
+            if self.cache == "packed":
+                prep = self.preprocessing()
+                ensure_packed(
+                    self.root,
+                    {split: ds.index.routes},
+                    prep,
+                    self.cache_dir,
+                    workers=self.num_workers,
+                    build=self.cache_build,
+                    progress=None,  # a bar on a terminal, none in log files
+                )
+                ds = PackedWindowDataset(ds, pack_dir(self.root, prep, self.cache_dir), self.cache_dtype)
+            self.datasets[split] = ds
         return self.datasets[split]
 
     def setup(self, stage: str | None = None) -> None:
@@ -176,19 +225,32 @@ class Go2DataModule(L.LightningDataModule):
             sampler = EpochShuffleSampler(len(ds), self.seed)
         else:
             drop, sampler = False, None
-        return DataLoader(
+        # the packed cache is read by threads (a copy from a memory map releases the GIL)
+        loader_class = ThreadedDataLoader if isinstance(ds, PackedWindowDataset) else DataLoader
+        return loader_class(
             ds,
             batch_size=self.batch_size,
             sampler=sampler,
             shuffle=False,
             drop_last=bool(drop),
             num_workers=self.num_workers,
-            pin_memory=self.pin_memory,
+            pin_memory=self.use_pin_memory(),
             collate_fn=collate,
             worker_init_fn=seed_worker,
             generator=torch.Generator().manual_seed(self.seed),
-            persistent_workers=self.num_workers > 0,
+            persistent_workers=self.persistent_workers
+            and self.num_workers > 0
+            and loader_class is DataLoader,
         )
+
+    def use_pin_memory(self) -> bool:
+        """``pin_memory`` as given, else (None) whether the attached trainer runs on CUDA."""
+        if self.pin_memory is not None:
+            return self.pin_memory
+        from lightning.pytorch.accelerators import CUDAAccelerator
+
+        accelerator = getattr(self.trainer, "accelerator", None)
+        return isinstance(accelerator, CUDAAccelerator) and torch.cuda.is_available()
 
     def train_dataloader(self) -> DataLoader:
         return self._loader("train", shuffle=True)
@@ -215,6 +277,7 @@ class Go2DataModule(L.LightningDataModule):
             "batch_size": self.batch_size,
             "control_dim": self.control_dim,
             "invalid_points": self.invalid_points,
+            "cache": self.cache,
             "splits": {},
         }
         for split in layout.SPLITS:

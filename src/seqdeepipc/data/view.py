@@ -65,7 +65,10 @@ DEFAULTS: dict[str, Any] = {
     "progress": True,
 }
 # Data-module options that only steer loading, not what a window holds: the viewer sets its own.
-LOADER_ONLY = ("root", "batch_size", "num_workers", "pin_memory", "drop_last", "seed", "limit_routes")
+LOADER_ONLY = (
+    "root", "batch_size", "num_workers", "pin_memory", "persistent_workers", "drop_last", "seed", "limit_routes",
+    "cache", "cache_build", "cache_dtype", "cache_dir",
+)  # fmt: skip
 DEPTH_CMAP = plt.get_cmap("magma").with_extremes(bad="#4aa3ff")  # invalid (NaN) depth in light blue
 
 
@@ -278,7 +281,7 @@ def setup(
     if input_size is not None:
         opts["input_size"] = tuple(input_size)
     opts["seq_len"] = k
-    datamodule = Go2DataModule(root, num_workers=0, batch_size=1, **opts)
+    datamodule = Go2DataModule(root, num_workers=0, batch_size=1, cache="none", **opts)  # raw = packed
     if not layout.split_dir(root, split).is_dir():
         present = [s for s in layout.SPLITS if layout.split_dir(root, s).is_dir()]
         raise FileNotFoundError(

@@ -373,6 +373,36 @@ def seg_to_classes(seg: np.ndarray) -> np.ndarray:
     return SEG_LUT[seg]
 
 
+def read_frame(
+    route_dir: Path,
+    stem: str,
+    input_size: tuple[int, int],
+    invalid_points: str = "nan",
+    depth_range_m: float = DEPTH_RANGE_M,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """One frame's network inputs and labels at ``input_size`` (nearest resize of every modality):
+    rgb 3 x H x W uint8, points 2 x H x W and depth 1 x H x W float32, seg H x W int64 class ids.
+
+    The only per-frame preprocessing: the raw loader and the packed cache (``data.pack``) both call it.
+    """
+    rgb_path = layout.rgb_file(route_dir, stem)
+    rgb = read_rgb(rgb_path)
+    hw = rgb.shape[:2]
+    seg_path = layout.seg_file(route_dir, stem)
+    seg = read_seg(seg_path)
+    if seg.shape != hw:
+        raise ValueError(
+            f"{seg_path}: seg: shape {seg.shape}; expected {hw} like the frame's rgb {rgb_path.name}"
+        )
+    rows = nearest_indices(hw[0], input_size[0])
+    cols = nearest_indices(hw[1], input_size[1])
+    cloud = read_cloud(layout.cloud_file(route_dir, stem), rows, cols, expected_hw=hw)
+    points, depth = cloud_to_points_depth(cloud, invalid_points, depth_range_m)
+    rgb = resize_nearest(rgb, input_size).transpose(2, 0, 1)
+    seg = seg_to_classes(resize_nearest(seg, input_size))
+    return rgb, points, depth, seg
+
+
 # ---------------------------------------------------------------------------------------------
 # the Dataset
 # ---------------------------------------------------------------------------------------------
@@ -441,23 +471,17 @@ class WindowDataset(Dataset):
         return self.index.skipped
 
     def _frame(self, route_dir: Path, stem: str) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        rgb_path = layout.rgb_file(route_dir, stem)
-        rgb = read_rgb(rgb_path)
-        hw = rgb.shape[:2]
-        seg_path = layout.seg_file(route_dir, stem)
-        seg = read_seg(seg_path)
-        if seg.shape != hw:
-            raise ValueError(
-                f"{seg_path}: seg: shape {seg.shape}; expected {hw} like the frame's rgb {rgb_path.name}"
-            )
-        cloud_path = layout.cloud_file(route_dir, stem)
-        rows = nearest_indices(hw[0], self.input_size[0])
-        cols = nearest_indices(hw[1], self.input_size[1])
-        cloud = read_cloud(cloud_path, rows, cols, expected_hw=hw)
-        points, depth = cloud_to_points_depth(cloud, self.invalid_points, self.depth_range_m)
-        rgb = resize_nearest(rgb, self.input_size).transpose(2, 0, 1)
-        seg = seg_to_classes(resize_nearest(seg, self.input_size))
-        return rgb, points, depth, seg
+        return read_frame(route_dir, stem, self.input_size, self.invalid_points, self.depth_range_m)
+
+    def _window_frames(self, route: int, frames: list[int]) -> tuple[np.ndarray, ...]:
+        """rgb, points, depth, seg of the frames ``frames`` of route ``route``, stacked (K first).
+
+        The one step a packed cache replaces (``data.packed``); everything else of a sample is shared.
+        """
+        route_dir = self._split_dir / self.index.routes[route]
+        stems = self.index.stems[route]
+        parts = [self._frame(route_dir, stems[f]) for f in frames]
+        return tuple(np.stack(p) for p in zip(*parts))
 
     def __getitem__(self, i: int) -> dict[str, Any]:
         if not 0 <= i < len(self):
@@ -465,9 +489,7 @@ class WindowDataset(Dataset):
         ix, p = self.index, self.params
         r = int(ix.route[i])
         name, stems = ix.routes[r], ix.stems[r]
-        route_dir = self._split_dir / name
-        frames = [self._frame(route_dir, stems[f]) for f in p.input_frames(int(ix.start[i]))]
-        rgb, points, depth, seg = (np.stack(parts) for parts in zip(*frames))
+        rgb, points, depth, seg = self._window_frames(r, p.input_frames(int(ix.start[i])))
         current = int(ix.current[i])
         return {
             "rgb": torch.from_numpy(np.ascontiguousarray(rgb)),
@@ -496,6 +518,9 @@ def collate(samples: list[dict[str, Any]]) -> dict[str, Any]:
     """Stack every tensor along a new batch axis; ``meta`` stays a list of dicts."""
     if not samples:
         raise ValueError("collate: expected at least one sample")
-    batch: dict[str, Any] = {k: torch.stack([s[k] for s in samples]) for k in samples[0] if k != "meta"}
+    ready = getattr(samples, "stacked", {})  # fields a dataset already stacked (data.packed.StackedSamples)
+    batch: dict[str, Any] = {
+        k: ready[k] if k in ready else torch.stack([s[k] for s in samples]) for k in samples[0] if k != "meta"
+    }
     batch["meta"] = [s["meta"] for s in samples]
     return batch

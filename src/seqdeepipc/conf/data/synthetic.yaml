@@ -10,7 +10,8 @@ bearing_gap: 5      # frames between the two GNSS fixes of the bearing
 input_size: [128, 256]
 batch_size: 5
 num_workers: 2
-pin_memory: false
+pin_memory: null    # null: pinned when the trainer runs on CUDA; true / false force it
+persistent_workers: true  # keep loader workers between epochs (only with num_workers > 0)
 control_dim: ${control_dim}
 rp_close: 1.0
 tau1: 1.0
@@ -24,3 +25,9 @@ bearing_hold: ${variant.bearing_hold}
 rp_track_from: ${variant.rp_track_from}
 drop_last: authors
 seed: ${seed}
+# packed: frames preprocessed once into a memory-mapped cache under <root>/.seqdeepipc_cache/packed/
+# (or cache_dir), packed on first use and repacked when stale; none: decode the raw files every time.
+cache: packed
+cache_build: true   # false: refuse a missing or stale packed cache (with the reason) instead of packing
+cache_dtype: float32  # float16 halves points / depth in the cache (error: see README, Performance)
+cache_dir: null     # null: <root>/.seqdeepipc_cache (index and packed cache); set it for a read-only root
