@@ -24,7 +24,7 @@ from omegaconf import OmegaConf
 from seqdeepipc import compare, sweep
 from seqdeepipc.config import CONF_DIR
 
-REPO = CONF_DIR.parent
+REPO = Path(__file__).resolve().parents[1]
 MODELS = ("seq_deepipc", "deepipc", "aim_mt", "huang")
 # One batch per stage, no checkpoints, no figures, cheap statistics at the end of the sweep, and fixed task
 # weights: MGN's second-order step is a third of a job's time here and has its own tests (test_weighting,

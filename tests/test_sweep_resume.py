@@ -30,7 +30,7 @@ from seqdeepipc.config import CONF_DIR
 from seqdeepipc.sweep_resume import CellPlan, plan_resume
 from test_sweep import clean_env, run, tail  # the subprocess helpers of the sweep tests
 
-REPO = CONF_DIR.parents[2]
+REPO = Path(__file__).resolve().parents[1]
 
 
 # ------------------------------------------------------------------------------------------ the record

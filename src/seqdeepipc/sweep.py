@@ -278,16 +278,20 @@ def main(argv: list[str] | None = None) -> int:
         return run_multirun(prepared.argv, prepared.env, cwd=prepared.spec.cwd)
 
 
-def run_multirun(argv: list[str], env: dict[str, str] | None = None, cwd: str | None = None) -> int:
-    """The multirun in this process (``env`` set and ``cwd`` entered for its duration), then the tables if
-    a failed job made Hydra skip them; returns the exit code."""
+def run_multirun(argv: list[str], env: dict[str, str | None] | None = None, cwd: str | None = None) -> int:
+    """The multirun in this process (``env`` set, a None value unset, and ``cwd`` entered for its
+    duration), then the tables if a failed job made Hydra skip them; returns the exit code."""
     from . import train
     from .gpu_slots import DEVICES_ENV
     from .sweep import SweepCallback as Registered  # under `python -m` this file is also __main__
 
     names = (SWEEP_ID_ENV, PARENT_ENV, DEVICES_ENV, *(env or {}))
     saved_env = {name: os.environ.get(name) for name in names}
-    os.environ.update(env or {})
+    for name, value in (env or {}).items():
+        if value is None:
+            os.environ.pop(name, None)
+        else:
+            os.environ[name] = value
     os.environ.setdefault(SWEEP_ID_ENV, new_sweep_id())
     Registered.last = None
     saved_cwd = os.getcwd()

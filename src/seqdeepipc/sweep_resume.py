@@ -419,7 +419,7 @@ class Resume:
     spec: SweepSpec
     plan: list[CellPlan]
     argv: list[str]
-    env: dict[str, str]
+    env: dict[str, str | None]
     parent_run: str | None
 
 
@@ -444,11 +444,8 @@ def prepare(sweep_dir: str | Path, extra: Sequence[str]) -> Resume:
         elif step.action == "run" and step.folder is not None:
             moved = set_aside(step.folder, sweep_dir)
             print(f"seqdeepipc.sweep: moved the earlier attempt of {step.folder.name} to {moved}", flush=True)
-    env = {"SEQDEEPIPC_SWEEP_ID": spec.sweep_id}
-    if parent:
-        env["SEQDEEPIPC_PARENT_RUN_ID"] = parent
-    if spec.root_env:
-        env[ROOT_ENV] = spec.root_env
+    # None unsets: a root or parent in this shell that the sweep did not have must not leak into it
+    env = {"SEQDEEPIPC_SWEEP_ID": spec.sweep_id, "SEQDEEPIPC_PARENT_RUN_ID": parent, ROOT_ENV: spec.root_env}
     counts = {a: sum(p.action == a for p in plan) for a in ("keep", "finish", "resume", "run")}
     spec.resumes.append({"at": time.strftime("%Y-%m-%dT%H:%M:%S%z"), **counts})
     save_spec(sweep_dir / SPEC_FILE, spec)
