@@ -114,9 +114,18 @@ endif
 		$(abspath $(RT_ROUTE)) $(CURDIR)/$(RT_DIR)/reference.json out=$(CURDIR)/$(RT_DIR)/result-$(RT_TORCH).json
 	$(PY) -m seqdeepipc.runtime.portability $(RT_ART) $(CURDIR)/$(RT_VENV)/bin/python
 
-ui: $(STAMP)  ## the MLflow UI on the project's store, bound to 127.0.0.1 (PORT=5000)
+# MLflow 3 opens an experiment on its GenAI page; the printed links open the runs table, the newest sweep's
+# comparison.md and the demo run. One worker: uvicorn's extra workers died while starting on a loaded 2-core box.
+ui: $(STAMP)  ## the MLflow UI on the project's store, bound to 127.0.0.1 (PORT=5000); prints the direct links first
 	@mkdir -p logs/mlflow
-	$(PY) -m mlflow ui --backend-store-uri sqlite:///$(CURDIR)/logs/mlflow/mlflow.db --host 127.0.0.1 --port $(PORT)
+	@$(PY) -m seqdeepipc.ui_links --tracking-uri sqlite:///$(CURDIR)/logs/mlflow/mlflow.db --port $(PORT)
+	$(PY) -m mlflow ui --backend-store-uri sqlite:///$(CURDIR)/logs/mlflow/mlflow.db --host 127.0.0.1 --port $(PORT) --workers 1
+
+.PHONY: ui-check
+ui-check: $(STAMP)  ## headless Chromium opens the printed UI links on a tiny store; screenshots into docs/figures/
+	@test -x /usr/bin/chromium || { echo "ui-check needs Chromium: apt-get install -y chromium chromium-driver"; exit 1; }
+	$(PIP) install --disable-pip-version-check -q -c constraints/tested.txt -e '.[ui]'
+	$(PY) -m seqdeepipc.ui_check --out docs/figures $(ARGS)
 
 bench: $(STAMP)  ## speed benchmarks (results in bench/)
 	$(PY) -m seqdeepipc.bench out=bench $(ARGS)

@@ -81,6 +81,9 @@ def test_mlflow_round_trip(synthetic_root, tmp_path):
         "checkpoints/best.ckpt"
     ]
     assert len(client.list_artifacts(run.info.run_id, "figures")) == 1
+    inputs = client.get_run(run.info.run_id).inputs.dataset_inputs  # the runs table's Dataset column
+    assert {t.value for i in inputs for t in i.tags if t.key == "mlflow.data.context"} == {"train", "val", "test"}
+    assert {i.dataset.name for i in inputs} == {synthetic_root.name}
 
 
 def test_failed_run_ends_failed(synthetic_root, tmp_path, monkeypatch):

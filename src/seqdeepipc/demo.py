@@ -10,12 +10,15 @@ export. ONNX is left to ``make export`` (the parity check often refuses it on CP
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 import time
 from pathlib import Path
 
 from .config import compose_train
+from .tracking import RUN_KIND_ENV
+from .ui_links import print_run_links
 
 DEFAULTS = ["model=seq_deepipc", "seq=3", "profile=quick"]
 
@@ -38,10 +41,11 @@ def main(argv: list[str]) -> int:
     started = time.time()
     cmd = [sys.executable, "-m", "seqdeepipc.train", *overrides]
     print("$", " ".join(cmd), flush=True)
-    rc = subprocess.call(cmd)
+    rc = subprocess.call(cmd, env={**os.environ, RUN_KIND_ENV: "demo"})  # tagged kind=demo for ui_links
     if rc != 0:
         return rc
-    result_path = newest_result(Path(compose_train(overrides).paths.log_dir), started)
+    cfg = compose_train(overrides)
+    result_path = newest_result(Path(cfg.paths.log_dir), started)
     result = json.loads(result_path.read_text())
     print(f"\n{result['model']} K={result['seq']} seed={result['seed']} variant={result['variant']}"
           f"  ({result['n_params']:,} parameters)")  # fmt: skip
@@ -59,7 +63,8 @@ def main(argv: list[str]) -> int:
     print(f"\nrun folder: {run_dir}")
     print(f"robot artifact: {run_dir / 'export'} (TorchScript + manifest.json; see docs/deploy.md)")
     if result.get("mlflow_run_id"):
-        print(f"MLflow run: {result['mlflow_run_id']} (experiment 'seqdeepipc'); browse with `make ui`")
+        print(f"MLflow run: {result['mlflow_run_id']}")
+        print_run_links(cfg.logger.get("tracking_uri"), result["mlflow_run_id"])
     return 0
 
 

@@ -3,16 +3,28 @@
 MLflow >= 3.13 refuses the folder store that Lightning's MLFlowLogger falls back to, so the default is a
 SQLite file with an absolute artifact root (``conf/logger/mlflow.yaml``); ``logger.tracking_uri=http://...``
 points every job at a tracking server instead.
+
+Each training run also logs its data as MLflow dataset inputs (:func:`log_dataset`), one per split, so
+the runs table's Dataset column names the data a run saw and its digest.
 """
 
 from __future__ import annotations
 
+import hashlib
+import json
 import os
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from lightning.pytorch.loggers import MLFlowLogger
 from omegaconf import DictConfig, OmegaConf
+
+if TYPE_CHECKING:  # Lightning is imported by make_logger only: ui_links and the runtime stay light
+    from lightning.pytorch.loggers import MLFlowLogger
+
+# The ``kind`` tag of a run started outside a sweep (``make demo`` sets ``demo``); ui_links finds the
+# newest such run. A sweep's parent run is tagged ``kind=sweep`` by seqdeepipc.sweep.
+RUN_KIND_ENV = "SEQDEEPIPC_RUN_KIND"
 
 
 def store_uri(tracking_uri: str) -> str:
@@ -34,6 +46,8 @@ def artifact_uri(location: str | None, tracking_uri: str) -> str | None:
 
 def make_logger(cfg: DictConfig, run_id: str | None = None) -> MLFlowLogger | None:
     """The run's MLFlowLogger, or None when ``logger=none``. ``run_id`` resumes an existing run."""
+    from lightning.pytorch.loggers import MLFlowLogger
+
     lcfg = cfg.logger
     if not lcfg.get("tracking_uri"):
         return None
@@ -42,6 +56,8 @@ def make_logger(cfg: DictConfig, run_id: str | None = None) -> MLFlowLogger | No
         tags["mlflow.parentRunId"] = str(lcfg.parent_run_id)
     if os.environ.get("SEQDEEPIPC_SWEEP_ID"):
         tags["sweep_id"] = os.environ["SEQDEEPIPC_SWEEP_ID"]
+    if os.environ.get(RUN_KIND_ENV):
+        tags["kind"] = os.environ[RUN_KIND_ENV]
     return MLFlowLogger(
         experiment_name=lcfg.experiment_name,
         run_name=lcfg.run_name,
@@ -77,6 +93,58 @@ def run_params(cfg: DictConfig, n_params: int) -> dict[str, object]:
         "n_params": int(n_params),
     }
     return {**flatten(resolved), **headline}
+
+
+def split_digest(fingerprint: str, split: str, routes: Sequence[str]) -> str:
+    """12 hex digits naming one split's data: the dataset's fingerprint (dataset.yml and every split's
+    route names, as stored in checkpoints) and this split's routes. K and the frame gaps are not in it:
+    every run of a sweep shows the same digest for the same data."""
+    blob = json.dumps({"fingerprint": fingerprint, "split": split, "routes": list(routes)}, sort_keys=True)
+    return hashlib.sha256(blob.encode()).hexdigest()[:12]
+
+
+def dataset_input(root: str | Path, fingerprint: str, split: str, routes: Sequence[str], frames: int):
+    """One split as an MLflow dataset input: name = the dataset folder's name, digest =
+    :func:`split_digest`, source = the folder, context tag = the split, profile = its route and frame
+    counts, and the dataset's fingerprint as a tag (the one checkpoints and manifest.json carry)."""
+    from mlflow.entities import Dataset, DatasetInput, InputTag
+    from mlflow.utils.mlflow_tags import MLFLOW_DATASET_CONTEXT
+
+    folder = Path(root).resolve()
+    dataset = Dataset(
+        name=folder.name,
+        digest=split_digest(fingerprint, split, routes),
+        source_type="local",
+        source=json.dumps({"uri": folder.as_uri()}),
+        profile=json.dumps({"routes": len(routes), "frames": int(frames)}),
+    )
+    return DatasetInput(
+        dataset, [InputTag(MLFLOW_DATASET_CONTEXT, split), InputTag("fingerprint", fingerprint)]
+    )
+
+
+def datamodule_inputs(datamodule) -> list:
+    """The data module's splits as dataset inputs, from folder listings only (no frame is read, no cache
+    is built: this runs before training starts)."""
+    from .data import layout
+
+    fingerprint = datamodule.fingerprint()
+    inputs = []
+    for split in layout.SPLITS:
+        routes = datamodule.route_names(split)
+        if not routes:  # e.g. a dataset without test routes, trained with test=false
+            continue
+        folder = layout.split_dir(datamodule.root, split)
+        frames = sum(len(layout.frame_stems(folder / name)) for name in routes)
+        inputs.append(dataset_input(datamodule.root, fingerprint, split, routes, frames))
+    return inputs
+
+
+def log_dataset(logger: MLFlowLogger | None, datamodule) -> None:
+    """Log the run's data (every split) as MLflow dataset inputs: the runs table's Dataset column."""
+    if logger is None:
+        return
+    logger.experiment.log_inputs(logger.run_id, datasets=datamodule_inputs(datamodule))
 
 
 def log_artifacts(logger: MLFlowLogger | None, paths: list[Path], artifact_path: str | None = None) -> None:

@@ -194,6 +194,7 @@ def train(cfg: DictConfig) -> dict[str, float]:
         trainer = build_trainer(cfg, logger)
         if logger is not None and resume_run_id is None:
             logger.log_hyperparams(tracking.run_params(cfg, n_params))
+            tracking.log_dataset(logger, datamodule)  # the runs table's Dataset column
         metrics: dict[str, float] = {}
         if cfg.train:
             trainer.fit(module, datamodule=datamodule, ckpt_path=ckpt_path)
