@@ -82,7 +82,8 @@ def test_mlflow_round_trip(synthetic_root, tmp_path):
     ]
     assert len(client.list_artifacts(run.info.run_id, "figures")) == 1
     inputs = client.get_run(run.info.run_id).inputs.dataset_inputs  # the runs table's Dataset column
-    assert {t.value for i in inputs for t in i.tags if t.key == "mlflow.data.context"} == {"train", "val", "test"}
+    contexts = {t.value for i in inputs for t in i.tags if t.key == "mlflow.data.context"}
+    assert contexts == {"train", "val", "test"}
     assert {i.dataset.name for i in inputs} == {synthetic_root.name}
 
 
