@@ -130,6 +130,10 @@ ui-check: $(STAMP)  ## headless Chromium opens the printed UI links on a tiny st
 bench: $(STAMP)  ## speed benchmarks (results in bench/)
 	$(PY) -m seqdeepipc.bench out=bench $(ARGS)
 
+.PHONY: gpu-check
+gpu-check: $(STAMP)  ## the prepared GPU check (one GPU, <= 8 min, no downloads) into logs/gpu_check/ [ARGS=key=value ...]
+	$(PY) -m seqdeepipc.gpu_check out=logs/gpu_check $(ARGS)
+
 clean:  ## remove caches (keeps data and logs)
 	rm -rf .pytest_cache .ruff_cache
 	find . -name __pycache__ -prune -exec rm -rf {} +
