@@ -140,7 +140,7 @@ def test_a_job_sees_only_its_slots_gpu(tmp_path, monkeypatch, no_gpu, caplog):
         torch.set_num_threads(threads)
 
 
-def test_one_device_per_job_and_no_late_switch(monkeypatch, no_gpu):
+def test_one_device_per_job_and_no_late_switch(tmp_path, monkeypatch, no_gpu):
     callback = GpuSlots(gpus=2)
     with pytest.raises(
         SystemExit, match=r"gives every job one GPU, but trainer.devices=2; use trainer.devices=1"
@@ -153,6 +153,11 @@ def test_one_device_per_job_and_no_late_switch(monkeypatch, no_gpu):
     ):
         gpu_slots.assign_device("1")
     gpu_slots.assign_device("0")  # already the one it sees: nothing to change
+    late = GpuSlots(gpus=2)
+    late.devices = ["1", "0"]  # slot 0 is GPU 1, not the one this process already sees
+    with pytest.raises(SystemExit, match=r"hydra/launcher=gpus, job #0: CUDA was initialised in worker"):
+        late.on_job_start(job_config(tmp_path, 0))  # not a warning: Hydra would let the job run anyway
+    gpu_slots.release_slot()
     with pytest.raises(ValueError, match=r"jobs_per_gpu=-1: expected a positive integer"):
         GpuSlots(jobs_per_gpu=-1)
 

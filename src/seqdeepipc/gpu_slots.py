@@ -187,9 +187,14 @@ class GpuSlots(Callback):
         self.wait_s = float(wait_s)
         self.devices: list[str] | None = None  # decided in the launching process, pickled to the workers
 
+    # Hydra turns an exception raised in a callback into a warning and goes on (a job would then train on
+    # whatever GPU it sees): every failure here is a SystemExit, which ends the sweep instead.
     def on_multirun_start(self, config: DictConfig, **kwargs) -> None:
         check_single_device(config)
-        self.devices = devices = device_list(self.gpus)
+        try:
+            self.devices = devices = device_list(self.gpus)
+        except ValueError as err:
+            raise SystemExit(str(err)) from None
         os.environ[DEVICES_ENV] = ",".join(devices)  # also for workers that do not get this object
         print(
             f"hydra/launcher=gpus: {len(devices)} GPU(s) [{', '.join(devices)}] x {self.jobs_per_gpu} job(s) "
@@ -201,11 +206,14 @@ class GpuSlots(Callback):
         os.environ.pop(DEVICES_ENV, None)  # a later sweep in this process decides again
 
     def on_job_start(self, config: DictConfig, **kwargs) -> None:
-        devices = self.devices or device_list(self.gpus)
-        n_slots = len(devices) * self.jobs_per_gpu
-        slot = claim_slot(Path(str(config.hydra.sweep.dir)) / SLOT_DIR, n_slots, self.wait_s)
-        device = slot_device(slot, devices)
-        assign_device(device)
+        try:
+            devices = self.devices or device_list(self.gpus)
+            n_slots = len(devices) * self.jobs_per_gpu
+            slot = claim_slot(Path(str(config.hydra.sweep.dir)) / SLOT_DIR, n_slots, self.wait_s)
+            device = slot_device(slot, devices)
+            assign_device(device)
+        except (ValueError, RuntimeError, OSError) as err:
+            raise SystemExit(f"hydra/launcher=gpus, job #{config.hydra.job.get('num')}: {err}") from None
         threads = self.threads_per_job or max(1, (os.cpu_count() or 1) // n_slots)
         import torch
 
@@ -226,8 +234,8 @@ def assign_device(device: str) -> None:
 
     if torch.cuda.is_initialized():
         raise RuntimeError(
-            f"hydra/launcher=gpus: CUDA was initialised in worker {os.getpid()} before its job was given "
-            f"GPU {device}; CUDA_VISIBLE_DEVICES can no longer change"
+            f"CUDA was initialised in worker {os.getpid()} before its job was given GPU {device}; "
+            "CUDA_VISIBLE_DEVICES can no longer change"
         )
     os.environ["CUDA_VISIBLE_DEVICES"] = device
 
