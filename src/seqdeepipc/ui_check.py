@@ -21,6 +21,7 @@ the ``ui`` extra (``pip install -e '.[ui]'``) and ``apt-get install chromium``.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import shutil
@@ -144,7 +145,11 @@ def build_store(folder: Path) -> Store:
             client.log_artifact(run_id, str(path))
         client.set_terminated(run_id, "FINISHED")
         children[(model, k, seed)] = run_id
-    compare(_compare_config(uri, parent, folder / "tables"))
+    with (
+        open(folder / "compare.log", "w") as log,
+        contextlib.redirect_stdout(log),
+    ):  # tables + links: noise here
+        compare(_compare_config(uri, parent, folder / "tables"))
     demo = client.create_run(eid, run_name=DEMO_NAME, tags={"kind": "demo", "model": "seq_deepipc"})
     client.log_inputs(demo.info.run_id, datasets=inputs)
     client.set_terminated(demo.info.run_id, "FINISHED")
