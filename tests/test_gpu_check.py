@@ -21,22 +21,21 @@ def threads_restored():
 
 
 def test_the_fast_path_writes_json_and_markdown_with_every_phase(tmp_path):
-    args = parse_args(["device=cpu", "tiny=true", "models=seq_deepipc", "seq=1", "precisions=32,bf16-mixed",
+    args = parse_args(["device=cpu", "tiny=true", "models=seq_deepipc", "seq=1", "precisions=32",
                        "steps=1", "train=false", "bench=false", "threads=1", f"out={tmp_path}"])  # fmt: skip
     assert (args.size, args.batch, args.workers) == ((32, 64), 2, 0)  # tiny's defaults
     report = gpu_check.run(args)
     saved = json.loads((tmp_path / "gpu_check.json").read_text())
     assert saved["ok"] is True and report["ok"] is True
-    fp32, bf16 = saved["first_step"]
+    (fp32,) = saved["first_step"]
     assert (fp32["precision"], fp32["max_rel_diff"]) == ("32", 0.0)  # the CPU against itself, bit for bit
     assert set(fp32["cpu"]) == {"seg", "depth", "waypoints", "control", "total"}
-    assert 0.0 < bf16["max_rel_diff"] <= gpu_check.MIXED_RTOL  # bf16 autocast did change the numbers
     assert fp32["weights_cpu"] == fp32["weights_device"] and fp32["weights_cpu"] != [1.0, 1.0, 1.0]
     rows = saved["throughput"]
     assert [(r["precision"], r["channels_last"]) for r in rows] == [("32", False), ("bf16-mixed", True)]
     assert all(r["finite"] and r["samples_per_s"] > 0 and r["peak_mib"] is None for r in rows)
     md = (tmp_path / "gpu_check.md").read_text()
-    assert "| seq_deepipc | 1 | 32 | " in md and "| seq_deepipc | 1 | bf16-mixed | yes |" in md
+    assert "| seq_deepipc | 1 | 32 | " in md and "| seq_deepipc | 1 | bf16-mixed | yes | " in md
     assert "not run (train=false)" in md and "not run (bench=false)" in md
 
 
@@ -91,6 +90,9 @@ def test_the_whole_check_runs_on_the_cpu_at_toy_size(tmp_path):
     args = parse_args(["device=cpu", "tiny=true", "threads=1", f"out={tmp_path}"])
     report = gpu_check.run(args)
     assert len(report["first_step"]) == 4 * 2 * 3 and len(report["throughput"]) == 4 * 2 * 2
+    assert all(r["ok"] for r in report["first_step"] + report["throughput"])
+    # bf16 and fp16 autocast did change the numbers (fp32 is the CPU against itself: equal)
+    assert all((r["max_rel_diff"] == 0.0) == (r["precision"] == "32") for r in report["first_step"])
     runs = report["training"]["runs"]
     assert [r["rc"] for r in runs] == [0, 0, 0] and all("metrics" in r for r in runs)
     assert all(c["ok"] for c in report["training"]["comparisons"].values()), report["training"]

@@ -140,15 +140,6 @@ def test_forward_loss_and_metrics_under_bf16_autocast_create_no_deviceless_tenso
     assert set(computed) == set(metrics.keys())
 
 
-def test_a_whole_bf16_fit_and_test_create_no_deviceless_tensor_in_the_module(synthetic_root, tmp_path):
-    cfg = make_cfg(synthetic_root, tmp_path / "run", "model=seq_deepipc", "seq=2", *GPU_ON_CPU)
-    datamodule, module, trainer = build(cfg)
-    with DevicelessFactories() as rec:
-        trainer.fit(module, datamodule=datamodule)
-        trainer.test(module, datamodule=datamodule)
-    assert rec.calls == []
-
-
 # ----------------------------------------------------------------------------------- the Lightning path
 
 
@@ -209,7 +200,10 @@ def test_trainer_gpu_config_trains_and_tests_under_bf16_mixed_on_the_cpu(synthet
     cfg = make_cfg(synthetic_root, tmp_path / "run", f"model={model}", "seq=2", *GPU_ON_CPU)
     datamodule, module, trainer = build(cfg)
     seen = record_inputs(module.net)
-    trainer.fit(module, datamodule=datamodule)
+    with DevicelessFactories() as rec:  # the LightningModule's own steps included
+        trainer.fit(module, datamodule=datamodule)
+        trainer.test(module, datamodule=datamodule)
+    assert rec.calls == []
     # the switches trainer=gpu sets were applied
     assert trainer.precision == "bf16-mixed" and torch.backends.cudnn.benchmark is True
     assert torch.get_float32_matmul_precision() == "high" and not torch.are_deterministic_algorithms_enabled()
@@ -219,8 +213,6 @@ def test_trainer_gpu_config_trains_and_tests_under_bf16_mixed_on_the_cpu(synthet
     batch = seen[0]  # the training step's (then the validation step's)
     frames = [batch[k][:, j] for k in ("rgb", "points") if k in batch for j in range(2)]
     assert all(is_channels_last(x) and not x.is_contiguous() for x in frames)
-    assert torch.isfinite(trainer.callback_metrics["train/total"])
-    trainer.test(module, datamodule=datamodule)
     assert torch.isfinite(trainer.callback_metrics["test/seg_iou"])
     # test figures from half-precision outputs (numpy has no bfloat16)
     assert list((tmp_path / "run" / "figures").glob("*.png"))
@@ -253,7 +245,8 @@ class ScaledBf16(MixedPrecision):
         return torch.autocast("cpu", dtype=torch.bfloat16, cache_enabled=False)
 
 
-@pytest.mark.parametrize("weighting", ["mgn", "gradnorm"])
+# GradNorm's scaled step is also checked by hand below (test_scaled_last_batch_equals_the_unscaled_one)
+@pytest.mark.parametrize("weighting", ["mgn", pytest.param("gradnorm", marks=pytest.mark.slow)])
 def test_loss_scaling_leaves_the_mgn_and_gradnorm_epoch_unchanged(synthetic_root, tmp_path, weighting):
     """Two batches (the second is the epoch's last: MGN / GradNorm step) under bf16 autocast, with and without
     a GradScaler at 2^16: the same network and task weights, because lit.py passes the scale on."""
