@@ -36,9 +36,9 @@ def test_a_server_that_never_answers_times_out(tmp_path):
     server = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(30)"])
     try:
         with pytest.raises(
-            ui_check.UICheckError, match=r"did not answer http://127\.0\.0\.1:\d+/health within 2 s"
+            ui_check.UICheckError, match=r"did not answer http://127\.0\.0\.1:\d+/health within 1 s"
         ):
-            ui_check.wait_for_server(f"http://127.0.0.1:{ui_check.free_port()}", server, tmp_path / "l", 2)
+            ui_check.wait_for_server(f"http://127.0.0.1:{ui_check.free_port()}", server, tmp_path / "l", 1)
     finally:
         server.kill()
         server.wait()
