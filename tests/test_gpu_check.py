@@ -27,9 +27,14 @@ def test_the_fast_path_writes_json_and_markdown_with_every_phase(tmp_path):
     report = gpu_check.run(args)
     saved = json.loads((tmp_path / "gpu_check.json").read_text())
     assert saved["ok"] is True and report["ok"] is True
-    (fp32,) = saved["first_step"]
-    assert (fp32["precision"], fp32["max_rel_diff"]) == ("32", 0.0)  # the CPU against itself, bit for bit
+    fp32, fp32_cl = saved["first_step"]
+    assert (fp32["precision"], fp32["channels_last"], fp32["max_rel_diff"]) == (
+        "32",
+        False,
+        0.0,
+    )  # bit for bit
     assert set(fp32["cpu"]) == {"seg", "depth", "waypoints", "control", "total"}
+    assert fp32_cl["channels_last"] and fp32_cl["ok"] and fp32_cl["max_rel_diff"] <= gpu_check.FP32_RTOL
     assert fp32["weights_cpu"] == fp32["weights_device"] and fp32["weights_cpu"] != [1.0, 1.0, 1.0]
     rows = saved["throughput"]
     assert [(r["precision"], r["channels_last"]) for r in rows] == [("32", False), ("bf16-mixed", True)]
@@ -74,14 +79,14 @@ def test_training_metrics_are_compared_with_the_stated_tolerance():
 
 
 def test_a_failed_gate_is_marked_in_the_table():
-    row = {"model": "huang", "seq": 3, "precision": "32", "cpu": {"total": 1.0}, "device": {"total": 1.1},
+    row = {"model": "huang", "seq": 3, "precision": "32", "channels_last": False, "cpu": {"total": 1.0}, "device": {"total": 1.1},
            "max_rel_diff": 0.1, "tolerance": 1e-4, "ok": False}  # fmt: skip
     report = {"environment": {"device": "cuda", "gpu": "H100", "torch": "x"}, "seconds": 1.0, "ok": False,
               "first_step": [row], "throughput": [], "args": {"batch": 5, "size": [128, 256]},
               "training": {"skipped": True}, "export": {"ok": True, "reason": "not run"}, "bench": None}  # fmt: skip
     md = to_markdown(report)
     assert "Device: H100 (cuda)" in md and "all gates passed: **NO**" in md
-    assert "| huang | 3 | 32 | 1 | 1.1 | 0.1 | 0.0001 | **NO** |" in md
+    assert "| huang | 3 | 32 | no | 1 | 1.1 | 0.1 | 0.0001 | **NO** |" in md
 
 
 @pytest.mark.slow
@@ -89,10 +94,11 @@ def test_the_whole_check_runs_on_the_cpu_at_toy_size(tmp_path):
     """Every phase: all models at K = 1 and 3, three trainings, the export and the benchmarks."""
     args = parse_args(["device=cpu", "tiny=true", "threads=1", f"out={tmp_path}"])
     report = gpu_check.run(args)
-    assert len(report["first_step"]) == 4 * 2 * 3 and len(report["throughput"]) == 4 * 2 * 2
+    assert len(report["first_step"]) == 4 * 2 * 5 and len(report["throughput"]) == 4 * 2 * 2
     assert all(r["ok"] for r in report["first_step"] + report["throughput"])
-    # bf16 and fp16 autocast did change the numbers (fp32 is the CPU against itself: equal)
-    assert all((r["max_rel_diff"] == 0.0) == (r["precision"] == "32") for r in report["first_step"])
+    # bf16 and fp16 autocast did change the numbers (fp32 NCHW is the CPU against itself: equal)
+    nchw = [r for r in report["first_step"] if not r["channels_last"]]
+    assert all((r["max_rel_diff"] == 0.0) == (r["precision"] == "32") for r in nchw)
     runs = report["training"]["runs"]
     assert [r["rc"] for r in runs] == [0, 0, 0] and all("metrics" in r for r in runs)
     assert all(c["ok"] for c in report["training"]["comparisons"].values()), report["training"]

@@ -5,8 +5,9 @@ One command on one GPU, no downloads (it writes its own synthetic data), about 6
 1. **first step**: for each model at K = 1 and 3, one training step (the per-batch path of
    ``NavModule.training_step`` on a one-batch epoch: losses, MGN total, scaled backward, MGN's weight step,
    AdamW) from the same initial weights and batch on the CPU in fp32 and on the device in ``32``,
-   ``bf16-mixed`` and ``16-mixed`` (fp16 autocast + GradScaler). Gates: fp32 losses equal within 1e-4
-   relative (TF32 off for this step), bf16 / fp16 losses finite and within 5 % of the CPU's.
+   ``bf16-mixed`` (each NCHW and channels_last) and ``16-mixed`` (fp16 autocast + GradScaler). Gates:
+   fp32 losses equal within 1e-4 relative (TF32 off for this step), bf16 / fp16 losses finite and within
+   5 % of the CPU's.
 2. **throughput**: 50 more steps per model and K on the device, in fp32 and in ``trainer=gpu``'s setting
    (bf16-mixed + channels_last): samples/s and peak memory; the last losses must be finite.
 3. **training**: ``profile=quick`` Seq-DeepIPC K = 3 for a few epochs, on the CPU and on the device with
@@ -257,14 +258,17 @@ def first_steps(args: Args, model: str, k: int) -> list[dict[str, Any]]:
     cpu = Trainee(new_net(model, args.size), state, "cpu", "32", False)
     reference = _floats(cpu.step(batch, last=True))
     rows = []
-    for precision in args.precisions:
-        trainee = Trainee(new_net(model, args.size), state, args.device, precision, channels_last=False)
+    # channels_last beside NCHW for the two precisions trainer=gpu offers with it
+    variants = [(p, cl) for p in args.precisions for cl in ((False,) if p == "16-mixed" else (False, True))]
+    for precision, channels_last in variants:
+        trainee = Trainee(new_net(model, args.size), state, args.device, precision, channels_last)
         with true_fp32() if precision == "32" else contextlib.nullcontext():
-            got = _floats(trainee.step(to_device(batch, args.device, False), last=True))
+            got = _floats(trainee.step(to_device(batch, args.device, channels_last), last=True))
         worst = max(rel_diff(got[t], reference[t]) for t in reference)
         tol = FP32_RTOL if precision == "32" else MIXED_RTOL
         rows.append({
-            "model": model, "seq": k, "precision": precision, "cpu": reference, "device": got,
+            "model": model, "seq": k, "precision": precision, "channels_last": channels_last,
+            "cpu": reference, "device": got,
             "max_rel_diff": worst, "tolerance": tol, "ok": worst <= tol,
             # MGN's task weights after its step (informative: they move by lr x loss)
             "weights_cpu": cpu.weighting.weights().tolist(), "weights_device": trainee.weighting.weights().tolist(),
@@ -485,12 +489,13 @@ def to_markdown(report: dict[str, Any]) -> str:
         "",
         "## First training step (same weights and batch as the CPU's fp32 step)",
         "",
-        "| model | K | precision | CPU total | device total | max rel diff (tasks) | tolerance | ok |",
-        "|---|---:|---|---:|---:|---:|---:|---|",
+        "| model | K | precision | channels_last | CPU total | device total | max rel diff (tasks) | tolerance | ok |",
+        "|---|---:|---|---|---:|---:|---:|---:|---|",
     ]
     for r in report["first_step"]:
         lines.append(
-            f"| {r['model']} | {r['seq']} | {r['precision']} | {_fmt(r['cpu']['total'], 6)} | "
+            f"| {r['model']} | {r['seq']} | {r['precision']} | {'yes' if r['channels_last'] else 'no'} | "
+            f"{_fmt(r['cpu']['total'], 6)} | "
             f"{_fmt(r['device']['total'], 6)} | {_fmt(r['max_rel_diff'], 3)} | {r['tolerance']:g} | {_fmt(r['ok'])} |"
         )
     lines += ["", f"## Throughput ({report['throughput'][0]['steps'] if report['throughput'] else 0} steps after a warm-up, "
