@@ -35,7 +35,9 @@ def test_command_line_folders_are_found():
 
 def test_missing_or_wrong_folder_is_refused(tmp_path):
     config.check_user_config_dirs([f"hydra.searchpath=[file://{USER_CONF}]", f"-cd={tmp_path}"])  # fine
-    with pytest.raises(SystemExit, match=r"hydra.searchpath: the user config folder '/no/such' does not exist"):
+    with pytest.raises(
+        SystemExit, match=r"hydra.searchpath: the user config folder '/no/such' does not exist"
+    ):
         config.check_user_config_dirs(["hydra.searchpath=[file:///no/such]"])
     (tmp_path / "f.yaml").write_text("a: 1\n")
     with pytest.raises(SystemExit, match=r"--config-dir: the user config folder '.*f.yaml' is not a folder"):

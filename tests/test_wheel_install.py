@@ -35,7 +35,9 @@ def test_wheel_installs_and_trains_from_an_empty_folder(tmp_path, synthetic_root
     venv = tmp_path / "venv"
     run(sys.executable, "-m", "venv", venv)
     python = venv / "bin" / "python"
-    venv_site = Path(run(python, "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])").stdout.strip())
+    venv_site = Path(
+        run(python, "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])").stdout.strip()
+    )
     (venv_site / "training_stack.pth").write_text("\n".join(site.getsitepackages()) + "\n")
     run(python, "-m", "pip", "install", "-q", "--no-deps", "--no-index", wheel)
 
