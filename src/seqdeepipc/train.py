@@ -49,7 +49,9 @@ def apply_backend_switches(cfg: DictConfig) -> None:
     if precision is None:
         return
     if precision not in MATMUL_PRECISIONS:
-        raise ValueError(f"config float32_matmul_precision={precision!r}: expected one of {MATMUL_PRECISIONS}")
+        raise ValueError(
+            f"config float32_matmul_precision={precision!r}: expected one of {MATMUL_PRECISIONS}"
+        )
     torch.set_float32_matmul_precision(precision)
 
 
