@@ -126,7 +126,8 @@ def test_packed_equals_raw_on_the_synthetic_set_with_workers(synthetic_root, tmp
     raw = Go2DataModule(synthetic_root, cache="none", num_workers=0, **opts)
     packed = Go2DataModule(synthetic_root, cache="packed", num_workers=2, **opts)
     assert_same_batches(batches(raw, "train"), batches(packed, "train"))
-    assert not (synthetic_root / ".seqdeepipc_cache" / "packed").exists()  # cache_dir holds it
+    (cache,) = (tmp_path / "packed").iterdir()  # cache_dir holds it (other tests pack into the dataset's own)
+    assert cache.name.startswith("24x40-") and (cache / "manifest.json").is_file()
 
 
 def test_float16_cache_error_is_within_half_precision(noisy_root):
