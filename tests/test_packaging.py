@@ -17,6 +17,8 @@ from packaging.version import Version
 tomllib = pytest.importorskip("tomllib", reason="tomllib is in the standard library from Python 3.11")
 
 ROOT = Path(__file__).resolve().parents[1]
+# The extras `make test-oldest` installs ('.[dev]', which holds onnx's packages too): their bounds are tested
+OLDEST_EXTRAS = ("dev", "onnx")
 
 
 def read_pins(path: Path) -> dict[str, Version]:
@@ -37,12 +39,13 @@ def read_pins(path: Path) -> dict[str, Version]:
     return pins
 
 
-def declared() -> dict[str, list[Requirement]]:
-    """Every direct dependency of pyproject.toml (core and extras), by canonical name."""
+def declared(extras: tuple[str, ...] | None = None) -> dict[str, list[Requirement]]:
+    """The direct dependencies of pyproject.toml (core and the given extras, default all), by canonical name."""
     project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
     lines = list(project["dependencies"])
-    for extra in project.get("optional-dependencies", {}).values():
-        lines.extend(extra)
+    for name, extra in project.get("optional-dependencies", {}).items():
+        if extras is None or name in extras:
+            lines.extend(extra)
     reqs: dict[str, list[Requirement]] = {}
     for line in lines:
         req = Requirement(line)
@@ -70,9 +73,9 @@ def test_every_dependency_has_a_lower_bound():
 
 def test_lower_bounds_are_the_oldest_tested_pins():
     oldest = read_pins(ROOT / "constraints" / "oldest.txt")
-    reqs = declared()
+    reqs = declared(OLDEST_EXTRAS)
     assert sorted(oldest) == sorted(reqs), (
-        "constraints/oldest.txt must pin every direct dependency, only those"
+        f"constraints/oldest.txt must pin the core and {'/'.join(OLDEST_EXTRAS)} dependencies, only those"
     )
     for name, group in reqs.items():
         for req in group:  # a package listed in two extras has the same bound in both
