@@ -55,6 +55,7 @@ _MAGICS = (  # leading bytes of formats people mistake for checkpoints
     (b"%PDF", "a PDF document"),
     (b"version https://git-lfs", "a Git LFS pointer, not the file itself (run git lfs pull)"),
 )
+_TORCHSCRIPT = "a TorchScript module (an exported artifact: load it with seqdeepipc.runtime)"
 
 
 class CheckpointError(ValueError):
@@ -105,6 +106,8 @@ def load_checkpoint(
         raise CheckpointError(_message(path, problem, what, remedy)) from err
     except OSError as err:
         raise CheckpointError(f"{path}: cannot be read ({err.strerror or err}); expected {what}") from err
+    if isinstance(obj, torch.jit.ScriptModule):  # torch < 2.6 hands a TorchScript archive to torch.jit.load
+        raise CheckpointError(_message(path, _TORCHSCRIPT, what, ""))
     if not isinstance(obj, dict):
         raise CheckpointError(f"{path}: expected {what}; it holds {_kind_of(obj)}, not a dict")
     check_keys(path, obj, require, purpose, what)
@@ -192,7 +195,7 @@ def _runtime_problem(path: Path, size: int, head: bytes, text: str) -> tuple[str
             False,
         )
     if "TorchScript" in text:
-        return "a TorchScript module (an exported artifact: load it with seqdeepipc.runtime)", False
+        return _TORCHSCRIPT, False
     if "Invalid magic number" in text:  # a pickle, but not torch's legacy format
         return "a Python pickle, not a file torch.save wrote", False
     if "unexpected EOF" in text:  # torch's legacy (non-zip) format, cut short
