@@ -73,15 +73,16 @@ def outside_mentions(root: Path, entries=SCANNED, skip: tuple[Path, ...] = ()) -
     return found
 
 
-def prose_lines(text: str):
-    """(line number, line) outside fenced code blocks, inline code removed."""
+def prose_lines(text: str, keep_code: bool = False):
+    """(line number, line) outside fenced code blocks; inline code removed unless ``keep_code`` (a
+    heading's anchor includes it)."""
     fenced = False
     for n, line in enumerate(text.splitlines(), 1):
         if FENCE.match(line):
             fenced = not fenced
             continue
         if not fenced:
-            yield n, INLINE_CODE.sub("", line)
+            yield n, line if keep_code else INLINE_CODE.sub("", line)
 
 
 def slug(heading: str) -> str:
@@ -96,7 +97,7 @@ def anchors(md_file: Path) -> set[str]:
     """Every heading anchor of a Markdown file (repeated headings get GitHub's -1, -2 suffixes)."""
     seen: dict[str, int] = {}
     out = set()
-    for _, line in prose_lines_keep_code(md_file.read_text(encoding="utf-8")):
+    for _, line in prose_lines(md_file.read_text(encoding="utf-8"), keep_code=True):
         m = HEADING.match(line)
         if not m:
             continue
@@ -105,17 +106,6 @@ def anchors(md_file: Path) -> set[str]:
         out.add(base if count == 0 else f"{base}-{count}")
         seen[base] = count + 1
     return out
-
-
-def prose_lines_keep_code(text: str):
-    """Lines outside fenced code blocks, inline code kept (a heading's anchor includes it)."""
-    fenced = False
-    for n, line in enumerate(text.splitlines(), 1):
-        if FENCE.match(line):
-            fenced = not fenced
-            continue
-        if not fenced:
-            yield n, line
 
 
 def link_problem(root: Path, md_file: Path, target: str) -> str | None:
