@@ -3,7 +3,6 @@ folder or an unknown choice fails with a message naming it."""
 
 from __future__ import annotations
 
-import subprocess
 import sys
 from pathlib import Path
 
@@ -72,9 +71,11 @@ def test_unknown_choice_lists_the_user_options_too():
         assert f"\t{name}" in text
 
 
-def test_entry_point_refuses_a_missing_folder_before_hydra(tmp_path):
+def test_entry_point_refuses_a_missing_folder_before_hydra(tmp_path, monkeypatch):
+    from seqdeepipc import evaluate
+
     missing = tmp_path / "nope"
-    proc = subprocess.run([sys.executable, "-m", "seqdeepipc.evaluate", f"hydra.searchpath=[file://{missing}]"],
-                          capture_output=True, text=True, cwd=tmp_path, timeout=120)  # fmt: skip
-    assert proc.returncode == 1
-    assert f"hydra.searchpath: the user config folder '{missing}' does not exist" in proc.stderr
+    monkeypatch.setattr(sys, "argv", ["seqdeepipc.evaluate", f"hydra.searchpath=[file://{missing}]"])
+    with pytest.raises(SystemExit) as err:
+        evaluate.main()
+    assert f"hydra.searchpath: the user config folder '{missing}' does not exist" in str(err.value.code)
