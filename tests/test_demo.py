@@ -2,6 +2,8 @@
 
 import json
 
+import pytest
+
 from seqdeepipc.demo import main, with_defaults
 
 
@@ -11,6 +13,7 @@ def test_with_defaults_keeps_what_the_user_sets():
     ]  # fmt: skip
 
 
+@pytest.mark.slow  # the whole demo, about 100 s on 2 cores: make test-full and make demo run it
 def test_demo_trains_tests_and_exports_the_best_checkpoint(synthetic_root, tmp_path, monkeypatch, capsys):
     monkeypatch.chdir(tmp_path)
     assert main(["seq=1", "profile=smoke", f"data.root={synthetic_root}", "logger=none"]) == 0

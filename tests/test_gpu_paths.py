@@ -246,7 +246,8 @@ class ScaledBf16(MixedPrecision):
 
 
 # GradNorm's scaled step is also checked by hand below (test_scaled_last_batch_equals_the_unscaled_one)
-@pytest.mark.parametrize("weighting", ["mgn", pytest.param("gradnorm", marks=pytest.mark.slow)])
+@pytest.mark.slow  # two Lightning fits per weighting; the scaled step is also checked by hand below
+@pytest.mark.parametrize("weighting", ["mgn", "gradnorm"])
 def test_loss_scaling_leaves_the_mgn_and_gradnorm_epoch_unchanged(synthetic_root, tmp_path, weighting):
     """Two batches (the second is the epoch's last: MGN / GradNorm step) under bf16 autocast, with and without
     a GradScaler at 2^16: the same network and task weights, because lit.py passes the scale on."""

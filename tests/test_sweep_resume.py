@@ -262,6 +262,7 @@ def test_make_sweep_resume_and_launcher():
     assert argv[3:] == ["resume=logs/sweeps/x", "hydra/launcher=gpus"]
 
 
+@pytest.mark.slow  # a compare run on a built sweep; the plan logic is tested fast above
 def test_resume_with_nothing_missing_only_rebuilds_the_tables(tmp_path):
     origin, sweep_dir = tmp_path / "origin", tmp_path / "origin" / "logs" / "sweeps" / "s1"
     task = ["model=deepipc", "seq=1", "seed=0,1", "logger=none", "data.root=data/nowhere"]  # relative root
