@@ -115,6 +115,7 @@ def smoke(tmp_path_factory, synthetic_root) -> Sweep:
 
 
 # ------------------------------------------------------------------------------------- the smoke sweep
+@pytest.mark.slow  # a whole multirun; make test-full runs it (CI's 10-minute budget)
 def test_smoke_sweep_jobs_write_what_their_tasks_allow(smoke):
     jobs = sorted(p.parent.name for p in smoke.sweep_dir.glob("*/result.json"))
     assert jobs == sorted(f"{m}-K{k}-s0" for m in MODELS for k in (1, 2, 3))
@@ -130,6 +131,7 @@ def test_smoke_sweep_jobs_write_what_their_tasks_allow(smoke):
             )
 
 
+@pytest.mark.slow  # a whole multirun; make test-full runs it (CI's 10-minute budget)
 def test_smoke_sweep_has_one_parent_with_twelve_children_and_the_tables(smoke):
     from mlflow.tracking import MlflowClient
 
@@ -155,6 +157,7 @@ def test_smoke_sweep_has_one_parent_with_twelve_children_and_the_tables(smoke):
     assert {p.name for p in smoke.sweep_dir.iterdir() if p.is_file()} >= logged
 
 
+@pytest.mark.slow  # a whole multirun; make test-full runs it (CI's 10-minute budget)
 def test_smoke_sweep_tables_rebuilt_from_mlflow_by_parent_run(smoke, tmp_path):
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
         source = [f"parent_run={smoke.parent}", f"tracking_uri={smoke.uri}", f"out_dir={tmp_path}"]
@@ -187,6 +190,7 @@ def test_smoke_sweep_tables_rebuilt_from_mlflow_by_parent_run(smoke, tmp_path):
 
 
 # --------------------------------------------------------------------------------- a failing job
+@pytest.mark.slow  # a whole multirun; make test-full runs it (CI's 10-minute budget)
 def test_failing_job_is_named_missing_and_marked_failed(synthetic_root, tmp_path):
     from mlflow.tracking import MlflowClient
 
