@@ -8,7 +8,8 @@ STAMP   := .venv/.install-stamp
 .PHONY: help install test test-full test-oldest lint format data demo learn sweep compare export runtime-check ui bench clean
 PROFILE ?= paper
 ARGS    ?=
-MODELS  ?= seq_deepipc,deepipc,aim_mt,huang
+# the registry's study models (python -m seqdeepipc.nets lists them all; the same-input baselines are opt-in)
+MODELS  ?= $(shell $(PY) -m seqdeepipc.nets --names --study)
 SEQS    ?= 1,2,3
 SEEDS   ?= 0,1,2
 PORT    ?= 5000
@@ -52,7 +53,7 @@ data: $(STAMP)  ## write the synthetic dataset (ROUTES=train,val,test; the paper
 	$(PY) -m seqdeepipc.data.synthetic --out $(DATA) --routes $(ROUTES)
 	$(PY) -m seqdeepipc.data.check $(DATA)
 
-demo: $(STAMP)  ## the main job: synthetic data if missing, train seq_deepipc K=3 (quick), test, MLflow, export
+demo: $(STAMP)  ## the main job: synthetic data if missing, train Seq-DeepIPC K=3 (quick), test, MLflow, export
 	@test -f $(DATA)/dataset.yml || $(MAKE) --no-print-directory data
 	$(PY) -m seqdeepipc.demo $(ARGS)
 

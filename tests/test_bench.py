@@ -13,7 +13,8 @@ import torch
 
 from seqdeepipc import bench
 from seqdeepipc.benchmarks import models
-from seqdeepipc.benchmarks.args import MODELS, VARIANTS, WHATS, parse_args
+from seqdeepipc.benchmarks.args import VARIANTS, WHATS, parse_args
+from seqdeepipc.nets import list_models
 from seqdeepipc.benchmarks.common import PeakMemory, record, time_interleaved, torch_threads
 from seqdeepipc.benchmarks.cost import count_flops
 from seqdeepipc.benchmarks.inputs import frame_inputs, random_batch
@@ -43,7 +44,7 @@ def _one_thread_and_free_nets():
 # ------------------------------------------------------------------------------------------- arguments
 def test_defaults_cover_every_model_k_and_benchmark():
     args = parse_args([])
-    assert args.models == list(MODELS) and args.seq == [1, 3] and args.what == list(WHATS)
+    assert args.models == list_models(study_only=True) and args.seq == [1, 3] and args.what == list(WHATS)
     assert args.size == (128, 256) and args.batch_size == 5 and args.fusions == ["ema", "sum"]
     assert args.variants_for("cpu") == ["fp32"] and args.variants_for("cuda") == list(VARIANTS)
     assert args.device == (["cpu", "cuda"] if torch.cuda.is_available() else ["cpu"])

@@ -74,15 +74,15 @@ def test_synthetic_authors_state_dict_loads_strictly_and_exports_back(name):
 
 @pytest.mark.parametrize("name", LAYOUT_NAMES)
 def test_layouts_are_configured_as_the_authors_code(name):
-    config = LAYOUTS[name].options
+    with torch.device("meta"):  # names and shapes only
+        net = build_net(LAYOUTS[name].net, **LAYOUTS[name].options)
+    config = net.config
     assert config["rgb_order"] == "bgr"
     assert config["rgb_scale"] == ("unit" if name.startswith("huang") else "imagenet_255")
     if name.startswith(("seq_deepipc", "deepipc")):
         assert config["temporal_fusion"] == "sum"
         assert config["bev_grid"] == ("xr14" if name == "deepipc_xr14" else "authors")
     resolved = read_layout(name).get("mgn_bottleneck_config", {}).get("resolved", [])
-    with torch.device("meta"):  # names and shapes only
-        net = build_net(LAYOUTS[name].net, **config)
     for _, authors_name, shape in resolved:  # the authors' MGN parameters are ours under our names
         ours = authors_key_to_ours(name, authors_name)
         assert ours in net.mgn_params.values() and list(net.get_parameter(ours).shape) == shape

@@ -6,10 +6,14 @@ import pytest
 from hydra.errors import ConfigCompositionException
 from omegaconf import OmegaConf
 
+import torch
+from hydra.utils import instantiate
+
 from seqdeepipc import config
 from seqdeepipc.config import check_seq
+from seqdeepipc.nets import list_models
 
-MODELS = ("seq_deepipc", "deepipc", "aim_mt", "huang")
+MODELS = list_models()
 
 
 def compose_train(*overrides: str):
@@ -66,12 +70,15 @@ def test_variants_define_the_same_switches(variant):
 
 
 def test_authors_variant_reaches_data_and_model():
-    cfg = compose_train("variant=authors", "model=seq_deepipc")
+    cfg = compose_train("variant=authors", "model=seq_deepipc", "variant.temporal_fusion=ema")
     assert cfg.data.invalid_points == "authors"
     assert cfg.data.speed_unit == "authors_kmh_x25"
-    assert cfg.model.net.bev_grid == "authors"
-    assert cfg.model.net.temporal_fusion == "sum"
-    assert cfg.model.net.rgb_order == "bgr"
+    with torch.device("meta"):  # the options the net was built with, no weights
+        net = instantiate(cfg.model.net)
+    assert (net.config["bev_grid"], net.config["rgb_order"], net.config["mgn_bottleneck"]) == (
+        "authors", "bgr", "as_coded"
+    )
+    assert net.config["temporal_fusion"] == "ema"  # one switch set on its own
 
 
 @pytest.mark.parametrize("profile", ["paper", "quick", "smoke"])

@@ -30,9 +30,9 @@ from seqdeepipc.nets import (
     to_authors_state_dict,
 )
 from seqdeepipc.runtime.artifact import MANIFEST_FILE, read_manifest, sha256_file
+from seqdeepipc.nets.registry import get_spec, list_models
 
-MODELS = ("seq_deepipc", "deepipc", "aim_mt", "huang")
-BEV_MODELS = ("seq_deepipc", "deepipc")
+MODELS = tuple(list_models())  # the registry: a new model is tested with no edit here
 H, W = 32, 64
 RATE_HZ = 4.0
 EXPORT_K = {"seq_deepipc": 3, "deepipc": 2, "aim_mt": 1, "huang": 1}  # the K each fixture checkpoint trained
@@ -53,7 +53,7 @@ PAPER_PROTOCOL = {
 def small_net(model: str, **options):
     """One of the four nets at the small test size (BEV = input size for the DeepIPC family)."""
     torch.manual_seed(SEEDS.get(model, 0))
-    extra = {"bev_rows": H, "bev_cols": W} if model in BEV_MODELS else {}
+    extra = {"bev_rows": H, "bev_cols": W} if get_spec(model).has_bev else {}
     return build_net(model, **extra, **options).eval()
 
 
@@ -211,7 +211,7 @@ def test_artifact_files_and_manifest(art):
     assert m["classes"]["names"] == list(CLASS_NAMES) and m["classes"]["palette"] == [
         list(c) for c in PALETTE
     ]
-    if art.model in BEV_MODELS:
+    if get_spec(art.model).has_bev:
         assert m["bev"] == {
             "grid": "paper",
             "rows": H,

@@ -34,8 +34,9 @@ from seqdeepipc.metrics import metric_collection, per_frame_metrics
 from seqdeepipc.nets import build_net
 from seqdeepipc.train import apply_backend_switches, build_module, build_trainer, config_flag
 from seqdeepipc.weighting import PAPER_GROUPS, GradNorm, MGNAsCoded
+from seqdeepipc.nets.registry import list_models
 
-MODELS = ("seq_deepipc", "deepipc", "aim_mt", "huang")
+MODELS = tuple(list_models())  # the registry: a new model is tested with no edit here
 SIZE = (32, 64)
 PACKAGE = Path(seqdeepipc.__file__).parent
 # The files whose tensors must live on their inputs' device (the data loader's are CPU tensors by design).
@@ -194,7 +195,7 @@ def is_channels_last(x: torch.Tensor) -> bool:
 
 
 @pytest.mark.parametrize(
-    "model", ["seq_deepipc", *(pytest.param(m, marks=pytest.mark.slow) for m in MODELS[1:])]
+    "model", [m if m == "seq_deepipc" else pytest.param(m, marks=pytest.mark.slow) for m in MODELS]
 )
 def test_trainer_gpu_config_trains_and_tests_under_bf16_mixed_on_the_cpu(synthetic_root, tmp_path, model):
     cfg = make_cfg(synthetic_root, tmp_path / "run", f"model={model}", "seq=2", *GPU_ON_CPU)
@@ -326,7 +327,7 @@ def test_an_overflowed_scaled_step_is_skipped_and_an_unscaled_one_refused():
 
 # --------------------------------------------------------------------------------------- channels_last
 @pytest.mark.parametrize(
-    "model", ["seq_deepipc", *(pytest.param(m, marks=pytest.mark.slow) for m in MODELS[1:])]
+    "model", [m if m == "seq_deepipc" else pytest.param(m, marks=pytest.mark.slow) for m in MODELS]
 )
 def test_channels_last_gives_the_same_fp32_losses(model):
     batch = make_batch(k=1, seed=3)

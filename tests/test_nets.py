@@ -1,4 +1,4 @@
-"""The four networks: exact parameter counts, declared interface, output shapes, switches, errors."""
+"""The networks: exact parameter counts, declared interface, output shapes, switches, errors."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ from typing import Dict
 import pytest
 import torch
 
-from seqdeepipc.nets import NETS, VARIANT_SWITCHES, build_net, count_parameters, variant_options
+from seqdeepipc.nets import build_net, count_parameters, get_spec, list_models, variant_options, variant_switches
 
 SMALL = (64, 128)
 SMALL_BEV = {"bev_rows": SMALL[0], "bev_cols": SMALL[1]}
@@ -133,23 +133,25 @@ def test_config_is_json_and_rebuilds_the_net(nets, key):
 
 
 def test_registry_and_variants():
-    assert set(NETS) == {"seq_deepipc", "deepipc", "aim_mt", "huang"}
-    for name in NETS:
+    assert {"seq_deepipc", "deepipc", "aim_mt", "huang"} <= set(list_models(study_only=True))
+    for name in list_models():
         defaults = meta_net(name).config
         assert all(defaults[k] == v for k, v in variant_options(name, "paper").items()), "defaults = paper"
         authors = variant_options(name, "authors")
         assert all(meta_net(name, **authors).config[k] == v for k, v in authors.items())
     assert variant_options("seq_deepipc", "authors") == {
         "rgb_order": "bgr", "rgb_scale": "imagenet_255", "bev_grid": "authors", "temporal_fusion": "sum",
-        "mgn_bottleneck": "as_coded",
+        "ema_alpha": 0.5, "mgn_bottleneck": "as_coded",
     }  # fmt: skip
-    assert VARIANT_SWITCHES["huang"]["rgb_scale"] == ("unit", "unit")
+    # Huang et al. feed /255 RGB-D in both variants: the spec takes only the colour order from a variant
+    assert variant_switches("huang") == {"rgb_order": ("rgb", "bgr")}
+    assert meta_net("huang", variant="authors").config["rgb_scale"] == "unit"
 
 
 def test_builder_errors_name_the_option():
     with pytest.raises(ValueError, match=r"unknown options \['colour'\]"):
         build_net("aim_mt", colour="rgb")
-    with pytest.raises(ValueError, match="unknown net 'resnet'"):
+    with pytest.raises(ValueError, match="unknown model 'resnet'; expected one of \\["):
         build_net("resnet")
     with pytest.raises(ValueError, match="bev_grid must be one of"):
         build_net("seq_deepipc", bev_grid="polar")

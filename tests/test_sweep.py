@@ -23,9 +23,10 @@ from omegaconf import OmegaConf
 
 from seqdeepipc import compare, sweep
 from seqdeepipc.config import CONF_DIR
+from seqdeepipc.nets.registry import display_name, list_models
 
 REPO = Path(__file__).resolve().parents[1]
-MODELS = ("seq_deepipc", "deepipc", "aim_mt", "huang")
+MODELS = tuple(list_models())  # the registry: a new model is tested with no edit here
 # One batch per stage, no checkpoints, no figures, cheap statistics at the end of the sweep, and fixed task
 # weights: MGN's second-order step is a third of a job's time here and has its own tests (test_weighting,
 # test_train); these tests are about the sweep.
@@ -184,7 +185,7 @@ def test_smoke_sweep_tables_rebuilt_from_mlflow_by_parent_run(smoke, tmp_path):
             assert dashes == [not h for h in has], (name, k, cells[(name, k)])
     models = (tmp_path / "models.md").read_text()
     for model, params in PARAMS.items():
-        assert f"| {compare.DISPLAY[model]} | {params} |" in models
+        assert f"| {display_name(model)} | {params} |" in models
     assert (tmp_path / "comparison.png").stat().st_size > 5000
     assert r"\toprule" in (tmp_path / "comparison.tex").read_text()
 

@@ -15,8 +15,9 @@ from omegaconf import open_dict
 
 from seqdeepipc.config import CONF_DIR
 from seqdeepipc.train import best_checkpoint, build_trainer, train
+from seqdeepipc.nets.registry import list_models
 
-MODELS = ("seq_deepipc", "deepipc", "aim_mt", "huang")
+MODELS = tuple(list_models())  # the registry: a new model is tested with no edit here
 
 
 def make_cfg(root: Path, out: Path, *overrides: str):

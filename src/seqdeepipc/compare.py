@@ -4,7 +4,7 @@
     python -m seqdeepipc.compare sweep_dir=logs/sweeps/<id>     # from the jobs' result.json files
     python -m seqdeepipc.compare parent_run=<run id>             # from MLflow: one sweep's child runs
     python -m seqdeepipc.compare experiment=seqdeepipc ["filter=\"params.variant = 'paper'\""]  # MLflow
-        [out_dir=DIR] [reference=deepipc:3] [n_boot=10000] [n_perm=10000] [seed=0] [tracking_uri=...]
+        [out_dir=DIR] [reference=MODEL:K] [n_boot=10000] [n_perm=10000] [seed=0] [tracking_uri=...]
 
 Every source writes ``comparison.md`` (Table 3, its legend, the missing cells), ``comparison.tex``,
 ``comparison.csv``, ``comparison.png``, ``models.md`` / ``models.tex`` (Table 2) and, when per-frame values
@@ -18,7 +18,8 @@ folder) or logged as an artifact of each run (MLflow):
 - every cell gets a bootstrap interval of its mean (comparison.csv ``<metric>_ci_low/_ci_high``): seeds
   and test frames resampled when the cell has >= 3 seeds, test frames alone when fewer, seeds alone when
   there are no per-frame values and >= 3 seeds;
-- every row is compared with a reference row (``reference=model:K``, default ``seq_deepipc:3``) by a
+- every row is compared with a reference row (``reference=model:K``, default the registry's proposed model
+  at K = 3) by a
   paired sign-flip permutation test on the test frames both share (the intersection of (route, stem);
   each frame's value averaged over the cell's seeds first). The family for Holm's correction is one
   metric: all rows against the reference in that column. A cell whose difference survives gets ``†``;
@@ -45,10 +46,9 @@ import yaml
 from omegaconf import DictConfig
 
 from . import stats
-from .config import hydra_main
+from .config import ALLOWED_SEQ, hydra_main
+from .nets.registry import display_name, get_spec, list_models, proposed_model, table_order
 
-MODEL_ORDER = ("huang", "aim_mt", "deepipc", "seq_deepipc")  # the paper's row order
-DISPLAY = {"huang": "Huang et al.", "aim_mt": "AIM-MT", "deepipc": "DeepIPC", "seq_deepipc": "Seq-DeepIPC"}
 
 
 @dataclass(frozen=True)
@@ -77,12 +77,6 @@ CLOSED_LOOP = (
     Column("cl_infractions_per_100m", "Infractions /100 m ↓", False),
 )
 CLOSED_LOOP_TITLE = "\n## Closed loop in the synthetic world, mean ± std over seeds (best in bold)\n\n"
-INPUTS = {
-    "huang": "RGB-D, high-level command",
-    "aim_mt": "RGB, GNSS",
-    "deepipc": "RGB-D, GNSS",
-    "seq_deepipc": "RGB-D, GNSS",
-}
 OUTPUTS = {
     "seg": "Segmentation",
     "depth": "Depth",
@@ -95,7 +89,6 @@ OUTPUTS = {
 FRAME_MEAN_METRICS = ("seg_iou", "depth_mae", "wp_mae", "ctrl_mae", "ctrl_mae_blended")
 FRAME_CSV = "test_frames.csv"
 SUMMARY_ROUTES = ("avg", "stddev")  # the summary rows lit.write_frame_csv appends
-DEFAULT_REFERENCE = ("seq_deepipc", 3)
 SIGNIFICANT = "†"
 
 
@@ -165,13 +158,21 @@ def load_frames(sweep_dir: str | Path) -> dict[tuple[str, int, int], FrameTable]
     return tables
 
 
-def parse_reference(text: str | tuple[str, int]) -> tuple[str, int]:
-    """``"seq_deepipc:3"`` -> ("seq_deepipc", 3)."""
+def default_reference() -> tuple[str, int]:
+    """The paper's own model (the registry's ``proposed``) at the largest K."""
+    return proposed_model(), max(ALLOWED_SEQ)
+
+
+def parse_reference(text: str | tuple[str, int] | None) -> tuple[str, int]:
+    """``"<model>:3"`` -> (model, 3); None -> :func:`default_reference`."""
+    if text is None:
+        return default_reference()
     if isinstance(text, tuple):
         return text[0], int(text[1])
     model, sep, k = str(text).partition(":")
     if not sep or not model or not k.strip().isdigit():
-        raise ValueError(f"reference={text!r}: expected model:K, e.g. seq_deepipc:3")
+        example = ":".join(map(str, default_reference()))
+        raise ValueError(f"reference={text!r}: expected model:K, e.g. {example}")
     return model.strip(), int(k)
 
 
@@ -183,7 +184,7 @@ PROGRESS_ENV = (
 )
 
 
-def grid_from_overrides(overrides: Sequence[str], base: Cell = ("seq_deepipc", 3, 0)) -> list[Cell]:
+def grid_from_overrides(overrides: Sequence[str], base: Cell | None = None) -> list[Cell]:
     """The (model, K, seed) cells of a multirun from its command-line overrides.
 
     Sweeps (``a,b``, ``range(0,3)``, ``choice(...)``) of ``model``, ``seq`` and ``seed`` span the grid; an
@@ -191,6 +192,7 @@ def grid_from_overrides(overrides: Sequence[str], base: Cell = ("seq_deepipc", 3
     """
     from hydra.core.override_parser.overrides_parser import OverridesParser
 
+    base = base or (*default_reference(), 0)
     axes = {axis: [str(value)] for axis, value in zip(AXES, base)}
     for override in OverridesParser.create().parse_overrides(list(overrides)):
         if override.key_or_group not in axes:
@@ -237,7 +239,8 @@ def expected_grid(sweep_dir: str | Path) -> list[Cell]:
         overrides = saved["hydra"]["overrides"]["task"]
     except (KeyError, TypeError):
         raise ValueError(f"{path}: no hydra.overrides.task list (is this a Hydra multirun.yaml?)") from None
-    base = ((saved.get("model") or {}).get("name", "seq_deepipc"), saved.get("seq", 3), saved.get("seed", 0))
+    ref_model, ref_k = default_reference()
+    base = ((saved.get("model") or {}).get("name", ref_model), saved.get("seq", ref_k), saved.get("seed", 0))
     return grid_from_overrides(overrides, base)
 
 
@@ -438,9 +441,8 @@ def summarize(results: list[dict], columns=TABLE3 + EXTRA) -> list[dict]:
     groups: dict[tuple[str, int], list[dict]] = {}
     for r in results:
         groups.setdefault((r["model"], int(r["seq"])), []).append(r)
-    order = {m: i for i, m in enumerate(MODEL_ORDER)}
     rows = []
-    for (model, k), runs in sorted(groups.items(), key=lambda item: (order.get(item[0][0], 99), item[0][1])):
+    for (model, k), runs in sorted(groups.items(), key=lambda item: (table_order(item[0][0]), item[0][1])):
         row = {"model": model, "seq": k, "seeds": sorted(int(r["seed"]) for r in runs)}
         for col in columns:
             values = [r["metrics"][f"test/{col.key}"] for r in runs if f"test/{col.key}" in r["metrics"]]
@@ -533,7 +535,7 @@ def _seed_averaged(tables: list[FrameTable], metric: str) -> dict[tuple[str, str
 def analyse(
     results: list[dict],
     frames: dict[tuple[str, int, int], FrameTable] | None,
-    reference: str | tuple[str, int] = DEFAULT_REFERENCE,
+    reference: str | tuple[str, int] | None = None,
     columns=TABLE3 + EXTRA,
     n_boot: int = 10_000,
     n_perm: int = 10_000,
@@ -608,7 +610,7 @@ def analyse(
             )
         rest = {cell: why for cell, why in unusable.items() if cell != ref}
         if rest:
-            listed = "; ".join(f"{DISPLAY.get(m, m)} K={k}: {why}" for (m, k), why in rest.items())
+            listed = "; ".join(f"{display_name(m)} K={k}: {why}" for (m, k), why in rest.items())
             out.notes.append(f"Not tested (no markers): {listed}.")
     return out
 
@@ -650,7 +652,7 @@ def legend(analysis: Analysis | None, columns=TABLE3 + EXTRA) -> str:
         present = {metric for _, _, metric in analysis.untested}  # columns some row has a value in
         untested = [c.title for c in columns if c.key not in FRAME_MEAN_METRICS and c.key in present]
         lines.append(
-            f"{SIGNIFICANT}: differs from the reference row ({DISPLAY.get(m, m)} K={k}, marked ref) with "
+            f"{SIGNIFICANT}: differs from the reference row ({display_name(m)} K={k}, marked ref) with "
             f"Holm-adjusted p <= {analysis.alpha:g}: two-sided paired sign-flip permutation test "
             f"({analysis.n_perm:,} flips) on the test frames both rows share, each frame's value averaged "
             "over the row's seeds; Holm family = all rows of one column."
@@ -724,7 +726,7 @@ def markdown_table3(rows: list[dict], columns=TABLE3 + EXTRA, analysis: Analysis
     ]
     previous = None
     for i, row in enumerate(rows):
-        name = DISPLAY.get(row["model"], row["model"]) if row["model"] != previous else ""
+        name = display_name(row["model"]) if row["model"] != previous else ""
         previous = row["model"]
         cells = []
         for col in columns:
@@ -749,7 +751,7 @@ def latex_table3(rows: list[dict], columns=TABLE3, analysis: Analysis | None = N
     for i, row in enumerate(rows):
         if previous is not None and row["model"] != previous:
             lines.append(r"\midrule")
-        name = DISPLAY.get(row["model"], row["model"]) if row["model"] != previous else ""
+        name = display_name(row["model"]) if row["model"] != previous else ""
         previous = row["model"]
         cells = []
         for col in columns:
@@ -762,7 +764,7 @@ def latex_table3(rows: list[dict], columns=TABLE3, analysis: Analysis | None = N
     if analysis is not None and analysis.tested:
         m, k = analysis.reference
         lines.append(
-            rf"% $^\dagger$: differs from {DISPLAY.get(m, m)} K={k} (ref), "
+            rf"% $^\dagger$: differs from {display_name(m)} K={k} (ref), "
             f"Holm-adjusted p <= {analysis.alpha:g}, paired sign-flip permutation test, shared test frames"
         )
     return "\n".join(lines) + "\n"
@@ -789,9 +791,8 @@ def table2(results: list[dict]) -> list[dict]:
     seen = {}
     for r in results:
         seen.setdefault(r["model"], r)
-    order = {m: i for i, m in enumerate(MODEL_ORDER)}
     rows = []
-    for model, r in sorted(seen.items(), key=lambda item: order.get(item[0], 99)):
+    for model, r in sorted(seen.items(), key=lambda item: table_order(item[0])):
         size = r.get("state_dict_bytes")
         rows.append(
             {
@@ -799,7 +800,7 @@ def table2(results: list[dict]) -> list[dict]:
                 "n_params": r.get("n_params"),
                 "size_mb": None if size is None else size / 1e6,
                 "size_mib": None if size is None else size / 2**20,
-                "inputs": INPUTS.get(model, ""),
+                "inputs": get_spec(model).inputs_text if model in list_models() else "",
                 "outputs": ", ".join(OUTPUTS[t] for t in r.get("tasks", []) if t in OUTPUTS),
             }
         )
@@ -815,7 +816,7 @@ def markdown_table2(rows: list[dict]) -> str:
     lines = ["| Model | Total parameters | Model size | Input/Sensor | Output |", "|---|---:|---:|---|---|"]
     for r in rows:
         size = "–" if r["size_mb"] is None else f"{r['size_mb']:.1f} MB ({r['size_mib']:.1f} MiB)"
-        name = DISPLAY.get(r["model"], r["model"])
+        name = display_name(r["model"])
         lines.append(f"| {name} | {_params_text(r['n_params'])} | {size} | {r['inputs']} | {r['outputs']} |")
     return "\n".join(lines) + "\n"
 
@@ -827,7 +828,7 @@ def latex_table2(rows: list[dict]) -> str:
     for r in rows:
         size = "--" if r["size_mb"] is None else f"{r['size_mb']:.1f}"
         params = _params_text(r["n_params"]).replace(",", "{,}").replace("–", "--")
-        name = DISPLAY.get(r["model"], r["model"])
+        name = display_name(r["model"])
         lines.append(f"{name} & {params} & {size} & {r['inputs']} & {r['outputs']} \\\\")
     lines += [r"\bottomrule", r"\end{tabular}"]
     return "\n".join(lines) + "\n"
@@ -839,12 +840,12 @@ def plot_metrics(rows: list[dict], columns=TABLE3):
 
     fig, axes = plt.subplots(1, len(columns), figsize=(4 * len(columns), 3.2), squeeze=False)
     for ax, col in zip(axes[0], columns):
-        for model in MODEL_ORDER + tuple(sorted({r["model"] for r in rows} - set(MODEL_ORDER))):
+        for model in sorted({r["model"] for r in rows}, key=table_order):
             pts = [(r["seq"], r[col.key]) for r in rows if r["model"] == model and r[col.key] is not None]
             if pts:
                 ax.errorbar(
                     [k for k, _ in pts], [s["mean"] for _, s in pts], yerr=[s["std"] for _, s in pts],
-                    marker="o", capsize=3, label=DISPLAY.get(model, model),
+                    marker="o", capsize=3, label=display_name(model),
                 )  # fmt: skip
         ax.set_title(col.title)
         ax.set_xlabel("K (input frames)")
@@ -894,7 +895,7 @@ def write_tables(
     out_dir: str | Path,
     missing: Sequence[tuple] = (),
     frames: dict[Cell, FrameTable] | None = None,
-    reference: str | tuple[str, int] = DEFAULT_REFERENCE,
+    reference: str | tuple[str, int] | None = None,
     n_boot: int = 10_000,
     n_perm: int = 10_000,
     level: float = 0.95,
@@ -985,7 +986,7 @@ def compare(cfg: DictConfig) -> list[Path]:
         out_dir,
         collected.missing,
         collected.frames,
-        reference=cfg.get("reference") or DEFAULT_REFERENCE,
+        reference=cfg.get("reference"),
         n_boot=int(cfg.get("n_boot", 10_000)),
         n_perm=int(cfg.get("n_perm", 10_000)),
         level=float(cfg.get("ci_level", 0.95)),

@@ -1,9 +1,9 @@
 """``make demo``: the main job on the embedded default.
 
-Trains seq_deepipc with K = 3 under ``profile=quick`` on the synthetic dataset, tests it on the held-out
+Trains the default model (the paper's own, Seq-DeepIPC) with K = 3 under ``profile=quick`` on the synthetic dataset, tests it on the held-out
 routes, exports the best checkpoint to TorchScript for the robot (``<run>/export``, also logged to the
 run), and prints the metrics and where the run is in MLflow. Extra ``key=value`` arguments are passed
-to ``seqdeepipc.train`` (e.g. ``python -m seqdeepipc.demo model=aim_mt``); ``paths.*`` ones also to the
+to ``seqdeepipc.train`` (e.g. ``python -m seqdeepipc.demo model=<name>``); ``paths.*`` ones also to the
 export. ONNX is left to ``make export`` (the parity check often refuses it on CPU builds).
 """
 
@@ -20,7 +20,7 @@ from .config import compose_train
 from .tracking import RUN_KIND_ENV
 from .ui_links import print_run_links
 
-DEFAULTS = ["model=seq_deepipc", "seq=3", "profile=quick"]
+DEFAULTS = ["seq=3", "profile=quick"]  # the model: train.yaml's default
 
 
 def newest_result(log_dir: Path, since: float) -> Path:

@@ -21,7 +21,7 @@ One command on one GPU, no downloads (it writes its own synthetic data), about 6
 
 Writes ``OUT/gpu_check.json`` and ``OUT/gpu_check.md``; the exit status is 0 when every gate passes.
 
-Keys: ``out=logs/gpu_check`` ``device=cuda|cpu`` ``models=seq_deepipc,deepipc,aim_mt,huang`` ``seq=1,3``
+Keys: ``out=logs/gpu_check`` ``device=cuda|cpu`` ``models=<the study's models>`` ``seq=1,3``
 ``size=128x256`` ``batch=5`` ``steps=50`` ``epochs=3`` ``precisions=32,bf16-mixed,16-mixed`` (of the
 first step) ``train=true`` (phases 3 and 4) ``bench=true``
 ``budget=480`` (seconds; the benchmarks get what is left) ``workers=8`` (data generation and loading)
@@ -49,9 +49,9 @@ from torch import Tensor
 
 from seqdeepipc.benchmarks.inputs import random_batch
 from seqdeepipc.losses import LOSS_TASKS, task_losses
+from seqdeepipc.nets.registry import list_models, proposed_model
 from seqdeepipc.weighting import PAPER_GROUPS, MGNAsCoded
 
-MODELS = ("seq_deepipc", "deepipc", "aim_mt", "huang")
 PRECISIONS = ("32", "bf16-mixed", "16-mixed")
 FP32_RTOL = 1e-4  # first-step fp32 losses, device vs CPU
 MIXED_RTOL = 0.05  # first-step bf16 / fp16 losses vs the CPU's fp32
@@ -67,7 +67,7 @@ BENCH_WHAT = "cost,eager,torchscript,streaming,train,matmul,bev"
 class Args:
     out: Path = Path("logs/gpu_check")
     device: str = "cuda"
-    models: list[str] = field(default_factory=lambda: list(MODELS))
+    models: list[str] = field(default_factory=lambda: list_models(study_only=True))
     seq: list[int] = field(default_factory=lambda: [1, 3])
     size: tuple[int, int] = (128, 256)
     batch: int = 5
@@ -146,9 +146,9 @@ def parse_args(argv: list[str]) -> Args:
         raise ValueError(
             "gpu_check: device=cuda but torch.cuda.is_available() is False; device=cpu tiny=true tests the plumbing"
         )
-    unknown = [m for m in args.models if m not in MODELS]
+    unknown = [m for m in args.models if m not in list_models()]
     if unknown or not args.models:
-        raise ValueError(f"gpu_check: models={args.models}: expected some of {list(MODELS)}")
+        raise ValueError(f"gpu_check: models={args.models}: expected some of {list_models()}")
     if not args.seq or any(k not in (1, 2, 3) for k in args.seq):
         raise ValueError(f"gpu_check: seq={args.seq}: expected some of 1, 2, 3")
     if not args.precisions or any(p not in PRECISIONS for p in args.precisions):
@@ -338,7 +338,7 @@ def child_env(args: Args) -> dict[str, str]:
 def train_command(args: Args, root: Path, name: str, overrides: list[str]) -> list[str]:
     run_dir = args.out / "runs" / name
     cmd = [
-        sys.executable, "-m", "seqdeepipc.train", "model=seq_deepipc", "seq=3", "seed=0", "profile=quick",
+        sys.executable, "-m", "seqdeepipc.train", f"model={proposed_model()}", "seq=3", "seed=0", "profile=quick",
         f"trainer={'cpu' if name == 'cpu' else 'gpu'}", "logger=none", f"data.root={root}",
         f"paths.root_dir={args.out.resolve()}", f"hydra.run.dir={run_dir.resolve()}",
         f"trainer.max_epochs={args.epochs}", f"data.num_workers={args.workers}", "++trainer.enable_progress_bar=false",
@@ -508,7 +508,7 @@ def to_markdown(report: dict[str, Any]) -> str:
             f"{r['samples_per_s']:.1f} | {r['ms_per_step']:.1f} | {_fmt(r['peak_mib'])} | {_fmt(r['finite'])} |"
         )
     training = report["training"]
-    lines += ["", f"## Quick training, seq_deepipc K=3 (tolerance: {TRAIN_RTOL:g} relative or {TRAIN_ATOL:g} "
+    lines += ["", f"## Quick training, {proposed_model()} K=3 (tolerance: {TRAIN_RTOL:g} relative or {TRAIN_ATOL:g} "
               "absolute of the CPU run)", ""]  # fmt: skip
     for name, cmp in training.get("comparisons", {}).items():
         lines.append(

@@ -25,10 +25,7 @@ from .baselines import trivial_baselines
 from .config import compose_train
 from .demo import with_defaults
 from .figures import save_baseline_ratios
-
-MODELS = ("seq_deepipc", "deepipc", "aim_mt", "huang")
-# training cost per sample, relative (bench, 64x128): the longest start first when jobs > 1
-COST = {"seq_deepipc": 1.0, "deepipc": 1.4, "aim_mt": 1.7, "huang": 4.0}
+from .nets.registry import get_spec, list_models
 DEFAULTS = ["seq=1", "profile=quick", "trainer.max_epochs=20"]  # each can be overridden: ARGS="seq=3"
 COLUMNS = ("seg_iou", "seg_miou", "depth_mae", "wp_mae", "ctrl_mae", "ctrl_mae_blended")
 HIGHER_IS_BETTER = {"seg_iou", "seg_miou"}
@@ -67,7 +64,8 @@ def run_all(models: tuple[str, ...], overrides: list[str], jobs: int, log_dir: P
     threads = max(1, (os.cpu_count() or 1) // jobs) if jobs > 1 else None
     if jobs > 1 and not any(o.startswith("data.num_workers=") for o in overrides):
         overrides = [*overrides, "data.num_workers=1"]
-    queue = sorted(models, key=lambda m: -COST.get(m, 1.0)) if jobs > 1 else list(models)
+    # the registry's relative training cost: the longest start first
+    queue = sorted(models, key=lambda m: -get_spec(m).cost) if jobs > 1 else list(models)
     running: list[Run] = []
     done: dict[str, dict] = {}
     while queue or running:
@@ -144,7 +142,7 @@ def all_clear(results: list[dict], baseline: dict[str, float]) -> bool:
 
 
 def main(argv: list[str]) -> int:
-    models, jobs, extra = MODELS, 1, []
+    models, jobs, extra = tuple(list_models(study_only=True)), 1, []
     for a in argv:
         if a.startswith("models="):
             models = tuple(a.split("=", 1)[1].split(","))
@@ -152,9 +150,9 @@ def main(argv: list[str]) -> int:
             jobs = int(a.split("=", 1)[1])
         else:
             extra.append(a)
-    unknown = [m for m in models if m not in MODELS]
+    unknown = [m for m in models if m not in list_models()]
     if unknown or jobs < 1:
-        raise SystemExit(f"learning_check: models must be among {list(MODELS)} and jobs >= 1, got {argv}")
+        raise SystemExit(f"learning_check: models must be among {list_models()} and jobs >= 1, got {argv}")
     overrides = with_defaults(DEFAULTS, extra)
     cfg = compose_train(overrides)
     log_dir = Path(cfg.paths.log_dir)  # where the training runs write (paths.* overrides included)

@@ -37,6 +37,7 @@ from pathlib import Path
 import numpy as np
 
 from . import tracking, ui_links
+from .nets.registry import get_spec, list_models, proposed_model
 
 CHROMIUM = "/usr/bin/chromium"
 # Chromium in a closed network: no sandbox as root, no GPU, and none of the background connections
@@ -47,9 +48,19 @@ CHROMIUM_FLAGS = (
 )  # fmt: skip
 VIEWPORT = {"width": 1280, "height": 720}
 SWEEP_NAME = "sweep-ui-check (made-up metrics)"
-DEMO_NAME = "seq_deepipc-K3-s0-paper (ui-check demo)"
-CELLS = [(m, k, s) for m in ("deepipc", "seq_deepipc") for k in (1, 3) for s in (0, 1)]
-TASKS = {"deepipc": ["seg", "waypoints", "control"], "seq_deepipc": ["seg", "depth", "waypoints", "control"]}
+
+
+def models() -> list[str]:
+    """The two last rows of the study's table (the paper's own model and its predecessor)."""
+    return list_models(study_only=True)[-2:]
+
+
+def cells() -> list[tuple[str, int, int]]:
+    return [(m, k, s) for m in models() for k in (1, 3) for s in (0, 1)]
+
+
+def demo_name() -> str:
+    return f"{proposed_model()}-K3-s0-paper (ui-check demo)"
 FINGERPRINT = "0123456789ab"  # the made-up dataset's fingerprint (tracking.split_digest reads it)
 TABLE3_TEXT = "Table 3: test metrics"
 GENAI_TEXT = "Send your first trace"
@@ -80,7 +91,7 @@ def _frames_csv(path: Path, rng: np.random.Generator, model: str, k: int) -> dic
         "wp_mae": rng.uniform(0.40, 0.80, 12) - 0.05 * k,
         "ctrl_mae": rng.uniform(0.10, 0.20, 12) - 0.01 * k,
     }
-    if model == "seq_deepipc":  # DeepIPC has no depth head
+    if "depth" in get_spec(model).tasks:
         per_frame["depth_mae"] = rng.uniform(2.0, 3.0, 12)
     lines = ["route,stem," + ",".join(per_frame)]
     for i in range(12):
@@ -105,14 +116,14 @@ def build_store(folder: Path) -> Store:
     parent = client.create_run(
         eid,
         run_name=SWEEP_NAME,
-        tags={"kind": "sweep", "sweep_id": "ui-check", CELLS_TAG: format_cells(CELLS)},
+        tags={"kind": "sweep", "sweep_id": "ui-check", CELLS_TAG: format_cells(cells())},
     ).info.run_id
     data_root = folder / "synthetic"
     inputs = [tracking.dataset_input(data_root, FINGERPRINT, split, [f"{split}_00"], 12) for split in
               ("train", "val", "test")]  # fmt: skip
     rng = np.random.default_rng(0)
     children = {}
-    for model, k, seed in CELLS:
+    for model, k, seed in cells():
         name = f"{model}-K{k}-s{seed}-paper"
         tags = {
             "model": model,
@@ -122,7 +133,7 @@ def build_store(folder: Path) -> Store:
             "mlflow.parentRunId": parent,
         }
         run_id = client.create_run(eid, run_name=name, tags=tags).info.run_id
-        n_params = {"deepipc": 20_950_000, "seq_deepipc": 12_290_000}[model]
+        n_params = get_spec(model).params
         for key, value in {
             "model": model,
             "seq": k,
@@ -139,7 +150,7 @@ def build_store(folder: Path) -> Store:
         history = [Metric("val/total", 2.0 / (epoch + 1) + 0.1 * k, now, epoch) for epoch in range(5)]
         client.log_batch(run_id, metrics=history + [Metric(key, v, now, 0) for key, v in metrics.items()])
         result = {"model": model, "seq": k, "seed": seed, "variant": "paper", "n_params": n_params,
-                  "state_dict_bytes": n_params * 4, "tasks": TASKS[model], "metrics": metrics}  # fmt: skip
+                  "state_dict_bytes": n_params * 4, "tasks": [t for t in get_spec(model).tasks if t != "bev"], "metrics": metrics}  # fmt: skip
         (run_dir / "result.json").write_text(json.dumps(result, indent=2))
         for path in (run_dir / "result.json", run_dir / "test_frames.csv"):  # what compare reads back
             client.log_artifact(run_id, str(path))
@@ -150,7 +161,7 @@ def build_store(folder: Path) -> Store:
         contextlib.redirect_stdout(log),
     ):  # tables + links: noise here
         compare(_compare_config(uri, parent, folder / "tables"))
-    demo = client.create_run(eid, run_name=DEMO_NAME, tags={"kind": "demo", "model": "seq_deepipc"})
+    demo = client.create_run(eid, run_name=demo_name(), tags={"kind": "demo", "model": proposed_model()})
     client.log_inputs(demo.info.run_id, datasets=inputs)
     client.set_terminated(demo.info.run_id, "FINISHED")
     return Store(uri, eid, parent, children, demo.info.run_id)
@@ -163,7 +174,7 @@ def _compare_config(uri: str, parent: str, out_dir: Path):
     return OmegaConf.create(
         {
             "sweep_dir": None, "parent_run": parent, "experiment": ui_links.DEFAULT_EXPERIMENT, "filter": None,
-            "tracking_uri": uri, "out_dir": str(out_dir), "finish_parent": True, "reference": "seq_deepipc:3",
+            "tracking_uri": uri, "out_dir": str(out_dir), "finish_parent": True, "reference": f"{proposed_model()}:3",
             "n_boot": 200, "n_perm": 200, "ci_level": 0.95, "alpha": 0.05, "seed": 0,
             "paths": {"log_dir": str(out_dir)},
         }
@@ -243,7 +254,7 @@ def check_pages(store: Store, base: str, out: Path, work: Path, chromium: str, t
             if page.get_by_text(GENAI_TEXT).count():
                 raise UICheckError(f"{url}: the GenAI start page ({GENAI_TEXT!r}) instead of the runs table")
             _expand_children(page, url, timeout_ms, work)
-            _expect(page, "seq_deepipc-K3-s1-paper", "child runs", url, timeout_ms, work)
+            _expect(page, f"{proposed_model()}-K3-s1-paper", "child runs", url, timeout_ms, work)
             train_digest = tracking.split_digest(FINGERPRINT, "train", ["train_00"])
             _expect(page, f"synthetic ({train_digest})", "Dataset column", url, timeout_ms, work)
             timings["runs table"] = time.monotonic() - started
@@ -260,7 +271,7 @@ def check_pages(store: Store, base: str, out: Path, work: Path, chromium: str, t
             url = found["demo run"]
             started = time.monotonic()
             page.goto(url)
-            _expect(page, DEMO_NAME, "demo run", url, timeout_ms, work)
+            _expect(page, demo_name(), "demo run", url, timeout_ms, work)
             timings["demo run"] = time.monotonic() - started
             page.screenshot(path=str(work / "mlflow_demo_run.png"))  # kept with --keep, not in --out
         finally:

@@ -19,7 +19,6 @@ WHATS = (
     "synthetic",
     "closed_loop",
 )
-MODELS = ("seq_deepipc", "deepipc", "aim_mt", "huang")
 DEVICES = ("cpu", "cuda")
 VARIANTS = (
     "fp32",
@@ -35,6 +34,13 @@ DEFAULT_SIZE = (128, 256)
 QUICK = {"repeats": 1, "warmup": 1, "train_repeats": 1, "batches": 5, "frames": 30, "min_time": 0.0}
 
 
+def registered_models(study_only: bool = False) -> list[str]:
+    """The registry's models (imported here, not at the top: the registry imports torch)."""
+    from seqdeepipc.nets.registry import list_models
+
+    return list_models(study_only=study_only)
+
+
 def default_devices() -> list[str]:
     """CPU always, CUDA too when torch sees a GPU."""
     import torch
@@ -47,7 +53,7 @@ class BenchArgs:
     """Parsed arguments; see ``seqdeepipc.bench`` for their meaning."""
 
     what: list[str] = field(default_factory=lambda: list(WHATS))
-    models: list[str] = field(default_factory=lambda: list(MODELS))
+    models: list[str] = field(default_factory=lambda: registered_models(study_only=True))
     seq: list[int] = field(default_factory=lambda: [1, 3])
     device: list[str] = field(default_factory=default_devices)
     out: Path = DEFAULT_OUT
@@ -115,7 +121,7 @@ PARSERS: dict[str, Any] = {
 }
 CHOICES = {
     "what": WHATS,
-    "models": MODELS,
+    "models": registered_models,
     "device": DEVICES,
     "variants": VARIANTS,
     "fusions": FUSIONS,
@@ -160,6 +166,7 @@ def parse_args(argv: list[str]) -> BenchArgs:
 
 def _check(args: BenchArgs) -> None:
     for key, choices in CHOICES.items():
+        choices = choices() if callable(choices) else choices
         values = getattr(args, key)
         if values is None:
             continue

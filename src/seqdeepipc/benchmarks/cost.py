@@ -69,7 +69,7 @@ def bench_cost(args: BenchArgs) -> list[dict[str, Any]]:
     size = "x".join(map(str, args.size))
     for device in args.device:
         for model in args.models:
-            net = models.get_net(model, args.size, device, "ema" if model in models.BEV_NETS else None).eval()
+            net = models.get_net(model, args.size, device, "ema" if models.has_bev(model) else None).eval()
             n = count_parameters(net)
             records.append(record("params", None, [n], "params", model=model, device=device))
             for k in args.seq:

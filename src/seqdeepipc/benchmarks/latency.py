@@ -120,7 +120,7 @@ def _full_forward(args: BenchArgs, modes: list[str]) -> list[dict[str, Any]]:
     records = []
     for device in args.device:
         for model in args.models:
-            fusion = "ema" if model in models.BEV_NETS else None
+            fusion = "ema" if models.has_bev(model) else None
             for variant in (Variant(v) for v in args.variants_for(device)):
                 # autocast inside TorchScript is experimental: the scripted runs stay float32
                 run_modes = [m for m in modes if not (variant.bf16 and m == "torchscript")]

@@ -7,7 +7,8 @@ from dataclasses import dataclass
 from typing import Any
 
 from seqdeepipc.benchmarks.common import RECORD_KEYS
-from seqdeepipc.benchmarks.models import BEV_NETS
+from seqdeepipc.benchmarks.models import has_bev
+from seqdeepipc.nets import list_models, proposed_model
 
 HIDDEN_COLUMNS = {"root", "threads", "measure"}  # constant per run: stated in the header instead
 
@@ -98,9 +99,10 @@ def streaming_targets(records: list[dict[str, Any]]) -> list[TargetCheck]:
     mode and variant)."""
     name = "streaming K=3 <= 1.2 x K=1"
     limit = f"<= {STREAMING_RATIO:g}x"
-    present = [m for m in BEV_NETS if select(records, model=m)]
+    bev_nets = [m for m in list_models() if has_bev(m)]
+    present = [m for m in bev_nets if select(records, model=m)]
     if not present:
-        return [_missing(name, " / ".join(BEV_NETS), limit, "streaming records at K=1 and K=3")]
+        return [_missing(name, " / ".join(bev_nets), limit, "streaming records at K=1 and K=3")]
     checks = []
     for model in present:
         k3s = select(records, what="streaming", model=model, seq=3)
@@ -175,18 +177,19 @@ def _step_ms(train: dict[str, Any]) -> dict[str, Any]:
 
 
 def bev_targets(records: list[dict[str, Any]]) -> list[TargetCheck]:
-    """BEV projection of one batch < 5 % of a seq_deepipc training step (same K, batch, device)."""
-    name = f"BEV projection < {BEV_SHARE_PCT:g} % of a seq_deepipc training step"
+    """BEV projection of one batch < 5 % of a training step of the proposed model (same K, batch, device)."""
+    model = proposed_model()
+    name = f"BEV projection < {BEV_SHARE_PCT:g} % of a {model} training step"
     checks = []
     for bev in select(records, what="bev"):
         train = _one(
-            records, what="train", model="seq_deepipc", seq=bev["seq"], device=bev["device"], variant="fp32"
+            records, what="train", model=model, seq=bev["seq"], device=bev["device"], variant="fp32"
         )
         subject = f"K={bev['seq']} {bev['device']}"
         if train is None:
             checks.append(
                 _missing(
-                    name, subject, f"< {BEV_SHARE_PCT:g} %", f"a seq_deepipc train record at K={bev['seq']}"
+                    name, subject, f"< {BEV_SHARE_PCT:g} %", f"a {model} train record at K={bev['seq']}"
                 )
             )
             continue
@@ -198,7 +201,7 @@ def bev_targets(records: list[dict[str, Any]]) -> list[TargetCheck]:
         check.limit = f"< {BEV_SHARE_PCT:g} %"
         checks.append(check)
     if not checks:
-        checks.append(_missing(name, "-", f"< {BEV_SHARE_PCT:g} %", "bev and seq_deepipc train records"))
+        checks.append(_missing(name, "-", f"< {BEV_SHARE_PCT:g} %", f"bev and {model} train records"))
     return checks
 
 
@@ -302,7 +305,7 @@ def summary_markdown(records: list[dict[str, Any]]) -> str:
     ]
     for device, model, k in keys:
         at = {"device": device, "model": model}
-        fusion = "ema" if model in BEV_NETS else None
+        fusion = "ema" if has_bev(model) else None
         params = _one(records, what="params", **at)
         stream = {
             mode: _one(records, what="streaming", seq=k, mode=mode, fusion=fusion, variant="fp32", **at)

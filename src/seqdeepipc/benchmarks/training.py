@@ -88,7 +88,7 @@ def bench_train(args: BenchArgs) -> list[dict[str, Any]]:
     b = args.batch_size
     for device in args.device:
         for model in args.models:
-            fusion = "ema" if model in models.BEV_NETS else None
+            fusion = "ema" if models.has_bev(model) else None
             for variant in (Variant(v) for v in args.variants_for(device)):
                 precision = "bf16" if variant.bf16 else "fp32"
                 peak_gflops = max(matmul_rates(device, precision, MATMUL_REPEATS, torch.get_num_threads()))

@@ -1,6 +1,7 @@
-"""The four networks (Seq-DeepIPC, DeepIPC, AIM-MT, Huang et al.) and the authors' checkpoint import.
+"""The networks, their registry, and the authors' checkpoint import.
 
-``build_net(name, **options)`` builds a net; ``net.config`` holds its complete options, so
+``list_models()`` names every registered model in table order, ``get_spec(name)`` tells its facts,
+``build_net(name, **options)`` builds it; ``net.config`` holds its complete options, so
 ``build_net(net.name, **net.config)`` rebuilds it. ``load_authors_state_dict(layout, state_dict)``
 returns a net configured as the authors' code with their weights, loaded strictly.
 """
@@ -13,18 +14,31 @@ from seqdeepipc.nets.checkpoints import (
     save_net,
     to_authors_state_dict,
 )
-from seqdeepipc.nets.registry import NETS, VARIANT_SWITCHES, build_net, variant_options
+from seqdeepipc.nets.registry import (
+    ModelSpec,
+    build_net,
+    get_spec,
+    list_models,
+    proposed_model,
+    register_model,
+    variant_options,
+    variant_switches,
+)
 
 __all__ = [
     "LAYOUTS",
-    "NETS",
-    "VARIANT_SWITCHES",
     "DrivingNet",
+    "ModelSpec",
     "build_net",
     "count_parameters",
+    "get_spec",
+    "list_models",
     "load_authors_state_dict",
     "load_net",
+    "proposed_model",
+    "register_model",
     "save_net",
     "to_authors_state_dict",
     "variant_options",
+    "variant_switches",
 ]

@@ -29,6 +29,7 @@ from seqdeepipc.nets.blocks import (
     up2,
 )
 from seqdeepipc.nets.encoders import Pretrained, ResNetEncoder
+from seqdeepipc.nets.registry import register_model
 
 
 class AimMT(DrivingNet):
@@ -37,7 +38,6 @@ class AimMT(DrivingNet):
     def __init__(
         self,
         *,
-        config: Dict[str, object],
         n_waypoints: int,
         pretrained: Pretrained,
         rgb_order: str,
@@ -47,7 +47,7 @@ class AimMT(DrivingNet):
         mgn = {"seg": "rgb_encoder.layer4.2.conv2.weight", "depth": "rgb_encoder.layer4.2.conv2.weight"}
         mgn["waypoints"] = "neck.4.weight"
         super().__init__(
-            "aim_mt", config, ("seg", "depth", "waypoints"), ("rgb", "route_points"), mgn, speed_dim=0
+            "aim_mt", ("seg", "depth", "waypoints"), ("rgb", "route_points"), mgn, speed_dim=0
         )
         self.preprocess = RgbPreprocess(rgb_order, rgb_scale)
         self.rgb_encoder = ResNetEncoder("resnet34", in_channels=3, pretrained=pretrained)
@@ -97,6 +97,7 @@ class AimMT(DrivingNet):
         }
 
 
+@register_model(display="AIM-MT", row=20, cost=1.7)
 def aim_mt(
     *,
     n_waypoints: int = 5,
@@ -119,15 +120,7 @@ def aim_mt(
     check_choice("aim_mt", "rgb_scale", rgb_scale, RGB_SCALES)
     if control_dim not in (3, 4):
         raise ValueError(f"aim_mt: control_dim must be 3 or 4, got {control_dim}")
-    config: Dict[str, object] = {
-        "n_waypoints": int(n_waypoints),
-        "pretrained": pretrained,
-        "rgb_order": rgb_order,
-        "rgb_scale": rgb_scale,
-        "control_dim": int(control_dim),
-    }
     return AimMT(
-        config=config,
         n_waypoints=int(n_waypoints),
         pretrained=pretrained,
         rgb_order=rgb_order,

@@ -23,7 +23,7 @@ class DrivingNet(nn.Module):
 
     Attributes:
         name: the registry name (``build_net(name, **config)`` rebuilds the net).
-        config: the complete, JSON-serialisable builder options.
+        config: the complete, JSON-serialisable builder options (set by the registry's builder wrapper).
         tasks: the outputs the net has (subset of ``TASKS``), in schema order.
         input_keys: the batch keys ``forward`` reads.
         mgn_params: task -> name of the parameter the authors' MGN takes gradient norms at.
@@ -35,7 +35,6 @@ class DrivingNet(nn.Module):
     def __init__(
         self,
         name: str,
-        config: Mapping[str, Any],
         tasks: Sequence[str],
         input_keys: Sequence[str],
         mgn_params: Mapping[str, str],
@@ -46,7 +45,7 @@ class DrivingNet(nn.Module):
         if unknown:
             raise ValueError(f"{name}: unknown tasks / input keys {unknown}")
         self.name = name
-        self.config: Dict[str, Any] = dict(config)
+        self.config: Dict[str, Any] = {}
         self.tasks = tuple(tasks)
         self.input_keys = tuple(input_keys)
         self.mgn_params: Dict[str, str] = dict(mgn_params)

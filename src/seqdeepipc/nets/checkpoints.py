@@ -24,7 +24,7 @@ from torch import Tensor
 
 from seqdeepipc.checkpoint_io import load_checkpoint
 from seqdeepipc.nets.base import DrivingNet
-from seqdeepipc.nets.registry import NETS, build_net, variant_options
+from seqdeepipc.nets.registry import build_net, list_models, variant_options
 
 NET_FILE_FORMAT = "seqdeepipc-net"
 NET_FILE_VERSION = 1
@@ -73,19 +73,19 @@ class AuthorsLayout:
 
     name: str
     net: str
-    options: Dict[str, Any]
+    own_options: Dict[str, Any]  # on top of the authors' variant
     prefixes: Prefixes
     trainable_params: int
     source: str
     notes: str = ""
 
+    @property
+    def options(self) -> Dict[str, Any]:
+        """The builder options: the authors' variant, then this layout's own."""
+        return {**variant_options(self.net, "authors"), **self.own_options}
 
-def _layout(
-    name: str, net: str, options: Dict[str, Any], prefixes: Prefixes, params: int, source: str, notes=""
-):
-    return AuthorsLayout(
-        name, net, {**variant_options(net, "authors"), **options}, prefixes, params, source, notes
-    )
+
+_layout = AuthorsLayout
 
 
 LAYOUTS: Dict[str, AuthorsLayout] = {
@@ -307,8 +307,8 @@ def load_net(path: Union[str, Path], map_location: Union[str, torch.device] = "c
             f"{path}: field 'version' is {payload.get('version')!r}, this code reads {NET_FILE_VERSION}"
         )
     name = payload.get("name")
-    if name not in NETS:
-        raise ValueError(f"{path}: field 'name' is {name!r}, expected one of {sorted(NETS)}")
+    if name not in list_models():
+        raise ValueError(f"{path}: field 'name' is {name!r}, expected one of {list_models()}")
     config = payload.get("config")
     if not isinstance(config, dict):
         raise ValueError(f"{path}: field 'config' must be a dict of builder options")

@@ -40,6 +40,7 @@ from seqdeepipc.nets.blocks import (
     up2,
 )
 from seqdeepipc.nets.encoders import EfficientNetEncoder, Pretrained
+from seqdeepipc.nets.registry import register_model
 
 BEV_GRIDS = ("paper", "authors", "xr14")
 TEMPORAL_FUSIONS = ("ema", "sum")
@@ -51,7 +52,7 @@ class DeepIPC(DrivingNet):
     parameter indices point at the same tensors).
 
     Args:
-        name, config, tasks, mgn_params: see ``DrivingNet``.
+        name, tasks, input_keys, mgn_params: see ``DrivingNet``.
         rgb_variant, bev_variant: EfficientNet variants of the RGB and BEV encoders.
         seg_widths: output channels of the segmentation decoder's block3..block0.
         depth_widths: the same for the depth decoder, or None for no depth head.
@@ -70,7 +71,6 @@ class DeepIPC(DrivingNet):
         self,
         *,
         name: str,
-        config: Mapping[str, Any],
         tasks: Sequence[str],
         input_keys: Sequence[str],
         mgn_params: Mapping[str, str],
@@ -93,7 +93,7 @@ class DeepIPC(DrivingNet):
         temporal_fusion: str,
         ema_alpha: float,
     ) -> None:
-        super().__init__(name, config, tasks, input_keys, mgn_params, speed_dim)
+        super().__init__(name, tasks, input_keys, mgn_params, speed_dim)
         check_choice(name, "bev_grid", bev_grid, BEV_GRIDS)
         check_choice(name, "temporal_fusion", temporal_fusion, TEMPORAL_FUSIONS)
         if not 0.0 < float(ema_alpha) <= 1.0:
@@ -212,6 +212,7 @@ def command_heads(
     )
 
 
+@register_model(display="DeepIPC", row=30, cost=1.4)
 def deepipc(
     *,
     preset: str = "legged",
@@ -276,31 +277,14 @@ def deepipc(
         heads = command_heads(232, control_dim, n_commands, control_activation)
         denorm = joystick_denorm(control_dim)
         input_keys = ("rgb", "points", "route_points", "speed", "command")
-    config = {
-        "preset": preset,
-        "control_dim": int(control_dim),
-        "n_commands": int(n_commands),
-        "n_waypoints": int(n_waypoints),
-        "pretrained": pretrained,
-        "rgb_order": rgb_order,
-        "rgb_scale": rgb_scale,
-        "bev_grid": bev_grid,
-        "bev_rows": bev_rows,
-        "bev_cols": bev_cols,
-        "temporal_fusion": temporal_fusion,
-        "ema_alpha": float(ema_alpha),
-        "max_throttle": float(max_throttle),
-        "control_activation": control_activation,
-    }
     # xr14 indices [335, 675]: the RGB head conv (last layer shared by the segmentation) and the fusion conv
     mgn = {
         "seg": "rgb_encoder.features.8.0.weight",
         "waypoints": "fusion.0.weight",
         "control": "fusion.0.weight",
     }
-    return DeepIPC(
+    net = DeepIPC(
         name="deepipc",
-        config=config,
         tasks=("seg", "bev", "waypoints", "control"),
         input_keys=input_keys,
         mgn_params=mgn,
@@ -323,3 +307,6 @@ def deepipc(
         temporal_fusion=temporal_fusion,
         ema_alpha=ema_alpha,
     )
+    # the preset's resolved values, so that the config rebuilds the same net whatever the preset
+    net.config.update(control_dim=control_dim, n_commands=n_commands, n_waypoints=n_waypoints, bev_grid=bev_grid)
+    return net

@@ -29,6 +29,7 @@ from seqdeepipc.nets.blocks import (
     up2,
 )
 from seqdeepipc.nets.encoders import Pretrained, ResNetEncoder
+from seqdeepipc.nets.registry import register_model
 
 
 class Huang(DrivingNet):
@@ -37,7 +38,6 @@ class Huang(DrivingNet):
     def __init__(
         self,
         *,
-        config: Dict[str, object],
         control_dim: int,
         n_commands: int,
         pretrained: Pretrained,
@@ -48,7 +48,6 @@ class Huang(DrivingNet):
         bottleneck = "rgbd_encoder.layer4.2.conv3.weight"
         super().__init__(
             "huang",
-            config,
             ("seg", "control"),
             ("rgb", "depth", "command"),
             {"seg": bottleneck, "control": bottleneck},
@@ -103,6 +102,8 @@ class Huang(DrivingNet):
         return {"seg": stack_frames(frames, "seg"), "control": control}
 
 
+# rgb_scale is "unit" in both variants: the authors feed /255 RGB-D into a net trained from scratch
+@register_model(display="Huang et al.", row=10, cost=4.0, variant_keys=("rgb_order",))
 def huang(
     *,
     control_dim: int = 3,
@@ -131,16 +132,7 @@ def huang(
         raise ValueError(
             f"huang: control_dim must be 3 (x, y, theta) or 4 (lx, ly, rx, ry), got {control_dim}"
         )
-    config: Dict[str, object] = {
-        "control_dim": int(control_dim),
-        "n_commands": int(n_commands),
-        "pretrained": pretrained,
-        "rgb_order": rgb_order,
-        "rgb_scale": rgb_scale,
-        "n_waypoints": int(n_waypoints),
-    }
     return Huang(
-        config=config,
         control_dim=int(control_dim),
         n_commands=int(n_commands),
         pretrained=pretrained,

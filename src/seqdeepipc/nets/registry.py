@@ -1,70 +1,252 @@
-"""Name -> builder registry, and the "paper" / "authors" values of each net's variant switches."""
+"""The model registry: the one list of models and every fact the tools need about each.
+
+A net file registers its builder (torchvision's ``register_model`` style)::
+
+    @register_model(display="AIM-MT", row=20, cost=1.7)
+    def aim_mt(*, n_waypoints: int = 5, ...) -> AimMT: ...
+
+The name is the builder's. What the net itself declares (tasks, input keys, parameter count) is read
+from a net built once on the meta device, so it is written only in the net's class. The options a
+variant sets are the builder's options that ``conf/variant/<name>.yaml`` defines (or the ones a spec
+names in ``variant_keys``). Every module of ``seqdeepipc.nets`` is imported on first use, and so is every
+``seqdeepipc.models`` entry point of an installed package: adding a model is one net file plus one
+``conf/model/<name>.yaml`` (docs/models.md#adding-a-model).
+"""
 
 from __future__ import annotations
 
+import functools
+import importlib
 import inspect
-from typing import Any, Callable, Dict
+import pkgutil
+from dataclasses import dataclass, field
+from importlib.metadata import entry_points
+from pathlib import Path
+from typing import Any, Callable, Dict, List, Mapping, Optional, Tuple, Union
 
-from seqdeepipc.nets.aim_mt import aim_mt
-from seqdeepipc.nets.base import DrivingNet
-from seqdeepipc.nets.deepipc import deepipc
-from seqdeepipc.nets.huang import huang
-from seqdeepipc.nets.seq_deepipc import seq_deepipc
+import torch
 
-NETS: Dict[str, Callable[..., DrivingNet]] = {
-    "seq_deepipc": seq_deepipc,
-    "deepipc": deepipc,
-    "aim_mt": aim_mt,
-    "huang": huang,
-}
+from seqdeepipc.nets.base import DrivingNet, count_parameters
 
-# Every switch where the paper and the authors' code differ, per net (name -> (paper, authors)).
-VARIANT_SWITCHES: Dict[str, Dict[str, tuple]] = {
-    "seq_deepipc": {
-        "rgb_order": ("rgb", "bgr"),
-        "rgb_scale": ("imagenet", "imagenet_255"),
-        "bev_grid": ("paper", "authors"),
-        "temporal_fusion": ("ema", "sum"),
-        "mgn_bottleneck": ("conv", "as_coded"),
-    },
-    "deepipc": {
-        "rgb_order": ("rgb", "bgr"),
-        "rgb_scale": ("imagenet", "imagenet_255"),
-        "bev_grid": ("paper", "authors"),
-        "temporal_fusion": ("ema", "sum"),
-    },
-    "aim_mt": {
-        "rgb_order": ("rgb", "bgr"),
-        "rgb_scale": ("imagenet", "imagenet_255"),
-    },
-    "huang": {
-        "rgb_order": ("rgb", "bgr"),
-        "rgb_scale": ("unit", "unit"),
-    },
-}
 VARIANTS = ("paper", "authors")
+VARIANT_DIR = Path(__file__).resolve().parent.parent / "conf" / "variant"
+ENTRY_POINT_GROUP = "seqdeepipc.models"
 
 
-def variant_options(name: str, variant: str) -> Dict[str, Any]:
-    """The switch values of ``variant`` ("paper" or "authors") for net ``name``, as builder options."""
-    if name not in NETS:
-        raise ValueError(f"unknown net {name!r}; expected one of {sorted(NETS)}")
+@dataclass(frozen=True)
+class ModelSpec:
+    """One registered model.
+
+    Attributes:
+        name: the registry name (``model=<name>``, ``build_net(name)``); the builder's name.
+        builder: keyword-only function returning a ``DrivingNet``; its defaults are the paper's values.
+        display: the name the tables print ("Seq-DeepIPC").
+        row: position in Tables 2 and 3 (ascending; the paper's rows are 10, 20, 30, 40).
+        cost: training cost per sample relative to the cheapest model (bench, 64 x 128): the learning
+            check starts the longest first.
+        study: part of the default study (``make sweep``'s models); False = opt-in.
+        proposed: the paper's own model: the default reference of every comparison.
+        variant_keys: the variant options the builder takes; None = every builder option the variant
+            files define.
+        base: for a variant of another model (the same-input baselines), that model's name.
+    """
+
+    name: str
+    builder: Callable[..., DrivingNet] = field(repr=False)
+    display: str
+    row: int
+    cost: float = 1.0
+    study: bool = True
+    proposed: bool = False
+    variant_keys: Optional[Tuple[str, ...]] = None
+    base: Optional[str] = None
+
+    @property
+    def options(self) -> Dict[str, Any]:
+        """The builder's options and their defaults."""
+        return {n: p.default for n, p in inspect.signature(self.builder).parameters.items()}
+
+    @property
+    def tasks(self) -> Tuple[str, ...]:
+        return _described(self.name).tasks
+
+    @property
+    def input_keys(self) -> Tuple[str, ...]:
+        return _described(self.name).input_keys
+
+    @property
+    def params(self) -> int:
+        """Trainable parameters with the default options."""
+        return _described(self.name).params
+
+    @property
+    def inputs_text(self) -> str:
+        """Table 2's "Inputs" cell in the paper's words, e.g. "RGB-D, GNSS", from the batch keys read."""
+        keys = set(self.input_keys)
+        words = ["RGB-D" if keys & {"points", "depth"} else "RGB"]
+        if keys & {"route_points", "speed"}:
+            words.append("GNSS")
+        if "command" in keys and len(words) == 1:  # with GNSS the command is derived from it (paper's Table 2)
+            words.append("high-level command")
+        return ", ".join(words)
+
+    @property
+    def has_bev(self) -> bool:
+        """Has a BEV branch with a ``temporal_fusion`` switch (and a BEV grid size)."""
+        return "temporal_fusion" in self.options
+
+    @property
+    def layouts(self) -> List[str]:
+        """The authors' state-dict layouts that load into this model (``nets.checkpoints.LAYOUTS``)."""
+        from seqdeepipc.nets.checkpoints import LAYOUTS
+
+        return [name for name, layout in LAYOUTS.items() if layout.net == self.name]
+
+
+@dataclass(frozen=True)
+class _Description:
+    tasks: Tuple[str, ...]
+    input_keys: Tuple[str, ...]
+    params: int
+
+
+_REGISTRY: Dict[str, ModelSpec] = {}
+
+
+def register_model(
+    *,
+    display: str,
+    row: int,
+    cost: float = 1.0,
+    study: bool = True,
+    proposed: bool = False,
+    variant_keys: Optional[Tuple[str, ...]] = None,
+    base: Optional[str] = None,
+) -> Callable[[Callable[..., DrivingNet]], Callable[..., DrivingNet]]:
+    """Decorator: register a builder under its own name (see ``ModelSpec`` for the fields)."""
+
+    def register(builder: Callable[..., DrivingNet]) -> Callable[..., DrivingNet]:
+        name = builder.__name__
+        if name in _REGISTRY and _REGISTRY[name].builder.__wrapped__ is not builder:
+            raise ValueError(f"register_model: a model called {name!r} is already registered")
+        bad = [p.name for p in inspect.signature(builder).parameters.values() if p.kind is not p.KEYWORD_ONLY]
+        if bad:
+            raise ValueError(f"register_model({name!r}): the builder's options must be keyword-only, got {bad}")
+        signature = inspect.signature(builder)
+
+        @functools.wraps(builder)
+        def build(**options: Any) -> DrivingNet:
+            bound = signature.bind(**options)
+            bound.apply_defaults()
+            net = builder(**bound.arguments)
+            # complete, so build_net(net.name, **net.config) rebuilds it; a builder's resolved values win
+            net.config = {**bound.arguments, **net.config}
+            return net
+
+        spec = ModelSpec(name, build, display, int(row), float(cost), study, proposed, variant_keys, base)
+        _REGISTRY[name] = spec
+        _described.cache_clear()
+        return build
+
+    return register
+
+
+def unregister_model(name: str) -> None:
+    """Remove a model (tests that register a throwaway one clean up with this)."""
+    _REGISTRY.pop(name, None)
+    _described.cache_clear()
+
+
+@functools.lru_cache(maxsize=1)
+def _discover() -> None:
+    """Import every module of ``seqdeepipc.nets`` (the built-in nets register on import) and every
+    ``seqdeepipc.models`` entry point (a user's package)."""
+    package = importlib.import_module("seqdeepipc.nets")
+    for module in pkgutil.iter_modules(package.__path__):
+        if not module.name.startswith("_"):  # not __main__ (the listing command)
+            importlib.import_module(f"seqdeepipc.nets.{module.name}")
+    for point in entry_points(group=ENTRY_POINT_GROUP):
+        point.load()
+
+
+def list_models(study_only: bool = False) -> List[str]:
+    """Every registered model in table order (``row``); ``study_only`` keeps the default study's."""
+    _discover()
+    specs = sorted(_REGISTRY.values(), key=lambda s: (s.row, s.name))
+    return [s.name for s in specs if s.study or not study_only]
+
+
+def get_spec(name: str) -> ModelSpec:
+    """The spec of model ``name`` (ValueError naming the registered models otherwise)."""
+    _discover()
+    if name not in _REGISTRY:
+        raise ValueError(f"unknown model {name!r}; expected one of {list_models()}")
+    return _REGISTRY[name]
+
+
+def proposed_model() -> str:
+    """The paper's own model (the comparisons' default reference)."""
+    found = [n for n in list_models() if _REGISTRY[n].proposed]
+    if len(found) != 1:
+        raise ValueError(f"the registry must mark exactly one model proposed=True, found {found}")
+    return found[0]
+
+
+@functools.lru_cache(maxsize=None)
+def _described(name: str) -> _Description:
+    with torch.device("meta"):  # no memory, no weights: the structure only
+        net = build_net(name)
+    return _Description(tuple(net.tasks), tuple(net.input_keys), count_parameters(net))
+
+
+@functools.lru_cache(maxsize=None)
+def variant_values(variant: str) -> Dict[str, Any]:
+    """The keys of ``conf/variant/<variant>.yaml``."""
+    import yaml
+
     if variant not in VARIANTS:
         raise ValueError(f"unknown variant {variant!r}; expected one of {list(VARIANTS)}")
-    column = VARIANTS.index(variant)
-    return {switch: values[column] for switch, values in VARIANT_SWITCHES[name].items()}
+    return dict(yaml.safe_load((VARIANT_DIR / f"{variant}.yaml").read_text()))
 
 
-def build_net(name: str, **options: Any) -> DrivingNet:
-    """Build net ``name`` ("seq_deepipc", "deepipc", "aim_mt", "huang") from flat builder options.
+def variant_switches(name: str) -> Dict[str, Tuple[Any, Any]]:
+    """The builder options of model ``name`` a variant sets: option -> (paper value, authors value)."""
+    spec = get_spec(name)
+    paper, authors = variant_values("paper"), variant_values("authors")
+    keys = spec.variant_keys if spec.variant_keys is not None else [k for k in spec.options if k in paper]
+    return {k: (paper[k], authors[k]) for k in keys}
 
-    ``build_net(net.name, **net.config)`` rebuilds an equal architecture.
+
+def variant_options(name: str, variant: Union[str, Mapping[str, Any]]) -> Dict[str, Any]:
+    """The builder options of model ``name`` under ``variant`` (a name, or a composed variant config)."""
+    values = variant_values(variant) if isinstance(variant, str) else variant
+    return {k: values[k] for k in variant_switches(name)}
+
+
+def build_net(name: str, variant: Union[str, Mapping[str, Any], None] = None, **options: Any) -> DrivingNet:
+    """Build model ``name`` from flat builder options; ``variant`` (a name or the composed ``variant``
+    config) supplies the options it sets, explicit ``options`` win.
+
+    ``net.config`` is the complete option set, so ``build_net(net.name, **net.config)`` rebuilds the net.
     """
-    if name not in NETS:
-        raise ValueError(f"unknown net {name!r}; expected one of {sorted(NETS)}")
-    builder = NETS[name]
-    known = list(inspect.signature(builder).parameters)
+    spec = get_spec(name)
+    if variant is not None:
+        options = {**variant_options(name, variant), **options}
+    known = list(spec.options)
     unknown = sorted(set(options) - set(known))
     if unknown:
         raise ValueError(f"build_net({name!r}): unknown options {unknown}; the options are {known}")
-    return builder(**options)
+    return spec.builder(**options)
+
+
+def display_name(name: str) -> str:
+    """The tables' name of a model; a name the registry does not know (an old run's) prints as it is."""
+    _discover()
+    return _REGISTRY[name].display if name in _REGISTRY else name
+
+
+def table_order(name: str) -> tuple:
+    """Sort key: registered models by ``row``, unknown names after them, alphabetically."""
+    _discover()
+    spec = _REGISTRY.get(name)
+    return (0, spec.row, name) if spec else (1, 0, name)

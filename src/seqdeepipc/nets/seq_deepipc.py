@@ -15,6 +15,7 @@ from typing import Optional
 from seqdeepipc.nets.blocks import RGB_ORDERS, RGB_SCALES, check_choice, joystick_denorm
 from seqdeepipc.nets.deepipc import CONTROL_ACTIVATIONS, DeepIPC, command_heads
 from seqdeepipc.nets.encoders import Pretrained
+from seqdeepipc.nets.registry import register_model
 
 MGN_BOTTLENECKS = ("conv", "as_coded")
 
@@ -23,6 +24,7 @@ class SeqDeepIPC(DeepIPC):
     """DeepIPC with the depth head and B0 encoders; built by ``seq_deepipc``."""
 
 
+@register_model(display="Seq-DeepIPC", row=40, cost=1.0, proposed=True)
 def seq_deepipc(
     *,
     control_dim: int = 3,
@@ -67,21 +69,6 @@ def seq_deepipc(
         raise ValueError(
             f"seq_deepipc: control_dim must be 3 (x, y, theta) or 4 (lx, ly, rx, ry), got {control_dim}"
         )
-    config = {
-        "control_dim": int(control_dim),
-        "n_commands": int(n_commands),
-        "n_waypoints": int(n_waypoints),
-        "pretrained": pretrained,
-        "rgb_order": rgb_order,
-        "rgb_scale": rgb_scale,
-        "bev_grid": bev_grid,
-        "bev_rows": bev_rows,
-        "bev_cols": bev_cols,
-        "temporal_fusion": temporal_fusion,
-        "ema_alpha": float(ema_alpha),
-        "mgn_bottleneck": mgn_bottleneck,
-        "control_activation": control_activation,
-    }
     if mgn_bottleneck == "as_coded":
         perception, driving = "rgb_encoder.features.8.1.weight", "fusion.3.weight"
     else:
@@ -89,7 +76,6 @@ def seq_deepipc(
     mgn = {"seg": perception, "depth": perception, "waypoints": driving, "control": driving}
     return SeqDeepIPC(
         name="seq_deepipc",
-        config=config,
         tasks=("seg", "depth", "bev", "waypoints", "control"),
         input_keys=("rgb", "points", "route_points", "speed", "command"),
         mgn_params=mgn,

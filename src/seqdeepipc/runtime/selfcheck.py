@@ -45,7 +45,7 @@ USAGE = (
     "[tolerance=T] [out=RESULT.json]"
 )
 # prepare: one test route of the synthetic world and Seq-DeepIPC at a small input size
-PREPARE = {"model": "seq_deepipc", "seed": 0, "frames": 40, "size": (64, 32), "input_size": (32, 64)}
+PREPARE = {"seed": 0, "frames": 40, "size": (64, 32), "input_size": (32, 64)}
 
 
 def imported_training_modules() -> List[str]:
@@ -147,7 +147,7 @@ def prepare(out: str | Path) -> Dict[str, Path]:
     import warnings
 
     from seqdeepipc.data.synthetic import generate
-    from seqdeepipc.nets import build_net
+    from seqdeepipc.nets import build_net, proposed_model
     from seqdeepipc.nets.checkpoints import save_net
 
     out = Path(out)
@@ -159,7 +159,7 @@ def prepare(out: str | Path) -> Dict[str, Path]:
                      workers=1, progress=False)  # fmt: skip
     torch.manual_seed(PREPARE["seed"])
     h, w = PREPARE["input_size"]
-    net = build_net(PREPARE["model"], bev_rows=h, bev_cols=w).eval()
+    net = build_net(proposed_model(), bev_rows=h, bev_cols=w).eval()  # a BEV net: its grid = the input
     net_file = save_net(net, out / "net.pt")
     route = next((data / "test_routes").iterdir())
     return {"net_file": net_file, "route": route, "data": data}

@@ -13,7 +13,7 @@ callbacks:
   sweep:
     _target_: seqdeepipc.sweep.SweepCallback
     # options of the tables built at the end; null = conf/compare.yaml's value.
-    # e.g. hydra.callbacks.sweep.compare.n_boot=1000 hydra.callbacks.sweep.compare.reference=deepipc:3
+    # e.g. hydra.callbacks.sweep.compare.n_boot=1000 hydra.callbacks.sweep.compare.reference=MODEL:K
     compare:
       reference: null
       n_boot: null

@@ -4,9 +4,8 @@ name: aim_mt
 net:
   _target_: seqdeepipc.nets.build_net
   _convert_: all
-  name: aim_mt
+  name: ${..name}
+  variant: ${variant}     # the options the variant sets (nets.registry.variant_switches)
   control_dim: ${control_dim}
   n_waypoints: ${data.n_waypoints}
   pretrained: false
-  rgb_order: ${variant.rgb_order}
-  rgb_scale: ${variant.rgb_scale}

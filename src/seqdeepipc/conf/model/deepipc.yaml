@@ -5,15 +5,11 @@ name: deepipc
 net:
   _target_: seqdeepipc.nets.build_net
   _convert_: all
-  name: deepipc
+  name: ${..name}
+  variant: ${variant}     # the options the variant sets (nets.registry.variant_switches)
   control_dim: ${control_dim}
   n_waypoints: ${data.n_waypoints}
   pretrained: false        # true: torchvision ImageNet weights (needs internet once) or a local weights file path
-  rgb_order: ${variant.rgb_order}
-  rgb_scale: ${variant.rgb_scale}
-  bev_grid: ${variant.bev_grid}
-  temporal_fusion: ${variant.temporal_fusion}
-  ema_alpha: ${variant.ema_alpha}
   control_activation: relu  # the authors' head; sigmoid never dies (docs/variants.md, "Fixes off by default")
   bev_rows: ${data.input_size[0]}   # the authors' BEV has the image's size (zeros_like(seg))
   bev_cols: ${data.input_size[1]}

@@ -4,6 +4,6 @@ name: huang
 net:
   _target_: seqdeepipc.nets.build_net
   _convert_: all
-  name: huang
+  name: ${..name}
+  variant: ${variant}     # the options the variant sets (nets.registry.variant_switches)
   control_dim: ${control_dim}
-  rgb_order: ${variant.rgb_order}

@@ -1,0 +1,35 @@
+"""``python -m seqdeepipc.nets``: the registered models.
+
+    python -m seqdeepipc.nets            # a table: name, display name, parameters, inputs, tasks, study
+    python -m seqdeepipc.nets --names    # comma-separated names (the Makefile's default MODELS uses --study)
+"""
+
+from __future__ import annotations
+
+import argparse
+
+from seqdeepipc.nets.registry import get_spec, list_models
+
+
+def table(names: list[str]) -> str:
+    lines = ["| model | display | parameters | inputs | tasks | study | authors' layouts |", "|---|---|---:|---|---|---|---|"]
+    for name in names:
+        spec = get_spec(name)
+        lines.append(
+            f"| {name} | {spec.display} | {spec.params:,} | {spec.inputs_text} | {', '.join(spec.tasks)} | "
+            f"{'yes' if spec.study else 'opt-in'} | {', '.join(spec.layouts) or '–'} |"
+        )
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(prog="python -m seqdeepipc.nets", description="List the registered models.")
+    parser.add_argument("--names", action="store_true", help="print the names, comma-separated")
+    parser.add_argument("--study", action="store_true", help="only the default study's models (make sweep)")
+    args = parser.parse_args(argv)
+    names = list_models(study_only=args.study)
+    print(",".join(names) if args.names else table(names))
+
+
+if __name__ == "__main__":
+    main()
