@@ -30,7 +30,7 @@ from seqdeepipc.config import CONF_DIR
 from seqdeepipc.control import ControlPolicy
 from seqdeepipc.lit import IMAGE_KEYS, frames_channels_last, grad_scale_of
 from seqdeepipc.losses import LOSS_TASKS, task_losses
-from seqdeepipc.metrics import metric_collection, per_frame_metrics
+from seqdeepipc.metrics import MetricSet
 from seqdeepipc.nets import build_net
 from seqdeepipc.train import apply_backend_switches, build_module, build_trainer, config_flag
 from seqdeepipc.weighting import PAPER_GROUPS, GradNorm, MGNAsCoded
@@ -121,14 +121,14 @@ def test_forward_loss_and_metrics_under_bf16_autocast_create_no_deviceless_tenso
     batch = make_batch()
     tasks = [t for t in LOSS_TASKS if t in net.tasks]
     weighting = MGNAsCoded(tasks, groups=PAPER_GROUPS)
-    metrics = metric_collection(net.tasks)
+    metrics = MetricSet(net.tasks)
     policy = ControlPolicy(controller="blend" if "control" in net.tasks else "pid_only")
     with DevicelessFactories() as rec, torch.autocast("cpu", dtype=torch.bfloat16):
         outputs = net({k: v for k, v in batch.items() if k != "meta"})
         losses = task_losses(outputs, batch, tasks)
         total = weighting.total(losses)
-        frame = per_frame_metrics(outputs, batch)
         metrics.update(outputs, batch)
+        frame = metrics.frame_values
         computed = metrics.compute()
         if "waypoints" in outputs:  # one frame at a time, as NavModule tests
             mlp = outputs["control"][:1] if "control" in outputs else None

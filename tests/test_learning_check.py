@@ -1,5 +1,7 @@
 """Trivial baselines (what a trained model must beat) and the learning check's verdicts."""
 
+import re
+
 import numpy as np
 import pytest
 import torch
@@ -7,6 +9,7 @@ import torch
 from seqdeepipc.baselines import MeanControlPerCommand, fit_trivial, score_trivial, trivial_outputs
 from seqdeepipc.data.layout import N_CLASSES
 from seqdeepipc.learning_check import all_clear, table, verdict
+from seqdeepipc.nets import list_models
 
 
 def fake_batch(rng: np.random.Generator, b: int = 3, k: int = 2, h: int = 4, w: int = 6) -> dict:
@@ -121,9 +124,8 @@ def test_table_and_all_clear():
 def test_unknown_model_or_jobs_is_refused_before_any_training():
     from seqdeepipc.learning_check import main
 
-    with pytest.raises(
-        SystemExit, match=r"models must be among \['seq_deepipc', 'deepipc', 'aim_mt', 'huang'\]"
-    ):
+    listed = ", ".join(repr(m) for m in list_models())
+    with pytest.raises(SystemExit, match=re.escape(f"models must be among [{listed}]")):
         main(["models=seq_deepipc,resnet"])
     with pytest.raises(SystemExit, match="jobs >= 1"):
         main(["jobs=0"])

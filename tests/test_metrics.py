@@ -6,15 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from seqdeepipc.metrics import (
-    ClassIoU,
-    ControlMAE,
-    GlobalIoU,
-    MaskedMAE,
-    WaypointMAE,
-    metric_collection,
-    per_frame_metrics,
-)
+from seqdeepipc.metrics import METRICS, MetricSet, get_metric, per_frame_metrics
 
 C, H, W, K, N = 6, 4, 5, 2, 5
 
@@ -73,36 +65,35 @@ def np_class_iou(pred, labels, first=1, argmax=False):
     return iou, np.nanmean(iou)
 
 
-def test_global_iou_is_mean_of_last_frame_values():
-    batches = random_batches()
-    metric = GlobalIoU()
+def score(batches, outputs=("seg", "depth", "waypoints", "control"), **options) -> dict[str, float]:
+    """The MetricSet's test values over ``batches`` for the given output keys."""
+    metric = MetricSet(outputs, n_classes=C, **options)
     for o, b in batches:
         metric.update(o, b)
+    return {k: v.item() for k, v in metric.compute().items()}
+
+
+def test_global_iou_is_mean_of_last_frame_values():
+    batches = random_batches()
     expected = np_global_iou(cat(batches, "out", "seg")[:, -1], cat(batches, "batch", "seg")[:, -1])
-    assert metric.compute().item() == pytest.approx(expected.mean(), rel=1e-6)
+    assert score(batches)["seg_iou"] == pytest.approx(expected.mean(), rel=1e-6)
     # earlier frames do not matter
     o, b = batches[0]
-    single = GlobalIoU()
-    single.update(o, b)
     o2 = dict(o, seg=o["seg"].clone())
     o2["seg"][:, 0] = 1.0
-    other = GlobalIoU()
-    other.update(o2, b)
-    assert single.compute().item() == other.compute().item()
+    assert score([(o, b)], ["seg"])["seg_iou"] == score([(o2, b)], ["seg"])["seg_iou"]
 
 
 def test_global_iou_of_a_perfect_prediction_is_one():
     labels = torch.randint(0, C, (2, K, H, W))
     pred = torch.nn.functional.one_hot(labels, C).movedim(-1, 2).float()
-    metric = GlobalIoU()
-    metric.update({"seg": pred}, {"seg": labels})
-    assert metric.compute().item() == 1.0
+    assert score([({"seg": pred}, {"seg": labels})], ["seg"])["seg_iou"] == 1.0
 
 
 @pytest.mark.parametrize("include_none, argmax", [(False, False), (True, False), (False, True)])
 def test_class_iou_accumulates_over_the_test_set(include_none, argmax):
     batches = random_batches()
-    metric = ClassIoU(C, include_none=include_none, mode="argmax" if argmax else "threshold")
+    metric = MetricSet(["seg"], C, include_none=include_none, mode="argmax" if argmax else "threshold")
     for o, b in batches:
         metric.update(o, b)
     per_class, mean = np_class_iou(
@@ -111,50 +102,41 @@ def test_class_iou_accumulates_over_the_test_set(include_none, argmax):
         0 if include_none else 1,
         argmax,
     )
-    got = metric.per_class().numpy()
+    got = metric.per_class_iou().numpy()
     assert np.isnan(got[5]) and np.isnan(per_class[5])  # absent from prediction and truth: excluded
     np.testing.assert_allclose(got, per_class, rtol=1e-12, equal_nan=True)
-    assert metric.compute().item() == pytest.approx(mean, rel=1e-6)
+    assert metric.compute()["seg_miou"].item() == pytest.approx(mean, rel=1e-6)
     assert np.isnan(got[0]) != include_none
 
 
 def test_masked_depth_mae_skips_nan_pixels_and_empty_frames():
     batches = random_batches()
     batches[1][1]["depth"][2, -1] = float("nan")  # one frame with no valid pixel
-    metric = MaskedMAE()
-    for o, b in batches:
-        metric.update(o, b)
     pred = cat(batches, "out", "depth")[:, -1].reshape(12, -1)
     target = cat(batches, "batch", "depth")[:, -1].reshape(12, -1)
     per_frame = [np.nanmean(np.abs(p - t)) for p, t in zip(pred, target) if not np.isnan(t).all()]
     assert len(per_frame) == 11
-    assert metric.compute().item() == pytest.approx(np.mean(per_frame), rel=1e-6)
+    assert score(batches)["depth_mae"] == pytest.approx(np.mean(per_frame), rel=1e-6)
 
 
 def test_waypoint_mae_authors_and_paper():
     batches = random_batches()
-    authors, paper = WaypointMAE("authors"), WaypointMAE("paper")
-    for o, b in batches:
-        authors.update(o, b)
-        paper.update(o, b)
+    values = score(batches, ["waypoints"])
+    authors, paper = values["wp_mae"], values["wp_mae_paper"]
     d = np.abs(cat(batches, "out", "waypoints") - cat(batches, "batch", "waypoints"))
-    assert authors.compute().item() == pytest.approx(d.mean(), rel=1e-6)  # F.l1_loss over N x 2
+    assert authors == pytest.approx(d.mean(), rel=1e-6)  # F.l1_loss over N x 2
     expected_paper = np.mean([np.mean(np.sum(s, axis=1)) for s in d])  # (1/N) sum_l ||.||_1
-    assert paper.compute().item() == pytest.approx(expected_paper, rel=1e-6)
-    assert paper.compute().item() == pytest.approx(2 * authors.compute().item(), rel=1e-6)
+    assert paper == pytest.approx(expected_paper, rel=1e-6)
+    assert paper == pytest.approx(2 * authors, rel=1e-6)
 
 
 def test_control_mae_on_head_and_on_blended_control():
     batches = random_batches()
-    head, blended = ControlMAE(), ControlMAE(pred_key="control_blended")
-    for o, b in batches:
-        head.update(o, b)
-        blended.update({"control_blended": torch.zeros_like(b["control"])}, b)
+    blended = [({**o, "control_blended": torch.zeros_like(b["control"])}, b) for o, b in batches]
+    values = score(blended, ["control", "control_blended"])
     target = cat(batches, "batch", "control")
-    assert head.compute().item() == pytest.approx(
-        np.abs(cat(batches, "out", "control") - target).mean(), rel=1e-6
-    )
-    assert blended.compute().item() == pytest.approx(np.abs(target).mean(), rel=1e-6)
+    assert values["ctrl_mae"] == pytest.approx(np.abs(cat(batches, "out", "control") - target).mean(), rel=1e-6)
+    assert values["ctrl_mae_blended"] == pytest.approx(np.abs(target).mean(), rel=1e-6)
 
 
 def test_per_frame_metrics_match_numpy():
@@ -193,13 +175,14 @@ def test_per_frame_metrics_match_numpy():
 )
 def test_metric_collection_follows_tasks(tasks, keys):
     batches = random_batches()
-    coll = metric_collection(tasks, n_classes=C)
+    coll = MetricSet(tasks, n_classes=C)
     for o, b in batches:
         coll.update(o, b)
+        assert set(coll.frame_values) == keys  # the per-frame values it accumulated, for the CSV rows
     values = coll.compute()
     assert set(values) == keys
     assert all(torch.isfinite(v) for v in values.values())
-    once = metric_collection(tasks, n_classes=C)
+    once = MetricSet(tasks, n_classes=C)
     o_all = {k: torch.cat([o[k] for o, _ in batches]) for k in batches[0][0]}
     b_all = {k: torch.cat([b[k] for _, b in batches]) for k in batches[0][1] if k != "meta"}
     once.update(o_all, b_all)
@@ -207,15 +190,23 @@ def test_metric_collection_follows_tasks(tasks, keys):
         assert values[k].item() == pytest.approx(v.item(), rel=1e-6)
     coll.reset()
     with pytest.warns(UserWarning, match="called before the ``update``"):
-        assert torch.isnan(coll["seg_iou"].compute())
+        assert torch.isnan(coll.compute()["seg_iou"])
 
 
 def test_missing_keys_raise_clear_errors():
     with pytest.raises(ValueError, match=r"outputs\['control_blended'\] is missing"):
-        ControlMAE(pred_key="control_blended").update(
-            {"control": torch.zeros(1, 3)}, {"control": torch.zeros(1, 3)}
-        )
+        MetricSet(["control_blended"]).update({"control": torch.zeros(1, 3)}, {"control": torch.zeros(1, 3)})
     with pytest.raises(ValueError, match=r"outputs\['seg'\] must have 5 dims"):
-        GlobalIoU().update(
+        MetricSet(["seg"], C).update(
             {"seg": torch.zeros(1, C, H, W)}, {"seg": torch.zeros(1, 1, H, W, dtype=torch.int64)}
         )
+    with pytest.raises(ValueError, match="unknown metric 'iou'; expected one of"):
+        get_metric("iou")
+
+
+def test_the_spec_is_the_one_list():
+    names = [m.name for m in METRICS]
+    assert len(names) == len(set(names))
+    assert [m.name for m in METRICS if m.table3] == ["seg_iou", "depth_mae", "wp_mae", "ctrl_mae"]  # Table 3
+    assert [m.name for m in METRICS if m.pooled] == ["seg_miou"]  # the only one not a mean of frames
+    assert {m.name for m in METRICS if m.higher_is_better} == {"seg_iou", "seg_miou"}

@@ -18,9 +18,9 @@ from torch import Tensor
 from .control import ControlPolicy
 from .data.layout import N_CLASSES
 from .geo import COMMAND_NAMES
-from .metrics import metric_collection
+from .losses import LOSS_TASKS
+from .metrics import MetricSet
 
-TASKS = ("seg", "depth", "waypoints", "control")
 N_COMMANDS = len(COMMAND_NAMES)
 
 
@@ -123,7 +123,7 @@ class MeanControlPerCommand:
 @torch.no_grad()
 def score_trivial(stats: dict[str, Tensor], test_loader, also=()) -> dict[str, float]:
     """The trivial predictions' test metrics; each of ``also`` gets ``update(batch)`` in the same pass."""
-    metrics = metric_collection(TASKS)
+    metrics = MetricSet(LOSS_TASKS)
     for batch in test_loader:
         metrics.update(trivial_outputs(stats, batch), batch)
         for extra in also:

@@ -47,6 +47,7 @@ from omegaconf import DictConfig
 
 from . import stats
 from .config import ALLOWED_SEQ, hydra_main
+from .metrics import METRICS
 from .nets.registry import display_name, get_spec, list_models, proposed_model, table_order
 
 
@@ -58,15 +59,9 @@ class Column:
     higher_is_better: bool
 
 
-TABLE3 = (
-    Column("seg_iou", "Seg. IoU ↑", True),
-    Column("depth_mae", "Depth MAE ↓", False),
-    Column("wp_mae", "WP MAE ↓", False),
-    Column("ctrl_mae", "Ctrl MAE ↓", False),
-)
-EXTRA = (
-    Column("seg_miou", "Seg. mIoU ↑", True),
-    Column("ctrl_mae_blended", "Ctrl MAE blended ↓", False),
+TABLE3 = tuple(Column(m.name, m.title, m.higher_is_better) for m in METRICS if m.table3)
+# the other titled metrics, then the run's onboard latency (train.py measures it; not a test metric)
+EXTRA = tuple(Column(m.name, m.title, m.higher_is_better) for m in METRICS if m.title and not m.table3) + (
     Column("latency_ms", "Latency ms ↓", False),
 )
 # Written by train.py when the sweep runs with closed_loop=true (docs/closed_loop.md).
@@ -86,7 +81,7 @@ OUTPUTS = {
 }
 # Test metrics that are the mean of the per-frame values in test_frames.csv (see metrics.py): only these
 # get per-frame intervals and paired tests.
-FRAME_MEAN_METRICS = ("seg_iou", "depth_mae", "wp_mae", "ctrl_mae", "ctrl_mae_blended")
+FRAME_MEAN_METRICS = tuple(m.name for m in METRICS if m.frame_mean)
 FRAME_CSV = "test_frames.csv"
 SUMMARY_ROUTES = ("avg", "stddev")  # the summary rows lit.write_frame_csv appends
 SIGNIFICANT = "†"

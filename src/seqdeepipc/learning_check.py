@@ -25,12 +25,13 @@ from .baselines import trivial_baselines
 from .config import compose_train
 from .demo import with_defaults
 from .figures import save_baseline_ratios
+from .metrics import METRICS
 from .nets.registry import get_spec, list_models
 DEFAULTS = ["seq=1", "profile=quick", "trainer.max_epochs=20"]  # each can be overridden: ARGS="seq=3"
-COLUMNS = ("seg_iou", "seg_miou", "depth_mae", "wp_mae", "ctrl_mae", "ctrl_mae_blended")
-HIGHER_IS_BETTER = {"seg_iou", "seg_miou"}
-# the learnt outputs; ctrl_mae_blended is shown beside the PID on the true waypoints, not judged
-JUDGED = ("seg_iou", "seg_miou", "depth_mae", "wp_mae", "ctrl_mae")
+# the metrics spec: the titled metrics are shown, the learnt outputs' are judged
+COLUMNS = tuple(m.name for m in METRICS if m.title)
+HIGHER_IS_BETTER = {m.name for m in METRICS if m.higher_is_better}
+JUDGED = tuple(m.name for m in METRICS if m.title and m.judged)
 
 
 class Run:

@@ -19,21 +19,10 @@ from torch import Tensor, nn
 
 from .control import ControlPolicy
 from .data.layout import CLASS_NAMES
-from .losses import task_losses
-from .metrics import metric_collection, per_frame_metrics
+from .losses import LOSS_TASKS, task_losses
+from .metrics import METRIC_NAMES, MetricSet
 from .nets.blocks import IMAGENET_MEAN, IMAGENET_STD
 from .weighting import TaskWeighting
-
-LOSS_TASKS = ("seg", "depth", "waypoints", "control")
-METRIC_COLUMNS = (
-    "seg_iou",
-    "seg_miou",
-    "depth_mae",
-    "wp_mae",
-    "wp_mae_paper",
-    "ctrl_mae",
-    "ctrl_mae_blended",
-)
 
 
 def tensors_of(batch: dict) -> dict[str, Tensor]:
@@ -91,8 +80,10 @@ class NavModule(L.LightningModule):
         self.protocol = dict(protocol)
         self.loss_tasks = [t for t in LOSS_TASKS if t in net.tasks]
         self.weighting = weighting(tasks=self.loss_tasks)
-        self.val_metrics = metric_collection(net.tasks)
-        self.test_metrics = metric_collection(net.tasks)
+        self.val_metrics = MetricSet(net.tasks)
+        # the test scores the PID (+ MLP) control too, stepped frame by frame (needs waypoints)
+        blended = ["control_blended"] if "waypoints" in net.tasks else []
+        self.test_metrics = MetricSet([*net.tasks, *blended])
         self.figures = figures
         self.out_dir = Path(out_dir) if out_dir else None
         self.policy = ControlPolicy(
@@ -187,11 +178,10 @@ class NavModule(L.LightningModule):
 
     def test_step(self, batch: dict, batch_idx: int) -> None:
         outputs = self(batch)
-        frame = per_frame_metrics(outputs, batch)
         blended = self._blended_control(outputs, batch)
-        if blended is not None:
-            frame["ctrl_mae_blended"] = (blended - batch["control"]).abs().mean(dim=1)
-        self.test_metrics.update(outputs, batch)
+        scored = outputs if blended is None else {**outputs, "control_blended": blended}
+        self.test_metrics.update(scored, batch)
+        frame = self.test_metrics.frame_values  # the per-frame values it accumulated, computed once
         for i, meta in enumerate(batch["meta"]):
             row = {"route": meta["route"], "stem": meta["stem"]}
             row.update({k: float(v[i]) for k, v in frame.items()})
@@ -217,11 +207,7 @@ class NavModule(L.LightningModule):
         return torch.cat(rows, dim=0)
 
     def on_test_epoch_end(self) -> None:
-        metrics = {f"test/{k}": v for k, v in self.test_metrics.compute().items()}
-        if self._test_rows and "ctrl_mae_blended" in self._test_rows[0]:
-            values = [r["ctrl_mae_blended"] for r in self._test_rows]
-            metrics["test/ctrl_mae_blended"] = torch.tensor(sum(values) / len(values), device=self.device)
-        self.log_dict(metrics)
+        self.log_dict({f"test/{k}": v for k, v in self.test_metrics.compute().items()})
         self.test_metrics.reset()
         if self.out_dir is not None:
             self.write_frame_csv(self.out_dir / "test_frames.csv")
@@ -233,7 +219,7 @@ class NavModule(L.LightningModule):
     def write_frame_csv(self, path: Path) -> Path:
         """One row per test frame, then ``avg`` and ``stddev`` rows (population std, like the authors)."""
         path.parent.mkdir(parents=True, exist_ok=True)
-        columns = [c for c in METRIC_COLUMNS if self._test_rows and c in self._test_rows[0]]
+        columns = [c for c in METRIC_NAMES if self._test_rows and c in self._test_rows[0]]
         with open(path, "w", newline="") as f:
             writer = csv.DictWriter(f, fieldnames=["route", "stem", *columns])
             writer.writeheader()
@@ -295,6 +281,3 @@ def _float_cpu(x: Tensor) -> Tensor:
     x = x.detach().cpu()
     return x.float() if x.is_floating_point() else x
 
-
-def _nan_safe(stat, values: list[float]) -> float:
-    return stat(values) if values else float("nan")

@@ -1,36 +1,38 @@
-"""Offline test metrics, per frame and accumulated over a test epoch (torchmetrics).
+"""Offline test metrics: one spec per metric (``METRICS``), per-frame values, and their accumulation.
 
 Every metric reads the net's ``outputs`` dict and the ``batch`` dict and looks at the LAST (current)
-frame of a window only, as the authors' Seq-DeepIPC / AIM-MT / Huang ``test.py`` do.
+frame of a window only, as the authors' Seq-DeepIPC / AIM-MT / Huang ``test.py`` do. ``METRICS`` is the
+one list: the LightningModule, the trivial baselines, compare's tables and the learning check read it.
 
 Definitions (docs/authors_code.md#evaluation and the paper's "Evaluation Settings"):
 
-- ``seg_iou`` (:class:`GlobalIoU`): the authors' IoU, ``|(p>0.5) & (t>0.5)| / |(p>0.5) | (t>0.5)|`` over
-  the whole flattened 20-channel one-hot tensor of a frame (one global binary IoU, class 0 included).
-  Over a test set it is the mean of the per-frame values: the authors test with batch 1 and report the
-  mean of their per-frame CSV rows.
-- ``seg_miou`` (:class:`ClassIoU`): the paper's text, ``IoU_c`` per class then the mean over classes.
-  Prediction sets are taken per channel with ``p > 0.5`` (as the authors' IoU; ``mode="argmax"`` takes
-  the argmax class instead). Intersections and unions are summed over the whole test set per class; a
-  class absent from both prediction and truth (union 0) is left out of the mean. The paper's segmentation
-  "consists of 19 classes", so class 0 ("none") is excluded by default (``include_none``).
-- ``depth_mae`` (:class:`MaskedMAE`): mean |pred - target| over the valid (non-NaN) pixels of a frame,
-  in the batch's normalised depth units (range / 40, as the authors report); mean over frames.
+- ``seg_iou``: the authors' IoU, ``|(p>0.5) & (t>0.5)| / |(p>0.5) | (t>0.5)|`` over the whole flattened
+  20-channel one-hot tensor of a frame (one global binary IoU, class 0 included). Over a test set it is
+  the mean of the per-frame values: the authors test with batch 1 and report the mean of their per-frame
+  CSV rows.
+- ``seg_miou``: the paper's text, ``IoU_c`` per class then the mean over classes. Prediction sets are taken
+  per channel with ``p > 0.5`` (as the authors' IoU; ``mode="argmax"`` takes the argmax class instead).
+  Intersections and unions are summed over the whole test set per class; a class absent from both
+  prediction and truth (union 0) is left out of the mean. The paper's segmentation "consists of 19
+  classes", so class 0 ("none") is excluded by default (``include_none``).
+- ``depth_mae``: mean |pred - target| over the valid (non-NaN) pixels of a frame, in the batch's
+  normalised depth units (range / 40, as the authors report); mean over frames.
 - ``wp_mae``: the authors' ``F.l1_loss`` = mean over the N x 2 coordinates. ``wp_mae_paper``: the paper's
   ``(1/N) sum ||w_hat - w||_1``, exactly 2 x ``wp_mae``.
 - ``ctrl_mae``: mean over the C control channels of |pred - target| (paper: (1/3)(|dx|+|dy|+|dθ|)), on the
-  head output; the LightningModule adds ``ctrl_mae_blended`` with ``ControlMAE(pred_key=...)`` or its own
-  per-frame values.
+  head output; ``ctrl_mae_blended`` the same on the PID (+ MLP) control the LightningModule adds to the
+  outputs as ``control_blended``.
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping
+from dataclasses import dataclass
 
 import torch
 import torch.nn.functional as F
 from torch import Tensor
-from torchmetrics import Metric, MetricCollection
+from torchmetrics import Metric
 
 THRESHOLD = 0.5
 CLASS_IOU_MODES = ("threshold", "argmax")
@@ -121,188 +123,189 @@ def _need(mapping: Mapping, key: str, where: str) -> Tensor:
     return mapping[key]
 
 
-# ---------------------------------------------------------------------------------- torchmetrics classes
+# ------------------------------------------------------------------------------------------ the spec
 
 
-class PerFrameMean(Metric):
-    """Mean over all frames of a per-frame value; frames whose value is NaN are not counted."""
-
-    full_state_update = False
-    is_differentiable = False
-
-    def __init__(self, **kwargs) -> None:
-        super().__init__(**kwargs)
-        self.add_state("value_sum", default=torch.zeros((), dtype=torch.float64), dist_reduce_fx="sum")
-        self.add_state("frames", default=torch.zeros((), dtype=torch.int64), dist_reduce_fx="sum")
-
-    def per_frame(self, outputs: Mapping[str, Tensor], batch: Mapping) -> Tensor:
-        raise NotImplementedError
-
-    def update(self, outputs: Mapping[str, Tensor], batch: Mapping) -> None:
-        values = self.per_frame(outputs, batch).detach()
-        ok = ~torch.isnan(values)
-        self.value_sum += values[ok].double().sum()
-        self.frames += ok.sum()
-
-    def compute(self) -> Tensor:
-        # accumulated in float64, reported in float32 (what loggers expect)
-        if int(self.frames) == 0:
-            return torch.tensor(float("nan"), device=self.frames.device)
-        return (self.value_sum / self.frames).float()
+def _seg_pair(outputs: Mapping, batch: Mapping) -> tuple[Tensor, Tensor]:
+    return (
+        _last_frame(outputs["seg"], "outputs['seg']", 5),
+        _last_frame(batch["seg"], "batch['seg']", 4),
+    )
 
 
-class GlobalIoU(PerFrameMean):
-    """Authors' global binary IoU of the last frame's one-hot tensor, averaged over frames."""
-
-    higher_is_better = True
-
-    def per_frame(self, outputs, batch):
-        pred = _last_frame(_need(outputs, "seg", "outputs"), "outputs['seg']", 5)
-        labels = _last_frame(_need(batch, "seg", "batch"), "batch['seg']", 4)
-        return global_iou(pred, labels)
+def _class_iou_frames(outputs, batch, include_none=False, miou_mode="threshold") -> Tensor:
+    inter, union = class_iou_counts(*_seg_pair(outputs, batch), miou_mode)
+    return mean_class_iou(inter, union, 0 if include_none else 1)
 
 
-class MaskedMAE(PerFrameMean):
-    """Depth MAE of the last frame over the non-NaN target pixels (times ``scale``), averaged over frames."""
-
-    higher_is_better = False
-
-    def __init__(self, key: str = "depth", scale: float = 1.0, **kwargs) -> None:
-        super().__init__(**kwargs)
-        self.key, self.scale = key, float(scale)
-
-    def per_frame(self, outputs, batch):
-        pred = _last_frame(_need(outputs, self.key, "outputs"), f"outputs[{self.key!r}]", 5)
-        target = _last_frame(_need(batch, self.key, "batch"), f"batch[{self.key!r}]", 5)
-        return masked_mae(pred, target) * self.scale
+def _depth_frames(outputs, batch, **_) -> Tensor:
+    return masked_mae(
+        _last_frame(outputs["depth"], "outputs['depth']", 5), _last_frame(batch["depth"], "batch['depth']", 5)
+    )
 
 
-class WaypointMAE(PerFrameMean):
-    """Waypoint MAE, ``norm="authors"`` (``wp_mae``) or ``"paper"`` (``wp_mae_paper`` = 2 x authors)."""
+@dataclass(frozen=True)
+class MetricSpec:
+    """One test metric, written once; lit, the trivial baselines, compare and the learning check read it.
 
-    higher_is_better = False
-
-    def __init__(self, norm: str = "authors", **kwargs) -> None:
-        super().__init__(**kwargs)
-        if norm not in ("authors", "paper"):
-            raise ValueError(f"WaypointMAE norm must be 'authors' or 'paper', got {norm!r}")
-        self.norm = norm
-
-    def per_frame(self, outputs, batch):
-        pred, target = _need(outputs, "waypoints", "outputs"), _need(batch, "waypoints", "batch")
-        return waypoint_mae(pred, target, self.norm)
-
-
-class ControlMAE(PerFrameMean):
-    """Control MAE (mean over channels) of ``outputs[pred_key]`` against ``batch["control"]``.
-
-    ``pred_key="control"`` scores the head output; pass e.g. ``pred_key="control_blended"`` and an outputs
-    dict holding the caller's blended PID/MLP control to score that instead.
+    Attributes:
+        name: the key after ``test/`` / ``val/`` and the per-frame CSV column.
+        output: the outputs key it scores (``control_blended``: the PID + MLP control lit adds).
+        target: the batch key it scores against.
+        per_frame: (outputs, batch, include_none=, miou_mode=) -> length-B values of the last frame.
+        higher_is_better: the direction.
+        title: the comparison tables' column title; None = per-frame CSV and logs only.
+        table3: one of the paper's Table 3 columns (else an extra column when it has a title).
+        judged: the learning check requires it to beat the trivial baseline.
+        pooled: the test value pools per-class counts over the test set (the paper's mIoU), so it is not
+            the mean of the per-frame values and gets no per-frame statistics.
     """
 
-    higher_is_better = False
+    name: str
+    output: str
+    target: str
+    per_frame: Callable[..., Tensor]
+    higher_is_better: bool
+    title: str | None = None
+    table3: bool = False
+    judged: bool = True
+    pooled: bool = False
 
-    def __init__(self, pred_key: str = "control", **kwargs) -> None:
-        super().__init__(**kwargs)
-        self.pred_key = pred_key
-
-    def per_frame(self, outputs, batch):
-        return control_mae(_need(outputs, self.pred_key, "outputs"), _need(batch, "control", "batch"))
+    @property
+    def frame_mean(self) -> bool:
+        """The test value is the mean of the per-frame values (compare's intervals and paired tests)."""
+        return not self.pooled
 
 
-class ClassIoU(Metric):
-    """The paper's mean IoU: per-class IoU from intersections and unions summed over the test set.
+METRICS: tuple[MetricSpec, ...] = (
+    MetricSpec("seg_iou", "seg", "seg", lambda o, b, **_: global_iou(*_seg_pair(o, b)), True, "Seg. IoU ↑",
+               table3=True),
+    MetricSpec("seg_miou", "seg", "seg", _class_iou_frames, True, "Seg. mIoU ↑", pooled=True),
+    MetricSpec("depth_mae", "depth", "depth", _depth_frames, False, "Depth MAE ↓", table3=True),
+    MetricSpec("wp_mae", "waypoints", "waypoints",
+               lambda o, b, **_: waypoint_mae(o["waypoints"], b["waypoints"], "authors"), False, "WP MAE ↓",
+               table3=True),
+    MetricSpec("wp_mae_paper", "waypoints", "waypoints",
+               lambda o, b, **_: waypoint_mae(o["waypoints"], b["waypoints"], "paper"), False, judged=False),
+    MetricSpec("ctrl_mae", "control", "control", lambda o, b, **_: control_mae(o["control"], b["control"]),
+               False, "Ctrl MAE ↓", table3=True),
+    # the PID (+ MLP) control is not a learnt output: shown beside the PID on the true waypoints, not judged
+    MetricSpec("ctrl_mae_blended", "control_blended", "control",
+               lambda o, b, **_: control_mae(o["control_blended"], b["control"]), False, "Ctrl MAE blended ↓",
+               judged=False),
+)  # fmt: skip
+METRIC_NAMES = tuple(m.name for m in METRICS)
 
-    Args:
-        n_classes: number of class channels (20).
-        include_none: count class 0 ("none") among the classes (default False: the paper's 19 classes).
-        mode: ``"threshold"`` (each channel ``p > 0.5``, default) or ``"argmax"``.
-    """
 
-    full_state_update = False
-    is_differentiable = False
-    higher_is_better = True
+def get_metric(name: str) -> MetricSpec:
+    for spec in METRICS:
+        if spec.name == name:
+            return spec
+    raise ValueError(f"unknown metric {name!r}; expected one of {list(METRIC_NAMES)}")
 
-    def __init__(self, n_classes: int = 20, include_none: bool = False, mode: str = "threshold", **kwargs):
-        super().__init__(**kwargs)
-        if mode not in CLASS_IOU_MODES:
-            raise ValueError(f"ClassIoU mode must be one of {CLASS_IOU_MODES}, got {mode!r}")
-        self.n_classes, self.mode = int(n_classes), mode
-        self.first_class = 0 if include_none else 1
-        zeros = torch.zeros(self.n_classes, dtype=torch.int64)
-        self.add_state("intersection", default=zeros.clone(), dist_reduce_fx="sum")
-        self.add_state("union", default=zeros.clone(), dist_reduce_fx="sum")
 
-    def update(self, outputs: Mapping[str, Tensor], batch: Mapping) -> None:
-        pred = _last_frame(_need(outputs, "seg", "outputs"), "outputs['seg']", 5).detach()
-        labels = _last_frame(_need(batch, "seg", "batch"), "batch['seg']", 4)
-        if pred.shape[1] != self.n_classes:
-            raise ValueError(
-                f"ClassIoU: outputs['seg'] has {pred.shape[1]} classes, expected {self.n_classes}"
-            )
-        inter, union = class_iou_counts(pred, labels, self.mode)
-        self.intersection += inter.sum(0)
-        self.union += union.sum(0)
-
-    def per_class(self) -> Tensor:
-        """IoU_c for every class (C, float64); NaN for excluded classes and classes with an empty union."""
-        iou = self.intersection.double() / self.union.clamp_min(1).double()
-        iou[self.union == 0] = float("nan")
-        iou[: self.first_class] = float("nan")
-        return iou
-
-    def compute(self) -> Tensor:
-        return mean_class_iou(self.intersection, self.union, self.first_class).float()
+def metrics_for(outputs: Iterable[str]) -> list[MetricSpec]:
+    """The metrics whose output is among ``outputs`` (a net's tasks, or an outputs dict's keys)."""
+    present = set(outputs)
+    return [m for m in METRICS if m.output in present]
 
 
 # ------------------------------------------------------------------------------------------ entry points
 
 
 def per_frame_metrics(
-    outputs: Mapping[str, Tensor], batch: Mapping, include_none: bool = False, miou_mode: str = "threshold"
+    outputs: Mapping[str, Tensor],
+    batch: Mapping,
+    include_none: bool = False,
+    miou_mode: str = "threshold",
+    specs: Iterable[MetricSpec] | None = None,
 ) -> dict[str, Tensor]:
-    """Per-sample metric values (each a length-B float64 tensor) for the outputs that have targets.
+    """Per-sample values (each a length-B float64 tensor) of every metric (of ``specs``, default all)
+    whose output and target exist.
 
-    Keys: ``seg_iou``, ``seg_miou`` (this frame's classes only), ``depth_mae``, ``wp_mae``,
-    ``wp_mae_paper``, ``ctrl_mae``. ``depth_mae`` is NaN for a frame without a valid depth pixel.
+    ``depth_mae`` is NaN for a frame without a valid depth pixel; ``seg_miou`` is this frame's classes only.
     """
-    out: dict[str, Tensor] = {}
+    chosen = metrics_for(outputs) if specs is None else [m for m in specs if m.output in outputs]
     with torch.no_grad():
-        if "seg" in outputs and "seg" in batch:
-            pred = _last_frame(outputs["seg"], "outputs['seg']", 5)
-            labels = _last_frame(batch["seg"], "batch['seg']", 4)
-            out["seg_iou"] = global_iou(pred, labels)
-            inter, union = class_iou_counts(pred, labels, miou_mode)
-            out["seg_miou"] = mean_class_iou(inter, union, 0 if include_none else 1)
-        if "depth" in outputs and "depth" in batch:
-            out["depth_mae"] = masked_mae(
-                _last_frame(outputs["depth"], "outputs['depth']", 5),
-                _last_frame(batch["depth"], "batch['depth']", 5),
-            )
-        if "waypoints" in outputs and "waypoints" in batch:
-            out["wp_mae"] = waypoint_mae(outputs["waypoints"], batch["waypoints"], "authors")
-            out["wp_mae_paper"] = waypoint_mae(outputs["waypoints"], batch["waypoints"], "paper")
-        if "control" in outputs and "control" in batch:
-            out["ctrl_mae"] = control_mae(outputs["control"], batch["control"])
-    return out
+        return {
+            m.name: m.per_frame(outputs, batch, include_none=include_none, miou_mode=miou_mode).double()
+            for m in chosen
+            if m.target in batch
+        }
 
 
-def metric_collection(
-    tasks: Iterable[str], n_classes: int = 20, include_none: bool = False, miou_mode: str = "threshold"
-) -> MetricCollection:
-    """The metrics a net's tasks allow: ``seg_iou``/``seg_miou`` (seg), ``depth_mae`` (depth),
-    ``wp_mae``/``wp_mae_paper`` (waypoints), ``ctrl_mae`` (control). Update with ``(outputs, batch)``."""
-    tasks = set(tasks)
-    metrics: dict[str, Metric] = {}
-    if "seg" in tasks:
-        metrics["seg_iou"] = GlobalIoU()
-        metrics["seg_miou"] = ClassIoU(n_classes, include_none=include_none, mode=miou_mode)
-    if "depth" in tasks:
-        metrics["depth_mae"] = MaskedMAE()
-    if "waypoints" in tasks:
-        metrics["wp_mae"] = WaypointMAE("authors")
-        metrics["wp_mae_paper"] = WaypointMAE("paper")
-    if "control" in tasks:
-        metrics["ctrl_mae"] = ControlMAE()
-    # no compute groups: two metrics of one class could otherwise be merged after an equal first update
-    return MetricCollection(metrics, compute_groups=False)
+class MetricSet(Metric):
+    """The metrics a net's outputs allow (``METRICS``), accumulated over an epoch.
+
+    ``update(outputs, batch)`` computes the per-frame values once and keeps them in ``frame_values``
+    (the per-frame CSV rows use the same numbers); a frame-mean metric is the mean of its non-NaN values, the pooled mIoU
+    sums per-class intersections and unions. ``outputs`` may carry ``control_blended``.
+
+    Args:
+        outputs: the output keys to score (a net's ``tasks``, plus ``control_blended`` when blended).
+        n_classes: class channels of ``seg`` (20).
+        include_none: count class 0 ("none") among the mIoU classes (default False: the paper's 19).
+        mode: ``"threshold"`` (each channel ``p > 0.5``, default) or ``"argmax"`` for the mIoU.
+    """
+
+    full_state_update = False
+    is_differentiable = False
+
+    def __init__(
+        self, outputs: Iterable[str], n_classes: int = 20, include_none: bool = False, mode: str = "threshold",
+        **kwargs,
+    ) -> None:  # fmt: skip
+        super().__init__(**kwargs)
+        if mode not in CLASS_IOU_MODES:
+            raise ValueError(f"MetricSet mode must be one of {CLASS_IOU_MODES}, got {mode!r}")
+        self.specs = metrics_for(outputs)
+        self.means = [m for m in self.specs if m.frame_mean]
+        self.n_classes, self.include_none, self.mode = int(n_classes), bool(include_none), mode
+        n = len(self.means)
+        self.add_state("value_sum", default=torch.zeros(n, dtype=torch.float64), dist_reduce_fx="sum")
+        self.add_state("frames", default=torch.zeros(n, dtype=torch.int64), dist_reduce_fx="sum")
+        zeros = torch.zeros(self.n_classes, dtype=torch.int64)
+        self.add_state("intersection", default=zeros.clone(), dist_reduce_fx="sum")
+        self.add_state("union", default=zeros.clone(), dist_reduce_fx="sum")
+        self.frame_values: dict[str, Tensor] = {}
+
+    def update(self, outputs: Mapping[str, Tensor], batch: Mapping) -> None:
+        for m in self.specs:
+            _need(outputs, m.output, "outputs")
+            _need(batch, m.target, "batch")
+        frame = per_frame_metrics(outputs, batch, self.include_none, self.mode, self.specs)
+        for i, m in enumerate(self.means):
+            values = frame[m.name].detach().to(self.value_sum.device)
+            ok = ~torch.isnan(values)
+            self.value_sum[i] += values[ok].sum()
+            self.frames[i] += ok.sum()
+        if any(m.pooled for m in self.specs):
+            pred, labels = _seg_pair(outputs, batch)
+            if pred.shape[1] != self.n_classes:
+                raise ValueError(
+                    f"MetricSet: outputs['seg'] has {pred.shape[1]} classes, expected {self.n_classes}"
+                )
+            inter, union = class_iou_counts(pred.detach(), labels, self.mode)
+            self.intersection += inter.sum(0)
+            self.union += union.sum(0)
+        self.frame_values = frame  # (torchmetrics drops update's return value)
+
+    def per_class_iou(self) -> Tensor:
+        """IoU_c for every class (C, float64); NaN for excluded classes and classes with an empty union."""
+        iou = self.intersection.double() / self.union.clamp_min(1).double()
+        iou[self.union == 0] = float("nan")
+        iou[: 0 if self.include_none else 1] = float("nan")
+        return iou
+
+    def compute(self) -> dict[str, Tensor]:
+        # accumulated in float64, reported in float32 (what loggers expect); NaN for a metric without frames
+        out = {}
+        for m in self.specs:
+            if m.pooled:
+                value = mean_class_iou(self.intersection, self.union, 0 if self.include_none else 1)
+            else:
+                i = self.means.index(m)
+                n = self.frames[i]
+                value = self.value_sum[i] / n if int(n) > 0 else torch.tensor(float("nan"), device=n.device)
+            out[m.name] = value.float()
+        return out
