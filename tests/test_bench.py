@@ -14,12 +14,12 @@ import torch
 from seqdeepipc import bench
 from seqdeepipc.benchmarks import models
 from seqdeepipc.benchmarks.args import VARIANTS, WHATS, parse_args
-from seqdeepipc.nets import list_models
 from seqdeepipc.benchmarks.common import PeakMemory, record, time_interleaved, torch_threads
 from seqdeepipc.benchmarks.cost import count_flops
 from seqdeepipc.benchmarks.inputs import frame_inputs, random_batch
 from seqdeepipc.benchmarks.latency import StreamingStep, _decide_inputs
 from seqdeepipc.benchmarks.report import evaluate_targets, summary_markdown, targets_markdown
+from seqdeepipc.nets import list_models
 
 TINY = (32, 64)
 TINY_ARGS = [

@@ -3,11 +3,10 @@
 from __future__ import annotations
 
 import pytest
-from hydra.errors import ConfigCompositionException
-from omegaconf import OmegaConf
-
 import torch
+from hydra.errors import ConfigCompositionException
 from hydra.utils import instantiate
+from omegaconf import OmegaConf
 
 from seqdeepipc import config
 from seqdeepipc.config import check_seq
@@ -76,7 +75,9 @@ def test_authors_variant_reaches_data_and_model():
     with torch.device("meta"):  # the options the net was built with, no weights
         net = instantiate(cfg.model.net)
     assert (net.config["bev_grid"], net.config["rgb_order"], net.config["mgn_bottleneck"]) == (
-        "authors", "bgr", "as_coded"
+        "authors",
+        "bgr",
+        "as_coded",
     )
     assert net.config["temporal_fusion"] == "ema"  # one switch set on its own
 

@@ -29,8 +29,8 @@ from seqdeepipc.nets import (
     save_net,
     to_authors_state_dict,
 )
-from seqdeepipc.runtime.artifact import MANIFEST_FILE, read_manifest, sha256_file
 from seqdeepipc.nets.registry import get_spec, list_models
+from seqdeepipc.runtime.artifact import MANIFEST_FILE, read_manifest, sha256_file
 
 MODELS = tuple(list_models())  # the registry: a new model is tested with no edit here
 H, W = 32, 64

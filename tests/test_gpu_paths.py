@@ -32,9 +32,9 @@ from seqdeepipc.lit import IMAGE_KEYS, frames_channels_last, grad_scale_of
 from seqdeepipc.losses import LOSS_TASKS, task_losses
 from seqdeepipc.metrics import MetricSet
 from seqdeepipc.nets import build_net
+from seqdeepipc.nets.registry import list_models
 from seqdeepipc.train import apply_backend_switches, build_module, build_trainer, config_flag
 from seqdeepipc.weighting import PAPER_GROUPS, GradNorm, MGNAsCoded
-from seqdeepipc.nets.registry import list_models
 
 MODELS = tuple(list_models())  # the registry: a new model is tested with no edit here
 SIZE = (32, 64)

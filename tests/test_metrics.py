@@ -135,7 +135,9 @@ def test_control_mae_on_head_and_on_blended_control():
     blended = [({**o, "control_blended": torch.zeros_like(b["control"])}, b) for o, b in batches]
     values = score(blended, ["control", "control_blended"])
     target = cat(batches, "batch", "control")
-    assert values["ctrl_mae"] == pytest.approx(np.abs(cat(batches, "out", "control") - target).mean(), rel=1e-6)
+    assert values["ctrl_mae"] == pytest.approx(
+        np.abs(cat(batches, "out", "control") - target).mean(), rel=1e-6
+    )
     assert values["ctrl_mae_blended"] == pytest.approx(np.abs(target).mean(), rel=1e-6)
 
 

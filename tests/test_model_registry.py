@@ -16,9 +16,7 @@ import pytest
 import torch
 import yaml
 from hydra import compose, initialize_config_dir
-from hydra.core.hydra_config import HydraConfig
 from hydra.utils import instantiate
-from omegaconf import open_dict
 from torch import Tensor, nn
 
 from seqdeepipc import compare, learning_check
@@ -32,6 +30,7 @@ from seqdeepipc.nets import DrivingNet, count_parameters, get_spec, list_models,
 from seqdeepipc.nets.blocks import stack_frames
 from seqdeepipc.nets.registry import unregister_model
 from seqdeepipc.train import train
+from test_train import make_cfg
 
 REPO = Path(__file__).resolve().parents[1]
 SRC = REPO / "src" / "seqdeepipc"
@@ -62,7 +61,11 @@ class TinyProbe(DrivingNet):
         pooled = stack_frames(frames, "pooled").mean(dim=1)
         out = self.head(torch.cat([pooled, route_points.flatten(1), speed], dim=1))
         waypoints = out[:, : 2 * self.n_waypoints].reshape(-1, self.n_waypoints, 2)
-        return {"seg": stack_frames(frames, "seg"), "waypoints": waypoints, "control": out[:, 2 * self.n_waypoints :]}
+        return {
+            "seg": stack_frames(frames, "seg"),
+            "waypoints": waypoints,
+            "control": out[:, 2 * self.n_waypoints :],
+        }
 
 
 MODEL_YAML = f"""
@@ -94,25 +97,20 @@ def tiny_model(tmp_path):
 
 
 def compose_run(root: Path, conf: Path, out: Path, *overrides: str):
-    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
-        cfg = compose(
-            "train",
-            overrides=[f"hydra.searchpath=[file://{conf}]", f"data.root={root}", f"paths.root_dir={out.parent}",
-                       "profile=smoke", f"model={NAME}", "logger=none", *overrides],
-            return_hydra_config=True,
-        )  # fmt: skip
-    with open_dict(cfg):
-        cfg.hydra.runtime.output_dir = str(out)
-        cfg.hydra.job.num = 0
-        cfg.paths.log_dir = str(out.parent / "logs")
-    HydraConfig.instance().set_config(cfg)
-    return cfg
+    """tests/test_train.py's smoke job config with the user config folder and the throwaway model."""
+    return make_cfg(
+        root, out, f"hydra.searchpath=[file://{conf}]", f"model={NAME}", "logger=none", *overrides
+    )
 
 
 def test_a_registered_model_runs_through_every_tool(synthetic_root, tiny_model, tmp_path):
     spec = get_spec(NAME)
     assert NAME in list_models() and NAME not in list_models(study_only=True)
-    assert (spec.params, spec.tasks, spec.inputs_text) == (TINY_PARAMS, ("seg", "waypoints", "control"), "RGB, GNSS")
+    assert (spec.params, spec.tasks, spec.inputs_text) == (
+        TINY_PARAMS,
+        ("seg", "waypoints", "control"),
+        "RGB, GNSS",
+    )
 
     # train (smoke) into a sweep-like folder, one job per K
     sweep = tmp_path / "sweep"
@@ -207,7 +205,11 @@ def yaml_mentions(text: str, names: set[str]) -> list[str]:
     choice: Hydra needs the default model written there."""
     data = yaml.safe_load(text) or {}
     defaults = data.pop("defaults", []) if isinstance(data, dict) else []
-    found = [f"defaults: {d}" for d in defaults if isinstance(d, dict) and set(d.values()) & names and "model" not in d]
+    found = [
+        f"defaults: {d}"
+        for d in defaults
+        if isinstance(d, dict) and set(d.values()) & names and "model" not in d
+    ]
 
     def walk(value):
         if isinstance(value, dict):
@@ -254,5 +256,9 @@ def test_the_name_check_finds_what_it_looks_for():
             return aim_mt
     ''')
     assert [line for line, _ in python_mentions(code, names)] == [4, 6]
-    assert yaml_mentions("defaults:\n  - model: aim_mt\nreference: aim_mt:3  # aim_mt\n", names) == ["aim_mt:3"]
-    assert makefile_mentions("MODELS ?= aim_mt  # x\n# aim_mt only in a comment\n", names) == ["MODELS ?= aim_mt  # x"]
+    assert yaml_mentions("defaults:\n  - model: aim_mt\nreference: aim_mt:3  # aim_mt\n", names) == [
+        "aim_mt:3"
+    ]
+    assert makefile_mentions("MODELS ?= aim_mt  # x\n# aim_mt only in a comment\n", names) == [
+        "MODELS ?= aim_mt  # x"
+    ]

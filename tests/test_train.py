@@ -14,8 +14,8 @@ from hydra.core.hydra_config import HydraConfig
 from omegaconf import open_dict
 
 from seqdeepipc.config import CONF_DIR
-from seqdeepipc.train import best_checkpoint, build_trainer, train
 from seqdeepipc.nets.registry import list_models
+from seqdeepipc.train import best_checkpoint, build_trainer, train
 
 MODELS = tuple(list_models())  # the registry: a new model is tested with no edit here
 

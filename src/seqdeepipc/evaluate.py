@@ -42,7 +42,7 @@ def evaluate(cfg: DictConfig) -> dict[str, float]:
     datamodule = instantiate(cfg.data)
     logger = tracking.make_logger(cfg)
     trainer = build_trainer(cfg, logger)
-    try:
+    with tracking.run_outcome(logger, out_dir):
         if logger is not None:
             logger.log_hyperparams({"ckpt_path": ckpt_path, "model": cfg.model.name, "seq": cfg.seq})
         trainer.test(module, datamodule=datamodule, ckpt_path=ckpt_path)
@@ -50,12 +50,6 @@ def evaluate(cfg: DictConfig) -> dict[str, float]:
         (out_dir / "result.json").write_text(
             json.dumps({"ckpt_path": ckpt_path, "metrics": metrics}, indent=2)
         )
-        tracking.log_artifacts(logger, [out_dir / "result.json", out_dir / "test_frames.csv"])
-        tracking.log_artifacts(logger, sorted((out_dir / "figures").glob("*.png")), "figures")
-        tracking.end_run(logger, "FINISHED")
-    except BaseException:
-        tracking.end_run(logger, "FAILED")
-        raise
     return metrics
 
 

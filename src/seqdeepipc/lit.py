@@ -280,4 +280,3 @@ class NavModule(L.LightningModule):
 def _float_cpu(x: Tensor) -> Tensor:
     x = x.detach().cpu()
     return x.float() if x.is_floating_point() else x
-

@@ -10,6 +10,7 @@ the runs table's Dataset column names the data a run saw and its digest.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import os
@@ -160,3 +161,17 @@ def end_run(logger: MLFlowLogger | None, status: str) -> None:
     """Mark the run FINISHED or FAILED (a crashed run must not stay RUNNING)."""
     if logger is not None and logger._initialized:
         logger.experiment.set_terminated(logger.run_id, status)
+
+
+@contextlib.contextmanager
+def run_outcome(logger: MLFlowLogger | None, out_dir: Path):
+    """Around a job's work: on success upload ``result.json``, ``test_frames.csv`` and the figures from
+    ``out_dir`` and mark the run FINISHED; on any exception mark it FAILED and re-raise."""
+    try:
+        yield
+        log_artifacts(logger, [out_dir / "result.json", out_dir / "test_frames.csv"])
+        log_artifacts(logger, sorted((out_dir / "figures").glob("*.png")), "figures")
+    except BaseException:
+        end_run(logger, "FAILED")
+        raise
+    end_run(logger, "FINISHED")

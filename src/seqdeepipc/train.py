@@ -192,7 +192,7 @@ def train(cfg: DictConfig) -> dict[str, float]:
         "config": {k: v for k, v in OmegaConf.to_container(cfg, resolve=True).items() if k != "hydra"},
     }
     (out_dir / "config.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))
-    try:
+    with tracking.run_outcome(logger, out_dir):
         trainer = build_trainer(cfg, logger)
         if logger is not None and resume_run_id is None:
             logger.log_hyperparams(tracking.run_params(cfg, n_params))
@@ -211,15 +211,8 @@ def train(cfg: DictConfig) -> dict[str, float]:
                 if logger is not None:
                     logger.log_metrics(closed)
         write_result(out_dir, cfg, net, metrics, logger)
-        tracking.log_artifacts(
-            logger, [out_dir / "config.yaml", out_dir / "result.json", out_dir / "test_frames.csv"]
-        )
-        tracking.log_artifacts(logger, sorted((out_dir / "figures").glob("*.png")), "figures")
+        tracking.log_artifacts(logger, [out_dir / "config.yaml"])
         tracking.log_artifacts(logger, [Path(best)] if best else [], "checkpoints")
-        tracking.end_run(logger, "FINISHED")
-    except BaseException:
-        tracking.end_run(logger, "FAILED")
-        raise
     return metrics
 
 

@@ -61,6 +61,8 @@ def cells() -> list[tuple[str, int, int]]:
 
 def demo_name() -> str:
     return f"{proposed_model()}-K3-s0-paper (ui-check demo)"
+
+
 FINGERPRINT = "0123456789ab"  # the made-up dataset's fingerprint (tracking.split_digest reads it)
 TABLE3_TEXT = "Table 3: test metrics"
 GENAI_TEXT = "Send your first trace"

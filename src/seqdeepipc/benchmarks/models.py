@@ -9,6 +9,7 @@ import torch
 from torch import nn
 
 from seqdeepipc.nets import build_net, get_spec
+
 _NETS: dict[tuple, nn.Module] = {}
 _SCRIPTED: dict[tuple, Any] = {}
 

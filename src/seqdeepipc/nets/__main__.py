@@ -1,7 +1,7 @@
 """``python -m seqdeepipc.nets``: the registered models.
 
-    python -m seqdeepipc.nets            # a table: name, display name, parameters, inputs, tasks, study
-    python -m seqdeepipc.nets --names    # comma-separated names (the Makefile's default MODELS uses --study)
+python -m seqdeepipc.nets            # a table: name, display name, parameters, inputs, tasks, study
+python -m seqdeepipc.nets --names    # comma-separated names (the Makefile's default MODELS uses --study)
 """
 
 from __future__ import annotations
@@ -12,7 +12,10 @@ from seqdeepipc.nets.registry import get_spec, list_models
 
 
 def table(names: list[str]) -> str:
-    lines = ["| model | display | parameters | inputs | tasks | study | authors' layouts |", "|---|---|---:|---|---|---|---|"]
+    lines = [
+        "| model | display | parameters | inputs | tasks | study | authors' layouts |",
+        "|---|---|---:|---|---|---|---|",
+    ]
     for name in names:
         spec = get_spec(name)
         lines.append(
@@ -23,7 +26,9 @@ def table(names: list[str]) -> str:
 
 
 def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(prog="python -m seqdeepipc.nets", description="List the registered models.")
+    parser = argparse.ArgumentParser(
+        prog="python -m seqdeepipc.nets", description="List the registered models."
+    )
     parser.add_argument("--names", action="store_true", help="print the names, comma-separated")
     parser.add_argument("--study", action="store_true", help="only the default study's models (make sweep)")
     args = parser.parse_args(argv)

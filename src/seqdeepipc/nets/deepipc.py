@@ -17,7 +17,7 @@ read the final hidden state.
 
 from __future__ import annotations
 
-from typing import Any, Dict, List, Mapping, Optional, Sequence
+from typing import Dict, List, Mapping, Optional, Sequence
 
 import torch
 from torch import Tensor, nn
@@ -308,5 +308,7 @@ def deepipc(
         ema_alpha=ema_alpha,
     )
     # the preset's resolved values, so that the config rebuilds the same net whatever the preset
-    net.config.update(control_dim=control_dim, n_commands=n_commands, n_waypoints=n_waypoints, bev_grid=bev_grid)
+    net.config.update(
+        control_dim=control_dim, n_commands=n_commands, n_waypoints=n_waypoints, bev_grid=bev_grid
+    )
     return net

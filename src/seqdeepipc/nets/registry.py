@@ -86,7 +86,9 @@ class ModelSpec:
         words = ["RGB-D" if keys & {"points", "depth"} else "RGB"]
         if keys & {"route_points", "speed"}:
             words.append("GNSS")
-        if "command" in keys and len(words) == 1:  # with GNSS the command is derived from it (paper's Table 2)
+        if (
+            "command" in keys and len(words) == 1
+        ):  # with GNSS the command is derived from it (paper's Table 2)
             words.append("high-level command")
         return ", ".join(words)
 
@@ -131,7 +133,9 @@ def register_model(
             raise ValueError(f"register_model: a model called {name!r} is already registered")
         bad = [p.name for p in inspect.signature(builder).parameters.values() if p.kind is not p.KEYWORD_ONLY]
         if bad:
-            raise ValueError(f"register_model({name!r}): the builder's options must be keyword-only, got {bad}")
+            raise ValueError(
+                f"register_model({name!r}): the builder's options must be keyword-only, got {bad}"
+            )
         signature = inspect.signature(builder)
 
         @functools.wraps(builder)
@@ -192,14 +196,14 @@ def proposed_model() -> str:
     return found[0]
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _described(name: str) -> _Description:
     with torch.device("meta"):  # no memory, no weights: the structure only
         net = build_net(name)
     return _Description(tuple(net.tasks), tuple(net.input_keys), count_parameters(net))
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def variant_values(variant: str) -> Dict[str, Any]:
     """The keys of ``conf/variant/<variant>.yaml``."""
     import yaml
