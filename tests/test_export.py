@@ -35,8 +35,8 @@ from seqdeepipc.runtime.artifact import MANIFEST_FILE, read_manifest, sha256_fil
 MODELS = tuple(list_models())  # the registry: a new model is tested with no edit here
 H, W = 32, 64
 RATE_HZ = 4.0
-EXPORT_K = {"seq_deepipc": 3, "deepipc": 2, "aim_mt": 1, "huang": 1}  # the K each fixture checkpoint trained
-SEEDS = {"seq_deepipc": 1, "deepipc": 2, "aim_mt": 3, "huang": 4}
+EXPORT_K = {m: 1 + i % 3 for i, m in enumerate(MODELS)}  # the K each fixture checkpoint trained: 1, 2, 3, 1, ...
+SEEDS = {m: i + 1 for i, m in enumerate(MODELS)}
 HAS_ONNX = ex.onnx_missing() is None
 PAPER_PROTOCOL = {
     "lr": 1e-4,

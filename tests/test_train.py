@@ -14,10 +14,17 @@ from hydra.core.hydra_config import HydraConfig
 from omegaconf import open_dict
 
 from seqdeepipc.config import CONF_DIR
-from seqdeepipc.nets.registry import list_models
+from seqdeepipc.metrics import METRICS
+from seqdeepipc.nets.registry import get_spec, list_models
 from seqdeepipc.train import best_checkpoint, build_trainer, train
 
 MODELS = tuple(list_models())  # the registry: a new model is tested with no edit here
+
+
+def expected_metrics(model: str) -> set[str]:
+    """A registered model's Table 3 metrics: those of its tasks, and the blended control if it plans."""
+    tasks = set(get_spec(model).tasks) | ({"control_blended"} if "waypoints" in get_spec(model).tasks else set())
+    return {m.name for m in METRICS if m.output in tasks and m.title and not m.pooled}
 
 
 def make_cfg(root: Path, out: Path, *overrides: str):
@@ -50,7 +57,7 @@ def test_every_model_and_k_runs(synthetic_root, tmp_path, model, seq):
     expected = {"seq_deepipc": {"seg_iou", "depth_mae", "wp_mae", "ctrl_mae", "ctrl_mae_blended"},
                 "deepipc": {"seg_iou", "wp_mae", "ctrl_mae", "ctrl_mae_blended"},
                 "aim_mt": {"seg_iou", "depth_mae", "wp_mae", "ctrl_mae_blended"},
-                "huang": {"seg_iou", "ctrl_mae"}}[model]  # fmt: skip
+                "huang": {"seg_iou", "ctrl_mae"}}.get(model) or expected_metrics(model)  # fmt: skip
     got = {k.removeprefix("test/") for k in metrics if k.startswith("test/")}
     assert expected <= got
     assert not ({"seg_iou", "depth_mae", "wp_mae", "ctrl_mae", "ctrl_mae_blended"} - expected) & got
