@@ -8,7 +8,13 @@ from typing import Dict
 import pytest
 import torch
 
-from seqdeepipc.nets import build_net, count_parameters, get_spec, list_models, variant_options, variant_switches
+from seqdeepipc.nets import (
+    build_net,
+    count_parameters,
+    list_models,
+    variant_options,
+    variant_switches,
+)
 
 SMALL = (64, 128)
 SMALL_BEV = {"bev_rows": SMALL[0], "bev_cols": SMALL[1]}
@@ -24,6 +30,10 @@ COUNTS = [
     ("aim_mt", {}, 27_967_063),
     ("huang", {"control_dim": 3}, 74_953_309),
     ("huang", {"control_dim": 4}, 74_953_360),
+    # the same-input baselines (derived term by term in tests/test_same_input.py)
+    ("aim_mt_si", {}, 27_970_391),
+    ("huang_si", {"control_dim": 3}, 74_957_149),
+    ("huang_si", {"control_dim": 4}, 74_957_200),
 ]
 
 

@@ -6,6 +6,9 @@ by the K frames (f0 = relu(bn1(conv1)), f1 = layer1(maxpool f0), f2..f4 = layer2
 seg sigmoid, depth ReLU), layer4 summed over K, a neck GAP -> 512 -> 256 -> 128 -> 64 with no
 activations giving the GRU's initial state, GRUCell(6, 64) over ``[xy, rp1, rp2]`` (no speed) and
 Linear(64, 2) for 5 waypoints. No control head: control comes from a PID on the waypoints elsewhere.
+
+``depth_input`` and ``speed_input`` (off here) make the same-input variant ``aim_mt_si``
+(``nets/aim_mt_si.py``): the depth frame as a 4th channel of conv1, the speed appended to the GRU input.
 """
 
 from __future__ import annotations
@@ -33,7 +36,11 @@ from seqdeepipc.nets.registry import register_model
 
 
 class AimMT(DrivingNet):
-    """AIM-MT (module registration order = the authors')."""
+    """AIM-MT (module registration order = the authors').
+
+    ``depth_input``: conv1 takes ``cat[rgb, depth]`` (4 channels, NaN depth -> 0); ``speed_input``: the
+    GRU input is ``[xy, rp1, rp2, speed]`` (7). Both off = the paper's AIM-MT; ``name`` is the registry's.
+    """
 
     def __init__(
         self,
@@ -42,15 +49,22 @@ class AimMT(DrivingNet):
         pretrained: Pretrained,
         rgb_order: str,
         rgb_scale: str,
+        name: str = "aim_mt",
+        depth_input: bool = False,
+        speed_input: bool = False,
     ) -> None:
         # indices [105, 188]: layer4.2.conv2 (shared by seg and depth) and the neck's last Linear
         mgn = {"seg": "rgb_encoder.layer4.2.conv2.weight", "depth": "rgb_encoder.layer4.2.conv2.weight"}
         mgn["waypoints"] = "neck.4.weight"
-        super().__init__(
-            "aim_mt", ("seg", "depth", "waypoints"), ("rgb", "route_points"), mgn, speed_dim=0
-        )
+        inputs = ("rgb",) + (("depth",) if depth_input else ()) + ("route_points",)
+        inputs = inputs + (("speed",) if speed_input else ())
+        speed_dim = 1 if speed_input else 0
+        super().__init__(name, ("seg", "depth", "waypoints"), inputs, mgn, speed_dim=speed_dim)
+        self.depth_input = bool(depth_input)
+        self.speed_input = bool(speed_input)
         self.preprocess = RgbPreprocess(rgb_order, rgb_scale)
-        self.rgb_encoder = ResNetEncoder("resnet34", in_channels=3, pretrained=pretrained)
+        in_channels = 4 if depth_input else 3
+        self.rgb_encoder = ResNetEncoder("resnet34", in_channels=in_channels, pretrained=pretrained)
         c = self.rgb_encoder.channels  # 64, 64, 128, 256, 512
         skips = [c[3], c[2], c[1], c[0]]
         self.seg_decoder = UNetDecoder(c[4], skips, (256, 128, 64, 64), N_CLASSES, activation="sigmoid")
@@ -62,13 +76,26 @@ class AimMT(DrivingNet):
             nn.Linear(256, 128),
             nn.Linear(128, 64),
         )
-        self.planner = WaypointPlanner(context_size=4, hidden_size=64, n_waypoints=n_waypoints)
+        self.planner = WaypointPlanner(context_size=4 + speed_dim, hidden_size=64, n_waypoints=n_waypoints)
 
     @torch.jit.export
     def encode_frame(self, rgb: Tensor, points: Tensor, depth: Tensor) -> Dict[str, Tensor]:
-        """layer4 features, seg and depth of one frame (``points`` and ``depth`` are not read)."""
+        """layer4 features, seg and depth of one frame (``points`` is not read; ``depth`` only with
+        ``depth_input``)."""
         self.check_frame(rgb)
-        feats = self.rgb_encoder(self.preprocess(rgb))
+        x = self.preprocess(rgb)
+        if self.depth_input:
+            if (
+                depth.dim() != 4
+                or depth.shape[1] != 1
+                or depth.shape[0] != x.shape[0]
+                or depth.shape[2:] != x.shape[2:]
+            ):
+                raise ValueError(
+                    self.name + ": depth frame must be B x 1 x H x W like rgb, got " + str(list(depth.shape))
+                )
+            x = torch.cat([x, torch.nan_to_num(depth.to(x.dtype), nan=0.0)], dim=1)  # as huang's loader
+        feats = self.rgb_encoder(x)
         neck = torch.cat([up2(feats[4]), feats[3]], dim=1)  # up(f4) shared by both decoders
         skips = [feats[2], feats[1], feats[0]]
         return {
@@ -81,7 +108,8 @@ class AimMT(DrivingNet):
     def decide(
         self, frames: List[Dict[str, Tensor]], route_points: Tensor, speed: Tensor, command: Tensor
     ) -> Dict[str, Tensor]:
-        """Sum layer4 over K, neck, GRU rollout over ``[xy, rp1, rp2]`` (``speed``, ``command`` unused)."""
+        """Sum layer4 over K, neck, GRU rollout over ``[xy, rp1, rp2]`` (``+ [speed]`` with ``speed_input``;
+        ``command`` unused)."""
         if len(frames) == 0:
             raise ValueError(self.name + ": decide needs at least one encoded frame")
         if route_points.dim() != 3 or route_points.shape[1] != 2 or route_points.shape[2] != 2:
@@ -89,7 +117,12 @@ class AimMT(DrivingNet):
                 self.name + ": route_points must be B x 2 x 2, got " + str(list(route_points.shape))
             )
         hidden = self.neck(sum_frames(frames, "rgb_features"))
-        waypoints, _ = self.planner(hidden, torch.cat([route_points[:, 0], route_points[:, 1]], dim=1))
+        context = torch.cat([route_points[:, 0], route_points[:, 1]], dim=1)
+        if self.speed_input:
+            if speed.dim() != 2 or speed.shape[0] != context.shape[0] or speed.shape[1] != 1:
+                raise ValueError(self.name + ": speed must be B x 1, got " + str(list(speed.shape)))
+            context = torch.cat([context, speed.to(context.dtype)], dim=1)
+        waypoints, _ = self.planner(hidden, context)
         return {
             "seg": stack_frames(frames, "seg"),
             "depth": stack_frames(frames, "depth"),

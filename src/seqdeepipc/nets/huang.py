@@ -5,6 +5,9 @@ pad 3, no bias) fed ``cat[rgb / 255, depth]`` (no ImageNet normalisation; NaN de
 segmentation U-Net on ``cat(up(f4), f3)`` with skips f2, f1, f0 (3072 -> 1024, 1536 -> 512,
 768 -> 256, 320 -> 64, final 64 -> 20 sigmoid), layer4 summed over K -> GAP -> 3 command heads
 Linear 2048 -> 256 -> 64 -> 16 -> C with no activations, picked per sample, de-normalised as rb15.
+
+``gnss_input`` (off here) makes the same-input variant ``huang_si`` (``nets/huang_si.py``): the two
+route points and the speed concatenated to the pooled latent, so each head starts Linear(2053 -> 256).
 """
 
 from __future__ import annotations
@@ -33,7 +36,11 @@ from seqdeepipc.nets.registry import register_model
 
 
 class Huang(DrivingNet):
-    """Huang et al. (module registration order = the authors')."""
+    """Huang et al. (module registration order = the authors').
+
+    ``gnss_input``: the command heads read ``[latent, rp1, rp2, speed]`` (2048 + 5). Off = the paper's
+    Huang et al.; ``name`` is the registry's.
+    """
 
     def __init__(
         self,
@@ -43,25 +50,31 @@ class Huang(DrivingNet):
         pretrained: Pretrained,
         rgb_order: str,
         rgb_scale: str,
+        name: str = "huang",
+        gnss_input: bool = False,
     ) -> None:
         # index 156 for both tasks: layer4.2.conv3, the last conv shared by segmentation and control
         bottleneck = "rgbd_encoder.layer4.2.conv3.weight"
+        gnss = ("route_points", "speed") if gnss_input else ()
         super().__init__(
-            "huang",
+            name,
             ("seg", "control"),
-            ("rgb", "depth", "command"),
+            ("rgb", "depth") + gnss + ("command",),
             {"seg": bottleneck, "control": bottleneck},
+            speed_dim=1 if gnss_input else 0,
         )
+        self.gnss_input = bool(gnss_input)
         self.preprocess = RgbPreprocess(rgb_order, rgb_scale)
         self.rgbd_encoder = ResNetEncoder("resnet50", in_channels=4, pretrained=pretrained)
         c = self.rgbd_encoder.channels  # 64, 256, 512, 1024, 2048
         skips = [c[3], c[2], c[1], c[0]]
         self.seg_decoder = UNetDecoder(c[4], skips, (1024, 512, 256, 64), N_CLASSES, activation="sigmoid")
         self.pool = nn.AdaptiveAvgPool2d(1)
+        latent = c[4] + (5 if gnss_input else 0)  # + rp1, rp2 (x, y each) and the speed
         self.control_heads = CommandHeads(
             [
                 nn.Sequential(
-                    nn.Linear(c[4], 256), nn.Linear(256, 64), nn.Linear(64, 16), nn.Linear(16, control_dim)
+                    nn.Linear(latent, 256), nn.Linear(256, 64), nn.Linear(64, 16), nn.Linear(16, control_dim)
                 )
                 for _ in range(n_commands)
             ]
@@ -94,10 +107,21 @@ class Huang(DrivingNet):
     def decide(
         self, frames: List[Dict[str, Tensor]], route_points: Tensor, speed: Tensor, command: Tensor
     ) -> Dict[str, Tensor]:
-        """Sum layer4 over K, GAP, the command's head, de-normalisation (route points, speed unused)."""
+        """Sum layer4 over K, GAP, the command's head, de-normalisation (route points and speed are
+        appended to the latent with ``gnss_input``, unused otherwise)."""
         if len(frames) == 0:
             raise ValueError(self.name + ": decide needs at least one encoded frame")
         latent = torch.flatten(self.pool(sum_frames(frames, "rgb_features")), 1)
+        if self.gnss_input:
+            b = latent.shape[0]
+            if list(route_points.shape) != [b, 2, 2]:
+                raise ValueError(
+                    self.name + ": route_points must be B x 2 x 2, got " + str(list(route_points.shape))
+                )
+            if list(speed.shape) != [b, 1]:
+                raise ValueError(self.name + ": speed must be B x 1, got " + str(list(speed.shape)))
+            gnss = torch.cat([route_points[:, 0], route_points[:, 1], speed], dim=1)
+            latent = torch.cat([latent, gnss.to(latent.dtype)], dim=1)
         control = self.control_denorm(self.control_heads(latent, command))
         return {"seg": stack_frames(frames, "seg"), "control": control}
 
