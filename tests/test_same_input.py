@@ -102,7 +102,10 @@ def test_registry_facts():
     assert huang.input_keys == ("rgb", "depth", "route_points", "speed", "command")
     assert aim.tasks == get_spec("aim_mt").tasks and huang.tasks == get_spec("huang").tasks
     assert (aim.params, huang.params) == (AIM_MT_SI, HUANG_SI)
-    assert aim.options == get_spec("aim_mt").options and huang.options == get_spec("huang").options
+    # the base's options but the ones the variant fixes
+    assert aim.fixed == {"depth_input": True, "speed_input": True} and huang.fixed == {"gnss_input": True}
+    assert aim.options == {k: v for k, v in get_spec("aim_mt").options.items() if k not in aim.fixed}
+    assert huang.options == {k: v for k, v in get_spec("huang").options.items() if k not in huang.fixed}
     assert variant_switches("aim_mt_si") == variant_switches("aim_mt")
     assert variant_switches("huang_si") == variant_switches("huang") == {"rgb_order": ("rgb", "bgr")}
     order = list_models()

@@ -39,7 +39,7 @@ class AimMT(DrivingNet):
     """AIM-MT (module registration order = the authors').
 
     ``depth_input``: conv1 takes ``cat[rgb, depth]`` (4 channels, NaN depth -> 0); ``speed_input``: the
-    GRU input is ``[xy, rp1, rp2, speed]`` (7). Both off = the paper's AIM-MT; ``name`` is the registry's.
+    GRU input is ``[xy, rp1, rp2, speed]`` (7). Both off = the paper's AIM-MT.
     """
 
     def __init__(
@@ -49,7 +49,6 @@ class AimMT(DrivingNet):
         pretrained: Pretrained,
         rgb_order: str,
         rgb_scale: str,
-        name: str = "aim_mt",
         depth_input: bool = False,
         speed_input: bool = False,
     ) -> None:
@@ -59,7 +58,7 @@ class AimMT(DrivingNet):
         inputs = ("rgb",) + (("depth",) if depth_input else ()) + ("route_points",)
         inputs = inputs + (("speed",) if speed_input else ())
         speed_dim = 1 if speed_input else 0
-        super().__init__(name, ("seg", "depth", "waypoints"), inputs, mgn, speed_dim=speed_dim)
+        super().__init__("aim_mt", ("seg", "depth", "waypoints"), inputs, mgn, speed_dim=speed_dim)
         self.depth_input = bool(depth_input)
         self.speed_input = bool(speed_input)
         self.preprocess = RgbPreprocess(rgb_order, rgb_scale)
@@ -138,6 +137,8 @@ def aim_mt(
     rgb_order: str = "rgb",
     rgb_scale: str = "imagenet",
     control_dim: int = 3,
+    depth_input: bool = False,
+    speed_input: bool = False,
 ) -> AimMT:
     """Build AIM-MT (27,967,063 parameters).
 
@@ -148,6 +149,8 @@ def aim_mt(
         rgb_scale: "imagenet" (paper) or "imagenet_255" (authors: ImageNet mean/std on 0..255).
         control_dim: the dimension of the control the PID produces from the waypoints (kept in the config
             so every net answers the same options; the net itself has no control head).
+        depth_input, speed_input: read the depth frame (a 4th conv1 channel) and the speed (GRU input);
+            both on = ``aim_mt_si``, the same-input baseline (``nets/aim_mt_si.py``).
     """
     check_choice("aim_mt", "rgb_order", rgb_order, RGB_ORDERS)
     check_choice("aim_mt", "rgb_scale", rgb_scale, RGB_SCALES)
@@ -158,4 +161,6 @@ def aim_mt(
         pretrained=pretrained,
         rgb_order=rgb_order,
         rgb_scale=rgb_scale,
+        depth_input=bool(depth_input),
+        speed_input=bool(speed_input),
     )

@@ -39,7 +39,7 @@ class Huang(DrivingNet):
     """Huang et al. (module registration order = the authors').
 
     ``gnss_input``: the command heads read ``[latent, rp1, rp2, speed]`` (2048 + 5). Off = the paper's
-    Huang et al.; ``name`` is the registry's.
+    Huang et al.
     """
 
     def __init__(
@@ -50,14 +50,13 @@ class Huang(DrivingNet):
         pretrained: Pretrained,
         rgb_order: str,
         rgb_scale: str,
-        name: str = "huang",
         gnss_input: bool = False,
     ) -> None:
         # index 156 for both tasks: layer4.2.conv3, the last conv shared by segmentation and control
         bottleneck = "rgbd_encoder.layer4.2.conv3.weight"
         gnss = ("route_points", "speed") if gnss_input else ()
         super().__init__(
-            name,
+            "huang",
             ("seg", "control"),
             ("rgb", "depth") + gnss + ("command",),
             {"seg": bottleneck, "control": bottleneck},
@@ -136,6 +135,7 @@ def huang(
     rgb_order: str = "rgb",
     rgb_scale: str = "unit",
     n_waypoints: int = 5,
+    gnss_input: bool = False,
 ) -> Huang:
     """Build Huang et al. (74,953,309 parameters with control_dim 3; 74,953,360 with 4 = Table 2).
 
@@ -147,6 +147,8 @@ def huang(
         rgb_order: "rgb" (paper) or "bgr" (authors: cv2 images).
         rgb_scale: "unit" (/255, both variants); "imagenet" / "imagenet_255" exist for ablations.
         n_waypoints: accepted so every net answers the same options; huang predicts no waypoints.
+        gnss_input: the command heads also read the route points and the speed (``huang_si``, the
+            same-input baseline, ``nets/huang_si.py``).
     """
     check_choice("huang", "rgb_order", rgb_order, RGB_ORDERS)
     check_choice("huang", "rgb_scale", rgb_scale, RGB_SCALES)
@@ -162,4 +164,5 @@ def huang(
         pretrained=pretrained,
         rgb_order=rgb_order,
         rgb_scale=rgb_scale,
+        gnss_input=bool(gnss_input),
     )

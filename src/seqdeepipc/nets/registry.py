@@ -48,7 +48,9 @@ class ModelSpec:
         proposed: the paper's own model: the default reference of every comparison.
         variant_keys: the variant options the builder takes; None = every builder option the variant
             files define.
-        base: for a variant of another model (the same-input baselines), that model's name.
+        base: for a variant of another model (``register_variant``: the same-input baselines), that
+            model's name.
+        fixed: the base builder's options the variant sets (they are not options of the variant).
     """
 
     name: str
@@ -60,6 +62,7 @@ class ModelSpec:
     proposed: bool = False
     variant_keys: Optional[Tuple[str, ...]] = None
     base: Optional[str] = None
+    fixed: Mapping[str, Any] = field(default_factory=dict)
 
     @property
     def options(self) -> Dict[str, Any]:
@@ -123,7 +126,6 @@ def register_model(
     study: bool = True,
     proposed: bool = False,
     variant_keys: Optional[Tuple[str, ...]] = None,
-    base: Optional[str] = None,
 ) -> Callable[[Callable[..., DrivingNet]], Callable[..., DrivingNet]]:
     """Decorator: register a builder under its own name (see ``ModelSpec`` for the fields)."""
 
@@ -136,23 +138,58 @@ def register_model(
             raise ValueError(
                 f"register_model({name!r}): the builder's options must be keyword-only, got {bad}"
             )
-        signature = inspect.signature(builder)
-
-        @functools.wraps(builder)
-        def build(**options: Any) -> DrivingNet:
-            bound = signature.bind(**options)
-            bound.apply_defaults()
-            net = builder(**bound.arguments)
-            # complete, so build_net(net.name, **net.config) rebuilds it; a builder's resolved values win
-            net.config = {**bound.arguments, **net.config}
-            return net
-
-        spec = ModelSpec(name, build, display, int(row), float(cost), study, proposed, variant_keys, base)
-        _REGISTRY[name] = spec
-        _described.cache_clear()
+        build = _named_builder(name, builder, {})
+        _add(ModelSpec(name, build, display, int(row), float(cost), study, proposed, variant_keys))
         return build
 
     return register
+
+
+def register_variant(
+    name: str, *, base: str, fixed: Mapping[str, Any], display: str, row: int, study: bool = False
+) -> ModelSpec:
+    """Register model ``name``: the builder of the (already registered) model ``base`` with the options
+    ``fixed`` set, e.g. the same-input baselines. Its cost and variant keys are the base's."""
+    parent = _REGISTRY.get(base)
+    if parent is None:
+        raise ValueError(f"register_variant({name!r}): import the module of base model {base!r} first")
+    if name in _REGISTRY and _REGISTRY[name].base != base:
+        raise ValueError(f"register_variant: a model called {name!r} is already registered")
+    unknown = sorted(set(fixed) - set(parent.options))
+    if unknown:
+        raise ValueError(f"register_variant({name!r}): {base!r} has no options {unknown}")
+    build = _named_builder(name, parent.builder.__wrapped__, dict(fixed))
+    spec = ModelSpec(
+        name, build, display, int(row), parent.cost, study, False, parent.variant_keys, base, dict(fixed)
+    )
+    _add(spec)
+    return spec
+
+
+def _named_builder(
+    name: str, builder: Callable[..., DrivingNet], fixed: Dict[str, Any]
+) -> Callable[..., DrivingNet]:
+    """``builder`` taking its options minus ``fixed``; the net it returns is called ``name`` and carries
+    its complete options in ``config``, so ``build_net(net.name, **net.config)`` rebuilds it."""
+    full = inspect.signature(builder)
+    public = full.replace(parameters=[p for n, p in full.parameters.items() if n not in fixed])
+
+    @functools.wraps(builder)
+    def build(**options: Any) -> DrivingNet:
+        bound = public.bind(**options)
+        bound.apply_defaults()
+        net = builder(**bound.arguments, **fixed)
+        net.name = name
+        net.config = {**bound.arguments, **net.config}  # a builder's resolved values (a preset's) win
+        return net
+
+    build.__signature__ = public  # what inspect.signature (the options) reports
+    return build
+
+
+def _add(spec: ModelSpec) -> None:
+    _REGISTRY[spec.name] = spec
+    _described.cache_clear()
 
 
 def unregister_model(name: str) -> None:
