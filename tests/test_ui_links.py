@@ -12,7 +12,7 @@ from omegaconf import OmegaConf
 
 import fake_data
 from seqdeepipc import tracking, ui_links
-from seqdeepipc.compare import log_to_parent
+from seqdeepipc.compare.publish import log_to_parent
 from seqdeepipc.data.datamodule import Go2DataModule
 
 BASE = "http://127.0.0.1:5000"

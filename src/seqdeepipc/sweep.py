@@ -171,7 +171,7 @@ def create_parent_run(config: DictConfig, sweep_dir: Path, sweep_id: str) -> str
     from mlflow.tracking import MlflowClient
 
     from . import tracking
-    from .compare import CELLS_TAG, format_cells, grid_from_overrides
+    from .compare.cells import CELLS_TAG, format_cells, grid_from_overrides
 
     uri = tracking.store_uri(str(config.logger.tracking_uri))
     client = MlflowClient(uri)
@@ -225,7 +225,7 @@ def compare_config(record: SweepRecord, options: dict | None = None) -> DictConf
 
 def build_tables(record: SweepRecord) -> list[Path]:
     """The comparison of one sweep (once per sweep; :func:`main` calls it when a job failed)."""
-    from .compare import compare
+    from .compare.command import compare
 
     paths = compare(compare_config(record, record.compare_options))
     record.tables_built = True

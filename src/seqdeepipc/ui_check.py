@@ -107,7 +107,8 @@ def build_store(folder: Path) -> Store:
     from mlflow.entities import Metric
     from mlflow.tracking import MlflowClient
 
-    from .compare import CELLS_TAG, compare, format_cells
+    from .compare.cells import CELLS_TAG, format_cells
+    from .compare.command import compare
 
     folder.mkdir(parents=True, exist_ok=True)
     uri = tracking.store_uri(f"sqlite:///{folder.resolve()}/mlflow/mlflow.db")
