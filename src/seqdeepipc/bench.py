@@ -3,8 +3,10 @@
 ``python -m seqdeepipc.bench [models=seq_deepipc,aim_mt] [seq=1,3]
 [what=cost,eager,torchscript,streaming,train,matmul,bev,data,synthetic] [device=cpu,cuda] [out=DIR]``
 
-Every argument is a plain ``key=value`` (no Hydra); lists are comma-separated; all by default
-(models: the four nets; seq: 1,3; device: cpu, plus cuda when torch sees a GPU). Results go to
+Every argument is a Hydra ``key=value`` override of conf/bench.yaml (which lists every key, its default
+and meaning; ``--help`` prints them); lists are comma-separated (``models=a,b``, read as a list, not a
+sweep) or YAML lists (``models=[a,b]``); all by default (models: the registry's study models; seq: 1,3;
+device: cpu, plus cuda when torch sees a GPU). Results go to
 ``DIR/results.json`` (a list of records ``{model, seq, what, device, median, min, max, unit, ...}``,
 latencies in ms) and ``DIR/results.md`` (summary per model x K, the targets met / missed, details).
 Each figure is the median of ``repeats`` timed runs after ``warmup`` untimed ones, with min and max.
@@ -42,14 +44,18 @@ import time
 from collections.abc import Callable
 from typing import Any
 
+from hydra.core.hydra_config import HydraConfig
+from omegaconf import DictConfig
+
 from seqdeepipc.benchmarks import models
-from seqdeepipc.benchmarks.args import DEFAULT_OUT, WHATS, BenchArgs, parse_args
+from seqdeepipc.benchmarks.args import DEFAULT_OUT, LISTS, WHATS, BenchArgs, from_config, parse_args
 from seqdeepipc.benchmarks.common import CPU_MEMORY_MEASURE, CUDA_MEMORY_MEASURE, record, torch_threads
 from seqdeepipc.benchmarks.cost import bench_cost
 from seqdeepipc.benchmarks.latency import bench_eager, bench_streaming, bench_torchscript
 from seqdeepipc.benchmarks.pipeline import bench_bev, bench_closed_loop, bench_data, bench_synthetic
 from seqdeepipc.benchmarks.report import evaluate_targets, render, to_markdown
 from seqdeepipc.benchmarks.training import bench_matmul, bench_train
+from seqdeepipc.config import hydra_main
 
 __all__ = [
     "BENCHMARKS",
@@ -108,9 +114,21 @@ def _load() -> float:
 
 
 def main(argv: list[str] | None = None) -> list[dict[str, Any]]:
-    """Run the requested benchmarks, write ``results.json`` and ``results.md``, return the records."""
-    argv = sys.argv[1:] if argv is None else list(argv)
-    args = parse_args(argv)
+    """Run the benchmarks ``argv`` (``key=value`` overrides of conf/bench.yaml) asks for, write
+    ``results.json`` and ``results.md``, return the records. ``None``: the command line, through Hydra."""
+    if argv is None:
+        return cli()
+    return run(parse_args(list(argv)), list(argv))
+
+
+@hydra_main("bench", lists=LISTS)
+def cli(cfg: DictConfig) -> list[dict[str, Any]]:
+    """``python -m seqdeepipc.bench``: conf/bench.yaml with the command line's overrides."""
+    return run(from_config(cfg), list(HydraConfig.get().overrides.task))
+
+
+def run(args: BenchArgs, argv: list[str]) -> list[dict[str, Any]]:
+    """The benchmarks of checked ``args``; ``argv`` is shown as the command in the report."""
     records: list[dict[str, Any]] = []
     t0, load0 = time.perf_counter(), _load()
     with torch_threads(args.threads) as threads:

@@ -17,6 +17,12 @@ from omegaconf import DictConfig, OmegaConf
 
 # Shipped inside the package, so a wheel install finds them from any folder.
 CONF_DIR = Path(__file__).resolve().parent / "conf"
+# The stand-alone commands' configs (bench, gpu_check): a folder of their own, so that none of their keys
+# is taken for one of the training config groups (bench's profile=true is no conf/profile/ choice).
+TOOLS_CONF_DIR = CONF_DIR / "tools"
+# The --help of every command (`override hydra/help: seqdeepipc`); the tools' folder has no hydra/help/ of
+# its own, so the one file is also put in Hydra's ConfigStore, which every config folder sees.
+HELP_CONFIG = CONF_DIR / "hydra" / "help" / "seqdeepipc.yaml"
 ALLOWED_SEQ = (1, 2, 3)
 
 
@@ -42,12 +48,62 @@ def compose_train(overrides: Sequence[str] = ()) -> DictConfig:
     resolve them: ``${hydra:runtime.cwd}`` has no value here, so an un-overridden ``paths.root_dir`` is
     set to :func:`default_root_dir` (after composing: a path needs no quoting that way)."""
     from hydra import compose, initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
 
-    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+    if GlobalHydra.instance().is_initialized():  # inside a Hydra entry point (e.g. the learning check)
         cfg = compose("train", overrides=list(overrides))
+    else:
+        with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+            cfg = compose("train", overrides=list(overrides))
     if not any(o.split("=", 1)[0].lstrip("+~") == "paths.root_dir" for o in overrides):
         cfg.paths.root_dir = str(default_root_dir())
     return cfg
+
+
+def split_list(value) -> list | None:
+    """A list option as a list: ``None`` stays ``None``; a string is split on commas (``"a,b"``, ``""`` -> ``[]``);
+    a list or tuple (a YAML list, ``key=[a,b]``) is taken as it is. The one normalisation of the
+    configuration-heavy commands' list keys, so ``key=a,b`` and ``key=[a,b]`` mean the same."""
+    if value is None:
+        return None
+    if isinstance(value, str):
+        return [v.strip() for v in value.split(",") if v.strip()]
+    if isinstance(value, (list, tuple)) or OmegaConf.is_list(value):
+        return list(value)
+    return [value]
+
+
+def bracket_lists(argv: Sequence[str], keys: Sequence[str]) -> list[str]:
+    """``key=a,b`` -> ``key=[a,b]`` for the list ``keys``: to Hydra a bare comma means a multirun sweep, but
+    these commands have always read it as a list (``models=a,b seq=1,3``). Other arguments, and values
+    already bracketed or quoted, are left as they are."""
+    out = []
+    for arg in argv:
+        key, sep, value = arg.partition("=")
+        if sep and key.lstrip("+~") in keys and "," in value and value[:1] not in "[('\"":
+            arg = f"{key}=[{value}]"
+        out.append(arg)
+    return out
+
+
+def config_dir(config_name: str) -> Path:
+    """The folder of ``config_name``: :data:`TOOLS_CONF_DIR` for a stand-alone command, else :data:`CONF_DIR`."""
+    return TOOLS_CONF_DIR if (TOOLS_CONF_DIR / f"{config_name}.yaml").is_file() else CONF_DIR
+
+
+def compose_app(config_name: str, argv: Sequence[str] = (), lists: Sequence[str] = ()) -> DictConfig:
+    """<config folder>/<config_name>.yaml with the command-line ``argv`` (``key=a,b`` lists as
+    :func:`bracket_lists`), outside a Hydra run: what that command's Hydra entry point receives."""
+    from hydra import compose, initialize_config_dir
+
+    with initialize_config_dir(config_dir=str(config_dir(config_name)), version_base="1.3"):
+        return compose(config_name, overrides=bracket_lists(argv, lists))
+
+
+def config_keys(config_name: str) -> list[str]:
+    """The top-level keys of ``config_name``'s own file (not what its defaults add)."""
+    data = OmegaConf.load(config_dir(config_name) / f"{config_name}.yaml")
+    return sorted(k for k in data if k not in ("defaults", "hydra"))
 
 
 def user_config_dirs(argv: Sequence[str]) -> list[tuple[str, str]]:
@@ -91,18 +147,21 @@ def check_user_config_dirs(argv: Sequence[str]) -> None:
         )
 
 
-def hydra_main(config_name: str) -> Callable:
+def hydra_main(config_name: str, lists: Sequence[str] = ()) -> Callable:
     """``hydra.main`` on the package's config folder, after :func:`check_user_config_dirs` on the command
-    line: the one decorator of every entry point."""
+    line: the one decorator of every entry point. ``lists``: keys whose bare ``key=a,b`` is a list, not a
+    sweep (:func:`bracket_lists`)."""
     import hydra
 
     def decorate(fn: Callable) -> Callable:
-        run = hydra.main(version_base="1.3", config_path=str(CONF_DIR), config_name=config_name)(fn)
+        folder = str(config_dir(config_name))
+        run = hydra.main(version_base="1.3", config_path=folder, config_name=config_name)(fn)
 
         @functools.wraps(fn)
         def main(*args, **kwargs):
             if not args and not kwargs:  # a command line, not a call with a config
                 check_user_config_dirs(sys.argv[1:])
+                sys.argv[1:] = bracket_lists(sys.argv[1:], lists)
             return run(*args, **kwargs)
 
         return main
@@ -114,6 +173,13 @@ def _pid() -> str:
     return str(os.getpid())
 
 
+def _store_help() -> None:
+    from hydra.core.config_store import ConfigStore
+
+    ConfigStore.instance().store(group="hydra/help", name="seqdeepipc", node=OmegaConf.load(HELP_CONFIG))
+
+
+_store_help()
 for _name, _fn in {"check_seq": check_seq, "pid": _pid}.items():
     if not OmegaConf.has_resolver(_name):
         OmegaConf.register_new_resolver(_name, _fn)

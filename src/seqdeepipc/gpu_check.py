@@ -21,7 +21,8 @@ One command on one GPU, no downloads (it writes its own synthetic data), about 6
 
 Writes ``OUT/gpu_check.json`` and ``OUT/gpu_check.md``; the exit status is 0 when every gate passes.
 
-Keys: ``out=logs/gpu_check`` ``device=cuda|cpu`` ``models=<the study's models>`` ``seq=1,3``
+Keys (Hydra overrides of conf/gpu_check.yaml, which says what each means; ``--help`` prints them; lists
+comma-separated or ``[a,b]``): ``out=logs/gpu_check`` ``device=cuda|cpu`` ``models=<the study's models>`` ``seq=1,3``
 ``size=128x256`` ``batch=5`` ``steps=50`` ``epochs=3`` ``precisions=32,bf16-mixed,16-mixed`` (of the
 first step) ``train=true`` (phases 3 and 4) ``bench=true``
 ``budget=480`` (seconds; the benchmarks get what is left) ``workers=8`` (data generation and loading)
@@ -45,9 +46,11 @@ from pathlib import Path
 from typing import Any
 
 import torch
+from omegaconf import DictConfig, OmegaConf
 from torch import Tensor
 
 from seqdeepipc.benchmarks.inputs import random_batch
+from seqdeepipc.config import compose_app, hydra_main, split_list
 from seqdeepipc.losses import LOSS_TASKS, task_losses
 from seqdeepipc.nets.registry import list_models, proposed_model
 from seqdeepipc.weighting import PAPER_GROUPS, MGNAsCoded
@@ -82,7 +85,14 @@ class Args:
     tiny: bool = False
 
 
-def _bool(text: str) -> bool:
+TINY = {"size": (32, 64), "batch": 2, "steps": 2, "epochs": 1, "workers": 0}  # tiny=true's defaults
+LISTS = ("models", "seq", "precisions")  # key=a,b is a list (conf/gpu_check.yaml)
+
+
+def _bool(value: Any) -> bool:
+    if isinstance(value, bool):
+        return value
+    text = str(value)
     if text.lower() in ("1", "true", "yes", "on"):
         return True
     if text.lower() in ("0", "false", "no", "off"):
@@ -90,7 +100,8 @@ def _bool(text: str) -> bool:
     raise ValueError(f"expected true or false, got {text!r}")
 
 
-def _size(text: str) -> tuple[int, int]:
+def _size(value: Any) -> tuple[int, int]:
+    text = value if isinstance(value, str) else "x".join(str(v) for v in split_list(value))
     h, sep, w = text.lower().partition("x")
     if (
         not sep
@@ -105,16 +116,20 @@ def _size(text: str) -> tuple[int, int]:
     return int(h), int(w)
 
 
+def _strs(value: Any) -> list[str]:
+    return [str(v) for v in split_list(value)]
+
+
 PARSERS = {
-    "out": Path,
+    "out": lambda v: Path(str(v)),
     "device": str,
-    "models": lambda v: [m for m in v.split(",") if m],
-    "seq": lambda v: [int(k) for k in v.split(",") if k],
+    "models": _strs,
+    "seq": lambda v: [int(k) for k in split_list(v)],
     "size": _size,
     "batch": int,
     "steps": int,
     "epochs": int,
-    "precisions": lambda v: [p for p in v.split(",") if p],
+    "precisions": _strs,
     "train": _bool,
     "bench": _bool,
     "budget": float,
@@ -125,20 +140,33 @@ PARSERS = {
 
 
 def parse_args(argv: list[str]) -> Args:
-    """``key=value`` arguments (see the module docstring); a bad one is refused by name."""
-    values: dict[str, Any] = {}
+    """``key=value`` overrides of conf/gpu_check.yaml (see the module docstring), checked by
+    :func:`from_config`; a bad one is refused by name."""
     for arg in argv:
-        key, sep, value = arg.partition("=")
+        key, sep, _ = arg.partition("=")
         if not sep or key not in PARSERS:
             raise ValueError(
                 f"gpu_check: unknown argument {arg!r}; expected key=value with key in {sorted(PARSERS)}"
             )
+    return from_config(compose_app("gpu_check", argv, LISTS))
+
+
+def _shown(value: Any) -> str:
+    return ",".join(map(str, value)) if OmegaConf.is_list(value) else str(value)
+
+
+def from_config(cfg: Any) -> Args:
+    """conf/gpu_check.yaml's values as checked :class:`Args` (``null``: the default, or tiny=true's)."""
+    values: dict[str, Any] = {}
+    for key, parse in PARSERS.items():
+        if cfg[key] is None:
+            continue
         try:
-            values[key] = PARSERS[key](value)
-        except ValueError as err:
-            raise ValueError(f"gpu_check: {key}={value!r}: {err}") from err
+            values[key] = parse(cfg[key])
+        except (ValueError, TypeError) as err:
+            raise ValueError(f"gpu_check: {key}={_shown(cfg[key])!r}: {err}") from err
     if values.get("tiny"):  # toy sizes unless given explicitly
-        values = {"size": (32, 64), "batch": 2, "steps": 2, "epochs": 1, "workers": 0, **values}
+        values = {**TINY, **values}
     args = Args(**values)
     if args.device not in ("cuda", "cpu"):
         raise ValueError(f"gpu_check: device={args.device!r}: expected cuda or cpu")
@@ -597,7 +625,26 @@ def _run(args: Args) -> dict[str, Any]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = parse_args(sys.argv[1:] if argv is None else argv)
+    """The check of ``argv`` (``key=value`` overrides of conf/gpu_check.yaml); ``None``: the command line,
+    through Hydra."""
+    if argv is None:
+        cli()  # exits with the status
+    return check(parse_args(argv))
+
+
+@hydra_main("gpu_check", lists=LISTS)
+def cli(cfg: DictConfig) -> int:
+    """``python -m seqdeepipc.gpu_check``: conf/gpu_check.yaml with the command line's overrides; exits with
+    :func:`check`'s status (Hydra drops a task's return value)."""
+    try:
+        args = from_config(cfg)
+    except ValueError as err:
+        raise SystemExit(str(err)) from None
+    raise SystemExit(check(args))
+
+
+def check(args: Args) -> int:
+    """:func:`run`, the report printed; 0 when every gate passed."""
     os.environ.setdefault("PYTHONUNBUFFERED", "1")
     report = run(args)
     print(to_markdown(report))
@@ -606,4 +653,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    cli()

@@ -1,10 +1,17 @@
-"""The benchmark's ``key=value`` arguments (no Hydra: the benchmark must start fast and stand alone)."""
+"""The benchmark's arguments: conf/bench.yaml (every key, its default and meaning) with the command line's
+``key=value`` overrides, composed by Hydra; :func:`from_config` turns the config into :class:`BenchArgs`
+and refuses a bad value by its key. Lists are YAML lists or comma-separated strings (``models=a,b``).
+Only Hydra/OmegaConf are imported here: the benchmark starts without the training stack."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
+
+from omegaconf import OmegaConf
+
+from seqdeepipc.config import compose_app, config_keys, split_list
 
 # every benchmark name, in the order they run by default (``bench.BENCHMARKS`` implements each)
 WHATS = (
@@ -30,8 +37,17 @@ FUSIONS = ("ema", "sum")
 CACHES = ("none", "packed")
 DEFAULT_OUT = Path("logs") / "bench"
 DEFAULT_SIZE = (128, 256)
-# quick=true: the same measurements with the fewest repeats (explicit arguments still win)
-QUICK = {"repeats": 1, "warmup": 1, "train_repeats": 1, "batches": 5, "frames": 30, "min_time": 0.0}
+# conf/bench.yaml's null: this default, or with quick=true (the fewest repeats) the second value
+DEFAULTS = {
+    "repeats": (3, 1),
+    "min_time": (1.0, 0.0),
+    "warmup": (1, 1),
+    "train_repeats": (2, 1),
+    "batches": (20, 5),
+    "frames": (60, 30),
+}
+QUICK = {key: quick for key, (_, quick) in DEFAULTS.items()}
+LISTS = ("what", "models", "seq", "device", "workers", "cache", "variants", "fusions")
 
 
 def registered_models(study_only: bool = False) -> list[str]:
@@ -50,7 +66,7 @@ def default_devices() -> list[str]:
 
 @dataclass
 class BenchArgs:
-    """Parsed arguments; see ``seqdeepipc.bench`` for their meaning."""
+    """The checked arguments; conf/bench.yaml says what each means."""
 
     what: list[str] = field(default_factory=lambda: list(WHATS))
     models: list[str] = field(default_factory=lambda: registered_models(study_only=True))
@@ -59,15 +75,15 @@ class BenchArgs:
     out: Path = DEFAULT_OUT
     root: Path | None = None
     size: tuple[int, int] = DEFAULT_SIZE
-    repeats: int = 3
-    min_time: float = 1.0  # latency: keep repeating (up to 30) until each measurement has this many seconds
-    warmup: int = 1
-    train_repeats: int = 2
-    batches: int = 20
+    repeats: int = DEFAULTS["repeats"][0]
+    min_time: float = DEFAULTS["min_time"][0]  # latency: repeat (up to 30) until a figure has this many s
+    warmup: int = DEFAULTS["warmup"][0]
+    train_repeats: int = DEFAULTS["train_repeats"][0]
+    batches: int = DEFAULTS["batches"][0]
     workers: list[int] = field(default_factory=lambda: [0, 2])
     cache: list[str] = field(default_factory=lambda: list(CACHES))  # data: raw files and the packed cache
     batch_size: int = 5
-    frames: int = 60  # frames per route of generated datasets
+    frames: int = DEFAULTS["frames"][0]  # frames per route of generated datasets
     threads: int = 0  # 0 = torch's default
     variants: list[str] | None = None  # None = fp32 on CPU, all four on CUDA
     fusions: list[str] = field(default_factory=lambda: list(FUSIONS))
@@ -81,16 +97,10 @@ class BenchArgs:
         return list(VARIANTS) if device == "cuda" else ["fp32"]
 
 
-def _list(value: str) -> list[str]:
-    return [v for v in value.split(",") if v]
-
-
-def _ints(value: str) -> list[int]:
-    return [int(v) for v in _list(value)]
-
-
-def _bool(value: str) -> bool:
-    low = value.lower()
+def _bool(value: Any) -> bool:
+    if isinstance(value, bool):
+        return value
+    low = str(value).lower()
     if low in ("1", "true", "yes", "on"):
         return True
     if low in ("0", "false", "no", "off"):
@@ -98,23 +108,40 @@ def _bool(value: str) -> bool:
     raise ValueError(value)
 
 
-def _size(value: str) -> tuple[int, int]:
-    h, w = value.lower().split("x")
+def _size(value: Any) -> tuple[int, int]:
+    if isinstance(value, str):
+        h, w = value.lower().split("x")
+    else:
+        h, w = split_list(value)
     return int(h), int(w)
 
 
+def _path(value: Any) -> Path | None:
+    return None if value is None or str(value) == "" else Path(str(value))
+
+
+def _strs(value: Any) -> list[str] | None:
+    values = split_list(value)
+    return None if values is None else [str(v) for v in values]
+
+
+def _ints(value: Any) -> list[int] | None:
+    values = split_list(value)
+    return None if values is None else [int(v) for v in values]
+
+
 PARSERS: dict[str, Any] = {
-    "what": _list,
-    "models": _list,
+    "what": _strs,
+    "models": _strs,
     "seq": _ints,
-    "device": _list,
-    "out": Path,
-    "root": Path,
+    "device": _strs,
+    "out": _path,
+    "root": _path,
     "size": _size,
     "workers": _ints,
-    "variants": _list,
-    "fusions": _list,
-    "cache": _list,
+    "variants": _strs,
+    "fusions": _strs,
+    "cache": _strs,
     "quick": _bool,
     "profile": _bool,
     "min_time": float,
@@ -129,37 +156,60 @@ CHOICES = {
 }
 
 
+def _shown(value: Any) -> str:
+    """A value as the user wrote it: a list comma-separated, a string as itself."""
+    if OmegaConf.is_list(value) or isinstance(value, (list, tuple)):
+        return ",".join(str(v) for v in value)
+    return str(value)
+
+
 def parse_args(argv: list[str]) -> BenchArgs:
-    """``key=value`` pairs; lists are comma-separated; ``quick=true`` lowers the repeats first.
+    """The command line's ``key=value`` overrides on conf/bench.yaml (what ``python -m seqdeepipc.bench``
+    receives), checked: :func:`from_config`.
 
     Raises:
         SystemExit: with a message naming the key and what was expected.
     """
-    known = [f.name for f in fields(BenchArgs)]
-    given: dict[str, Any] = {}
+    known = config_keys("bench")
     for item in argv:
         if "=" not in item:
             raise SystemExit(
                 f"bench: expected key=value arguments, got {item!r} (keys: {', '.join(sorted(known))})"
             )
-        key, value = item.split("=", 1)
+        key = item.split("=", 1)[0]
         if key not in known:
             raise SystemExit(f"bench: unknown key {key!r}; expected one of {', '.join(sorted(known))}")
+    return from_config(compose_app("bench", argv, LISTS))
+
+
+def from_config(cfg: Any) -> BenchArgs:
+    """conf/bench.yaml's values (with overrides) as checked :class:`BenchArgs`; ``null`` = the default
+    (:data:`DEFAULTS`, the quick one with ``quick=true``; for the lists see the config's comments).
+
+    Raises:
+        SystemExit: with a message naming the key and what was expected.
+    """
+    given: dict[str, Any] = {}
+    for f in fields(BenchArgs):
+        value = cfg[f.name]
+        if value is None:
+            continue
         try:
-            given[key] = PARSERS.get(key, int)(value)
-        except ValueError:
+            given[f.name] = PARSERS.get(f.name, int)(value)
+        except (ValueError, TypeError):
+            key = f.name
             expected = (
                 "HxW, e.g. 128x256" if key == "size" else "true/false" if key in ("quick", "profile") else ""
             )
             raise SystemExit(
-                f"bench: {key}={value!r} is not valid" + (f" (expected {expected})" if expected else "")
+                f"bench: {key}={_shown(value)!r} is not valid"
+                + (f" (expected {expected})" if expected else "")
             ) from None
-    args = BenchArgs()
-    if given.get("quick"):
-        for key, value in QUICK.items():
-            setattr(args, key, value)
-    for key, value in given.items():
-        setattr(args, key, value)
+    args = BenchArgs(**given)
+    quick = args.quick
+    for key, (default, fast) in DEFAULTS.items():
+        if key not in given:
+            setattr(args, key, fast if quick else default)
     _check(args)
     return args
 
