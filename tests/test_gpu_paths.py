@@ -24,6 +24,7 @@ from omegaconf import open_dict
 from torch.overrides import TorchFunctionMode
 
 import seqdeepipc
+from model_params import model_params
 from seqdeepipc.benchmarks.inputs import random_batch
 from seqdeepipc.benchmarks.models import net_options
 from seqdeepipc.config import CONF_DIR
@@ -115,7 +116,7 @@ def test_the_recorder_catches_a_factory_without_device():
     assert rec.calls == [f"test_gpu_paths.py:{line} zeros", f"test_gpu_paths.py:{line} tensor"]
 
 
-@pytest.mark.parametrize("model", MODELS)
+@pytest.mark.parametrize("model", model_params())
 def test_forward_loss_and_metrics_under_bf16_autocast_create_no_deviceless_tensor(model):
     net = make_net(model).train()
     batch = make_batch()

@@ -24,10 +24,11 @@ import pytest
 import torch
 from torch import Tensor, nn
 
+from model_params import model_params
 from seqdeepipc import geo
 from seqdeepipc.runtime import Artifact, FrameBuffer, GnssHeading, Navigator, load_artifact, read_route_file
 from seqdeepipc.runtime.preprocess import nearest_indices, prepare_frame
-from test_export import MODELS, PAPER_PROTOCOL, RATE_HZ, H, W, exported
+from test_export import PAPER_PROTOCOL, RATE_HZ, H, W, exported
 
 LAT0, LON0 = 34.7, 137.41
 PERIOD = 1.0 / RATE_HZ
@@ -240,7 +241,7 @@ def batch_from(raw: Dict[float, tuple], stamps: List[float], diag: dict, size) -
 
 
 @pytest.mark.parametrize("k", [1, 2, 3])
-@pytest.mark.parametrize("model", MODELS)
+@pytest.mark.parametrize("model", model_params())
 def test_streaming_with_the_feature_cache_equals_full_reencoding(model, k, export_root):
     art = artifact_for(model, export_root, k, seq_gap=2, bearing_gap=1)
     nav = Navigator(
@@ -493,7 +494,7 @@ def offline_evaluation(net, root: Path, k: int) -> tuple[Dict[str, float], float
 
 
 @pytest.mark.parametrize("k", [1, 2, 3])
-@pytest.mark.parametrize("model", MODELS)
+@pytest.mark.parametrize("model", model_params())
 def test_replay_gives_the_offline_control_mae(model, k, export_root, replay_root, tmp_path):
     from seqdeepipc.data.route import Route
     from seqdeepipc.runtime import replay

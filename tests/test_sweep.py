@@ -26,7 +26,7 @@ from seqdeepipc.config import CONF_DIR
 from seqdeepipc.nets.registry import display_name, list_models
 
 REPO = Path(__file__).resolve().parents[1]
-MODELS = tuple(list_models())  # the registry: a new model is tested with no edit here
+MODELS = tuple(list_models(study_only=True))  # the registry's study: a new study model is swept with no edit
 # One batch per stage, no checkpoints, no figures, cheap statistics at the end of the sweep, and fixed task
 # weights: MGN's second-order step is a third of a job's time here and has its own tests (test_weighting,
 # test_train); these tests are about the sweep.

@@ -13,17 +13,18 @@ from hydra import compose, initialize_config_dir
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import open_dict
 
+from model_params import model_params
 from seqdeepipc.config import CONF_DIR
 from seqdeepipc.metrics import METRICS
-from seqdeepipc.nets.registry import get_spec, list_models
+from seqdeepipc.nets.registry import get_spec
 from seqdeepipc.train import best_checkpoint, build_trainer, train
-
-MODELS = tuple(list_models())  # the registry: a new model is tested with no edit here
 
 
 def expected_metrics(model: str) -> set[str]:
     """A registered model's Table 3 metrics: those of its tasks, and the blended control if it plans."""
-    tasks = set(get_spec(model).tasks) | ({"control_blended"} if "waypoints" in get_spec(model).tasks else set())
+    tasks = set(get_spec(model).tasks) | (
+        {"control_blended"} if "waypoints" in get_spec(model).tasks else set()
+    )
     return {m.name for m in METRICS if m.output in tasks and m.title and not m.pooled}
 
 
@@ -43,7 +44,7 @@ def make_cfg(root: Path, out: Path, *overrides: str):
 
 
 # K = 1 for every model here; all 12 model x K cells also run in tests/test_sweep.py's smoke multirun.
-@pytest.mark.parametrize("model", MODELS)
+@pytest.mark.parametrize("model", model_params())
 @pytest.mark.parametrize(
     "seq", [1, pytest.param(2, marks=pytest.mark.slow), pytest.param(3, marks=pytest.mark.slow)]
 )
