@@ -84,16 +84,7 @@ class AimMT(DrivingNet):
         self.check_frame(rgb)
         x = self.preprocess(rgb)
         if self.depth_input:
-            if (
-                depth.dim() != 4
-                or depth.shape[1] != 1
-                or depth.shape[0] != x.shape[0]
-                or depth.shape[2:] != x.shape[2:]
-            ):
-                raise ValueError(
-                    self.name + ": depth frame must be B x 1 x H x W like rgb, got " + str(list(depth.shape))
-                )
-            x = torch.cat([x, torch.nan_to_num(depth.to(x.dtype), nan=0.0)], dim=1)  # as huang's loader
+            x = self.rgbd(x, depth)
         feats = self.rgb_encoder(x)
         neck = torch.cat([up2(feats[4]), feats[3]], dim=1)  # up(f4) shared by both decoders
         skips = [feats[2], feats[1], feats[0]]

@@ -68,6 +68,20 @@ class DrivingNet(nn.Module):
                 + str(list(rgb.shape[2:]))
             )
 
+    def rgbd(self, x: Tensor, depth: Tensor) -> Tensor:
+        """``cat[x, depth]`` for an early-fusion stem: ``depth`` one B x 1 x H x W frame like ``x``, NaN
+        holes read as 0 (the authors' Huang et al. loader)."""
+        if (
+            depth.dim() != 4
+            or depth.shape[1] != 1
+            or depth.shape[0] != x.shape[0]
+            or depth.shape[2:] != x.shape[2:]
+        ):
+            raise ValueError(
+                self.name + ": depth frame must be B x 1 x H x W like rgb, got " + str(list(depth.shape))
+            )
+        return torch.cat([x, torch.nan_to_num(depth.to(x.dtype), nan=0.0)], dim=1)
+
     def _check_key(self, batch: Dict[str, Tensor], key: str, expected: List[int], what: str) -> Tensor:
         if key not in batch:
             raise ValueError(self.name + ": batch lacks '" + key + "' (" + what + ")")

@@ -84,18 +84,7 @@ class Huang(DrivingNet):
     def encode_frame(self, rgb: Tensor, points: Tensor, depth: Tensor) -> Dict[str, Tensor]:
         """layer4 features and seg of one RGB-D frame (``points`` is not read)."""
         self.check_frame(rgb)
-        x = self.preprocess(rgb)
-        if (
-            depth.dim() != 4
-            or depth.shape[1] != 1
-            or depth.shape[0] != x.shape[0]
-            or depth.shape[2:] != x.shape[2:]
-        ):
-            raise ValueError(
-                self.name + ": depth frame must be B x 1 x H x W like rgb, got " + str(list(depth.shape))
-            )
-        depth = torch.nan_to_num(depth.to(x.dtype), nan=0.0)  # the authors' loader maps NaN to 0
-        feats = self.rgbd_encoder(torch.cat([x, depth], dim=1))
+        feats = self.rgbd_encoder(self.rgbd(self.preprocess(rgb), depth))
         neck = torch.cat([up2(feats[4]), feats[3]], dim=1)
         return {
             "rgb_features": feats[4],
