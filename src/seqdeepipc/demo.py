@@ -37,6 +37,14 @@ def with_defaults(defaults: list[str], argv: list[str]) -> list[str]:
 
 
 def main(argv: list[str]) -> int:
+    if any(a in ("-h", "--help") for a in argv):
+        print(
+            f"usage: python -m seqdeepipc.demo [TRAINING OVERRIDE ...]\n\n{__doc__.strip()}\n\n"
+            f"Defaults: {' '.join(DEFAULTS)}. Every argument is a training override (key=value of "
+            "python -m seqdeepipc.train, e.g. model=<name> seq=1 trainer.max_epochs=5; "
+            "python -m seqdeepipc.train --help lists them)."
+        )
+        return 0
     overrides = with_defaults(DEFAULTS, argv)
     started = time.time()
     cmd = [sys.executable, "-m", "seqdeepipc.train", *overrides]

@@ -27,6 +27,7 @@ from .demo import with_defaults
 from .figures import save_baseline_ratios
 from .metrics import METRICS
 from .nets.registry import get_spec, list_models
+
 DEFAULTS = ["seq=1", "profile=quick", "trainer.max_epochs=20"]  # each can be overridden: ARGS="seq=3"
 # the metrics spec: the titled metrics are shown, the learnt outputs' are judged
 COLUMNS = tuple(m.name for m in METRICS if m.title)
@@ -143,6 +144,14 @@ def all_clear(results: list[dict], baseline: dict[str, float]) -> bool:
 
 
 def main(argv: list[str]) -> int:
+    if any(a in ("-h", "--help") for a in argv):
+        print(
+            "usage: python -m seqdeepipc.learning_check [models=a,b] [jobs=N] [TRAINING OVERRIDE ...]\n\n"
+            f"{__doc__.strip()}\n\nmodels: default the registry's study models ({','.join(list_models(study_only=True))}); "
+            f"jobs: default 1. Training defaults: {' '.join(DEFAULTS)} (e.g. seq=3 or trainer.max_epochs=5 "
+            "override them; python -m seqdeepipc.train --help lists every key)."
+        )
+        return 0
     models, jobs, extra = tuple(list_models(study_only=True)), 1, []
     for a in argv:
         if a.startswith("models="):

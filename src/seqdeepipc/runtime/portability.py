@@ -137,8 +137,12 @@ def measure_and_record(artifact_dir: str | Path, pythons: Sequence[str | Path]) 
 
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
+    usage = "usage: python -m seqdeepipc.runtime.portability ARTIFACT_DIR [PYTHON ...]"
+    if any(a in ("-h", "--help") for a in argv):
+        print(f"{__doc__.strip()}\n\n{usage}")
+        return 0
     if not argv:
-        raise SystemExit("usage: python -m seqdeepipc.runtime.portability ARTIFACT_DIR [PYTHON ...]")
+        raise SystemExit(usage)
     pythons = argv[1:] or default_pythons()
     if not pythons:
         raise SystemExit("no interpreters given and no .venv-runtime-*/bin/python here (make runtime-check)")

@@ -224,7 +224,11 @@ def parse_args(argv: Sequence[str]) -> Dict[str, Any]:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    args = parse_args(sys.argv[1:] if argv is None else argv)
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if any(a in ("-h", "--help") for a in argv):
+        print(f"{__doc__.strip()}\n\n{USAGE}")
+        return 0
+    args = parse_args(argv)
     result = replay(**args)
     s = result.summary()
     print(f"{s['frames']} frames, {s['controlled']} controlled, control MAE {s['ctrl_mae']:.4f}")

@@ -167,6 +167,9 @@ def prepare(out: str | Path) -> Dict[str, Path]:
 
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
+    if any(a in ("-h", "--help") for a in argv):
+        print(f"{__doc__.strip()}\n\n{USAGE}")
+        return 0
     positional = [a for a in argv if "=" not in a]
     options = dict(a.split("=", 1) for a in argv if "=" in a)
     command = positional[0] if positional else ""

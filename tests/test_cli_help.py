@@ -1,0 +1,85 @@
+"""``python -m <command> --help`` works for every entry point of the package: exit status 0 and a text
+that names the command's main options. The entry points are found in the source (a ``__main__.py`` or an
+``if __name__ == "__main__":`` block), so a new command is covered with no edit here; they run
+concurrently, each in its own interpreter."""
+
+from __future__ import annotations
+
+import os
+import re
+import subprocess
+import sys
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import pytest
+
+SRC = Path(__file__).resolve().parents[1] / "src"
+MAIN_BLOCK = re.compile(r"^if __name__ == [\"']__main__[\"']:", re.M)
+# What the help of a command must mention (its main options); a command not listed must still print
+# some lines and exit 0.
+MAIN_OPTIONS = {
+    "seqdeepipc.bench": ["models", "seq", "what", "device", "out", "quick", "size"],
+    "seqdeepipc.gpu_check": ["device", "models", "tiny", "budget", "out"],
+    "seqdeepipc.learning_check": ["models", "jobs", "seq", "trainer"],
+    "seqdeepipc.demo": ["training override", "seq=3", "profile=quick"],
+    "seqdeepipc.train": ["model", "seq", "seed", "variant", "profile", "data"],
+    "seqdeepipc.evaluate": ["ckpt_path", "data"],
+    "seqdeepipc.closed_loop": ["artifact", "routes", "episodes", "policy"],
+    "seqdeepipc.compare": ["sweep_dir"],
+    "seqdeepipc.export": ["ckpt_path", "format"],
+    "seqdeepipc.sweep": ["model", "seq"],  # the training config's help (a sweep is train -m)
+    "seqdeepipc.info": ["--"],
+    "seqdeepipc.runtime.replay": ["ARTIFACT", "ROUTE_DIR", "out="],
+    "seqdeepipc.runtime.selfcheck": ["prepare", "record", "check"],
+    "seqdeepipc.runtime.portability": ["ARTIFACT_DIR", "PYTHON"],
+}
+
+
+def entry_points() -> list[str]:
+    """Every ``python -m`` module of the package: packages with a ``__main__.py``, modules with a main block."""
+    found = []
+    for path in sorted((SRC / "seqdeepipc").rglob("*.py")):
+        if path.name == "__main__.py":
+            found.append(".".join(path.parent.relative_to(SRC).parts))
+        elif path.name != "__init__.py" and MAIN_BLOCK.search(path.read_text(encoding="utf-8")):
+            found.append(".".join(path.with_suffix("").relative_to(SRC).parts))
+    return found
+
+
+def _help(module: str) -> tuple[str, int, str]:
+    env = dict(os.environ, PYTHONPATH=str(SRC), HYDRA_FULL_ERROR="1", OMP_NUM_THREADS="1")
+    proc = subprocess.run(
+        [sys.executable, "-m", module, "--help"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env=env,
+        stdin=subprocess.DEVNULL,
+    )
+    return module, proc.returncode, proc.stdout + proc.stderr
+
+
+@pytest.fixture(scope="module")
+def helps() -> dict[str, tuple[int, str]]:
+    modules = entry_points()
+    with ThreadPoolExecutor(max_workers=min(len(modules), 2 * (os.cpu_count() or 1))) as pool:
+        return {m: (rc, out) for m, rc, out in pool.map(_help, modules)}
+
+
+def test_entry_points_are_found():
+    modules = entry_points()
+    assert {"seqdeepipc.bench", "seqdeepipc.train", "seqdeepipc.closed_loop", "seqdeepipc.nets"} <= set(
+        modules
+    )
+    assert not any(m.endswith(".__main__") for m in modules)
+
+
+def test_every_command_has_a_help(helps):
+    failed = {m: out[-2000:] for m, (rc, out) in helps.items() if rc != 0}
+    assert not failed, f"--help exited non-zero: {failed}"
+    for module, (_, out) in helps.items():
+        assert len(out.strip().splitlines()) >= 3, f"{module} --help says too little:\n{out}"
+        missing = [o for o in MAIN_OPTIONS.get(module, []) if o not in out]
+        assert not missing, f"{module} --help does not mention {missing}:\n{out}"
+        assert "Traceback" not in out, f"{module} --help:\n{out}"
