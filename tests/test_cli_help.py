@@ -1,15 +1,15 @@
 """``python -m <command> --help`` works for every entry point of the package: exit status 0 and a text
 that names the command's main options. The entry points are found in the source (a ``__main__.py`` or an
-``if __name__ == "__main__":`` block), so a new command is covered with no edit here; they run
-concurrently, each in its own interpreter."""
+``if __name__ == "__main__":`` block), so a new command is covered with no edit here; they run one
+after the other in one interpreter."""
 
 from __future__ import annotations
 
+import json
 import os
 import re
 import subprocess
 import sys
-from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import pytest
@@ -47,24 +47,48 @@ def entry_points() -> list[str]:
     return found
 
 
-def _help(module: str) -> tuple[str, int, str]:
-    env = dict(os.environ, PYTHONPATH=str(SRC), HYDRA_FULL_ERROR="1", OMP_NUM_THREADS="1")
-    proc = subprocess.run(
-        [sys.executable, "-m", module, "--help"],
-        capture_output=True,
-        text=True,
-        timeout=300,
-        env=env,
-        stdin=subprocess.DEVNULL,
-    )
-    return module, proc.returncode, proc.stdout + proc.stderr
+# Runs every ``--help`` in ONE fresh interpreter, one after the other, as ``python -m`` would (runpy with
+# run_name="__main__"): the shared imports (torch, hydra, lightning) load once instead of once a command.
+RUNNER = """
+import contextlib, io, json, runpy, sys, warnings
+results = {}
+for module in sys.argv[1:]:
+    out = io.StringIO()
+    code = 0
+    sys.argv = [module, "--help"]
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(out), warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        try:
+            runpy.run_module(module, run_name="__main__", alter_sys=True)
+        except SystemExit as exit:
+            code = exit.code if isinstance(exit.code, int) else (0 if exit.code is None else 1)
+        except BaseException as err:
+            import traceback
+            traceback.print_exc(file=out)
+            code = 1
+    try:
+        from hydra.core.global_hydra import GlobalHydra
+        GlobalHydra.instance().clear()
+    except ImportError:
+        pass
+    results[module] = [code, out.getvalue()]
+print("\\n" + json.dumps(results))
+"""
 
 
 @pytest.fixture(scope="module")
 def helps() -> dict[str, tuple[int, str]]:
-    modules = entry_points()
-    with ThreadPoolExecutor(max_workers=min(len(modules), 2 * (os.cpu_count() or 1))) as pool:
-        return {m: (rc, out) for m, rc, out in pool.map(_help, modules)}
+    env = dict(os.environ, PYTHONPATH=str(SRC), HYDRA_FULL_ERROR="1", OMP_NUM_THREADS="1")
+    proc = subprocess.run(
+        [sys.executable, "-c", RUNNER, *entry_points()],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        env=env,
+        stdin=subprocess.DEVNULL,
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return {m: (rc, out) for m, (rc, out) in json.loads(proc.stdout.strip().splitlines()[-1]).items()}
 
 
 def test_entry_points_are_found():
