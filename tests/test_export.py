@@ -22,6 +22,8 @@ import torch
 from seqdeepipc import control
 from seqdeepipc import export as ex
 from seqdeepipc.data.layout import CLASS_NAMES, PALETTE
+from seqdeepipc.export import artifact as ex_artifact
+from seqdeepipc.export import onnx as ex_onnx
 from seqdeepipc.nets import (
     build_net,
     count_parameters,
@@ -35,7 +37,8 @@ from seqdeepipc.runtime.artifact import MANIFEST_FILE, read_manifest, sha256_fil
 MODELS = tuple(list_models())  # the registry: a new model is tested with no edit here
 H, W = 32, 64
 RATE_HZ = 4.0
-EXPORT_K = {m: 1 + i % 3 for i, m in enumerate(MODELS)}  # the K each fixture checkpoint trained: 1, 2, 3, 1, ...
+# the K each fixture checkpoint trained: 1, 2, 3, 1, ...
+EXPORT_K = {m: 1 + i % 3 for i, m in enumerate(MODELS)}
 SEEDS = {m: i + 1 for i, m in enumerate(MODELS)}
 HAS_ONNX = ex.onnx_missing() is None
 PAPER_PROTOCOL = {
@@ -310,7 +313,7 @@ def test_parity_failure_refuses_to_write(export_root, tmp_path, monkeypatch):
     broken = copy.deepcopy(e.net)
     with torch.no_grad():
         broken.planner.waypoint_head.weight.add_(1e-3)  # a subtly different network behind the same name
-    monkeypatch.setattr(ex, "script_net", lambda net: torch.jit.script(broken))
+    monkeypatch.setattr(ex_artifact, "script_net", lambda net: torch.jit.script(broken))
     out = tmp_path / "refused"
     with pytest.raises(
         ex.ParityError, match=r"TorchScript file does not match the eager network: .*'waypoints'"
@@ -412,9 +415,9 @@ def test_onnx_graph_failing_parity_is_refused_and_torchscript_kept(export_root, 
         with torch.no_grad():
             return {k: v + 1e-4 for k, v in e.net(dict(batch)).items()}
 
-    monkeypatch.setattr(ex, "onnx_missing", lambda: None)
-    monkeypatch.setattr(ex, "export_onnx", fake_export)
-    monkeypatch.setattr(ex, "run_onnx", off_by_a_bit)
+    monkeypatch.setattr(ex_onnx, "onnx_missing", lambda: None)
+    monkeypatch.setattr(ex_onnx, "export_onnx", fake_export)
+    monkeypatch.setattr(ex_onnx, "run_onnx", off_by_a_bit)
     with pytest.warns(UserWarning, match="ONNX refused: the ONNX graph"):
         result = ex.export(e.source, tmp_path / "a", parity_batch_size=1, log_to_mlflow=False)
     assert sorted(p.name for p in (tmp_path / "a").iterdir()) == ["aim_mt_K1.ts", MANIFEST_FILE]

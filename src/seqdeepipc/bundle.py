@@ -16,7 +16,7 @@ from torch import nn
 
 from .checkpoint_io import check_keys, load_checkpoint
 
-BUNDLE_KEY = "seqdeepipc"
+BUNDLE_KEY = "seqdeepipc"  # the section NavModule.on_save_checkpoint (lit.py) writes with these two
 BUNDLE_VERSION = 1
 NET_PREFIX = "net."
 CHECKPOINT = "a seqdeepipc training checkpoint (.ckpt, written by seqdeepipc.train)"

@@ -17,6 +17,7 @@ import lightning as L
 import torch
 from torch import Tensor, nn
 
+from .bundle import BUNDLE_KEY, BUNDLE_VERSION
 from .control import ControlPolicy
 from .data.layout import CLASS_NAMES
 from .losses import LOSS_TASKS, task_losses
@@ -245,8 +246,8 @@ class NavModule(L.LightningModule):
     # ------------------------------------------------------------------------------------ checkpointing
     def on_save_checkpoint(self, checkpoint: dict) -> None:
         # Self-describing: the network can be rebuilt from the checkpoint alone; RNG state makes resume exact.
-        checkpoint["seqdeepipc"] = {
-            "version": 1,
+        checkpoint[BUNDLE_KEY] = {  # read back by seqdeepipc.bundle
+            "version": BUNDLE_VERSION,
             "net_name": self.net.name,
             "net_config": dict(self.net.config),
             "protocol": self.protocol,
@@ -264,9 +265,9 @@ class NavModule(L.LightningModule):
         }
 
     def on_load_checkpoint(self, checkpoint: dict) -> None:
-        info = checkpoint.get("seqdeepipc")
+        info = checkpoint.get(BUNDLE_KEY)
         if info is None:
-            raise ValueError("not a seqdeepipc checkpoint: the 'seqdeepipc' section is missing")
+            raise ValueError(f"not a seqdeepipc checkpoint: the '{BUNDLE_KEY}' section is missing")
         if info["net_name"] != self.net.name:
             raise ValueError(
                 f"checkpoint holds model {info['net_name']!r} but the config builds {self.net.name!r}; "

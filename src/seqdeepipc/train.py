@@ -151,7 +151,8 @@ def run_closed_loop(cfg: DictConfig, ckpt: str, out_dir: Path) -> dict[str, floa
 
     Runs in a subprocess: the closed loop is a Hydra app of its own and this job already holds Hydra.
     """
-    from .export import export, source_from_checkpoint
+    from .export.artifact import export
+    from .export.source import source_from_checkpoint
 
     artifact_dir = out_dir / "export"
     export(source_from_checkpoint(ckpt), artifact_dir, formats=("torchscript",), log_to_mlflow=False)

@@ -35,4 +35,5 @@ hydra:
   run:
     dir: ${paths.log_dir}/export/_runs/${now:%Y%m%d-%H%M%S}-${pid:}
   job:
+    name: export         # the job's name (its log file), as when the command was one module, export.py
     chdir: false

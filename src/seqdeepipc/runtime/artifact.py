@@ -16,6 +16,7 @@ from typing import Any, Dict
 
 import torch
 
+# The writer (seqdeepipc.export.manifest / .artifact) imports these: they are defined here only.
 MANIFEST_FILE = "manifest.json"
 MANIFEST_FORMAT = "seqdeepipc-artifact"
 MANIFEST_VERSION = 1

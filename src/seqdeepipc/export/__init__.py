@@ -1,0 +1,58 @@
+"""Export a trained network for the robot.
+
+``python -m seqdeepipc.export ckpt_path=... [format=[torchscript,onnx]] [out_dir=...]``
+
+Writes ``<name>.ts`` (``torch.jit.script`` of the eval-mode float32 network: ``forward(batch)``, the
+per-frame ``encode_frame`` and the decision step ``decide``), ``manifest.json`` beside it (also embedded
+in the ``.ts``) and, where the network allows and ``onnx`` + ``onnxruntime`` are installed, ``<name>.onnx``
+of the full K-frame forward. Every file is checked against the eager network on a realistic non-zero
+batch (max abs diff <= ``tolerance``, 1e-5) before it is written: a file that fails is refused.
+The PID and blend are not in the graph (their state lives in the onboard runtime); their constants
+are in the manifest. The files are logged to the training run in MLflow when the checkpoint names one.
+
+Sources: a training checkpoint (``.ckpt`` with the ``seqdeepipc`` section, see :mod:`seqdeepipc.bundle`)
+or a net file (``nets.checkpoints.save_net`` format, e.g. an authors' checkpoint converted with
+``python -m seqdeepipc.nets.convert``), whose K, gaps and frame rate come from the ``net_file`` section
+of ``conf/export.yaml`` and whose variant is inferred from its switches.
+
+One job per module: :mod:`.source` (reading the checkpoint or net file), :mod:`.manifest` (the manifest
+the runtime reads), :mod:`.parity` (the check against the eager network), :mod:`.onnx` (the ONNX graph),
+:mod:`.artifact` (writing the files), :mod:`.publish` (logging them to MLflow) and :mod:`.command` (the
+command and its Hydra entry point, run by ``__main__``).
+"""
+
+from .artifact import FORMATS, ExportResult, export, script_net
+from .command import main, main_from_config, parse_formats
+from .manifest import (
+    CONTROL_CHANNELS,
+    RECORDED_CHANNELS,
+    build_manifest,
+    control_policy,
+    control_section,
+    controller_of,
+    git_commit,
+    output_shapes,
+)
+from .onnx import ONNX_OPSET, OnnxForward, export_onnx, onnx_missing, onnx_part, run_onnx
+from .parity import TOLERANCE, ParityError, check_parity, compare_outputs, parity_batch
+from .publish import log_artifacts
+from .source import (
+    DATA_DEFAULTS,
+    PROTOCOL_KEYS,
+    SPEC_KEYS,
+    Source,
+    is_training_checkpoint,
+    source_from_checkpoint,
+    source_from_config,
+    source_from_net_file,
+)
+
+__all__ = [
+    "CONTROL_CHANNELS", "DATA_DEFAULTS", "FORMATS", "ONNX_OPSET", "PROTOCOL_KEYS", "RECORDED_CHANNELS",
+    "SPEC_KEYS", "TOLERANCE",
+    "ExportResult", "OnnxForward", "ParityError", "Source",
+    "build_manifest", "check_parity", "compare_outputs", "control_policy", "control_section", "controller_of",
+    "export", "export_onnx", "git_commit", "is_training_checkpoint", "log_artifacts", "main",
+    "main_from_config", "onnx_missing", "onnx_part", "output_shapes", "parity_batch", "parse_formats",
+    "run_onnx", "script_net", "source_from_checkpoint", "source_from_config", "source_from_net_file",
+]  # fmt: skip

@@ -1,0 +1,121 @@
+"""Write the artifact :mod:`seqdeepipc.runtime.artifact` reads: ``<name>.ts`` (``torch.jit.script`` of the
+eval-mode float32 network), ``manifest.json`` beside it (also embedded in the ``.ts``) and, optionally,
+``<name>.onnx``; every file passes the parity check before it is written."""
+
+from __future__ import annotations
+
+import json
+import os
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Dict, Sequence
+
+import torch
+from torch import nn
+
+from seqdeepipc.runtime.artifact import MANIFEST_FILE, sha256_file
+
+from .manifest import build_manifest, write_json
+from .onnx import onnx_part
+from .parity import TOLERANCE, check_parity, parity_batch
+from .publish import log_artifacts
+from .source import Source
+
+FORMATS = ("torchscript", "onnx")
+
+
+@dataclass
+class ExportResult:
+    """The files written (format -> path), the manifest, and what was skipped or logged."""
+
+    out_dir: Path
+    files: Dict[str, Path]
+    manifest: Dict[str, Any]
+    skipped: Dict[str, str] = field(default_factory=dict)
+    mlflow_logged: bool = False
+
+
+def script_net(net: nn.Module) -> torch.jit.ScriptModule:
+    """``torch.jit.script`` of the network (its ``forward``, ``encode_frame`` and ``decide``)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)
+        warnings.simplefilter("ignore", FutureWarning)
+        return torch.jit.script(net)
+
+
+def export(
+    source: Source,
+    out_dir: str | Path,
+    name: str | None = None,
+    formats: Sequence[str] = FORMATS,
+    tolerance: float = TOLERANCE,
+    parity_batch_size: int = 3,
+    log_to_mlflow: bool = True,
+    require_onnx: bool = False,
+) -> ExportResult:
+    """Script (and ONNX-export) ``source.net``, check parity, write the artifact; see the module docstring.
+
+    A TorchScript file that fails the parity check raises :class:`ParityError` and nothing is written. An
+    ONNX graph that cannot be made or fails the check is not written either; the manifest says why
+    (``files.onnx.status`` "skipped" or "refused") and the TorchScript artifact is still written, unless
+    ``require_onnx`` makes that an error too.
+    """
+    unknown = [f for f in formats if f not in FORMATS]
+    if unknown or "torchscript" not in formats:
+        raise ValueError(
+            f"format must list torchscript (and optionally onnx), from {FORMATS}; got {list(formats)}"
+        )
+    net = source.net.float().eval()
+    name = name or f"{net.name}_K{int(source.input_spec['seq_len'])}"
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    manifest = build_manifest(source, name)
+    batch = parity_batch(manifest, parity_batch_size)
+    with torch.no_grad():
+        expected = net(batch)
+    manifest_core = json.dumps(manifest, default=str)
+
+    ts_final, ts_tmp = out_dir / f"{name}.ts", out_dir / f".{name}.ts.tmp"
+    onnx_final, onnx_tmp = out_dir / f"{name}.onnx", out_dir / f".{name}.onnx.tmp"
+    files: Dict[str, Any] = {}
+    parity: Dict[str, Any] = {}
+    skipped: Dict[str, str] = {}
+    try:
+        scripted = script_net(net)
+        scripted.save(str(ts_tmp), _extra_files={MANIFEST_FILE: manifest_core})
+        loaded = torch.jit.load(str(ts_tmp))
+        # optimized_execution(False): no profiling runs (seconds on a big graph); the same kernels on the CPU
+        with torch.no_grad(), torch.jit.optimized_execution(False):
+            parity["torchscript"] = check_parity("the TorchScript file", expected, loaded(batch), tolerance)
+        files["torchscript"] = {"file": ts_final.name}
+        if "onnx" in formats:
+            entry, onnx_parity = onnx_part(
+                net, batch, expected, onnx_tmp, onnx_final.name, tolerance, require_onnx
+            )
+            files["onnx"] = entry
+            if onnx_parity is not None:
+                parity["onnx"] = onnx_parity
+            if "reason" in entry:
+                skipped["onnx"] = entry["reason"]
+                warnings.warn(entry["reason"], stacklevel=2)
+        parity["batch"] = {k: list(v.shape) for k, v in batch.items()}
+    except BaseException:
+        for tmp in (ts_tmp, onnx_tmp):
+            tmp.unlink(missing_ok=True)
+        raise
+    os.replace(ts_tmp, ts_final)
+    written = {"torchscript": ts_final}
+    if "onnx" in files and "file" in files["onnx"]:
+        os.replace(onnx_tmp, onnx_final)
+        written["onnx"] = onnx_final
+    for fmt, path in written.items():
+        files[fmt].update({"sha256": sha256_file(path), "bytes": path.stat().st_size})
+    manifest["files"] = files
+    manifest["parity"] = parity
+    write_json(out_dir / MANIFEST_FILE, manifest)
+    written["manifest"] = out_dir / MANIFEST_FILE
+    result = ExportResult(out_dir=out_dir, files=written, manifest=manifest, skipped=skipped)
+    if log_to_mlflow:
+        result.mlflow_logged = log_artifacts(source, list(written.values()))
+    return result
