@@ -61,7 +61,7 @@ def test_parse_lists_size_bools_and_quick():
 @pytest.mark.parametrize(
     "argv, message",
     [
-        (["models=resnet"], "unknown models=resnet; expected some of seq_deepipc, deepipc, aim_mt, huang"),
+        (["models=resnet"], "unknown models=resnet; expected some of " + ", ".join(list_models())),
         (["device=tpu"], "unknown device=tpu"),
         (["variants=fp16"], "unknown variants=fp16"),
         (["fusions=max"], "unknown fusions=max"),

@@ -377,7 +377,8 @@ def test_entry_point_reads_the_new_options(tmp_path):
             overrides=[f"sweep_dir={sweep}", f"out_dir={tmp_path / 'out'}", "reference=seq_deepipc:2",
                        "n_boot=300", "n_perm=499", "seed=3"],
         )  # fmt: skip
-    assert (defaults.reference, defaults.n_boot, defaults.n_perm) == ("seq_deepipc:3", 10000, 10000)
+    assert (defaults.reference, defaults.n_boot, defaults.n_perm) == (None, 10000, 10000)
+    assert compare.parse_reference(defaults.reference) == ("seq_deepipc", 3)  # the registry's proposed model
     assert (defaults.ci_level, defaults.alpha, defaults.seed) == (0.95, 0.05, 0)
     paths = compare.compare(cfg)
     assert "stats.csv" in {p.name for p in paths}

@@ -13,12 +13,14 @@ import subprocess
 import sys
 import types
 import warnings
+from collections import defaultdict
 from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
 import torch
 
+from model_params import model_params
 from seqdeepipc import control
 from seqdeepipc import export as ex
 from seqdeepipc.data.layout import CLASS_NAMES, PALETTE
@@ -38,7 +40,7 @@ MODELS = tuple(list_models())  # the registry: a new model is tested with no edi
 H, W = 32, 64
 RATE_HZ = 4.0
 # the K each fixture checkpoint trained: 1, 2, 3, 1, ...
-EXPORT_K = {m: 1 + i % 3 for i, m in enumerate(MODELS)}
+EXPORT_K = defaultdict(lambda: 1, {"seq_deepipc": 3, "deepipc": 2})  # the K each fixture checkpoint trained
 SEEDS = {m: i + 1 for i, m in enumerate(MODELS)}
 HAS_ONNX = ex.onnx_missing() is None
 PAPER_PROTOCOL = {
@@ -178,7 +180,7 @@ def export_root(tmp_path_factory) -> Path:
     return tmp_path_factory.getbasetemp() / "exported"
 
 
-@pytest.fixture(scope="module", params=MODELS)
+@pytest.fixture(scope="module", params=model_params())
 def art(request, export_root) -> Exported:
     return exported(request.param, export_root)
 
@@ -210,7 +212,8 @@ def test_artifact_files_and_manifest(art):
     assert m["input"]["batch"]["rgb"]["shape"] == ["B", EXPORT_K[art.model], 3, H, W]
     norm = m["input"]["normalisation"]
     assert (norm["rgb_order"], norm["rgb_scale"]) == (net.config["rgb_order"], net.config["rgb_scale"])
-    assert norm["mean"] == ([0.485, 0.456, 0.406] if art.model != "huang" else None)
+    imagenet = net.config["rgb_scale"] != "unit"  # Huang et al. (and huang_si) feed /255 RGB-D
+    assert norm["mean"] == ([0.485, 0.456, 0.406] if imagenet else None)
     assert m["classes"]["names"] == list(CLASS_NAMES) and m["classes"]["palette"] == [
         list(c) for c in PALETTE
     ]

@@ -245,7 +245,8 @@ def test_make_sweep_quick_composes_36_jobs():
     argv = shlex.split(line)
     assert argv[:3] == [".venv/bin/python", "-m", "seqdeepipc.sweep"]
     overrides = argv[3:]
-    assert overrides == ["model=seq_deepipc,deepipc,aim_mt,huang", "seq=1,2,3", "seed=0,1,2", "profile=quick",
+    # the Makefile's default MODELS is the registry's study, in table order
+    assert overrides == [f"model={','.join(MODELS)}", "seq=1,2,3", "seed=0,1,2", "profile=quick",
                          "trainer.max_epochs=2"]  # fmt: skip
     grid = compare.grid_from_overrides(overrides)
     assert len(grid) == 36 and len(set(grid)) == 36
