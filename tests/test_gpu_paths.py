@@ -139,7 +139,7 @@ def test_forward_loss_and_metrics_under_bf16_autocast_create_no_deviceless_tenso
     assert all(v.dtype == torch.float32 and torch.isfinite(v) for v in losses.values())
     assert torch.isfinite(total) and set(losses) == set(tasks)
     assert all(torch.isfinite(v).all() for v in frame.values() if v.numel())
-    assert set(computed) == set(metrics.keys())
+    assert set(computed) == {m.name for m in metrics.specs}
 
 
 # ----------------------------------------------------------------------------------- the Lightning path

@@ -16,6 +16,9 @@ import pytest
 from test_sweep import MODELS, REPO, smoke_sweep_once
 
 NOTEBOOK = REPO / "notebooks" / "compare.ipynb"
+# Both tests read the 12-job smoke sweep of tests/test_sweep.py (about 100 s to train on 2 cores), which runs
+# in make test-full like the sweep tests themselves: make test stays within CI's 10 minutes.
+pytestmark = pytest.mark.slow
 
 
 @pytest.fixture(scope="session")

@@ -314,7 +314,7 @@ def test_callback_compare_options(tmp_path):
         tmp_path, "abc", "sqlite:///x.db", "seqdeepipc", str(tmp_path), callback.compare
     )
     cfg = sweep.compare_config(record, record.compare_options)
-    assert (cfg.n_boot, cfg.n_perm, cfg.reference) == (50, 10000, "seq_deepipc:3")
+    assert (cfg.n_boot, cfg.n_perm, cfg.reference) == (50, 10000, None)  # None: the proposed model at K = 3
     assert (cfg.sweep_dir, cfg.parent_run, cfg.out_dir) == (None, "abc", str(tmp_path))  # MLflow source
     no_mlflow = sweep.SweepRecord(tmp_path, None, None, None, str(tmp_path), {})
     assert sweep.compare_config(no_mlflow).sweep_dir == str(tmp_path)  # logger=none: the folder

@@ -28,6 +28,7 @@ from omegaconf import open_dict
 from seqdeepipc import sweep, sweep_resume
 from seqdeepipc.config import CONF_DIR
 from seqdeepipc.sweep_resume import CellPlan, plan_resume
+from seqdeepipc.nets import list_models
 from test_sweep import clean_env, run, tail  # the subprocess helpers of the sweep tests
 
 REPO = Path(__file__).resolve().parents[1]
@@ -256,7 +257,7 @@ def test_make_sweep_resume_and_launcher():
     (argv,) = make_dry("sweep", "RESUME=logs/sweeps/20260101-000000-1")
     assert argv == [".venv/bin/python", "-m", "seqdeepipc.sweep", "resume=logs/sweeps/20260101-000000-1"]
     (argv,) = make_dry("sweep", "PROFILE=quick", "LAUNCHER=gpus", "JOBS_PER_GPU=3", "GPUS=2")
-    assert argv[3:] == ["model=seq_deepipc,deepipc,aim_mt,huang", "seq=1,2,3", "seed=0,1,2", "profile=quick",
+    assert argv[3:] == [f"model={','.join(list_models(study_only=True))}", "seq=1,2,3", "seed=0,1,2", "profile=quick",
                         "hydra/launcher=gpus", "jobs_per_gpu=3", "gpus=2"]  # fmt: skip
     (argv,) = make_dry("sweep", "RESUME=logs/sweeps/x", "LAUNCHER=gpus")
     assert argv[3:] == ["resume=logs/sweeps/x", "hydra/launcher=gpus"]

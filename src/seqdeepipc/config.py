@@ -96,6 +96,7 @@ def compose_app(config_name: str, argv: Sequence[str] = (), lists: Sequence[str]
     :func:`bracket_lists`), outside a Hydra run: what that command's Hydra entry point receives."""
     from hydra import compose, initialize_config_dir
 
+    _store_help()
     with initialize_config_dir(config_dir=str(config_dir(config_name)), version_base="1.3"):
         return compose(config_name, overrides=bracket_lists(argv, lists))
 
@@ -153,6 +154,8 @@ def hydra_main(config_name: str, lists: Sequence[str] = ()) -> Callable:
     sweep (:func:`bracket_lists`)."""
     import hydra
 
+    _store_help()
+
     def decorate(fn: Callable) -> Callable:
         folder = str(config_dir(config_name))
         run = hydra.main(version_base="1.3", config_path=folder, config_name=config_name)(fn)
@@ -173,13 +176,15 @@ def _pid() -> str:
     return str(os.getpid())
 
 
+@functools.lru_cache(maxsize=1)
 def _store_help() -> None:
+    """The shared ``hydra/help`` template, also for the configs outside the main folder (conf/tools/).
+    Called when a command composes, not on import: ``import seqdeepipc`` must not import hydra."""
     from hydra.core.config_store import ConfigStore
 
     ConfigStore.instance().store(group="hydra/help", name="seqdeepipc", node=OmegaConf.load(HELP_CONFIG))
 
 
-_store_help()
 for _name, _fn in {"check_seq": check_seq, "pid": _pid}.items():
     if not OmegaConf.has_resolver(_name):
         OmegaConf.register_new_resolver(_name, _fn)

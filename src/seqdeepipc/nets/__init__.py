@@ -17,6 +17,7 @@ from seqdeepipc.nets.checkpoints import (
 from seqdeepipc.nets.registry import (
     ModelSpec,
     build_net,
+    display_name,
     get_spec,
     list_models,
     proposed_model,
@@ -31,6 +32,7 @@ __all__ = [
     "ModelSpec",
     "build_net",
     "count_parameters",
+    "display_name",
     "get_spec",
     "list_models",
     "load_authors_state_dict",
