@@ -27,8 +27,8 @@ from omegaconf import open_dict
 
 from seqdeepipc import sweep, sweep_resume
 from seqdeepipc.config import CONF_DIR
-from seqdeepipc.sweep_resume import CellPlan, plan_resume
 from seqdeepipc.nets import list_models
+from seqdeepipc.sweep_resume import CellPlan, plan_resume
 from test_sweep import clean_env, run, tail  # the subprocess helpers of the sweep tests
 
 REPO = Path(__file__).resolve().parents[1]

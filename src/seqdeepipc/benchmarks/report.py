@@ -182,15 +182,11 @@ def bev_targets(records: list[dict[str, Any]]) -> list[TargetCheck]:
     name = f"BEV projection < {BEV_SHARE_PCT:g} % of a {model} training step"
     checks = []
     for bev in select(records, what="bev"):
-        train = _one(
-            records, what="train", model=model, seq=bev["seq"], device=bev["device"], variant="fp32"
-        )
+        train = _one(records, what="train", model=model, seq=bev["seq"], device=bev["device"], variant="fp32")
         subject = f"K={bev['seq']} {bev['device']}"
         if train is None:
             checks.append(
-                _missing(
-                    name, subject, f"< {BEV_SHARE_PCT:g} %", f"a {model} train record at K={bev['seq']}"
-                )
+                _missing(name, subject, f"< {BEV_SHARE_PCT:g} %", f"a {model} train record at K={bev['seq']}")
             )
             continue
         step = _step_ms(train)
