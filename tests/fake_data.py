@@ -17,8 +17,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from seqdeepipc import geo
 from seqdeepipc.data import layout
+from seqdeepipc.navigation import geo
 
 LAT0, LON0 = 34.70, 137.41
 M_PER_DEG_LAT = float(geo.wgs84_radii(LAT0)[0]) * np.pi / 180.0

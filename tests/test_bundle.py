@@ -12,9 +12,9 @@ import pytest
 import torch
 
 import seqdeepipc
-from seqdeepipc.bundle import BUNDLE_KEY, net_state_dict, read_bundle
 from seqdeepipc.nets import build_net
 from seqdeepipc.train import train
+from seqdeepipc.training.bundle import BUNDLE_KEY, net_state_dict, read_bundle
 from test_train import make_cfg
 
 

@@ -24,12 +24,6 @@ from PIL import Image
 
 import seqdeepipc
 from seqdeepipc import export as ex
-from seqdeepipc.checkpoint_io import (
-    CheckpointError,
-    CheckpointNotFoundError,
-    describe_bytes,
-    load_checkpoint,
-)
 from seqdeepipc.config import CONF_DIR
 from seqdeepipc.data.view import setup
 from seqdeepipc.evaluate import evaluate
@@ -38,6 +32,12 @@ from seqdeepipc.nets.convert import convert
 from seqdeepipc.nets.convert import main as convert_main
 from seqdeepipc.nets.encoders import ResNetEncoder
 from seqdeepipc.train import RESUME_KEYS, train
+from seqdeepipc.training.checkpoint_io import (
+    CheckpointError,
+    CheckpointNotFoundError,
+    describe_bytes,
+    load_checkpoint,
+)
 from test_train import make_cfg
 
 CUT = 100 * 1024

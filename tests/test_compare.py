@@ -14,8 +14,9 @@ import pytest
 import yaml
 from hydra import compose, initialize_config_dir
 
-from seqdeepipc import compare, stats
+from seqdeepipc import compare
 from seqdeepipc.config import CONF_DIR
+from seqdeepipc.study import stats
 
 ROUTES = ("r1", "r2")
 N_FRAMES = 20  # frames per route; a K-frame window needs (K - 1) * 3 earlier frames

@@ -1,4 +1,4 @@
-"""Tests for seqdeepipc.control: PID step values, Psi mapping, every blend branch, TorchScript parity."""
+"""Tests for seqdeepipc.navigation.control: PID step values, Psi mapping, every blend branch, TorchScript parity."""
 
 import math
 import warnings
@@ -6,8 +6,8 @@ import warnings
 import pytest
 import torch
 
-from seqdeepipc import control
-from seqdeepipc.control import PID, Blender, ControlPolicy, PIDController
+from seqdeepipc.navigation import control
+from seqdeepipc.navigation.control import PID, Blender, ControlPolicy, PIDController
 
 
 def t(*rows):

@@ -12,7 +12,6 @@ import pytest
 
 import fake_data
 from fake_data import LON0, north
-from seqdeepipc import geo
 from seqdeepipc.data import layout
 from seqdeepipc.data.route import Route
 from seqdeepipc.data.windows import (
@@ -24,6 +23,7 @@ from seqdeepipc.data.windows import (
     load_index,
     window_starts,
 )
+from seqdeepipc.navigation import geo
 
 
 # ---------------------------------------------------------------------------------------------

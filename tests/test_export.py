@@ -21,11 +21,11 @@ import pytest
 import torch
 
 from model_params import model_params
-from seqdeepipc import control
 from seqdeepipc import export as ex
 from seqdeepipc.data.layout import CLASS_NAMES, PALETTE
 from seqdeepipc.export import artifact as ex_artifact
 from seqdeepipc.export import onnx as ex_onnx
+from seqdeepipc.navigation import control
 from seqdeepipc.nets import (
     build_net,
     count_parameters,

@@ -10,7 +10,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from seqdeepipc.data.layout import PALETTE
-from seqdeepipc.figures import draw_plan
+from seqdeepipc.training.figures import draw_plan
 
 
 def test_waypoint_lands_on_its_pixel(tmp_path):

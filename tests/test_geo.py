@@ -1,11 +1,11 @@
-"""Tests for seqdeepipc.geo against closed-form cases derived by hand."""
+"""Tests for seqdeepipc.navigation.geo against closed-form cases derived by hand."""
 
 import math
 
 import numpy as np
 import pytest
 
-from seqdeepipc import geo
+from seqdeepipc.navigation import geo
 
 DEG = math.pi / 180.0
 LAT0, LON0 = 34.70, 137.41  # Toyohashi campus (docs/frames.md#gnss-latitude-and-longitude)

@@ -28,14 +28,14 @@ from model_params import model_params
 from seqdeepipc.benchmarks.inputs import random_batch
 from seqdeepipc.benchmarks.models import net_options
 from seqdeepipc.config import CONF_DIR
-from seqdeepipc.control import ControlPolicy
-from seqdeepipc.lit import IMAGE_KEYS, frames_channels_last, grad_scale_of
-from seqdeepipc.losses import LOSS_TASKS, task_losses
-from seqdeepipc.metrics import MetricSet
+from seqdeepipc.navigation.control import ControlPolicy
 from seqdeepipc.nets import build_net
 from seqdeepipc.nets.registry import list_models
 from seqdeepipc.train import apply_backend_switches, build_module, build_trainer, config_flag
-from seqdeepipc.weighting import PAPER_GROUPS, GradNorm, MGNAsCoded
+from seqdeepipc.training.lit import IMAGE_KEYS, frames_channels_last, grad_scale_of
+from seqdeepipc.training.losses import LOSS_TASKS, task_losses
+from seqdeepipc.training.metrics import MetricSet
+from seqdeepipc.training.weighting import PAPER_GROUPS, GradNorm, MGNAsCoded
 
 MODELS = tuple(list_models())  # the registry: a new model is tested with no edit here
 SIZE = (32, 64)
@@ -43,8 +43,23 @@ PACKAGE = Path(seqdeepipc.__file__).parent
 # The files whose tensors must live on their inputs' device (the data loader's are CPU tensors by design).
 WATCHED = (
     str(PACKAGE / "nets") + "/",
-    *(str(PACKAGE / f) for f in ("losses.py", "metrics.py", "weighting.py", "control.py", "lit.py")),
+    *(
+        str(PACKAGE / f)
+        for f in (
+            "training/losses.py",
+            "training/metrics.py",
+            "training/weighting.py",
+            "navigation/control.py",
+            "training/lit.py",
+        )
+    ),
 )
+
+
+def test_the_watched_files_exist():  # a moved module must not leave the device check watching nothing
+    assert all(Path(p.rstrip("/")).exists() for p in WATCHED)
+
+
 # trainer=gpu's settings on the CPU: bf16-mixed, channels_last, cudnn.benchmark, pinned memory
 GPU_ON_CPU = ("trainer=gpu", "trainer.accelerator=cpu", "+trainer.fast_dev_run=true")
 FACTORIES = {

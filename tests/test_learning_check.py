@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 import torch
 
-from seqdeepipc.baselines import MeanControlPerCommand, fit_trivial, score_trivial, trivial_outputs
 from seqdeepipc.data.layout import N_CLASSES
 from seqdeepipc.learning_check import all_clear, table, verdict
 from seqdeepipc.nets import list_models
+from seqdeepipc.training.baselines import MeanControlPerCommand, fit_trivial, score_trivial, trivial_outputs
 
 
 def fake_batch(rng: np.random.Generator, b: int = 3, k: int = 2, h: int = 4, w: int = 6) -> dict:
@@ -132,7 +132,7 @@ def test_unknown_model_or_jobs_is_refused_before_any_training():
 
 
 def test_ratio_figure_is_written(tmp_path):
-    from seqdeepipc.figures import save_baseline_ratios
+    from seqdeepipc.training.figures import save_baseline_ratios
 
     baseline = {"test/wp_mae": 0.6, "test/seg_iou": 0.13}
     results = [
@@ -165,7 +165,7 @@ def split(batch: dict, sizes: list[int]) -> list[dict]:
 
 
 def run_pid(batches: list[dict], reset: bool = True) -> float:
-    from seqdeepipc.baselines import PidOnTrueWaypoints
+    from seqdeepipc.training.baselines import PidOnTrueWaypoints
 
     pid = PidOnTrueWaypoints(turn_sign=-1.0, reset_per_route=reset)
     for b in batches:
@@ -185,8 +185,8 @@ def test_pid_reference_keeps_its_state_across_batches_and_resets_per_route():
 
 
 def test_trivial_baselines_score_both_references_in_the_test_pass(synthetic_root):
-    from seqdeepipc.baselines import PidOnTrueWaypoints, trivial_baselines
     from seqdeepipc.data.datamodule import Go2DataModule
+    from seqdeepipc.training.baselines import PidOnTrueWaypoints, trivial_baselines
 
     dm = Go2DataModule(synthetic_root, seq_len=1, batch_size=4, num_workers=0, input_size=(16, 32))
     scores = trivial_baselines(dm, turn_sign=-1.0)

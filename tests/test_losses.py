@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from seqdeepipc.losses import bce_dice, depth_loss, l1_l2, seg_loss, task_losses
+from seqdeepipc.training.losses import bce_dice, depth_loss, l1_l2, seg_loss, task_losses
 
 
 def np_bce_dice(p: np.ndarray, t: np.ndarray) -> float:

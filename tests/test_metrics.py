@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from seqdeepipc.metrics import METRICS, MetricSet, get_metric, per_frame_metrics
+from seqdeepipc.training.metrics import METRICS, MetricSet, get_metric, per_frame_metrics
 
 C, H, W, K, N = 6, 4, 5, 2, 5
 

@@ -21,7 +21,6 @@ from torch import Tensor, nn
 
 from seqdeepipc import compare, learning_check
 from seqdeepipc import export as ex
-from seqdeepipc.baselines import trivial_baselines
 from seqdeepipc.benchmarks.args import parse_args
 from seqdeepipc.benchmarks.cost import bench_cost
 from seqdeepipc.config import CONF_DIR
@@ -30,6 +29,7 @@ from seqdeepipc.nets import DrivingNet, count_parameters, get_spec, list_models,
 from seqdeepipc.nets.blocks import stack_frames
 from seqdeepipc.nets.registry import unregister_model
 from seqdeepipc.train import train
+from seqdeepipc.training.baselines import trivial_baselines
 from test_train import make_cfg
 
 REPO = Path(__file__).resolve().parents[1]

@@ -25,7 +25,7 @@ import torch
 from torch import Tensor, nn
 
 from model_params import model_params
-from seqdeepipc import geo
+from seqdeepipc.navigation import geo
 from seqdeepipc.runtime import Artifact, FrameBuffer, GnssHeading, Navigator, load_artifact, read_route_file
 from seqdeepipc.runtime.preprocess import nearest_indices, prepare_frame
 from test_export import PAPER_PROTOCOL, RATE_HZ, H, W, exported
@@ -471,8 +471,8 @@ def offline_evaluation(net, root: Path, k: int) -> tuple[Dict[str, float], float
     from torch.utils.data import DataLoader
 
     from seqdeepipc.data.windows import WindowDataset, WindowParams, collate
-    from seqdeepipc.lit import NavModule
-    from seqdeepipc.weighting import FixedWeights
+    from seqdeepipc.training.lit import NavModule
+    from seqdeepipc.training.weighting import FixedWeights
 
     params = WindowParams(
         seq_len=k,

@@ -25,10 +25,11 @@ from hydra.core.hydra_config import HydraConfig
 from hydra.core.override_parser.overrides_parser import OverridesParser
 from omegaconf import open_dict
 
-from seqdeepipc import sweep, sweep_resume
+from seqdeepipc import sweep
 from seqdeepipc.config import CONF_DIR
 from seqdeepipc.nets import list_models
-from seqdeepipc.sweep_resume import CellPlan, plan_resume
+from seqdeepipc.study import sweep_resume
+from seqdeepipc.study.sweep_resume import CellPlan, plan_resume
 from test_sweep import clean_env, run, tail  # the subprocess helpers of the sweep tests
 
 REPO = Path(__file__).resolve().parents[1]

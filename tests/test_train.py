@@ -15,9 +15,9 @@ from omegaconf import open_dict
 
 from model_params import model_params
 from seqdeepipc.config import CONF_DIR
-from seqdeepipc.metrics import METRICS
 from seqdeepipc.nets.registry import get_spec
 from seqdeepipc.train import best_checkpoint, build_trainer, train
+from seqdeepipc.training.metrics import METRICS
 
 
 def expected_metrics(model: str) -> set[str]:
@@ -99,7 +99,7 @@ def test_mlflow_round_trip(synthetic_root, tmp_path):
 def test_failed_run_ends_failed(synthetic_root, tmp_path, monkeypatch):
     from mlflow.tracking import MlflowClient
 
-    from seqdeepipc.lit import NavModule
+    from seqdeepipc.training.lit import NavModule
 
     def boom(self, batch, batch_idx):
         raise RuntimeError("injected failure")

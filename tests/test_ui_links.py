@@ -1,4 +1,4 @@
-"""The MLflow UI links (seqdeepipc.ui_links) and what the runs table shows (dataset inputs), on a SQLite
+"""The MLflow UI links (seqdeepipc.study.ui_links) and what the runs table shows (dataset inputs), on a SQLite
 store in a temporary folder. The browser check of the same links is tests/test_ui_browser.py (slow)."""
 
 from __future__ import annotations
@@ -11,9 +11,10 @@ import pytest
 from omegaconf import OmegaConf
 
 import fake_data
-from seqdeepipc import tracking, ui_links
 from seqdeepipc.compare.publish import log_to_parent
 from seqdeepipc.data.datamodule import Go2DataModule
+from seqdeepipc.study import ui_links
+from seqdeepipc.training import tracking
 
 BASE = "http://127.0.0.1:5000"
 

@@ -14,7 +14,6 @@ import pytest
 import torch
 from PIL import Image
 
-from seqdeepipc.bundle import load
 from seqdeepipc.data import layout
 from seqdeepipc.data.view import (
     COLUMNS,
@@ -31,6 +30,7 @@ from seqdeepipc.data.view import (
     view,
 )
 from seqdeepipc.nets import build_net
+from seqdeepipc.training.bundle import load
 
 SIZE = (32, 64)  # H, W: the synthetic fixture's native size, a multiple of 32 for the nets
 

@@ -7,7 +7,7 @@ import math
 import pytest
 import torch
 
-from seqdeepipc.weighting import PAPER_GROUPS, FixedWeights, GradNorm, MGNAsCoded
+from seqdeepipc.training.weighting import PAPER_GROUPS, FixedWeights, GradNorm, MGNAsCoded
 
 
 class TwoParamModel(torch.nn.Module):

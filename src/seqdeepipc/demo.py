@@ -16,9 +16,9 @@ import sys
 import time
 from pathlib import Path
 
-from .config import compose_train
-from .tracking import RUN_KIND_ENV
-from .ui_links import print_run_links
+from seqdeepipc.config import compose_train
+from seqdeepipc.study.ui_links import print_run_links
+from seqdeepipc.training.tracking import RUN_KIND_ENV
 
 DEFAULTS = ["seq=3", "profile=quick"]  # the model: train.yaml's default
 

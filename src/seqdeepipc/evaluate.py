@@ -13,11 +13,11 @@ import lightning as L
 from hydra.utils import instantiate
 from omegaconf import DictConfig, open_dict
 
-from . import tracking
-from .bundle import read_bundle, require_fields
-from .config import hydra_main
-from .nets import build_net
-from .train import build_module, build_trainer
+from seqdeepipc.config import hydra_main
+from seqdeepipc.nets import build_net
+from seqdeepipc.train import build_module, build_trainer
+from seqdeepipc.training import tracking
+from seqdeepipc.training.bundle import read_bundle, require_fields
 
 
 def evaluate(cfg: DictConfig) -> dict[str, float]:

@@ -51,9 +51,9 @@ from torch import Tensor
 
 from seqdeepipc.benchmarks.inputs import random_batch
 from seqdeepipc.config import compose_app, hydra_main, split_list
-from seqdeepipc.losses import LOSS_TASKS, task_losses
 from seqdeepipc.nets.registry import list_models, proposed_model
-from seqdeepipc.weighting import PAPER_GROUPS, MGNAsCoded
+from seqdeepipc.training.losses import LOSS_TASKS, task_losses
+from seqdeepipc.training.weighting import PAPER_GROUPS, MGNAsCoded
 
 PRECISIONS = ("32", "bf16-mixed", "16-mixed")
 FP32_RTOL = 1e-4  # first-step fp32 losses, device vs CPU
@@ -211,7 +211,7 @@ def true_fp32():
 
 
 def to_device(batch: dict[str, Tensor], device: str, channels_last: bool) -> dict[str, Tensor]:
-    from seqdeepipc.lit import IMAGE_KEYS, frames_channels_last
+    from seqdeepipc.training.lit import IMAGE_KEYS, frames_channels_last
 
     out = {k: v.to(device, non_blocking=True) for k, v in batch.items()}
     if channels_last:

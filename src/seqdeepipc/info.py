@@ -117,7 +117,7 @@ def git_state(path: Path) -> dict[str, str | bool]:
 
 
 def locations() -> dict[str, str | bool]:
-    from .config import CONF_DIR, default_root_dir
+    from seqdeepipc.config import CONF_DIR, default_root_dir
 
     root = default_root_dir()
     log_dir = root / "logs"
@@ -133,8 +133,8 @@ def locations() -> dict[str, str | bool]:
 
 def collect() -> dict:
     """Everything the command prints, as one JSON-ready dict."""
-    from . import __version__
-    from .config import CONF_DIR
+    from seqdeepipc import __version__
+    from seqdeepipc.config import CONF_DIR
 
     return {
         "seqdeepipc": __version__,

@@ -21,12 +21,12 @@ from pathlib import Path
 
 from hydra.utils import instantiate
 
-from .baselines import trivial_baselines
-from .config import compose_train
-from .demo import with_defaults
-from .figures import save_baseline_ratios
-from .metrics import METRICS
-from .nets.registry import get_spec, list_models
+from seqdeepipc.config import compose_train
+from seqdeepipc.demo import with_defaults
+from seqdeepipc.nets.registry import get_spec, list_models
+from seqdeepipc.training.baselines import trivial_baselines
+from seqdeepipc.training.figures import save_baseline_ratios
+from seqdeepipc.training.metrics import METRICS
 
 DEFAULTS = ["seq=1", "profile=quick", "trainer.max_epochs=20"]  # each can be overridden: ARGS="seq=3"
 # the metrics spec: the titled metrics are shown, the learnt outputs' are judged

@@ -8,8 +8,8 @@ runs ``python -m seqdeepipc.train -m <overrides>`` in this process with a unique
 two sweeps started in the same second get two folders) and builds the tables even when a job failed.
 Hydra skips ``on_multirun_end`` when any job fails; :func:`main` then runs the comparison itself, so a
 failing job never loses the others. ``make sweep`` calls this. ``resume=`` runs only what a sweep folder
-is missing (:mod:`seqdeepipc.sweep_resume`); ``jobs_per_gpu=`` / ``gpus=`` are short for
-``hydra.callbacks.gpus.jobs_per_gpu=`` / ``.gpus=`` of ``hydra/launcher=gpus`` (:mod:`seqdeepipc.gpu_slots`).
+is missing (:mod:`seqdeepipc.study.sweep_resume`); ``jobs_per_gpu=`` / ``gpus=`` are short for
+``hydra.callbacks.gpus.jobs_per_gpu=`` / ``.gpus=`` of ``hydra/launcher=gpus`` (:mod:`seqdeepipc.study.gpu_slots`).
 
 :class:`SweepCallback` (``conf/hydra/default.yaml``) does the rest for any launcher:
 
@@ -39,7 +39,7 @@ from hydra.core.hydra_config import HydraConfig
 from hydra.experimental.callback import Callback
 from omegaconf import DictConfig, OmegaConf
 
-from .sweep_resume import write_spec
+from seqdeepipc.study.sweep_resume import write_spec
 
 SWEEP_ID_ENV = "SEQDEEPIPC_SWEEP_ID"
 PARENT_ENV = "SEQDEEPIPC_PARENT_RUN_ID"
@@ -78,7 +78,7 @@ class SweepCallback(Callback):
     last: SweepRecord | None = None  # the newest sweep started in this process
 
     def __init__(self, compare: dict | None = None) -> None:
-        from .config import CONF_DIR
+        from seqdeepipc.config import CONF_DIR
 
         self.compare = {k: v for k, v in dict(compare or {}).items() if v is not None}
         known = set(OmegaConf.load(CONF_DIR / "compare.yaml")) - {"defaults", "hydra"}
@@ -170,8 +170,8 @@ def create_parent_run(config: DictConfig, sweep_dir: Path, sweep_id: str) -> str
     """The sweep's parent run in the jobs' experiment (created if new, with the logger's artifact root)."""
     from mlflow.tracking import MlflowClient
 
-    from . import tracking
-    from .compare.cells import CELLS_TAG, format_cells, grid_from_overrides
+    from seqdeepipc.compare.cells import CELLS_TAG, format_cells, grid_from_overrides
+    from seqdeepipc.training import tracking
 
     uri = tracking.store_uri(str(config.logger.tracking_uri))
     client = MlflowClient(uri)
@@ -204,7 +204,7 @@ def create_parent_run(config: DictConfig, sweep_dir: Path, sweep_id: str) -> str
 def compare_config(record: SweepRecord, options: dict | None = None) -> DictConfig:
     """The options of ``python -m seqdeepipc.compare`` for this sweep: statistics from conf/compare.yaml,
     the source (MLflow parent run, else the folder) and the output folder (the sweep's)."""
-    from .config import CONF_DIR
+    from seqdeepipc.config import CONF_DIR
 
     saved = OmegaConf.load(CONF_DIR / "compare.yaml")
     cfg = OmegaConf.create(
@@ -225,7 +225,7 @@ def compare_config(record: SweepRecord, options: dict | None = None) -> DictConf
 
 def build_tables(record: SweepRecord) -> list[Path]:
     """The comparison of one sweep (once per sweep; :func:`main` calls it when a job failed)."""
-    from .compare.command import compare
+    from seqdeepipc.compare.command import compare
 
     paths = compare(compare_config(record, record.compare_options))
     record.tables_built = True
@@ -263,7 +263,7 @@ def check_gpu_options(argv: list[str]) -> None:
 def main(argv: list[str] | None = None) -> int:
     """``python -m seqdeepipc.train -m <argv>``, then the tables if a failed job made Hydra skip them;
     with ``resume=DIR``, the recorded multirun of that folder, restricted to what is missing."""
-    from . import sweep_resume
+    from seqdeepipc.study import sweep_resume
 
     resume, argv = split_args(list(sys.argv[1:] if argv is None else argv))
     if resume is None:
@@ -281,9 +281,9 @@ def main(argv: list[str] | None = None) -> int:
 def run_multirun(argv: list[str], env: dict[str, str | None] | None = None, cwd: str | None = None) -> int:
     """The multirun in this process (``env`` set, a None value unset, and ``cwd`` entered for its
     duration), then the tables if a failed job made Hydra skip them; returns the exit code."""
-    from . import train
-    from .gpu_slots import DEVICES_ENV
-    from .sweep import SweepCallback as Registered  # under `python -m` this file is also __main__
+    from seqdeepipc import train
+    from seqdeepipc.study.gpu_slots import DEVICES_ENV
+    from seqdeepipc.sweep import SweepCallback as Registered  # under `python -m` this file is also __main__
 
     names = (SWEEP_ID_ENV, PARENT_ENV, DEVICES_ENV, *(env or {}))
     saved_env = {name: os.environ.get(name) for name in names}

@@ -17,11 +17,11 @@ import torch
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
-from . import tracking
-from .bundle import read_bundle
-from .config import hydra_main
-from .info import git_state
-from .lit import NavModule
+from seqdeepipc.config import hydra_main
+from seqdeepipc.info import git_state
+from seqdeepipc.training import tracking
+from seqdeepipc.training.bundle import read_bundle
+from seqdeepipc.training.lit import NavModule
 
 PROTOCOL_KEYS = (
     "lr", "weight_decay", "lr_patience", "lr_factor", "min_lr", "blend_policy", "turn_sign", "pid_reset_per_route",
@@ -151,8 +151,8 @@ def run_closed_loop(cfg: DictConfig, ckpt: str, out_dir: Path) -> dict[str, floa
 
     Runs in a subprocess: the closed loop is a Hydra app of its own and this job already holds Hydra.
     """
-    from .export.artifact import export
-    from .export.source import source_from_checkpoint
+    from seqdeepipc.export.artifact import export
+    from seqdeepipc.export.source import source_from_checkpoint
 
     artifact_dir = out_dir / "export"
     export(source_from_checkpoint(ckpt), artifact_dir, formats=("torchscript",), log_to_mlflow=False)

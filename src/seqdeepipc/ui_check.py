@@ -4,11 +4,11 @@
 
 1. Builds a tiny store in a temporary folder the way a sweep and a demo leave one: a parent run
    ``kind=sweep`` with eight child runs (two models x K = 1, 3 x two seeds; params, tags, test metrics,
-   ``result.json``, ``test_frames.csv`` and the data as dataset inputs, through :mod:`seqdeepipc.tracking`)
+   ``result.json``, ``test_frames.csv`` and the data as dataset inputs, through :mod:`seqdeepipc.training.tracking`)
    whose tables ``seqdeepipc.compare`` builds and logs to the parent, and a ``kind=demo`` run. The runs
    are made with MLflow's client instead of by training (a smoke sweep takes many minutes on two cores);
    their metrics are made up and say so in the run names.
-2. Starts ``mlflow ui`` on a free loopback port and takes the links from :func:`seqdeepipc.ui_links.links`.
+2. Starts ``mlflow ui`` on a free loopback port and takes the links from :func:`seqdeepipc.study.ui_links.links`.
 3. In a new, empty browser profile (so nothing remembered selects the mode): the runs-table link must
    show the runs table (the sweep's parent run, its children once expanded, the Dataset column), not
    the GenAI start page; the sweep link must show the parent run's ``comparison/comparison.md``; the demo
@@ -36,8 +36,9 @@ from pathlib import Path
 
 import numpy as np
 
-from . import tracking, ui_links
-from .nets.registry import get_spec, list_models, proposed_model
+from seqdeepipc.nets.registry import get_spec, list_models, proposed_model
+from seqdeepipc.study import ui_links
+from seqdeepipc.training import tracking
 
 CHROMIUM = "/usr/bin/chromium"
 # Chromium in a closed network: no sandbox as root, no GPU, and none of the background connections
@@ -107,8 +108,8 @@ def build_store(folder: Path) -> Store:
     from mlflow.entities import Metric
     from mlflow.tracking import MlflowClient
 
-    from .compare.cells import CELLS_TAG, format_cells
-    from .compare.command import compare
+    from seqdeepipc.compare.cells import CELLS_TAG, format_cells
+    from seqdeepipc.compare.command import compare
 
     folder.mkdir(parents=True, exist_ok=True)
     uri = tracking.store_uri(f"sqlite:///{folder.resolve()}/mlflow/mlflow.db")

@@ -1,6 +1,6 @@
 """Training throughput and how much of the machine it uses.
 
-A training step here is the per-batch path of ``seqdeepipc.lit.NavModule.training_step`` without the
+A training step here is the per-batch path of ``seqdeepipc.training.lit.NavModule.training_step`` without the
 Lightning Trainer around it: ``net(batch)`` -> ``task_losses`` (the paper's losses) -> the paper's
 task weighting (``MGNAsCoded`` with ``PAPER_GROUPS``; its extra gradient-norm pass runs only on an
 epoch's last batch and is left out) -> ``backward`` -> ``AdamW.step`` (lr 1e-4, weight decay 1e-4,
@@ -25,8 +25,8 @@ from seqdeepipc.benchmarks.args import BenchArgs
 from seqdeepipc.benchmarks.common import PeakMemory, Variant, profile_table, record, synchronize, time_ms
 from seqdeepipc.benchmarks.cost import count_flops
 from seqdeepipc.benchmarks.inputs import random_batch, to_device
-from seqdeepipc.losses import LOSS_TASKS, task_losses
-from seqdeepipc.weighting import PAPER_GROUPS, MGNAsCoded
+from seqdeepipc.training.losses import LOSS_TASKS, task_losses
+from seqdeepipc.training.weighting import PAPER_GROUPS, MGNAsCoded
 
 MATMUL_N = {"cpu": 2048, "cuda": 8192}
 MATMUL_REPEATS = 10

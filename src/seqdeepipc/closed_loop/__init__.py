@@ -4,10 +4,10 @@
 ``policy=oracle`` / ``policy=zero`` give the ceiling and the floor. See docs/closed_loop.md.
 """
 
-from .episode import EpisodeConfig, EpisodeResult, episode_streams, run_episode
-from .infractions import DEFAULT_PENALTIES, KINDS, Infraction
-from .metrics import aggregate, episode_row, episode_score
-from .policies import (
+from seqdeepipc.closed_loop.episode import EpisodeConfig, EpisodeResult, episode_streams, run_episode
+from seqdeepipc.closed_loop.infractions import DEFAULT_PENALTIES, KINDS, Infraction
+from seqdeepipc.closed_loop.metrics import aggregate, episode_row, episode_score
+from seqdeepipc.closed_loop.policies import (
     Observation,
     OraclePolicy,
     Policy,
@@ -16,8 +16,8 @@ from .policies import (
     ZeroPolicy,
     make_policy,
 )
-from .run import ClosedLoopRun, closed_loop_steps_per_second, evaluate, log_to_mlflow
-from .scenario import Scenario, dataset_scenarios, fresh_scenarios, scenario_from_world
+from seqdeepipc.closed_loop.run import ClosedLoopRun, closed_loop_steps_per_second, evaluate, log_to_mlflow
+from seqdeepipc.closed_loop.scenario import Scenario, dataset_scenarios, fresh_scenarios, scenario_from_world
 
 __all__ = [
     "DEFAULT_PENALTIES",

@@ -23,16 +23,23 @@ from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
 
+from seqdeepipc.closed_loop.infractions import (
+    GROUND,
+    KINDS,
+    Infraction,
+    WalkableArea,
+    class_name,
+    collided_classes,
+    collision_kind,
+)
+from seqdeepipc.closed_loop.policies import Observation, OraclePolicy, Policy
+from seqdeepipc.closed_loop.scenario import Scenario
 from seqdeepipc.data import layout
 from seqdeepipc.data.synthetic import Footprint, Gait, Go2Kinematics, mounted_camera_pose
 from seqdeepipc.data.synthetic.robot import start_state
 from seqdeepipc.data.synthetic.scene import TERRAIN
 from seqdeepipc.data.synthetic.sensors import GnssModel
 from seqdeepipc.data.synthetic.world import Crowd
-
-from .infractions import GROUND, KINDS, Infraction, WalkableArea, class_name, collided_classes, collision_kind
-from .policies import Observation, OraclePolicy, Policy
-from .scenario import Scenario
 
 OUTCOMES = ("goal", "timeout", "collision", "off_walkable", "off_route")
 HANDOVERS = ("oracle", "none")

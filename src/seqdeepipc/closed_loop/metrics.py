@@ -17,8 +17,8 @@ from typing import Any, Iterable, Mapping, Sequence
 
 import numpy as np
 
-from .episode import OUTCOMES, EpisodeResult
-from .infractions import KINDS, penalty_factor
+from seqdeepipc.closed_loop.episode import OUTCOMES, EpisodeResult
+from seqdeepipc.closed_loop.infractions import KINDS, penalty_factor
 
 EPISODE_COLUMNS = (
     "episode", "split", "route", "index", "repeat", "seed", "policy", "outcome", "success", "completion_pct",

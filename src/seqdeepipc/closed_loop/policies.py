@@ -13,9 +13,8 @@ from typing import Any, Protocol, Sequence, runtime_checkable
 
 import numpy as np
 
+from seqdeepipc.closed_loop.scenario import Scenario
 from seqdeepipc.data.synthetic import RobotState, Teleoperator
-
-from .scenario import Scenario
 
 JOYSTICK = ("lx", "ly", "rx", "ry")
 

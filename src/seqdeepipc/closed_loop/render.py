@@ -16,11 +16,10 @@ from typing import Sequence
 import cv2
 import numpy as np
 
+from seqdeepipc.closed_loop.episode import EpisodeResult
+from seqdeepipc.closed_loop.scenario import Scenario
 from seqdeepipc.data.layout import PALETTE
 from seqdeepipc.data.synthetic.scene import BOX
-
-from .episode import EpisodeResult
-from .scenario import Scenario
 
 COMMANDS = {0: "straight", 1: "left", 2: "right"}
 PANEL = 144  # pixel height of every GIF panel

@@ -15,12 +15,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence
 
-from .episode import EpisodeConfig, EpisodeResult, run_episode
-from .infractions import DEFAULT_PENALTIES, check_penalties
-from .metrics import aggregate, episode_row, mlflow_metrics, write_csv, write_json
-from .policies import Policy, RuntimePolicy
-from .render import draw_map, write_gif
-from .scenario import Scenario
+from seqdeepipc.closed_loop.episode import EpisodeConfig, EpisodeResult, run_episode
+from seqdeepipc.closed_loop.infractions import DEFAULT_PENALTIES, check_penalties
+from seqdeepipc.closed_loop.metrics import aggregate, episode_row, mlflow_metrics, write_csv, write_json
+from seqdeepipc.closed_loop.policies import Policy, RuntimePolicy
+from seqdeepipc.closed_loop.render import draw_map, write_gif
+from seqdeepipc.closed_loop.scenario import Scenario
 
 RESULT_FORMAT = "seqdeepipc-closed-loop"
 RESULT_VERSION = 1
@@ -173,7 +173,7 @@ def log_to_mlflow(
     from mlflow.exceptions import MlflowException
     from mlflow.tracking import MlflowClient
 
-    from seqdeepipc.tracking import store_uri
+    from seqdeepipc.training.tracking import store_uri
 
     client = MlflowClient(store_uri(str(tracking_uri)))
     target = None
@@ -236,10 +236,9 @@ def closed_loop_steps_per_second(
     own cost. The world is built before the clock starts; a first step warms the policy up. ``threads``
     sets ``torch.set_num_threads`` for the measurement (restored after).
     """
+    from seqdeepipc.closed_loop.policies import make_policy
+    from seqdeepipc.closed_loop.scenario import fresh_scenarios, with_camera_size
     from seqdeepipc.data.synthetic import SyntheticConfig
-
-    from .policies import make_policy
-    from .scenario import fresh_scenarios, with_camera_size
 
     if scenario is None:
         scenario = fresh_scenarios(seed, "test", 1, frames, with_camera_size(SyntheticConfig(), size))[0]

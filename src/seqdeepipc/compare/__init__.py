@@ -12,7 +12,7 @@ exist, ``stats.csv``, into the sweep folder (or ``out_dir``), and logs them to t
 ``comparison/`` so they show in the MLflow UI. A failed job leaves no ``result.json`` (or a FAILED run):
 its cell is named as missing; the tables are built from what finished.
 
-Statistics (:mod:`seqdeepipc.stats`), from the ``test_frames.csv`` beside each ``result.json`` (a sweep
+Statistics (:mod:`seqdeepipc.study.stats`), from the ``test_frames.csv`` beside each ``result.json`` (a sweep
 folder) or logged as an artifact of each run (MLflow):
 
 - every cell gets a bootstrap interval of its mean (comparison.csv ``<metric>_ci_low/_ci_high``): seeds
@@ -35,8 +35,8 @@ intervals, tests), :mod:`.tables` (the files), :mod:`.publish` (logging them to 
 :mod:`.command` (the command and its Hydra entry point, run by ``__main__``).
 """
 
-from .analysis import SIGNIFICANT, Analysis, Comparison, analyse, summarize
-from .cells import (
+from seqdeepipc.compare.analysis import SIGNIFICANT, Analysis, Comparison, analyse, summarize
+from seqdeepipc.compare.cells import (
     AXES,
     CELLS_TAG,
     Cell,
@@ -48,7 +48,7 @@ from .cells import (
     parse_cells,
     parse_reference,
 )
-from .collect import (
+from seqdeepipc.compare.collect import (
     FRAME_CSV,
     Collected,
     FrameTable,
@@ -60,10 +60,10 @@ from .collect import (
     load_sweep,
     read_frame_csv,
 )
-from .columns import CLOSED_LOOP, EXTRA, FRAME_MEAN_METRICS, TABLE3, Column
-from .command import cli_argv, compare, default_out_dir, main
-from .publish import log_to_parent
-from .tables import (
+from seqdeepipc.compare.columns import CLOSED_LOOP, EXTRA, FRAME_MEAN_METRICS, TABLE3, Column
+from seqdeepipc.compare.command import cli_argv, compare, default_out_dir, main
+from seqdeepipc.compare.publish import log_to_parent
+from seqdeepipc.compare.tables import (
     CLOSED_LOOP_TITLE,
     OUTPUT_FILES,
     OUTPUTS,

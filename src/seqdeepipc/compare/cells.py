@@ -8,8 +8,8 @@ from typing import Sequence
 
 import yaml
 
-from ..config import ALLOWED_SEQ
-from ..nets.registry import proposed_model
+from seqdeepipc.config import ALLOWED_SEQ
+from seqdeepipc.nets.registry import proposed_model
 
 
 def default_reference() -> tuple[str, int]:

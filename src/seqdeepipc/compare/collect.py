@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 from omegaconf import DictConfig
 
-from .cells import AXES, CELLS_TAG, Cell, expected_grid, missing_cells, parse_cells
+from seqdeepipc.compare.cells import AXES, CELLS_TAG, Cell, expected_grid, missing_cells, parse_cells
 
 FRAME_CSV = "test_frames.csv"
 SUMMARY_ROUTES = ("avg", "stddev")  # the summary rows lit.write_frame_csv appends

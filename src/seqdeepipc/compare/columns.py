@@ -1,11 +1,11 @@
 """The columns of the comparison tables: Table 3's test metrics, the extra metrics, the closed-loop
-scores (from :data:`seqdeepipc.metrics.METRICS`), and which metrics are means of per-frame values."""
+scores (from :data:`seqdeepipc.training.metrics.METRICS`), and which metrics are means of per-frame values."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
-from ..metrics import METRICS
+from seqdeepipc.training.metrics import METRICS
 
 
 @dataclass(frozen=True)

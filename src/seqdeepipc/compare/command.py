@@ -8,10 +8,10 @@ from typing import Sequence
 
 from omegaconf import DictConfig
 
-from ..config import hydra_main
-from .collect import Collected, collect_from_config
-from .publish import log_to_parent
-from .tables import write_tables
+from seqdeepipc.compare.collect import Collected, collect_from_config
+from seqdeepipc.compare.publish import log_to_parent
+from seqdeepipc.compare.tables import write_tables
+from seqdeepipc.config import hydra_main
 
 
 def default_out_dir(cfg: DictConfig, collected: Collected) -> Path:
@@ -56,7 +56,7 @@ def compare(cfg: DictConfig) -> list[Path]:
     print((out_dir / "models.md").read_text())
     print(f"tables written to {out_dir}{where}")
     if collected.parent_run and cfg.get("tracking_uri"):
-        from ..ui_links import print_run_links
+        from seqdeepipc.study.ui_links import print_run_links
 
         print_run_links(str(cfg.tracking_uri), collected.parent_run)  # the UI, opened on comparison.md
     return paths

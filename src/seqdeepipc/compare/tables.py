@@ -8,11 +8,11 @@ import math
 from pathlib import Path
 from typing import Sequence
 
-from ..nets.registry import display_name, get_spec, list_models, table_order
-from .analysis import SIGNIFICANT, Analysis, analyse, summarize
-from .cells import Cell
-from .collect import FrameTable
-from .columns import CLOSED_LOOP, EXTRA, FRAME_MEAN_METRICS, TABLE3, Column
+from seqdeepipc.compare.analysis import SIGNIFICANT, Analysis, analyse, summarize
+from seqdeepipc.compare.cells import Cell
+from seqdeepipc.compare.collect import FrameTable
+from seqdeepipc.compare.columns import CLOSED_LOOP, EXTRA, FRAME_MEAN_METRICS, TABLE3, Column
+from seqdeepipc.nets.registry import display_name, get_spec, list_models, table_order
 
 CLOSED_LOOP_TITLE = "\n## Closed loop in the synthetic world, mean ± std over seeds (best in bold)\n\n"
 OUTPUTS = {

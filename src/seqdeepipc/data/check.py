@@ -31,7 +31,7 @@ from seqdeepipc.data.windows import (
     build_index,
     resolve_frame_rate,
 )
-from seqdeepipc.geo import COMMAND_NAMES
+from seqdeepipc.navigation.geo import COMMAND_NAMES
 
 SEQ_LENS = (1, 2, 3)
 DEFAULT_SEQ_LEN = 3

@@ -24,7 +24,6 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader, Sampler
 
-from seqdeepipc import geo
 from seqdeepipc.data import layout
 from seqdeepipc.data.pack import ensure_packed, route_folders
 from seqdeepipc.data.packed import (
@@ -37,6 +36,7 @@ from seqdeepipc.data.packed import (
     pack_dir,
 )
 from seqdeepipc.data.windows import DEPTH_RANGE_M, WindowDataset, WindowParams, collate, resolve_frame_rate
+from seqdeepipc.navigation import geo
 
 CACHE_MODES = ("packed", "none")
 

@@ -5,7 +5,7 @@ route (file, field, expected form) and raises them together as a :class:`DataErr
 a dataset in one pass instead of one traceback at a time.
 
 The per-frame targets (GNSS bearing, speed, route points, command) are derived here from the meta
-arrays with :mod:`seqdeepipc.geo`; the sampling of windows lives in :mod:`seqdeepipc.data.windows`.
+arrays with :mod:`seqdeepipc.navigation.geo`; the sampling of windows lives in :mod:`seqdeepipc.data.windows`.
 """
 
 from __future__ import annotations
@@ -21,8 +21,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from seqdeepipc import geo
 from seqdeepipc.data import layout
+from seqdeepipc.navigation import geo
 
 SEG_VALID_IDS = tuple(range(19)) + (layout.IGNORE_ID,)  # Cityscapes trainIds 0..18 and 255 = ignore
 QUATERNION_NORM_TOL = 1e-3

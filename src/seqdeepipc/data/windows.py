@@ -26,10 +26,10 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
-from seqdeepipc import geo
 from seqdeepipc.data import layout
 from seqdeepipc.data.route import DataError, Problem, Route, inspect_route, read_cloud, read_rgb, read_seg
-from seqdeepipc.frames import (  # noqa: F401  (re-exported: the data module's public names)
+from seqdeepipc.navigation import geo
+from seqdeepipc.navigation.frames import (  # noqa: F401  (re-exported: the data module's public names)
     AUTHORS_DEPTH_RANGE_M,
     AUTHORS_NAN_M,
     AUTHORS_NEGINF_M,

@@ -10,7 +10,7 @@ batch (max abs diff <= ``tolerance``, 1e-5) before it is written: a file that fa
 The PID and blend are not in the graph (their state lives in the onboard runtime); their constants
 are in the manifest. The files are logged to the training run in MLflow when the checkpoint names one.
 
-Sources: a training checkpoint (``.ckpt`` with the ``seqdeepipc`` section, see :mod:`seqdeepipc.bundle`)
+Sources: a training checkpoint (``.ckpt`` with the ``seqdeepipc`` section, see :mod:`seqdeepipc.training.bundle`)
 or a net file (``nets.checkpoints.save_net`` format, e.g. an authors' checkpoint converted with
 ``python -m seqdeepipc.nets.convert``), whose K, gaps and frame rate come from the ``net_file`` section
 of ``conf/export.yaml`` and whose variant is inferred from its switches.
@@ -21,9 +21,9 @@ the runtime reads), :mod:`.parity` (the check against the eager network), :mod:`
 command and its Hydra entry point, run by ``__main__``).
 """
 
-from .artifact import FORMATS, ExportResult, export, script_net
-from .command import main, main_from_config, parse_formats
-from .manifest import (
+from seqdeepipc.export.artifact import FORMATS, ExportResult, export, script_net
+from seqdeepipc.export.command import main, main_from_config, parse_formats
+from seqdeepipc.export.manifest import (
     CONTROL_CHANNELS,
     RECORDED_CHANNELS,
     build_manifest,
@@ -33,10 +33,10 @@ from .manifest import (
     git_commit,
     output_shapes,
 )
-from .onnx import ONNX_OPSET, OnnxForward, export_onnx, onnx_missing, onnx_part, run_onnx
-from .parity import TOLERANCE, ParityError, check_parity, compare_outputs, parity_batch
-from .publish import log_artifacts
-from .source import (
+from seqdeepipc.export.onnx import ONNX_OPSET, OnnxForward, export_onnx, onnx_missing, onnx_part, run_onnx
+from seqdeepipc.export.parity import TOLERANCE, ParityError, check_parity, compare_outputs, parity_batch
+from seqdeepipc.export.publish import log_artifacts
+from seqdeepipc.export.source import (
     DATA_DEFAULTS,
     PROTOCOL_KEYS,
     SPEC_KEYS,

@@ -14,13 +14,12 @@ from typing import Any, Dict, Sequence
 import torch
 from torch import nn
 
+from seqdeepipc.export.manifest import build_manifest, write_json
+from seqdeepipc.export.onnx import onnx_part
+from seqdeepipc.export.parity import TOLERANCE, check_parity, parity_batch
+from seqdeepipc.export.publish import log_artifacts
+from seqdeepipc.export.source import Source
 from seqdeepipc.runtime.artifact import MANIFEST_FILE, sha256_file
-
-from .manifest import build_manifest, write_json
-from .onnx import onnx_part
-from .parity import TOLERANCE, check_parity, parity_batch
-from .publish import log_artifacts
-from .source import Source
 
 FORMATS = ("torchscript", "onnx")
 

@@ -6,8 +6,8 @@ from __future__ import annotations
 from pathlib import Path
 from typing import List
 
-from .artifact import ExportResult, export
-from .source import source_from_config
+from seqdeepipc.export.artifact import ExportResult, export
+from seqdeepipc.export.source import source_from_config
 
 
 def parse_formats(value) -> List[str]:

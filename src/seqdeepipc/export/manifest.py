@@ -12,12 +12,11 @@ from typing import Any, Dict, List, Mapping, Sequence
 import torch
 from torch import nn
 
-from seqdeepipc import control
+from seqdeepipc.export.source import Source
+from seqdeepipc.navigation import control
 from seqdeepipc.nets import count_parameters
 from seqdeepipc.nets.blocks import IMAGENET_MEAN, IMAGENET_STD
 from seqdeepipc.runtime.artifact import MANIFEST_FORMAT, MANIFEST_VERSION, sha256_file
-
-from .source import Source
 
 CONTROL_CHANNELS = {3: ["x", "y", "theta"], 4: ["lx", "ly", "rx", "ry"]}
 # The recorded joystick (meta ctrl_lxy_rxy) channel each control channel is trained on.

@@ -12,7 +12,7 @@ from typing import Any, Dict, Mapping, Sequence
 import torch
 from torch import Tensor, nn
 
-from .parity import ParityError, check_parity, compare_outputs
+from seqdeepipc.export.parity import ParityError, check_parity, compare_outputs
 
 ONNX_OPSET = 18
 

@@ -6,7 +6,7 @@ import warnings
 from pathlib import Path
 from typing import Sequence
 
-from .source import Source
+from seqdeepipc.export.source import Source
 
 
 def log_artifacts(source: Source, paths: Sequence[Path]) -> bool:
@@ -21,7 +21,7 @@ def log_artifacts(source: Source, paths: Sequence[Path]) -> bool:
         return False
     from mlflow.tracking import MlflowClient
 
-    from seqdeepipc.tracking import store_uri
+    from seqdeepipc.training.tracking import store_uri
 
     client = MlflowClient(store_uri(str(source.tracking_uri)))
     for path in paths:

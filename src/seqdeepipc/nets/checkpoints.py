@@ -22,9 +22,9 @@ from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple, Union
 import torch
 from torch import Tensor
 
-from seqdeepipc.checkpoint_io import load_checkpoint
 from seqdeepipc.nets.base import DrivingNet
 from seqdeepipc.nets.registry import build_net, list_models, variant_options
+from seqdeepipc.training.checkpoint_io import load_checkpoint
 
 NET_FILE_FORMAT = "seqdeepipc-net"
 NET_FILE_VERSION = 1

@@ -17,7 +17,6 @@ from typing import List, Optional
 
 import torch
 
-from seqdeepipc.checkpoint_io import load_checkpoint
 from seqdeepipc.nets.base import count_parameters
 from seqdeepipc.nets.checkpoints import (
     LAYOUTS,
@@ -27,6 +26,7 @@ from seqdeepipc.nets.checkpoints import (
     save_net,
     to_authors_state_dict,
 )
+from seqdeepipc.training.checkpoint_io import load_checkpoint
 
 AUTHORS_FILE = "a state dict (str -> Tensor, what the authors' torch.save(model.state_dict()) writes)"
 

@@ -19,8 +19,8 @@ import torch
 from torch import Tensor, nn
 from torchvision import models
 
-from seqdeepipc.checkpoint_io import load_checkpoint
 from seqdeepipc.nets.blocks import kaiming_init_
+from seqdeepipc.training.checkpoint_io import load_checkpoint
 
 Pretrained = Union[bool, str, None]
 

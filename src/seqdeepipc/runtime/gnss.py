@@ -1,7 +1,7 @@
 """Heading and speed from GNSS fixes, as the training data derived them, robust to dropouts.
 
 Training (``seqdeepipc.data.route``) takes the bearing from the fix ``bearing_gap`` frames earlier to
-the current fix (:func:`seqdeepipc.geo.bearing`), holds the last valid bearing where the two fixes
+the current fix (:func:`seqdeepipc.navigation.geo.bearing`), holds the last valid bearing where the two fixes
 coincide, and the speed as that displacement over ``bearing_gap`` frame periods. Online, the
 reference fix is the stored fix whose age is closest to ``bearing_gap / frame_rate`` seconds, so a
 replay at the recorded rate picks exactly the fix training used.
@@ -19,7 +19,7 @@ import math
 from collections import deque
 from dataclasses import dataclass
 
-from seqdeepipc import geo
+from seqdeepipc.navigation import geo
 
 # RTK fixes jitter by 1-2 cm at rest (docs/frames.md#gnss-latitude-and-longitude); 0.1 m is far above
 # that and far below a walking baseline (>= 0.3 m over 1.25 s), so it only matters when the robot stands.

@@ -4,12 +4,12 @@
 ``step(rgb, xyz_cloud, gnss_fix, speed, stamp)`` then
 
 1. derives the GNSS heading and speed (:mod:`.gnss`), advances the route tracker
-   (:class:`seqdeepipc.geo.RouteTracker`) and infers the command (:func:`seqdeepipc.geo.infer_command`),
+   (:class:`seqdeepipc.navigation.geo.RouteTracker`) and infers the command (:func:`seqdeepipc.navigation.geo.infer_command`),
    with the trained data's constants and thresholds (manifest ``navigation``);
 2. resizes and converts the frame as the data module does (:mod:`.preprocess`), encodes it once with
    the network's ``encode_frame`` and buffers the features (:mod:`.buffer`);
 3. runs the network's ``decide`` on the K buffered frames at the trained spacing and the controller
-   (:class:`seqdeepipc.control.ControlPolicy`: PID + blend, state kept across steps).
+   (:class:`seqdeepipc.navigation.control.ControlPolicy`: PID + blend, state kept across steps).
 
 Whenever an input is unusable it returns a zero command and says why (``diagnostics["fallback"]``):
 ``stamp_not_increasing``, ``no_route``, ``goal_reached``, ``invalid_frame``, ``no_gnss_fix``,
@@ -18,7 +18,7 @@ Whenever an input is unusable it returns a zero command and says why (``diagnost
 ``bearing_gap + (K-1) * seq_gap`` frames) it does not engage, so a replay steps the PID on exactly the
 frames the offline evaluation does. During a fallback the PID is not stepped.
 
-Torch, numpy and ``seqdeepipc.geo`` / ``seqdeepipc.control`` only: a ``.yml`` route file is read with
+Torch, numpy and ``seqdeepipc.navigation.geo`` / ``seqdeepipc.navigation.control`` only: a ``.yml`` route file is read with
 PyYAML when installed, else with :mod:`.miniyaml` (the subset the dataset's files use).
 """
 
@@ -32,8 +32,8 @@ from typing import Any, Dict, Sequence, Tuple
 import numpy as np
 import torch
 
-from seqdeepipc import geo
-from seqdeepipc.control import ControlPolicy
+from seqdeepipc.navigation import geo
+from seqdeepipc.navigation.control import ControlPolicy
 from seqdeepipc.runtime.artifact import Artifact, load_artifact
 from seqdeepipc.runtime.buffer import FrameBuffer
 from seqdeepipc.runtime.gnss import MIN_BASELINE_M, GnssHeading
@@ -97,7 +97,7 @@ def read_route_file(route: str | Path) -> Tuple[list[float], list[float]]:
 
 def speed_in_trained_unit(speed_mps: float, unit: str, bearing_gap: int) -> float:
     """The speed as the training data gave it: ``"mps"`` as is; ``"authors_kmh_x25"`` the released loader's
-    ``distance * hz * gap * 3.6`` = m/s * gap^2 * 3.6 (see :func:`seqdeepipc.geo.speed_from_fixes`)."""
+    ``distance * hz * gap * 3.6`` = m/s * gap^2 * 3.6 (see :func:`seqdeepipc.navigation.geo.speed_from_fixes`)."""
     if unit == "mps":
         return float(speed_mps)
     if unit == "authors_kmh_x25":
@@ -217,7 +217,7 @@ class Navigator:
         if exported != here:
             raise ValueError(
                 f"{self.artifact.path}: the artifact's PID constants {exported} differ from this runtime's "
-                f"seqdeepipc.control {here}; use the seqdeepipc version the artifact was exported with"
+                f"seqdeepipc.navigation.control {here}; use the seqdeepipc version the artifact was exported with"
             )
 
     # ------------------------------------------------------------------------------------ state

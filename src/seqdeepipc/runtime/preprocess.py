@@ -1,6 +1,6 @@
 """Sensor frames -> the network's per-frame inputs, exactly as the data module builds them.
 
-The resize and the cloud conversion are :mod:`seqdeepipc.frames`, the same functions the data module
+The resize and the cloud conversion are :mod:`seqdeepipc.navigation.frames`, the same functions the data module
 uses; ``tests/test_runtime.py`` checks the result equals the data module's tensors bit for bit.
 
 Colour normalisation is not done here: it lives inside the exported network.
@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from seqdeepipc.frames import DEPTH_RANGE_M, cloud_to_points_depth, nearest_indices, resize_nearest
+from seqdeepipc.navigation.frames import DEPTH_RANGE_M, cloud_to_points_depth, nearest_indices, resize_nearest
 
 
 class FrameError(ValueError):

@@ -28,7 +28,7 @@ from typing import Any, Dict, List, Sequence
 
 import numpy as np
 
-from seqdeepipc import geo
+from seqdeepipc.navigation import geo
 from seqdeepipc.runtime.artifact import Artifact, load_artifact
 from seqdeepipc.runtime.gnss import MIN_BASELINE_M
 from seqdeepipc.runtime.navigator import Navigator

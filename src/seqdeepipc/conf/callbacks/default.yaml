@@ -3,7 +3,7 @@
 # value improved, so a run that stops improving would leave an old last.ckpt and `ckpt_path=last` would
 # resume from the wrong epoch. The monitor-free one below rewrites last.ckpt after every validation.
 model_checkpoint:
-  _target_: seqdeepipc.callbacks.ResumableCheckpoint   # keeps its best score across ckpt_path=last
+  _target_: seqdeepipc.training.callbacks.ResumableCheckpoint   # keeps its best score across ckpt_path=last
   dirpath: ${paths.output_dir}/checkpoints
   filename: best
   monitor: val/total
@@ -12,7 +12,7 @@ model_checkpoint:
   save_top_k: 1
   auto_insert_metric_name: false
 last_checkpoint:
-  _target_: seqdeepipc.callbacks.ResumableCheckpoint
+  _target_: seqdeepipc.training.callbacks.ResumableCheckpoint
   dirpath: ${paths.output_dir}/checkpoints
   filename: last
   monitor: null

@@ -1,5 +1,5 @@
 # Fixed, equal task weights.
-_target_: seqdeepipc.weighting.FixedWeights
+_target_: seqdeepipc.training.weighting.FixedWeights
 _partial_: true   # the LightningModule passes the net's tasks
 _convert_: all
 groups: ${variant.weighting_groups}

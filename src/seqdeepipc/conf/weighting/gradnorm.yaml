@@ -1,5 +1,5 @@
 # True GradNorm (Chen et al. 2018; the compact-perception version of MGN): weights really adapt.
-_target_: seqdeepipc.weighting.GradNorm
+_target_: seqdeepipc.training.weighting.GradNorm
 alpha: 1.5
 lr: 0.1
 _partial_: true   # the LightningModule passes the net's tasks

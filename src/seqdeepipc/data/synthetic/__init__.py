@@ -3,13 +3,29 @@
 For development, tests and method comparison; not for weights to put on a real robot.
 """
 
-from .camera import Camera, CameraConfig, CameraPose, mounted_camera_pose
-from .campus import CampusConfig, build_campus
-from .robot import Gait, GaitConfig, Go2Kinematics, KinematicsConfig, RobotState, TeleopConfig, Teleoperator
-from .routes import Route, RouteConfig, make_route
-from .scene import Footprint
-from .world import Crowd, CrowdConfig, GroundStrip, Lighting, LightingConfig, Walker, World
-from .writer import SyntheticConfig, generate, make_route_scene, simulate
+from seqdeepipc.data.synthetic.camera import Camera, CameraConfig, CameraPose, mounted_camera_pose
+from seqdeepipc.data.synthetic.campus import CampusConfig, build_campus
+from seqdeepipc.data.synthetic.robot import (
+    Gait,
+    GaitConfig,
+    Go2Kinematics,
+    KinematicsConfig,
+    RobotState,
+    TeleopConfig,
+    Teleoperator,
+)
+from seqdeepipc.data.synthetic.routes import Route, RouteConfig, make_route
+from seqdeepipc.data.synthetic.scene import Footprint
+from seqdeepipc.data.synthetic.world import (
+    Crowd,
+    CrowdConfig,
+    GroundStrip,
+    Lighting,
+    LightingConfig,
+    Walker,
+    World,
+)
+from seqdeepipc.data.synthetic.writer import SyntheticConfig, generate, make_route_scene, simulate
 
 __all__ = [
     "Camera",

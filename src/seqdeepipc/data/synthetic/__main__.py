@@ -31,7 +31,7 @@ def _size(text: str) -> tuple[int, int]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from .writer import generate
+    from seqdeepipc.data.synthetic.writer import generate
 
     ap = argparse.ArgumentParser(prog="python -m seqdeepipc.data.synthetic", description=__doc__)
     ap.add_argument("--out", required=True, help="dataset root to write")

@@ -10,9 +10,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .camera import Camera
-from .routes import Route, distance_to_polyline
-from .scene import (
+from seqdeepipc.data.synthetic.camera import Camera
+from seqdeepipc.data.synthetic.routes import Route, distance_to_polyline
+from seqdeepipc.data.synthetic.scene import (
     BICYCLE,
     BUILDING,
     CAR,
@@ -33,7 +33,7 @@ from .scene import (
     PrimitiveBuilder,
     Primitives,
 )
-from .world import (
+from seqdeepipc.data.synthetic.world import (
     PATTERN_ASPHALT,
     PATTERN_PAVERS,
     GroundMap,

@@ -12,9 +12,9 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from .routes import Route
-from .scene import TERRAIN
-from .world import World
+from seqdeepipc.data.synthetic.routes import Route
+from seqdeepipc.data.synthetic.scene import TERRAIN
+from seqdeepipc.data.synthetic.world import World
 
 
 def wrap_angle(a):

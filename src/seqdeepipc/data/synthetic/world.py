@@ -12,8 +12,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from .camera import Camera, CameraPose
-from .scene import (
+from seqdeepipc.data.synthetic.camera import Camera, CameraPose
+from seqdeepipc.data.synthetic.scene import (
     BOX,
     PERSON,
     SKY,
@@ -28,7 +28,7 @@ from .scene import (
     Primitives,
     footprint_collides,
 )
-from .sensors import TallBuilding
+from seqdeepipc.data.synthetic.sensors import TallBuilding
 
 PATTERN_TERRAIN, PATTERN_ASPHALT, PATTERN_PAVERS = 0, 1, 2
 

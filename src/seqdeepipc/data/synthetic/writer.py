@@ -19,10 +19,10 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from .. import layout
-from .camera import Camera, CameraConfig, mounted_camera_pose
-from .campus import CampusConfig, build_campus
-from .robot import (
+from seqdeepipc.data import layout
+from seqdeepipc.data.synthetic.camera import Camera, CameraConfig, mounted_camera_pose
+from seqdeepipc.data.synthetic.campus import CampusConfig, build_campus
+from seqdeepipc.data.synthetic.robot import (
     Gait,
     GaitConfig,
     Go2Kinematics,
@@ -32,10 +32,10 @@ from .robot import (
     Teleoperator,
     start_state,
 )
-from .routes import Route, RouteConfig, make_route
-from .scene import TERRAIN
-from .sensors import GnssConfig, GnssModel, LocalTangentPlane, VioConfig, VioModel
-from .world import Crowd, CrowdConfig, LightingConfig, RenderConfig, World
+from seqdeepipc.data.synthetic.routes import Route, RouteConfig, make_route
+from seqdeepipc.data.synthetic.scene import TERRAIN
+from seqdeepipc.data.synthetic.sensors import GnssConfig, GnssModel, LocalTangentPlane, VioConfig, VioModel
+from seqdeepipc.data.synthetic.world import Crowd, CrowdConfig, LightingConfig, RenderConfig, World
 
 GENERATOR = "seqdeepipc.data.synthetic"
 GENERATOR_VERSION = 1

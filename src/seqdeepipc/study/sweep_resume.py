@@ -35,7 +35,7 @@ from pathlib import Path
 import yaml
 from omegaconf import DictConfig, OmegaConf
 
-from .compare.cells import Cell, format_cells, grid_from_overrides, parse_cells
+from seqdeepipc.compare.cells import Cell, format_cells, grid_from_overrides, parse_cells
 
 SPEC_FILE = "sweep.yaml"
 SPEC_VERSION = 1
@@ -278,7 +278,7 @@ def mlflow_runs(tracking_uri: str | None, parent_run: str | None) -> dict[Cell, 
     """The sweep's child runs by cell as (run id, status), oldest first; none without a store or parent."""
     if not tracking_uri or not parent_run:
         return {}
-    from .compare.collect import child_runs
+    from seqdeepipc.compare.collect import child_runs
 
     try:
         by_cell = child_runs(tracking_uri, parent_run)

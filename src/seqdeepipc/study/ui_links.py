@@ -5,7 +5,7 @@ runs table; ``?workflowType=machine_learning`` in the page's URL selects the mod
 (the UI also remembers the choice in the browser). A run's page takes an artifact path after
 ``/artifacts/``, so the sweep's link opens its parent run on ``comparison/comparison.md``.
 
-    python -m seqdeepipc.ui_links [--tracking-uri URI] [--ui http://127.0.0.1:5000] [--experiment NAME]
+    python -m seqdeepipc.study.ui_links [--tracking-uri URI] [--ui http://127.0.0.1:5000] [--experiment NAME]
 
 prints the runs table of the experiment, the newest sweep's parent run and the newest demo run;
 ``make ui`` prints them before it starts the server, and the ends of ``make sweep`` (the comparison)
@@ -148,13 +148,15 @@ def print_run_links(tracking_uri: str | None, run_id: str | None) -> None:
 
 def default_tracking_uri() -> str:
     """The store of ``make ui`` and of every run with the default config: ``<root>/logs/mlflow/mlflow.db``."""
-    from .config import default_root_dir
+    from seqdeepipc.config import default_root_dir
 
     return f"sqlite:///{default_root_dir() / 'logs' / 'mlflow' / 'mlflow.db'}"
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m seqdeepipc.ui_links", description=__doc__.split("\n")[0])
+    parser = argparse.ArgumentParser(
+        prog="python -m seqdeepipc.study.ui_links", description=__doc__.split("\n")[0]
+    )
     parser.add_argument("--tracking-uri", default=None, help="default: <cwd or $SEQDEEPIPC_ROOT>/logs/mlflow")
     parser.add_argument("--ui", default=None, help="the UI's base URL (default: http://127.0.0.1:PORT)")
     parser.add_argument("--port", type=int, default=DEFAULT_PORT, help="the port of a local UI")

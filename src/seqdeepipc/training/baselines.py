@@ -15,11 +15,11 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
-from .control import ControlPolicy
-from .data.layout import N_CLASSES
-from .geo import COMMAND_NAMES
-from .losses import LOSS_TASKS
-from .metrics import MetricSet
+from seqdeepipc.data.layout import N_CLASSES
+from seqdeepipc.navigation.control import ControlPolicy
+from seqdeepipc.navigation.geo import COMMAND_NAMES
+from seqdeepipc.training.losses import LOSS_TASKS
+from seqdeepipc.training.metrics import MetricSet
 
 N_COMMANDS = len(COMMAND_NAMES)
 

@@ -127,7 +127,7 @@ def dataset_input(root: str | Path, fingerprint: str, split: str, routes: Sequen
 def datamodule_inputs(datamodule) -> list:
     """The data module's splits as dataset inputs, from folder listings only (no frame is read, no cache
     is built: this runs before training starts)."""
-    from .data import layout
+    from seqdeepipc.data import layout
 
     fingerprint = datamodule.fingerprint()
     inputs = []

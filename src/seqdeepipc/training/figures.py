@@ -12,8 +12,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from torch import Tensor  # noqa: E402
 
-from .data.layout import PALETTE  # noqa: E402
-from .geo import COMMAND_NAMES  # noqa: E402
+from seqdeepipc.data.layout import PALETTE  # noqa: E402
+from seqdeepipc.navigation.geo import COMMAND_NAMES  # noqa: E402
 
 CONTROL_NAMES = ("x (lateral)", "y (forward)", "θ (yaw)", "ry")
 

@@ -17,13 +17,13 @@ import lightning as L
 import torch
 from torch import Tensor, nn
 
-from .bundle import BUNDLE_KEY, BUNDLE_VERSION
-from .control import ControlPolicy
-from .data.layout import CLASS_NAMES
-from .losses import LOSS_TASKS, task_losses
-from .metrics import METRIC_NAMES, MetricSet
-from .nets.blocks import IMAGENET_MEAN, IMAGENET_STD
-from .weighting import TaskWeighting
+from seqdeepipc.data.layout import CLASS_NAMES
+from seqdeepipc.navigation.control import ControlPolicy
+from seqdeepipc.nets.blocks import IMAGENET_MEAN, IMAGENET_STD
+from seqdeepipc.training.bundle import BUNDLE_KEY, BUNDLE_VERSION
+from seqdeepipc.training.losses import LOSS_TASKS, task_losses
+from seqdeepipc.training.metrics import METRIC_NAMES, MetricSet
+from seqdeepipc.training.weighting import TaskWeighting
 
 
 def tensors_of(batch: dict) -> dict[str, Tensor]:
@@ -213,7 +213,7 @@ class NavModule(L.LightningModule):
         if self.out_dir is not None:
             self.write_frame_csv(self.out_dir / "test_frames.csv")
             if self._figure_samples:
-                from .figures import save_test_figures
+                from seqdeepipc.training.figures import save_test_figures
 
                 save_test_figures(self._figure_samples, self.out_dir / "figures", self.net)
 
@@ -246,7 +246,7 @@ class NavModule(L.LightningModule):
     # ------------------------------------------------------------------------------------ checkpointing
     def on_save_checkpoint(self, checkpoint: dict) -> None:
         # Self-describing: the network can be rebuilt from the checkpoint alone; RNG state makes resume exact.
-        checkpoint[BUNDLE_KEY] = {  # read back by seqdeepipc.bundle
+        checkpoint[BUNDLE_KEY] = {  # read back by seqdeepipc.training.bundle
             "version": BUNDLE_VERSION,
             "net_name": self.net.name,
             "net_config": dict(self.net.config),
