@@ -24,11 +24,14 @@ $(STAMP): pyproject.toml constraints/tested.txt
 
 install: $(STAMP)  ## create .venv and install the package with its dev extras
 
+# One worker per core (at most 4), each test file on one worker: its module fixtures are built once.
+XDIST   := -n auto --maxprocesses 4 --dist loadfile
+
 test: $(STAMP)  ## the fast test suite (CI runs this)
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q $(XDIST)
 
 test-full: $(STAMP)  ## every test, slow ones included
-	$(PY) -m pytest -q -m ''
+	$(PY) -m pytest -q -m '' $(XDIST)
 
 # A second venv at the lower bounds of pyproject.toml's ranges (constraints/oldest.txt). It downloads
 # (torch 2.5.1's CUDA wheels, a few GB), so CI does not run it.

@@ -2,10 +2,17 @@
 
 from __future__ import annotations
 
+import os
 import warnings
 from pathlib import Path
 
 import pytest
+
+if os.environ.get("PYTEST_XDIST_WORKER"):  # make test runs one worker per core: one torch thread each
+    os.environ["OMP_NUM_THREADS"] = "1"  # and for the commands the tests start
+    import torch
+
+    torch.set_num_threads(1)
 
 import fake_data
 from seqdeepipc.data.windows import WindowParams

@@ -115,8 +115,6 @@ def test_task_losses_computes_only_declared_tasks():
     assert list(all_tasks) == ["seg", "depth", "waypoints", "control"]
     d = (outputs["waypoints"] - batch["waypoints"]).numpy()
     assert all_tasks["waypoints"].item() == pytest.approx(np.mean(np.abs(d)) + np.mean(d**2), rel=1e-6)
-    l1 = task_losses(outputs, batch, ["waypoints"], regression="l1")["waypoints"]
-    assert l1.item() == pytest.approx(np.mean(np.abs(d)), rel=1e-6)
 
 
 def test_task_losses_nan_error_names_task_routes_and_frames():

@@ -203,3 +203,27 @@ def test_pretrained_rgb_kernels_go_into_the_first_three_channels(tmp_path):
     encoder = build_net("aim_mt_si", pretrained=str(path)).rgb_encoder
     assert torch.equal(encoder.conv1.weight[:, :3], weights["conv1.weight"])
     assert torch.equal(encoder.layer4[2].conv2.weight, weights["layer4.2.conv2.weight"])
+
+
+def test_they_join_tables_2_and_3_after_their_base():
+    from seqdeepipc import compare
+
+    results = []
+    for i, model in enumerate(["seq_deepipc", "huang_si", "aim_mt", "huang", "aim_mt_si", "deepipc"]):
+        spec = get_spec(model)
+        metrics = {"test/seg_iou": 0.5 + i / 100, "test/wp_mae": 1.0 - i / 100}
+        results.append({"model": model, "seq": 3, "seed": 0, "metrics": metrics, "n_params": spec.params,
+                        "state_dict_bytes": 4 * spec.params, "tasks": list(spec.tasks)})  # fmt: skip
+    table3 = compare.markdown_table3(compare.summarize(results))
+    order = [
+        "Huang et al.",
+        "Huang et al. (same inputs)",
+        "AIM-MT",
+        "AIM-MT (same inputs)",
+        "DeepIPC",
+        "Seq-DeepIPC",
+    ]
+    assert [line.split("|")[1].strip() for line in table3.splitlines()[2:]] == order
+    table2 = compare.markdown_table2(compare.table2(results))
+    assert f"| AIM-MT (same inputs) | {AIM_MT_SI:,} |" in table2 and "| RGB-D, GNSS |" in table2
+    assert f"| Huang et al. (same inputs) | {HUANG_SI:,} |" in table2

@@ -33,7 +33,6 @@ DES_SPEED_MUL = 1.75  # desired speed = 1.75 * ||wp[1] - wp[0]|| (waypoints 1 s 
 MAX_THROTTLE = 1.0  # PID forward output clipped to [0, MAX_THROTTLE]
 MIN_ACT_THRT = 0.1  # `min_act_thrt`: gating threshold of the authors' blend (and the paper's epsilon)
 BLEND_WEIGHT_PID = 0.5  # rb15 fixes cw_pid = cw_mlp = 0.5; xr14 derives it from lws = [1, 1, 1]
-WHEEL_RADIUS_M = 0.15  # xr14 WHILL wheel radius
 
 # Turn-sign presets (see module docstring).
 TURN_SIGN_PAPER = -1.0
@@ -59,11 +58,6 @@ def blend_weights_from_loss_weights(lw_wp: float, lw_str: float, lw_thr: float) 
         if not v > 0:
             raise ValueError(f"blend_weights_from_loss_weights: {name} must be > 0, got {v!r}")
     return lw_wp / (lw_wp + lw_str), lw_wp / (lw_wp + lw_thr)
-
-
-def wheel_speed_to_linear(lr_velo: Tensor, wheel_radius: float = WHEEL_RADIUS_M) -> Tensor:
-    """xr14's linear speed from the two wheel angular speeds (B x 2): mean * wheel radius."""
-    return lr_velo.mean(dim=-1) * wheel_radius
 
 
 class PID(nn.Module):

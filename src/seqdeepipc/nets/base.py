@@ -7,7 +7,7 @@ planning, control). Both are exported to TorchScript, so a scripted net keeps th
 
 from __future__ import annotations
 
-from typing import Any, Dict, List, Mapping, Sequence
+from typing import Dict, List, Mapping, Sequence
 
 import torch
 from torch import Tensor, nn
@@ -45,7 +45,7 @@ class DrivingNet(nn.Module):
         if unknown:
             raise ValueError(f"{name}: unknown tasks / input keys {unknown}")
         self.name = name
-        self.config: Dict[str, Any] = {}
+        self.config = {}  # filled in by the registry's builder (not scripted: __jit_ignored_attributes__)
         self.tasks = tuple(tasks)
         self.input_keys = tuple(input_keys)
         self.mgn_params: Dict[str, str] = dict(mgn_params)

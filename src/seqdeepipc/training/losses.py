@@ -25,7 +25,6 @@ from torch import Tensor
 LOSS_TASKS = ("seg", "depth", "waypoints", "control")
 UNSUPERVISED_TASKS = ("bev",)
 DICE_EPS = 1e-7
-REGRESSION_KINDS = ("l1_l2", "l1")
 
 
 def bce_dice(pred: Tensor, target: Tensor) -> Tensor:
@@ -126,25 +125,12 @@ def depth_loss(pred: Tensor, target: Tensor) -> Tensor:
     return torch.stack(frames)[has_valid].mean()
 
 
-def regression_loss(pred: Tensor, target: Tensor, kind: str = "l1_l2") -> Tensor:
-    """``"l1_l2"`` (paper, Seq-DeepIPC code) or ``"l1"`` (DeepIPC xr14 code: ``F.l1_loss``)."""
+def regression_loss(pred: Tensor, target: Tensor) -> Tensor:
+    """L1 + L2 of the paper and the Seq-DeepIPC code: the waypoint (eq. ``wp_loss``, B x N x 2) and
+    control (eq. ``ctrl_loss``, B x C) losses."""
     if pred.shape != target.shape:
         raise ValueError(f"regression loss: pred {tuple(pred.shape)} and target {tuple(target.shape)} differ")
-    if kind == "l1_l2":
-        return l1_l2(pred, target)
-    if kind == "l1":
-        return F.l1_loss(pred, target)
-    raise ValueError(f"regression loss kind must be one of {REGRESSION_KINDS}, got {kind!r}")
-
-
-def waypoint_loss(pred: Tensor, target: Tensor, kind: str = "l1_l2") -> Tensor:
-    """Waypoint loss on B x N x 2 (paper eq. ``wp_loss``)."""
-    return regression_loss(pred, target, kind)
-
-
-def control_loss(pred: Tensor, target: Tensor, kind: str = "l1_l2") -> Tensor:
-    """Control loss on B x C (paper eq. ``ctrl_loss``)."""
-    return regression_loss(pred, target, kind)
+    return l1_l2(pred, target)
 
 
 def describe_batch(meta: Sequence[Mapping] | None) -> str:
@@ -156,16 +142,13 @@ def describe_batch(meta: Sequence[Mapping] | None) -> str:
     return f"; batch routes {routes}; frames {frames}"
 
 
-def task_losses(
-    outputs: Mapping[str, Tensor], batch: Mapping, tasks: Iterable[str], regression: str = "l1_l2"
-) -> dict[str, Tensor]:
+def task_losses(outputs: Mapping[str, Tensor], batch: Mapping, tasks: Iterable[str]) -> dict[str, Tensor]:
     """Loss per supervised task among ``tasks`` (``"bev"`` has none), in the order given.
 
     Args:
         outputs: the net's output dict (``seg``, ``depth``, ``waypoints``, ``control``, ...).
         batch: the batch dict (same keys as targets, plus optional ``meta``).
         tasks: the tasks the net declares.
-        regression: ``"l1_l2"`` (default) or ``"l1"`` for the waypoint and control losses.
 
     Raises:
         ValueError: unknown task, missing output/target, bad shapes, or a non-finite loss (the message
@@ -189,10 +172,8 @@ def task_losses(
                 losses[task] = seg_loss(pred, target)
             elif task == "depth":
                 losses[task] = depth_loss(pred, target)
-            elif task == "waypoints":
-                losses[task] = waypoint_loss(pred, target, regression)
-            else:
-                losses[task] = control_loss(pred, target, regression)
+            else:  # waypoints, control
+                losses[task] = regression_loss(pred, target)
         except ValueError as err:
             raise ValueError(f"task_losses: task {task!r}: {err}") from err
     check_finite(losses, batch.get("meta") if isinstance(batch, Mapping) else None)
