@@ -49,6 +49,9 @@ def export_onnx(net: nn.Module, batch: Mapping[str, Tensor], path: Path) -> Dict
     keys = list(net.input_keys)
     with torch.no_grad():
         outputs = list(net(dict(batch)).keys())
+    # an ONNX graph's names are unique: a net that reads and predicts a key (aim_mt_si's depth) names the
+    # output <key>_out
+    names = [f"{k}_out" if k in keys else k for k in outputs]
     wrapper = OnnxForward(net, keys, outputs).eval()
     args = tuple(batch[k] for k in keys)
     errors = []
@@ -63,7 +66,7 @@ def export_onnx(net: nn.Module, batch: Mapping[str, Tensor], path: Path) -> Dict
                     args,
                     str(path),
                     input_names=keys,
-                    output_names=outputs,
+                    output_names=names,
                     opset_version=ONNX_OPSET,
                     dynamo=dynamo,
                 )
@@ -74,6 +77,7 @@ def export_onnx(net: nn.Module, batch: Mapping[str, Tensor], path: Path) -> Dict
         return {
             "inputs": keys,
             "outputs": outputs,
+            "output_names": names,
             "opset": ONNX_OPSET,
             "exporter": exporter,
             "shapes": {k: list(batch[k].shape) for k in keys},
@@ -133,5 +137,5 @@ def run_onnx(path: Path, batch: Mapping[str, Tensor], description: Mapping[str, 
 
     session = onnxruntime.InferenceSession(str(path), providers=["CPUExecutionProvider"])
     feeds = {k: batch[k].numpy() for k in description["inputs"]}
-    results = session.run(list(description["outputs"]), feeds)
+    results = session.run(list(description.get("output_names", description["outputs"])), feeds)
     return {k: torch.from_numpy(v) for k, v in zip(description["outputs"], results)}
