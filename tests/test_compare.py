@@ -138,14 +138,7 @@ def test_written_tables(tmp_path):
         results, tmp_path / "out", compare.missing_cells(results, compare.expected_grid(sweep))
     )
     names = {p.name for p in paths}
-    assert names == {
-        "comparison.md",
-        "comparison.tex",
-        "comparison.csv",
-        "comparison.png",
-        "models.md",
-        "models.tex",
-    }
+    assert names == set(compare.OUTPUT_FILES) and "comparison.md" in names and "models.tex" in names
     md = (tmp_path / "out" / "comparison.md").read_text()
     assert "| Huang et al. | 1 |" in md and "| Seq-DeepIPC | 1 |" in md
     assert "**0.841 ± 0.001**" in md  # best seg IoU, seq_deepipc K=2

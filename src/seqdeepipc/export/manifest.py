@@ -61,15 +61,7 @@ def control_section(source: Source) -> Dict[str, Any]:
     if policy is not None:
         pid, blender = policy.pid, policy.blender
         section["policy"] = blender.policy
-        section["pid"] = {
-            "turn_gains": [pid.turn.kp, pid.turn.ki, pid.turn.kd],
-            "speed_gains": [pid.speed.kp, pid.speed.ki, pid.speed.kd],
-            "window": pid.turn.n,
-            "err_angle_mul": pid.err_angle_mul,
-            "des_speed_mul": pid.des_speed_mul,
-            "max_throttle": pid.max_throttle,
-            "turn_sign": pid.turn_sign,
-        }
+        section["pid"] = control.pid_constants(pid)
         section["blend"] = {
             "eps": blender.eps,
             "w_pid_lat": blender.w_pid_lat,

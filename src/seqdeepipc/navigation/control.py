@@ -210,6 +210,19 @@ class PIDController(nn.Module):
         return self.forward(waypoints, speed)
 
 
+def pid_constants(pid: PIDController) -> Dict[str, object]:
+    """The PID's constants as the manifest records them (and the runtime checks them against its own)."""
+    return {
+        "turn_gains": [pid.turn.kp, pid.turn.ki, pid.turn.kd],
+        "speed_gains": [pid.speed.kp, pid.speed.ki, pid.speed.kd],
+        "window": pid.turn.n,
+        "err_angle_mul": pid.err_angle_mul,
+        "des_speed_mul": pid.des_speed_mul,
+        "max_throttle": pid.max_throttle,
+        "turn_sign": pid.turn_sign,
+    }
+
+
 class Blender(nn.Module):
     """Combine u_MLP and u_PID (both B x C, same channel layout) into u; returns (u, branch).
 

@@ -33,7 +33,7 @@ import numpy as np
 import torch
 
 from seqdeepipc.navigation import geo
-from seqdeepipc.navigation.control import ControlPolicy
+from seqdeepipc.navigation.control import ControlPolicy, pid_constants
 from seqdeepipc.runtime.artifact import Artifact, load_artifact
 from seqdeepipc.runtime.buffer import FrameBuffer
 from seqdeepipc.runtime.gnss import MIN_BASELINE_M, GnssHeading
@@ -204,15 +204,8 @@ class Navigator:
         return cls(artifact, route, **kwargs)
 
     def _check_pid_constants(self, ctrl: Dict[str, Any]) -> None:
-        pid = self.policy.pid
-        here = {
-            "turn_gains": [pid.turn.kp, pid.turn.ki, pid.turn.kd],
-            "speed_gains": [pid.speed.kp, pid.speed.ki, pid.speed.kd],
-            "window": pid.turn.n,
-            "err_angle_mul": pid.err_angle_mul,
-            "des_speed_mul": pid.des_speed_mul,
-            "max_throttle": pid.max_throttle,
-        }
+        # the sign is the variant's, set from the manifest itself: the constants are what must agree
+        here = {k: v for k, v in pid_constants(self.policy.pid).items() if k != "turn_sign"}
         exported = {k: ctrl["pid"][k] for k in here}
         if exported != here:
             raise ValueError(
