@@ -48,13 +48,9 @@ def compose_train(overrides: Sequence[str] = ()) -> DictConfig:
     resolve them: ``${hydra:runtime.cwd}`` has no value here, so an un-overridden ``paths.root_dir`` is
     set to :func:`default_root_dir` (after composing: a path needs no quoting that way)."""
     from hydra import compose, initialize_config_dir
-    from hydra.core.global_hydra import GlobalHydra
 
-    if GlobalHydra.instance().is_initialized():  # inside a Hydra entry point (e.g. the learning check)
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
         cfg = compose("train", overrides=list(overrides))
-    else:
-        with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
-            cfg = compose("train", overrides=list(overrides))
     if not any(o.split("=", 1)[0].lstrip("+~") == "paths.root_dir" for o in overrides):
         cfg.paths.root_dir = str(default_root_dir())
     return cfg

@@ -273,7 +273,7 @@ class MetricSet(Metric):
         for m in self.specs:
             _need(outputs, m.output, "outputs")
             _need(batch, m.target, "batch")
-        frame = per_frame_metrics(outputs, batch, self.include_none, self.mode, self.specs)
+        frame = per_frame_metrics(outputs, batch, self.include_none, self.mode, self.means)
         for i, m in enumerate(self.means):
             values = frame[m.name].detach().to(self.value_sum.device)
             ok = ~torch.isnan(values)
@@ -285,9 +285,12 @@ class MetricSet(Metric):
                 raise ValueError(
                     f"MetricSet: outputs['seg'] has {pred.shape[1]} classes, expected {self.n_classes}"
                 )
+            # the per-class counts once: summed for the test set, and each frame's own mIoU for its CSV row
             inter, union = class_iou_counts(pred.detach(), labels, self.mode)
             self.intersection += inter.sum(0)
             self.union += union.sum(0)
+            first = 0 if self.include_none else 1
+            frame.update({m.name: mean_class_iou(inter, union, first) for m in self.specs if m.pooled})
         self.frame_values = frame  # (torchmetrics drops update's return value)
 
     def per_class_iou(self) -> Tensor:
