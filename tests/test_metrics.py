@@ -182,7 +182,9 @@ def test_metric_collection_follows_tasks(tasks, keys):
         coll.update(o, b)
         assert set(coll.frame_values) == keys
         alone = per_frame_metrics(o, b)  # the per-frame values, however the set computed them
-        assert all(torch.allclose(v, alone[k], equal_nan=True) for k, v in coll.frame_values.items())  # the per-frame values it accumulated, for the CSV rows
+        assert all(
+            torch.allclose(v, alone[k], equal_nan=True) for k, v in coll.frame_values.items()
+        )  # the per-frame values it accumulated, for the CSV rows
     values = coll.compute()
     assert set(values) == keys
     assert all(torch.isfinite(v) for v in values.values())
