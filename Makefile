@@ -5,7 +5,7 @@ DATA    ?= data/synthetic
 ROUTES  ?= 16,5,5
 STAMP   := .venv/.install-stamp
 
-.PHONY: help install test test-full test-oldest lint format data demo learn sweep compare export runtime-check ui bench clean
+.PHONY: help install test test-full test-oldest lint format data data-study demo learn sweep study compare export runtime-check ui bench clean
 PROFILE ?= paper
 ARGS    ?=
 # the registry's study models (python -m seqdeepipc.nets lists them all; the same-input baselines are opt-in)
@@ -52,9 +52,15 @@ format: $(STAMP)  ## ruff format + autofix
 	$(PY) -m ruff format src tests
 	$(PY) -m ruff check --fix src tests
 
-data: $(STAMP)  ## write the synthetic dataset (ROUTES=train,val,test; the paper's 16,5,5) to $(DATA) and check it
-	$(PY) -m seqdeepipc.data.synthetic --out $(DATA) --routes $(ROUTES)
+data: $(STAMP)  ## write the synthetic dataset (ROUTES=train,val,test; the paper's 16,5,5; REALISM="none"|"EFFECT=off ...") to $(DATA) and check it
+	$(PY) -m seqdeepipc.data.synthetic --out $(DATA) --routes $(ROUTES) $(if $(REALISM),--realism "$(REALISM)")
 	$(PY) -m seqdeepipc.data.check $(DATA)
+
+# The study's data: 48 training routes (the learning check found 16 too few for K > 1), 5 + 5 held out.
+STUDY_DATA   ?= data/study
+STUDY_ROUTES ?= 48,5,5
+data-study: $(STAMP)  ## the study's synthetic dataset: ROUTES=48,5,5 to data/study (STUDY_DATA=...), sensor realism on
+	$(MAKE) --no-print-directory data DATA=$(STUDY_DATA) ROUTES=$(STUDY_ROUTES)
 
 demo: $(STAMP)  ## the main job: synthetic data if missing, train Seq-DeepIPC K=3 (quick), test, MLflow, export
 	@test -f $(DATA)/dataset.yml || $(MAKE) --no-print-directory data
@@ -66,10 +72,20 @@ learn: $(STAMP)  ## learning check: every model (K=1, profile=quick, 20 epochs, 
 
 # LAUNCHER=gpus [JOBS_PER_GPU=4] [GPUS=n]: several jobs per GPU, one GPU per job (docs/sweeps.md);
 # RESUME=logs/sweeps/<id>: run only what that sweep is missing, with the overrides it recorded.
+DATA_ROOT = $(if $(filter-out data/synthetic,$(DATA)),data.root=$(abspath $(DATA)))
 SWEEP_LAUNCH = $(if $(LAUNCHER),hydra/launcher=$(LAUNCHER)) $(if $(JOBS_PER_GPU),jobs_per_gpu=$(JOBS_PER_GPU)) $(if $(GPUS),gpus=$(GPUS))
 sweep: $(STAMP)  ## MODELS x K=SEQS x SEEDS (PROFILE=paper|quick, LAUNCHER=gpus, ARGS=...), then the tables; RESUME=<sweep dir>
 	@test -n "$(RESUME)" || test -f $(DATA)/dataset.yml || $(MAKE) --no-print-directory data
-	$(PY) -m seqdeepipc.sweep $(if $(RESUME),resume=$(RESUME),model=$(MODELS) seq=$(SEQS) seed=$(SEEDS) profile=$(PROFILE)) $(SWEEP_LAUNCH) $(ARGS)
+	$(PY) -m seqdeepipc.sweep $(if $(RESUME),resume=$(RESUME),model=$(MODELS) seq=$(SEQS) seed=$(SEEDS) profile=$(PROFILE) $(DATA_ROOT)) $(SWEEP_LAUNCH) $(ARGS)
+
+# The study on the study data (docs/results.md): STUDY=cpu is the 2-core answer (Seq-DeepIPC and DeepIPC,
+# K=1,3, 2 seeds, quick profile, sigmoid control head); STUDY=gpu the full 36 jobs (paper profile, GPUs).
+STUDY ?= cpu
+STUDY_cpu = MODELS=seq_deepipc,deepipc SEQS=1,3 SEEDS=0,1 PROFILE=quick ARGS="model.net.control_activation=sigmoid $(ARGS)"
+STUDY_gpu = PROFILE=paper LAUNCHER=gpus ARGS="$(ARGS)"
+study: $(STAMP)  ## the K study on data/study (make data-study first): STUDY=cpu (8 jobs, ~100 min on 2 cores) | STUDY=gpu (36 jobs); RESUME=<sweep dir>
+	@test -f $(STUDY_DATA)/dataset.yml || $(MAKE) --no-print-directory data-study
+	$(MAKE) --no-print-directory sweep DATA=$(STUDY_DATA) $(STUDY_$(STUDY))
 
 compare: $(STAMP)  ## the tables again: SWEEP=logs/sweeps/<id> | PARENT=<run id> | EXPERIMENT=<name> (default: newest sweep)
 	$(PY) -m seqdeepipc.compare $(or $(if $(SWEEP),sweep_dir=$(SWEEP)),$(if $(PARENT),parent_run=$(PARENT)),$(if $(EXPERIMENT),experiment=$(EXPERIMENT)),sweep_dir=$$(ls -1dt logs/sweeps/*/ 2>/dev/null | head -1)) $(ARGS)

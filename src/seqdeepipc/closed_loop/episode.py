@@ -36,6 +36,7 @@ from seqdeepipc.closed_loop.policies import Observation, OraclePolicy, Policy
 from seqdeepipc.closed_loop.scenario import Scenario
 from seqdeepipc.data import layout
 from seqdeepipc.data.synthetic import Footprint, Gait, Go2Kinematics, mounted_camera_pose
+from seqdeepipc.data.synthetic.realism import ExposureWander, RealismConfig, SensorRealism, effect_streams
 from seqdeepipc.data.synthetic.robot import start_state
 from seqdeepipc.data.synthetic.scene import TERRAIN
 from seqdeepipc.data.synthetic.sensors import GnssModel
@@ -64,7 +65,8 @@ class EpisodeConfig:
         walkable_ground: ground classes the robot may walk on (``road``, ``sidewalk``, ``terrain``).
         handover: ``"oracle"`` walks until the policy engages (see the module docstring), ``"none"``.
         handover_max_s: the longest handover; after it the policy's command (zero while not engaged) rules.
-        sensor_noise: camera, depth and exposure noise as in the dataset (GNSS noise is always on).
+        sensor_noise: camera, depth and exposure noise and the camera realism effects the dataset's
+            config enables (GNSS noise, float and outages are always as in the dataset).
     """
 
     goal_radius_m: float = 1.5
@@ -186,8 +188,17 @@ def run_episode(
     streams = episode_streams(seed, scenario.split, scenario.index, repeat)
     kinematics = Go2Kinematics(syn.kinematics)
     gait = Gait(syn.gait, streams["gait"])
+    realism_seed = np.random.SeedSequence(
+        [int(seed), layout.SPLITS.index(scenario.split), int(scenario.index), int(repeat), _STREAM_TAG, 1]
+    )
     gnss = GnssModel(
-        syn.gnss, streams["gnss"], scenario.plane, world.tall_buildings(syn.gnss.multipath_min_height_m)
+        syn.gnss,
+        streams["gnss"],
+        scenario.plane,
+        world.tall_buildings(syn.gnss.multipath_min_height_m),
+        syn.realism.gnss_float,
+        syn.realism.gnss_outage,
+        effect_streams(realism_seed)["gnss_outage"],
     )
     crowd = Crowd(world.walkers, syn.crowd)
     area = WalkableArea(world, scenario.bounds, cfg.walkable_ground)
@@ -203,7 +214,10 @@ def run_episode(
     if max_steps is not None:
         limit = min(limit, int(max_steps))
     render_rng = streams["render"] if cfg.sensor_noise else None
-    exposure, decay = 0.0, math.exp(-1.0 / (syn.frame_rate_hz * syn.exposure_tau_s))
+    wander = ExposureWander(syn.exposure_jitter, syn.exposure_tau_s, syn.frame_rate_hz, streams["render"])
+    realism = SensorRealism(
+        syn.realism if cfg.sensor_noise else RealismConfig.off(), syn.frame_rate_hz, realism_seed
+    )
     goal = route.points[-1]
 
     path = [(state.x, state.y)]
@@ -221,15 +235,17 @@ def run_episode(
         bob, pitch, roll = gait.offsets()
         rgb = xyz = None
         if do_render:
-            if render_rng is not None:
-                exposure = exposure * decay + math.sqrt(1 - decay * decay) * render_rng.standard_normal()
+            exposure = wander.step() if render_rng is not None else 1.0
             pose = mounted_camera_pose(syn.camera, state.x, state.y, state.yaw, bob, pitch, roll)
-            rgb, xyz, _ = world.render(
-                pose,
+            rgb, xyz, _ = realism.capture(
+                world,
                 scenario.camera,
-                time=crowd.clock,
-                rng=render_rng,
-                exposure=1.0 + syn.exposure_jitter * exposure,
+                pose,
+                crowd.clock,
+                render_rng,
+                exposure,
+                state.yaw_rate,
+                gait.rates()[0],
             )
         fix = gnss.measure(t, state.x, state.y)
         speed = math.hypot(state.v_forward, state.v_left)

@@ -24,6 +24,7 @@ from seqdeepipc.data.synthetic import (
     make_route_scene,
     simulate,
 )
+from seqdeepipc.data.synthetic.realism import RealismConfig
 from seqdeepipc.data.synthetic.sensors import LocalTangentPlane
 from seqdeepipc.data.synthetic.writer import GENERATOR, RouteScene, route_points
 
@@ -222,9 +223,10 @@ def dataset_scenarios(
     names = list((meta["routes"] or {}).get(split) or [])
     if not names:
         raise ValueError(f"{meta_path}: field routes.{split} lists no routes")
-    cfg = with_camera_size(
-        dataclass_from_dict(SyntheticConfig, meta["config"], f"{meta_path}: config"), render_size
-    )
+    cfg = dataclass_from_dict(SyntheticConfig, meta["config"], f"{meta_path}: config")
+    if "realism" not in meta["config"]:  # generator version 1: written before the realism options
+        cfg = dataclasses.replace(cfg, realism=RealismConfig.version1())
+    cfg = with_camera_size(cfg, render_size)
     seed, frames = int(meta["seed"]), int(meta["frames_per_route"])
     out = []
     for index, name in enumerate(names):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import sys
@@ -31,7 +32,8 @@ def _size(text: str) -> tuple[int, int]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from seqdeepipc.data.synthetic.writer import generate
+    from seqdeepipc.data.synthetic.realism import RealismConfig, parse_overrides
+    from seqdeepipc.data.synthetic.writer import SyntheticConfig, generate
 
     ap = argparse.ArgumentParser(prog="python -m seqdeepipc.data.synthetic", description=__doc__)
     ap.add_argument("--out", required=True, help="dataset root to write")
@@ -40,11 +42,26 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--size", type=_size, default=(256, 144), help="raw image WIDTHxHEIGHT (256x144)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="processes (default: all cores)")
+    ap.add_argument(
+        "--realism",
+        action="append",
+        default=[],
+        metavar="OPTION",
+        help="sensor realism (all on by default): none, all, EFFECT=on|off, EFFECT.FIELD=VALUE; repeatable, "
+        "space-separated; "
+        f"effects: {', '.join(RealismConfig.effects())} (docs/synthetic.md)",
+    )
     ap.add_argument("--overwrite", action="store_true", help="replace an existing dataset at --out")
     ap.add_argument("--no-progress", action="store_true")
     a = ap.parse_args(argv)
     if a.frames < 1:
         ap.error(f"--frames must be at least 1, got {a.frames}")
+    config = SyntheticConfig()
+    try:
+        realism = parse_overrides([part for text in a.realism for part in text.split()])
+        realism.check(config.frame_rate_hz)
+    except ValueError as e:
+        ap.error(f"--realism: {e}")
     stats = generate(
         a.out,
         a.routes,
@@ -54,6 +71,7 @@ def main(argv: list[str] | None = None) -> int:
         a.workers,
         progress=not a.no_progress,
         overwrite=a.overwrite,
+        config=dataclasses.replace(config, realism=realism),
     )
     print(json.dumps(stats))
     return 0

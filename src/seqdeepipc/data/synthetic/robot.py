@@ -143,11 +143,22 @@ class Gait:
         e = math.exp(-dt / c.jitter_tau_s)
         self._jitter = self._jitter * e + math.sqrt(1 - e * e) * self.rng.standard_normal(3)
 
-    def offsets(self) -> tuple[float, float, float]:
-        """(bob metres, pitch radians nose-down positive, roll radians) now."""
+    def _amplitudes(self) -> np.ndarray:
         c = self.cfg
         scale = 1.0 - c.amplitude_jitter * np.clip(np.abs(self._jitter), 0.0, 1.0)
-        amp = self.amp * scale * self.activity * self.terrain
+        return self.amp * scale * self.activity * self.terrain
+
+    def rates(self) -> tuple[float, float]:
+        """(pitch rate, roll rate) in rad/s now: the derivatives of ``offsets`` at the current amplitude."""
+        amp, ph = self._amplitudes(), self.phase_offset
+        omega = 2 * math.pi * self.freq * (0.3 + 0.7 * self.activity)
+        pitch_rate = amp[1] * math.cos(self.phase + ph[1]) * omega
+        roll_rate = amp[2] * math.cos(0.5 * self.phase + ph[2]) * 0.5 * omega
+        return float(pitch_rate), float(roll_rate)
+
+    def offsets(self) -> tuple[float, float, float]:
+        """(bob metres, pitch radians nose-down positive, roll radians) now."""
+        amp = self._amplitudes()
         ph = self.phase_offset
         bob = amp[0] * math.sin(self.phase + ph[0])
         pitch = amp[1] * math.sin(self.phase + ph[1])

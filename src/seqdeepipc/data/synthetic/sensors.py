@@ -11,6 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from seqdeepipc.data.synthetic.options import require, require_range
+
 WGS84_A = 6378137.0  # semi-major axis (m)
 WGS84_E2 = 0.00669437999014  # first eccentricity squared
 
@@ -150,6 +152,34 @@ class GnssConfig:
 
 
 @dataclass(frozen=True)
+class GnssFloat:
+    """Float-mode episodes in the open (decimetre noise); their numbers are GnssConfig.float_*."""
+
+    enabled: bool = True
+
+    def check(self, where: str) -> None:
+        pass
+
+
+@dataclass(frozen=True)
+class GnssOutage:
+    """No fix for seconds, mostly near tall buildings: the logger repeats the last fix (the heading holds)."""
+
+    enabled: bool = True
+    open_rate_per_s: float = 1.0 / 300.0  # in the open
+    blocked_rate_per_s: float = 1.0 / 15.0  # where the multipath blockage weight exceeds the threshold
+    blockage_threshold: float = 0.5
+    duration_s: tuple[float, float] = (2.0, 6.0)
+
+    def check(self, where: str) -> None:
+        for name in ("open_rate_per_s", "blocked_rate_per_s"):
+            require(getattr(self, name) >= 0.0, f"{where}.{name}", ">= 0", getattr(self, name))
+        t = self.blockage_threshold
+        require(0.0 <= t <= 1.0, f"{where}.blockage_threshold", "in [0, 1]", t)
+        require_range(f"{where}.duration_s", self.duration_s, 0.0, unit=" s")
+
+
+@dataclass(frozen=True)
 class TallBuilding:
     """Footprint and height of a building that degrades GNSS."""
 
@@ -175,8 +205,17 @@ class GnssModel:
         rng: np.random.Generator,
         plane: LocalTangentPlane,
         buildings: list[TallBuilding] | tuple[TallBuilding, ...] = (),
+        float_episodes: GnssFloat | None = None,
+        outage: GnssOutage | None = None,
+        outage_rng: np.random.Generator | None = None,
     ) -> None:
+        """``float_episodes`` / ``outage``: the realism options (None: float on, outages off); outages draw
+        from ``outage_rng`` only, so they leave the fixes' own noise as it would be without them."""
         self.cfg = cfg
+        self.outage_rng = outage_rng or np.random.default_rng(0)
+        self.float_episodes = float_episodes or GnssFloat()
+        self.outage = outage or GnssOutage(enabled=False)
+        self._outage_until = -math.inf
         self.rng = rng
         self.plane = plane
         self.buildings = [b for b in buildings if b.height >= cfg.multipath_min_height_m]
@@ -218,7 +257,8 @@ class GnssModel:
         self._t = t
         rng = self.rng
         # float-mode episodes in the open (Poisson starts)
-        if t >= self._float_until and rng.random() < 1.0 - math.exp(-cfg.float_rate_per_s * dt):
+        floats = self.float_episodes.enabled
+        if floats and t >= self._float_until and rng.random() < 1.0 - math.exp(-cfg.float_rate_per_s * dt):
             self._float_until = t + rng.uniform(*cfg.float_duration_s)
             self._float_sigma = rng.uniform(*cfg.float_sigma_m)
         w, idx = self.blockage(x, y)
@@ -232,8 +272,24 @@ class GnssModel:
             err = err + self._float
         if idx >= 0:
             err = err + w * (np.asarray(self._bias[idx]) + self._mp)
+        if self._in_outage(t, dt, w) and self._held is not None:
+            self.last_mode = "outage"
+            return self._held  # no fix: the logger repeats the last one
         self.last_mode = "float" if in_float else "fix"
         self.last_error = err
         lat, lon = self.plane.to_latlon(x + err[0], y + err[1])
         self._held, self._held_t = (float(lat), float(lon)), t
         return self._held
+
+    def _in_outage(self, t: float, dt: float, blockage: float) -> bool:
+        """Whether ``t`` falls in an outage, starting one with the rate of the place (open or blocked)."""
+        o = self.outage
+        if not o.enabled:
+            return False
+        if t < self._outage_until:
+            return True
+        rate = o.blocked_rate_per_s if blockage > o.blockage_threshold else o.open_rate_per_s
+        if self.outage_rng.random() < 1.0 - math.exp(-rate * dt):
+            self._outage_until = t + self.outage_rng.uniform(*o.duration_s)
+            return True
+        return False

@@ -529,22 +529,10 @@ class World:
                 pid[v0:v1, u0:u1][m] = i
         return t, pid, d, p
 
-    def render(
-        self,
-        pose: CameraPose,
-        camera: Camera | None = None,
-        time=0.0,
-        rng: np.random.Generator | None = None,
-        exposure: float = 1.0,
+    def render_linear(
+        self, pose: CameraPose, camera: Camera | None = None, time=0.0
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Render one camera pose.
-
-        Returns ``rgb`` (H x W x 3 uint8, RGB order), ``xyz`` (H x W x 3 float32 in the camera frame,
-        x forward / y left / z up, NaN or +-inf where the depth sensor has no value) and ``seg``
-        (H x W uint8 Cityscapes trainIds, sky = 10). ``time`` places the walkers (seconds, or per-walker
-        clocks from a ``Crowd``). ``rng`` adds sensor noise (RGB and depth); without it the output is the
-        noise-free truth.
-        """
+        """The noise-free view: linear ``img`` (H x W x 3 float32, 1 = white), true range, labels."""
         cam = camera or self.camera
         t, pid, d, p = self.raycast(pose, cam, time)
         o = np.asarray(pose.position, dtype=np.float32)
@@ -578,9 +566,32 @@ class World:
         if finite.any():
             haze = (1.0 - np.exp(-t[finite] / self.cfg.haze_m))[:, None]
             img[finite] = img[finite] * (1 - haze) + haze * np.asarray(lt.sky_horizon, np.float32)[None]
-        img *= exposure
-        if rng is not None and cam.cfg.pixel_noise_std > 0:
-            img += rng.standard_normal(img.shape, dtype=np.float32) * (cam.cfg.pixel_noise_std / 255.0)
-        rgb = (np.clip(img, 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8)
-        xyz = cam.measure_cloud(t, rng)
-        return rgb, xyz, seg
+        return img, t, seg
+
+    def render(
+        self,
+        pose: CameraPose,
+        camera: Camera | None = None,
+        time=0.0,
+        rng: np.random.Generator | None = None,
+        exposure: float = 1.0,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Render one camera pose.
+
+        Returns ``rgb`` (H x W x 3 uint8, RGB order), ``xyz`` (H x W x 3 float32 in the camera frame,
+        x forward / y left / z up, NaN or +-inf where the depth sensor has no value) and ``seg``
+        (H x W uint8 Cityscapes trainIds, sky = 10). ``time`` places the walkers (seconds, or per-walker
+        clocks from a ``Crowd``). ``rng`` adds sensor noise (RGB and depth); without it the output is the
+        noise-free truth. The realism effects (:mod:`.realism`) come on top of this.
+        """
+        cam = camera or self.camera
+        img, t, seg = self.render_linear(pose, cam, time)
+        return expose(img, exposure, rng, cam.cfg.pixel_noise_std), cam.measure_cloud(t, rng), seg
+
+
+def expose(img: np.ndarray, exposure: float, rng: np.random.Generator | None, noise_std: float) -> np.ndarray:
+    """A linear image as the 8-bit RGB the camera writes: exposure, pixel noise (8-bit units), clipping."""
+    img = img * np.float32(exposure)
+    if rng is not None and noise_std > 0:
+        img += rng.standard_normal(img.shape, dtype=np.float32) * (noise_std / 255.0)
+    return (np.clip(img, 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8)

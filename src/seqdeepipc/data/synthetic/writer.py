@@ -22,6 +22,7 @@ import numpy as np
 from seqdeepipc.data import layout
 from seqdeepipc.data.synthetic.camera import Camera, CameraConfig, mounted_camera_pose
 from seqdeepipc.data.synthetic.campus import CampusConfig, build_campus
+from seqdeepipc.data.synthetic.realism import ExposureWander, RealismConfig, SensorRealism, effect_streams
 from seqdeepipc.data.synthetic.robot import (
     Gait,
     GaitConfig,
@@ -38,7 +39,7 @@ from seqdeepipc.data.synthetic.sensors import GnssConfig, GnssModel, LocalTangen
 from seqdeepipc.data.synthetic.world import Crowd, CrowdConfig, LightingConfig, RenderConfig, World
 
 GENERATOR = "seqdeepipc.data.synthetic"
-GENERATOR_VERSION = 1
+GENERATOR_VERSION = 2  # 2: the sensor-realism options (realism.py)
 NOTE = (
     "Synthetic campus for development, tests and method comparison only; "
     "not for training weights to put on a real robot."
@@ -60,6 +61,7 @@ class SyntheticConfig:
     vio: VioConfig = field(default_factory=VioConfig)
     gnss: GnssConfig = field(default_factory=GnssConfig)
     crowd: CrowdConfig = field(default_factory=CrowdConfig)
+    realism: RealismConfig = field(default_factory=RealismConfig)
     frame_rate_hz: float = 4.0  # 0.8 m/s -> 0.2 m per frame; wp_gap 5 frames -> waypoints 1 m apart
     control_rate_hz: float = 20.0  # operator and kinematics tick (an integer multiple of the frame rate)
     origin_lat_deg: float = 34.70
@@ -92,6 +94,7 @@ class RouteScene:
     route: Route
     plane: LocalTangentPlane
     rngs: dict
+    realism_seed: np.random.SeedSequence  # the realism effects' streams (realism.effect_streams)
     route_point_s: np.ndarray  # arclengths of the route points along the planned route
     goal_clearance_m: float
 
@@ -108,14 +111,16 @@ class Frame:
     local_xyzw: list[float]
     latlon: tuple[float, float]
     progress_m: float
-    gnss_mode: str
+    gnss_mode: str  # fix, float or outage
+    pitch_rate: float  # the gait's, rad/s (motion blur)
     walker_clock: np.ndarray  # pass as ``time`` to World.render to place the people as simulated
 
 
-def _streams(seed: int, split: str, index: int) -> dict:
+def _streams(seed: int, split: str, index: int) -> tuple[dict, np.random.SeedSequence]:
     names = ("route", "lighting", "campus", "gait", "teleop", "vio", "gnss", "render")
     ss = np.random.SeedSequence([int(seed), layout.SPLITS.index(split), int(index)])
-    return {n: np.random.default_rng(c) for n, c in zip(names, ss.spawn(len(names)))}
+    children = ss.spawn(len(names) + 1)  # the last one seeds the realism effects
+    return {n: np.random.default_rng(c) for n, c in zip(names, children)}, children[-1]
 
 
 def make_route_scene(
@@ -123,7 +128,7 @@ def make_route_scene(
 ) -> RouteScene:
     """Rebuild the world and planned route of route ``index`` of ``split`` (as ``generate`` does)."""
     cfg = config or SyntheticConfig()
-    rngs = _streams(seed, split, index)
+    rngs, realism_seed = _streams(seed, split, index)
     condition = cfg.conditions[index % len(cfg.conditions)]
     travel = frames / cfg.frame_rate_hz * cfg.teleop.cruise_speed_mps[1]
     route = make_route(rngs["route"], travel * cfg.route_length_margin + 10.0, cfg.route)
@@ -150,6 +155,7 @@ def make_route_scene(
         route,
         LocalTangentPlane(float(lat0), float(lon0)),
         rngs,
+        realism_seed,
         rp_s,
         cfg.route.goal_clearance_m,
     )
@@ -167,7 +173,13 @@ def simulate(scene: RouteScene, frames: int, config: SyntheticConfig | None = No
     state = start_state(route)
     vio = VioModel(cfg.vio, rngs["vio"], state.x, state.y, state.yaw)
     gnss = GnssModel(
-        cfg.gnss, rngs["gnss"], scene.plane, world.tall_buildings(cfg.gnss.multipath_min_height_m)
+        cfg.gnss,
+        rngs["gnss"],
+        scene.plane,
+        world.tall_buildings(cfg.gnss.multipath_min_height_m),
+        cfg.realism.gnss_float,
+        cfg.realism.gnss_outage,
+        effect_streams(scene.realism_seed)["gnss_outage"],
     )
     crowd = Crowd(world.walkers, cfg.crowd)
     out = []
@@ -180,8 +192,21 @@ def simulate(scene: RouteScene, frames: int, config: SyntheticConfig | None = No
                 xyz, quat = vio.pose(bob, pitch, roll)
                 latlon = gnss.measure(t0, state.x, state.y)
                 gait_now, clock = (bob, pitch, roll), crowd.clock.copy()
+                pitch_rate = gait.rates()[0]
                 out.append(
-                    Frame(t0, state, gait_now, joy, xyz, quat, latlon, teleop.s, gnss.last_mode, clock)
+                    Frame(
+                        t0,
+                        state,
+                        gait_now,
+                        joy,
+                        xyz,
+                        quat,
+                        latlon,
+                        teleop.s,
+                        gnss.last_mode,
+                        pitch_rate,
+                        clock,
+                    )
                 )
             state = kin.step(state, joy, dt)
             crowd.step(dt, (state.x, state.y))
@@ -230,14 +255,18 @@ def write_route(
     for d in ("meta", "camera/rgb", "camera/depth/cld_interp", "camera/seg/map"):
         (route_dir / d).mkdir(parents=True, exist_ok=True)
     rng = scene.rngs["render"]
-    cam_cfg, exposure = cfg.camera, 0.0
-    decay = math.exp(-1.0 / (cfg.frame_rate_hz * cfg.exposure_tau_s))
+    camera = scene.world.camera
+    wander = ExposureWander(cfg.exposure_jitter, cfg.exposure_tau_s, cfg.frame_rate_hz, rng)
+    realism = SensorRealism(cfg.realism, cfg.frame_rate_hz, scene.realism_seed)
+    occluded = holes = 0.0
     for stem, f in zip(stems, traj):
-        exposure = exposure * decay + math.sqrt(1 - decay * decay) * rng.standard_normal()
-        pose = mounted_camera_pose(cam_cfg, f.state.x, f.state.y, f.state.yaw, *f.gait)
-        rgb, xyz, seg = scene.world.render(
-            pose, time=f.walker_clock, rng=rng, exposure=1.0 + cfg.exposure_jitter * exposure
+        exposure = wander.step()
+        pose = mounted_camera_pose(cfg.camera, f.state.x, f.state.y, f.state.yaw, *f.gait)
+        rgb, xyz, seg = realism.capture(
+            scene.world, camera, pose, f.walker_clock, rng, exposure, f.state.yaw_rate, f.pitch_rate
         )
+        occluded += realism.last["occluded_share"] > 0
+        holes += realism.last["hole_share"]
         files = layout.frame_files(route_dir, stem)
         if not cv2.imwrite(str(files["rgb"]), np.ascontiguousarray(rgb[..., ::-1])):
             raise OSError(f"{files['rgb']}: cv2.imwrite failed")
@@ -258,6 +287,9 @@ def write_route(
         "distance_m": round(float(walked.length), 2),
         "route_points": len(lats),
         "gnss_float_fraction": round(sum(f.gnss_mode == "float" for f in traj) / max(1, len(traj)), 3),
+        "gnss_outage_fraction": round(sum(f.gnss_mode == "outage" for f in traj) / max(1, len(traj)), 3),
+        "occluded_frames": int(occluded),
+        "depth_hole_share": round(holes / max(1, len(traj)), 4),
     }
 
 
@@ -318,6 +350,7 @@ def generate(
         cfg, camera=dataclasses.replace(cfg.camera, width=int(size[0]), height=int(size[1]))
     )
     cfg.substeps()
+    cfg.realism.check(cfg.frame_rate_hz)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     _clear_previous(out, overwrite)
@@ -375,6 +408,7 @@ def generate(
         conditions={f"{m['split']}/{m['name']}": m["condition"] for m in summaries},
         route_summaries=[{k: v for k, v in m.items()} for m in summaries],
         note=NOTE,
+        realism=cfg.realism.enabled(),
         config=_plain(cfg),
     )
     nbytes = sum(p.stat().st_size for p in out.rglob("*") if p.is_file())
