@@ -5,7 +5,7 @@ DATA    ?= data/synthetic
 ROUTES  ?= 16,5,5
 STAMP   := .venv/.install-stamp
 
-.PHONY: help install test test-full test-oldest lint format data data-study demo learn sweep study compare export runtime-check ui bench clean
+.PHONY: help install test test-full test-oldest lint format data data-study demo learn sweep study study-closed-loop compare export runtime-check ui bench clean
 PROFILE ?= paper
 ARGS    ?=
 # the registry's study models (python -m seqdeepipc.nets lists them all; the same-input baselines are opt-in)
@@ -78,14 +78,19 @@ sweep: $(STAMP)  ## MODELS x K=SEQS x SEEDS (PROFILE=paper|quick, LAUNCHER=gpus,
 	@test -n "$(RESUME)" || test -f $(DATA)/dataset.yml || $(MAKE) --no-print-directory data
 	$(PY) -m seqdeepipc.sweep $(if $(RESUME),resume=$(RESUME),model=$(MODELS) seq=$(SEQS) seed=$(SEEDS) profile=$(PROFILE) $(DATA_ROOT)) $(SWEEP_LAUNCH) $(ARGS)
 
-# The study on the study data (docs/results.md): STUDY=cpu is the 2-core answer (Seq-DeepIPC and DeepIPC,
-# K=1,3, 2 seeds, quick profile, sigmoid control head); STUDY=gpu the full 36 jobs (paper profile, GPUs).
+# The study on the study data (docs/results.md): STUDY=cpu is the 2-core answer (the models with the
+# sigmoid-head fix, i.e. the DeepIPC family; K=1,3, 2 seeds, quick profile, the fix on); STUDY=gpu the full
+# 36 jobs (quick profile, GPUs).
 STUDY ?= cpu
-STUDY_cpu = MODELS=seq_deepipc,deepipc SEQS=1,3 SEEDS=0,1 PROFILE=quick ARGS="model.net.control_activation=sigmoid $(ARGS)"
-STUDY_gpu = PROFILE=paper LAUNCHER=gpus ARGS="$(ARGS)"
+STUDY_cpu = MODELS=$(shell $(PY) -m seqdeepipc.nets --names --study --option control_activation) SEQS=1,3 SEEDS=0,1 PROFILE=quick ARGS="model.net.control_activation=sigmoid $(ARGS)"
+STUDY_gpu = PROFILE=quick LAUNCHER=gpus ARGS="$(ARGS)"
 study: $(STAMP)  ## the K study on data/study (make data-study first): STUDY=cpu (8 jobs, ~100 min on 2 cores) | STUDY=gpu (36 jobs); RESUME=<sweep dir>
 	@test -f $(STUDY_DATA)/dataset.yml || $(MAKE) --no-print-directory data-study
 	$(MAKE) --no-print-directory sweep DATA=$(STUDY_DATA) $(STUDY_$(STUDY))
+
+study-closed-loop: $(STAMP)  ## closed-loop score of every finished cell of SWEEP=logs/sweeps/<id> (default: newest), then the tables
+	$(PY) -m seqdeepipc.study.closed_loop_cells $(or $(SWEEP),$$(ls -1dt logs/sweeps/*/ | head -1)) $(ARGS)
+	$(MAKE) --no-print-directory compare SWEEP=$(or $(SWEEP),$$(ls -1dt logs/sweeps/*/ | head -1))
 
 compare: $(STAMP)  ## the tables again: SWEEP=logs/sweeps/<id> | PARENT=<run id> | EXPERIMENT=<name> (default: newest sweep)
 	$(PY) -m seqdeepipc.compare $(or $(if $(SWEEP),sweep_dir=$(SWEEP)),$(if $(PARENT),parent_run=$(PARENT)),$(if $(EXPERIMENT),experiment=$(EXPERIMENT)),sweep_dir=$$(ls -1dt logs/sweeps/*/ 2>/dev/null | head -1)) $(ARGS)

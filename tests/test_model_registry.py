@@ -262,3 +262,14 @@ def test_the_name_check_finds_what_it_looks_for():
     assert makefile_mentions("MODELS ?= aim_mt  # x\n# aim_mt only in a comment\n", names) == [
         "MODELS ?= aim_mt  # x"
     ]
+
+
+def test_the_model_list_filters_by_builder_option(capsys):
+    from seqdeepipc.nets.__main__ import main as nets_main
+
+    nets_main(["--names", "--study", "--option", "control_activation"])
+    picked = capsys.readouterr().out.strip().split(",")
+    expected = [n for n in list_models(study_only=True) if "control_activation" in get_spec(n).options]
+    assert picked == expected and 0 < len(picked) < len(list_models(study_only=True))
+    nets_main(["--names", "--option", "no_such_option"])
+    assert capsys.readouterr().out.strip() == ""

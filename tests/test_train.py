@@ -201,3 +201,41 @@ def test_closed_loop_after_training(synthetic_root, tmp_path):
     assert result["metrics"]["test/cl_score"] == metrics["test/cl_score"]
     assert (tmp_path / "run" / "export" / "manifest.json").exists()
     assert (tmp_path / "run" / "closed_loop" / "episodes.csv").exists()
+
+
+def _fake_cell(sweep: Path, name: str, metrics: dict, ckpt: bool = True) -> Path:
+    cell = sweep / name
+    (cell / "checkpoints").mkdir(parents=True)
+    (cell / "result.json").write_text(json.dumps({"metrics": metrics}))
+    if ckpt:
+        (cell / "checkpoints" / "best.ckpt").write_bytes(b"")
+    return cell
+
+
+def test_closed_loop_cells_finds_the_finished_cells_without_a_score(tmp_path):
+    from seqdeepipc.study.closed_loop_cells import pending_cells
+
+    todo = _fake_cell(tmp_path, "deepipc-K1-s0", {"test/ctrl_mae": 0.1})
+    _fake_cell(tmp_path, "deepipc-K3-s0", {"test/ctrl_mae": 0.1, "test/cl_score": 40.0})
+    (tmp_path / "deepipc-K3-s1").mkdir()  # still training: no result yet
+    assert pending_cells(tmp_path) == [todo]
+    assert len(pending_cells(tmp_path, redo=True)) == 2
+    _fake_cell(tmp_path, "seq_deepipc-K1-s0", {}, ckpt=False)
+    with pytest.raises(
+        FileNotFoundError, match=r"seq_deepipc-K1-s0/checkpoints/best.ckpt: the cell has a result but no best"
+    ):
+        pending_cells(tmp_path)
+
+
+@pytest.mark.slow
+def test_closed_loop_cells_adds_the_scores_to_a_finished_cell(synthetic_root, tmp_path):
+    from seqdeepipc.study.closed_loop_cells import main as cells_main
+
+    cell = tmp_path / "sweep" / "aim_mt-K1-s0"
+    train(make_cfg(synthetic_root, cell, "model=aim_mt", "seq=1", "logger=none"))
+    before = json.loads((cell / "result.json").read_text())["metrics"]
+    assert cells_main([str(cell.parent), "episodes=1", "torch_threads=1"]) == 0
+    after = json.loads((cell / "result.json").read_text())["metrics"]
+    assert {k: v for k, v in after.items() if not k.startswith("test/cl_")} == before
+    assert 0.0 <= after["test/cl_completion"] <= 100.0 and "test/cl_score" in after
+    assert (cell / "closed_loop" / "closed_loop.json").is_file()

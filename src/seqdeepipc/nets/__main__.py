@@ -2,6 +2,7 @@
 
 python -m seqdeepipc.nets            # a table: name, display name, parameters, inputs, tasks, study
 python -m seqdeepipc.nets --names    # comma-separated names (the Makefile's default MODELS uses --study)
+python -m seqdeepipc.nets --names --option control_activation   # the models whose builder has that option
 """
 
 from __future__ import annotations
@@ -31,8 +32,17 @@ def main(argv: list[str] | None = None) -> None:
     )
     parser.add_argument("--names", action="store_true", help="print the names, comma-separated")
     parser.add_argument("--study", action="store_true", help="only the default study's models (make sweep)")
+    parser.add_argument(
+        "--option",
+        metavar="NAME",
+        help="only the models whose builder takes option NAME (e.g. control_activation)",
+    )
     args = parser.parse_args(argv)
-    names = list_models(study_only=args.study)
+    names = [
+        n
+        for n in list_models(study_only=args.study)
+        if args.option is None or args.option in get_spec(n).options
+    ]
     print(",".join(names) if args.names else table(names))
 
 
