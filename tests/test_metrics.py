@@ -141,10 +141,13 @@ def test_control_mae_on_head_and_on_blended_control():
     assert values["ctrl_mae_blended"] == pytest.approx(np.abs(target).mean(), rel=1e-6)
 
 
+CHANNELS = ("ctrl_mae_x", "ctrl_mae_y", "ctrl_mae_theta")
+
+
 def test_per_frame_metrics_match_numpy():
     ((o, b),) = random_batches(1)
     frame = per_frame_metrics(o, b)
-    assert set(frame) == {"seg_iou", "seg_miou", "depth_mae", "wp_mae", "wp_mae_paper", "ctrl_mae"}
+    assert set(frame) == {"seg_iou", "seg_miou", "depth_mae", "wp_mae", "wp_mae_paper", "ctrl_mae", *CHANNELS}
     assert all(v.shape == (4,) for v in frame.values())
     np.testing.assert_allclose(
         frame["seg_iou"], np_global_iou(o["seg"][:, -1].numpy(), b["seg"][:, -1].numpy())
@@ -158,6 +161,9 @@ def test_per_frame_metrics_match_numpy():
     np.testing.assert_allclose(
         frame["ctrl_mae"], np.abs(o["control"] - b["control"]).mean(1).numpy(), rtol=1e-6
     )
+    for c, name in enumerate(CHANNELS):
+        np.testing.assert_allclose(frame[name], np.abs(o["control"] - b["control"])[:, c].numpy(), rtol=1e-6)
+    np.testing.assert_allclose(sum(frame[n] for n in CHANNELS) / 3, frame["ctrl_mae"], rtol=1e-9)  # (1/3) sum
     dp, dt = o["depth"][:, -1].numpy().reshape(4, -1), b["depth"][:, -1].numpy().reshape(4, -1)
     np.testing.assert_allclose(frame["depth_mae"], np.nanmean(np.abs(dp - dt), axis=1), rtol=1e-6)
     only_seg = per_frame_metrics({"seg": o["seg"]}, b)
@@ -169,10 +175,10 @@ def test_per_frame_metrics_match_numpy():
     [
         (
             ["seg", "depth", "bev", "waypoints", "control"],
-            {"seg_iou", "seg_miou", "depth_mae", "wp_mae", "wp_mae_paper", "ctrl_mae"},
+            {"seg_iou", "seg_miou", "depth_mae", "wp_mae", "wp_mae_paper", "ctrl_mae", *CHANNELS},
         ),
         (["seg", "depth", "waypoints"], {"seg_iou", "seg_miou", "depth_mae", "wp_mae", "wp_mae_paper"}),
-        (["seg", "control"], {"seg_iou", "seg_miou", "ctrl_mae"}),
+        (["seg", "control"], {"seg_iou", "seg_miou", "ctrl_mae", *CHANNELS}),
     ],
 )
 def test_metric_collection_follows_tasks(tasks, keys):

@@ -20,7 +20,7 @@ Definitions (docs/authors_code.md#evaluation and the paper's "Evaluation Setting
 - ``wp_mae``: the authors' ``F.l1_loss`` = mean over the N x 2 coordinates. ``wp_mae_paper``: the paper's
   ``(1/N) sum ||w_hat - w||_1``, exactly 2 x ``wp_mae``.
 - ``ctrl_mae``: mean over the C control channels of |pred - target| (paper: (1/3)(|dx|+|dy|+|dθ|)), on the
-  head output; ``ctrl_mae_blended`` the same on the PID (+ MLP) control the LightningModule adds to the
+  head output; ``ctrl_mae_x`` / ``_y`` / ``_theta`` each channel's term (per-frame CSV and logs only); ``ctrl_mae_blended`` the same on the PID (+ MLP) control the LightningModule adds to the
   outputs as ``control_blended``.
 """
 
@@ -117,6 +117,15 @@ def control_mae(pred: Tensor, target: Tensor) -> Tensor:
     return (pred - target).abs().double().mean(1)
 
 
+def control_channel_mae(pred: Tensor, target: Tensor, channel: int) -> Tensor:
+    """Per-sample |pred - target| of one control channel (B x C -> B)."""
+    if pred.shape != target.shape or pred.dim() != 2 or not 0 <= channel < pred.shape[1]:
+        raise ValueError(
+            f"metrics: control channel {channel} of B x C, got {tuple(pred.shape)} and {tuple(target.shape)}"
+        )
+    return (pred[:, channel] - target[:, channel]).abs().double()
+
+
 def _need(mapping: Mapping, key: str, where: str) -> Tensor:
     if key not in mapping:
         raise ValueError(f"metrics: {where}[{key!r}] is missing")
@@ -189,6 +198,10 @@ METRICS: tuple[MetricSpec, ...] = (
                lambda o, b, **_: waypoint_mae(o["waypoints"], b["waypoints"], "paper"), False, judged=False),
     MetricSpec("ctrl_mae", "control", "control", lambda o, b, **_: control_mae(o["control"], b["control"]),
                False, "Ctrl MAE ↓", table3=True),
+    # the three channels of ctrl_mae on their own (the paper's dx, dy, dθ = the joystick's lx, ly, rx)
+    *(MetricSpec(f"ctrl_mae_{name}", "control", "control",
+                 lambda o, b, c=c, **_: control_channel_mae(o["control"], b["control"], c), False, judged=False)
+      for c, name in enumerate(("x", "y", "theta"))),
     # the PID (+ MLP) control is not a learnt output: shown beside the PID on the true waypoints, not judged
     MetricSpec("ctrl_mae_blended", "control_blended", "control",
                lambda o, b, **_: control_mae(o["control_blended"], b["control"]), False, "Ctrl MAE blended ↓",
