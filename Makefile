@@ -5,7 +5,7 @@ DATA    ?= data/synthetic
 ROUTES  ?= 16,5,5
 STAMP   := .venv/.install-stamp
 
-.PHONY: help install test test-full test-oldest lint format data data-study demo learn sweep study study-closed-loop compare export runtime-check ui bench clean
+.PHONY: help install test test-full test-oldest lint format data data-study demo learn sweep study study-closed-loop study-test-sets compare export runtime-check ui bench clean
 PROFILE ?= paper
 ARGS    ?=
 # the registry's study models (python -m seqdeepipc.nets lists them all; the same-input baselines are opt-in)
@@ -87,6 +87,17 @@ STUDY_gpu = PROFILE=quick LAUNCHER=gpus ARGS="$(ARGS)"
 study: $(STAMP)  ## the K study on data/study (make data-study first): STUDY=cpu (8 jobs, ~100 min on 2 cores) | STUDY=gpu (36 jobs); RESUME=<sweep dir>
 	@test -f $(STUDY_DATA)/dataset.yml || $(MAKE) --no-print-directory data-study
 	$(MAKE) --no-print-directory sweep DATA=$(STUDY_DATA) $(STUDY_$(STUDY))
+
+# The evaluation ablation (docs/results.md): the study's test routes written again, clean and with one group
+# of sensor effects each (the same worlds and walks), and every finished cell of SWEEP tested on each.
+STUDY_TEST_SETS = "clean|none" "only_occlusion|none close_occlusion=on" "only_depth|none depth_holes=on depth_flicker=on" \
+	"only_photometric|none motion_blur=on auto_exposure=on" "only_gnss|none gnss_float=on gnss_outage=on"
+study-test-sets: $(STAMP)  ## test every finished cell of SWEEP=<sweep dir> (default: newest) on the study's test routes clean / one effect group each
+	@sets="real=$(STUDY_DATA)"; for spec in $(STUDY_TEST_SETS); do name=$${spec%%|*}; opts=$${spec#*|}; \
+	  test -f $(STUDY_DATA)-$$name/dataset.yml || $(PY) -m seqdeepipc.data.synthetic --out $(STUDY_DATA)-$$name \
+	    --routes 0,0,$(lastword $(subst $(comma), ,$(STUDY_ROUTES))) --realism "$$opts" || exit 1; \
+	  sets="$$sets $$name=$(STUDY_DATA)-$$name"; done; \
+	$(PY) -m seqdeepipc.study.test_sets $(or $(SWEEP),$$(ls -1dt logs/sweeps/*/ | head -1)) $$sets $(ARGS)
 
 study-closed-loop: $(STAMP)  ## closed-loop score of every finished cell of SWEEP=logs/sweeps/<id> (default: newest), then the tables
 	$(PY) -m seqdeepipc.study.closed_loop_cells $(or $(SWEEP),$$(ls -1dt logs/sweeps/*/ | head -1)) $(ARGS)

@@ -1,0 +1,68 @@
+"""study.test_sets: the K comparison of a sweep's cells on other test sets (evaluations faked on disk)."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from seqdeepipc.study.test_sets import DEFAULT_METRICS, main, parse_sets
+
+FRAMES = [("r00", f"{k:06d}") for k in range(5, 45)]
+
+
+def _cell(sweep: Path, model: str, k: int, seed: int, sets: dict[str, np.ndarray]) -> None:
+    cell = sweep / f"{model}-K{k}-s{seed}"
+    (cell / "checkpoints").mkdir(parents=True)
+    (cell / "checkpoints" / "best.ckpt").write_bytes(b"")
+    (cell / "result.json").write_text(json.dumps({"model": model, "seq": k, "seed": seed, "metrics": {}}))
+    for name, values in sets.items():
+        out = cell / "test_sets" / name
+        out.mkdir(parents=True)
+        (out / "result.json").write_text("{}")
+        with (out / "test_frames.csv").open("w", newline="") as f:
+            w = csv.writer(f)
+            w.writerow(["route", "stem", *DEFAULT_METRICS])
+            frames = FRAMES[2:] if k == 3 else FRAMES  # K=3 windows start later: only shared frames pair up
+            for (route, stem), v in zip(frames, values[-len(frames) :]):
+                w.writerow([route, stem, *([v] * len(DEFAULT_METRICS))])
+
+
+def test_the_k_difference_per_test_set_is_the_seed_mean_difference_on_shared_frames(tmp_path):
+    rng = np.random.default_rng(0)
+    sweep = tmp_path / "sweep"
+    roots = {}
+    for name in ("clean", "real"):
+        (tmp_path / name / "test_routes").mkdir(parents=True)
+        roots[name] = tmp_path / name
+    values = {}
+    for k in (1, 3):
+        for seed in (0, 1):
+            v = {
+                n: rng.normal(0.1 + (0.02 if (k, n) == (1, "real") else 0.0), 0.01, len(FRAMES))
+                for n in roots
+            }
+            values[(k, seed)] = v
+            _cell(sweep, "seq_deepipc", k, seed, v)
+    assert main([str(sweep), *(f"{n}={p}" for n, p in roots.items()), "--n-perm", "2000"]) == 0
+    rows = list(csv.DictReader((sweep / "test_sets.csv").open()))
+    real = next(r for r in rows if r["test_set"] == "real" and r["metric"] == "ctrl_mae")
+    k3 = (values[(3, 0)]["real"][-38:] + values[(3, 1)]["real"][-38:]) / 2  # the 38 frames K=3 has
+    k1 = (values[(1, 0)]["real"] + values[(1, 1)]["real"])[2:] / 2
+    assert int(real["frames"]) == 38
+    assert float(real["difference"]) == pytest.approx((k3 - k1).mean())
+    assert float(real["p"]) < 0.01  # K=1 is 0.02 worse on the realistic set
+    clean = next(r for r in rows if r["test_set"] == "clean" and r["metric"] == "ctrl_mae")
+    assert abs(float(clean["difference"])) < 0.01
+    assert (sweep / "test_sets.md").read_text().count("| seq_deepipc |") == 2 * len(DEFAULT_METRICS)
+    assert (sweep / "test_sets.png").stat().st_size > 0
+
+
+def test_test_sets_are_named_roots_with_test_routes(tmp_path):
+    with pytest.raises(ValueError, match="expected NAME=DATASET_ROOT"):
+        parse_sets(["data/study-clean"])
+    with pytest.raises(FileNotFoundError, match="test set clean: .* has no test_routes/ folder"):
+        parse_sets([f"clean={tmp_path}"])
