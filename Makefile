@@ -84,7 +84,7 @@ sweep: $(STAMP)  ## MODELS x K=SEQS x SEEDS (PROFILE=paper|quick, LAUNCHER=gpus,
 STUDY ?= cpu
 STUDY_cpu = MODELS=$(shell $(PY) -m seqdeepipc.nets --names --study --option control_activation) SEQS=1,3 SEEDS=0,1 PROFILE=quick ARGS="model.net.control_activation=sigmoid $(ARGS)"
 STUDY_gpu = PROFILE=quick LAUNCHER=gpus ARGS="$(ARGS)"
-study: $(STAMP)  ## the K study on data/study (make data-study first): STUDY=cpu (8 jobs, ~100 min on 2 cores) | STUDY=gpu (36 jobs); RESUME=<sweep dir>
+study: $(STAMP)  ## the K study on data/study (make data-study first): STUDY=cpu (8 jobs, ~2.5 h on 2 cores) | STUDY=gpu (36 jobs); RESUME=<sweep dir>
 	@test -f $(STUDY_DATA)/dataset.yml || $(MAKE) --no-print-directory data-study
 	$(MAKE) --no-print-directory sweep DATA=$(STUDY_DATA) $(STUDY_$(STUDY))
 
