@@ -12,7 +12,6 @@ import pytest
 from seqdeepipc.data import layout
 from seqdeepipc.data.synthetic import CameraConfig, CameraPose, SyntheticConfig, generate, make_route_scene
 from seqdeepipc.data.synthetic.__main__ import main as cli_main
-from seqdeepipc.data.synthetic.camera import Camera
 from seqdeepipc.data.synthetic.realism import (
     LOW_TEXTURE_CLASSES,
     AutoExposure,
@@ -341,4 +340,3 @@ def test_one_effect_off_leaves_the_others_draws_unchanged():
         dataclasses.replace(RealismConfig(), depth_flicker=DepthFlicker(enabled=False)), 4.0, seed
     )
     np.testing.assert_array_equal(full.depth_holes(xyz, rng_m, seg), no_flicker.depth_holes(xyz, rng_m, seg))
-    assert Camera  # the camera's own per-pixel noise is the render stream's (test_synthetic)

@@ -327,8 +327,10 @@ def motion_blur(
     if cfg.readout_s > 0 and (yaw_rate or pitch_rate):
         t = cfg.readout_s * (np.arange(h, dtype=np.float32) / max(h - 1, 1) - 0.5)
         map_x = np.arange(w, dtype=np.float32)[None, :] - (yaw_rate * fx * t)[:, None]
-        map_y = np.arange(h, dtype=np.float32)[:, None] + (pitch_rate * fy * t)[:, None] + 0 * map_x
-        out = cv2.remap(out, map_x.astype(np.float32), map_y.astype(np.float32), cv2.INTER_LINEAR,
+        map_y = np.broadcast_to(
+            np.arange(h, dtype=np.float32)[:, None] + (pitch_rate * fy * t)[:, None], (h, w)
+        )
+        out = cv2.remap(out, map_x.astype(np.float32), np.ascontiguousarray(map_y, np.float32), cv2.INTER_LINEAR,
                         borderMode=cv2.BORDER_REFLECT)  # fmt: skip
     return out
 
