@@ -1,0 +1,57 @@
+"""Input probes for the test: how much a network's outputs owe to one group of its inputs.
+
+``blank_camera`` replaces every camera input the network reads with a frame that shows no scene:
+
+- the RGB becomes one uniform colour, the batch's mean per frame slot and channel;
+- the points and the depth become what the data module writes for an invalid pixel: NaN with
+  ``invalid_points=nan``, the authors' fill values with ``invalid_points=authors``. That is a depth
+  camera that returns nothing, so the BEV is empty.
+
+The measurements (route points, command, speed) and the labels stay as they are. If a head's test error
+does not change under the probe, that head does not use the camera.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from seqdeepipc.navigation.frames import DEPTH_RANGE_M, cloud_to_points_depth
+
+PROBES = ("blank_camera",)
+
+
+def check_probe(probe: str | None) -> str | None:
+    if probe is not None and probe not in PROBES:
+        raise ValueError(f"probe must be one of {list(PROBES)} or null, got {probe!r}")
+    return probe
+
+
+def invalid_pixel(invalid_points: str, depth_range_m: float = DEPTH_RANGE_M) -> tuple[Tensor, Tensor]:
+    """The points (2,) and depth (1,) the data module writes for a pixel the camera returned nothing for."""
+    nothing = np.full((1, 1, 3), np.nan, dtype=np.float32)
+    points, depth = cloud_to_points_depth(nothing, invalid_points, depth_range_m)
+    return torch.from_numpy(points[:, 0, 0]), torch.from_numpy(depth[:, 0, 0])
+
+
+def _filled(like: Tensor, per_channel: Tensor) -> Tensor:
+    """``like``'s shape (... x C x H x W), every pixel set to ``per_channel`` (broadcast over the rest)."""
+    value = per_channel.to(device=like.device, dtype=like.dtype)
+    return value.expand_as(like).contiguous()
+
+
+def blank_camera(
+    inputs: dict[str, Tensor], invalid_points: str, depth_range_m: float = DEPTH_RANGE_M
+) -> dict[str, Tensor]:
+    """``inputs`` with the camera's images blanked (see the module docstring); the other keys unchanged."""
+    out = dict(inputs)
+    if "rgb" in out:
+        rgb = out["rgb"]
+        mean = rgb.float().mean(dim=(0, -2, -1), keepdim=True)  # per frame slot and channel
+        out["rgb"] = _filled(rgb, mean.round() if not rgb.is_floating_point() else mean)
+    points, depth = invalid_pixel(invalid_points, depth_range_m)
+    for key, value in (("points", points), ("depth", depth)):
+        if key in out:
+            out[key] = _filled(out[key], value.view(-1, 1, 1))
+    return out
