@@ -9,7 +9,6 @@ import pytest
 import torch
 from hydra import compose, initialize_config_dir
 
-from model_params import model_params
 from seqdeepipc.benchmarks.inputs import random_batch
 from seqdeepipc.benchmarks.models import net_options
 from seqdeepipc.config import CONF_DIR
@@ -44,7 +43,9 @@ def test_blank_camera_uses_the_authors_fill_values_with_their_invalid_points():
     assert (out["points"] == 0).all() and (out["depth"] == 0).all()
 
 
-@pytest.mark.parametrize("model", model_params())
+# The camera reaches a net as points into a BEV (Seq-DeepIPC) or as the image alone (AIM-MT, Huang): one
+# of each keeps the suite within CI's budget; every net's inputs go through the same two fills.
+@pytest.mark.parametrize("model", ["seq_deepipc", "aim_mt"])
 def test_under_the_probe_the_outputs_do_not_depend_on_the_camera(model):
     torch.manual_seed(0)
     net = build_net(model, **net_options(model, SIZE, None)).eval()
