@@ -125,6 +125,10 @@ def test_packed_equals_raw_on_the_synthetic_set_with_workers(synthetic_root, tmp
     opts = dict(seq_len=3, input_size=(24, 40), batch_size=4, seed=1, cache_dir=tmp_path)
     raw = Go2DataModule(synthetic_root, cache="none", num_workers=0, **opts)
     packed = Go2DataModule(synthetic_root, cache="packed", num_workers=2, **opts)
+    rng = torch.get_rng_state()
+    packed.setup("fit")  # packs through 2 loader workers
+    # the global RNG is left alone: a run that packs first draws the same dropout as one that finds the cache
+    assert torch.equal(torch.get_rng_state(), rng)
     assert_same_batches(batches(raw, "train"), batches(packed, "train"))
     (cache,) = (tmp_path / "packed").iterdir()  # cache_dir holds it (other tests pack into the dataset's own)
     assert cache.name.startswith("24x40-") and (cache / "manifest.json").is_file()

@@ -146,9 +146,13 @@ def preprocessed_frames(frames: list[tuple[Path, str]], prep: Preprocessing, wor
     if workers <= 0 or len(frames) < 2:
         yield from (source[i] for i in range(len(source)))
         return
+    import torch
     from torch.utils.data import DataLoader
 
-    loader = DataLoader(source, batch_size=1, num_workers=workers, collate_fn=_first, prefetch_factor=4)
+    # Its own generator: a loader without one draws its workers' base seed from the global torch RNG, so a
+    # training run that packs its cache first would train with other dropout draws than one that finds it.
+    loader = DataLoader(source, batch_size=1, num_workers=workers, collate_fn=_first, prefetch_factor=4,
+                        generator=torch.Generator())  # fmt: skip
     yield from loader
 
 
