@@ -47,7 +47,7 @@ def test_the_k_difference_per_test_set_is_the_seed_mean_difference_on_shared_fra
             }
             values[(k, seed)] = v
             _cell(sweep, "seq_deepipc", k, seed, v)
-    assert main([str(sweep), *(f"{n}={p}" for n, p in roots.items()), "--n-perm", "2000"]) == 0
+    assert main([str(sweep), *(f"{n}={p}" for n, p in roots.items()), "--n-perm", "2000"]) == 0  # clean first
     rows = list(csv.DictReader((sweep / "test_sets.csv").open()))
     real = next(r for r in rows if r["test_set"] == "real" and r["metric"] == "ctrl_mae")
     k3 = (values[(3, 0)]["real"][-38:] + values[(3, 1)]["real"][-38:]) / 2  # the 38 frames K=3 has
@@ -57,8 +57,17 @@ def test_the_k_difference_per_test_set_is_the_seed_mean_difference_on_shared_fra
     assert float(real["p"]) < 0.01  # K=1 is 0.02 worse on the realistic set
     clean = next(r for r in rows if r["test_set"] == "clean" and r["metric"] == "ctrl_mae")
     assert abs(float(clean["difference"])) < 0.01
-    assert (sweep / "test_sets.md").read_text().count("| seq_deepipc |") == 2 * len(DEFAULT_METRICS)
+    md = (sweep / "test_sets.md").read_text()
+    assert md.count("| seq_deepipc | clean |") == md.count("| seq_deepipc | real |") == len(DEFAULT_METRICS)
     assert (sweep / "test_sets.png").stat().st_size > 0
+    # each set against the first (the reference): clean - real per K, on each K's own frames
+    vs = list(csv.DictReader((sweep / "test_sets_vs_clean.csv").open()))
+    assert {(r["K"], r["test_set"]) for r in vs} == {("1", "real"), ("3", "real")}
+    k1 = next(r for r in vs if r["K"] == "1" and r["metric"] == "ctrl_mae")
+    clean1 = (values[(1, 0)]["clean"] + values[(1, 1)]["clean"]) / 2
+    real1 = (values[(1, 0)]["real"] + values[(1, 1)]["real"]) / 2
+    assert int(k1["frames"]) == 40 and float(k1["difference"]) == pytest.approx((real1 - clean1).mean())
+    assert float(k1["p"]) < 0.01 and md.count("| seq_deepipc | 1 | real |") == len(DEFAULT_METRICS)
 
 
 def test_test_sets_are_named_roots_with_test_routes(tmp_path):

@@ -7,8 +7,13 @@ evaluation ablation: the same worlds and walks written with different sensor-rea
 sequence copes with. Then, per model and test set, the K = ``k_hi`` cells are compared with the K =
 ``k_lo`` cells: the mean difference over the test frames both have (each K's per-frame values averaged
 over its seeds first) and a paired sign-flip test. Test frames come from a few routes and are
-correlated in time, so read the p-values as a screen, not as exact. The results go to
-``<SWEEP_DIR>/test_sets.md``, ``test_sets.csv`` and ``test_sets.png``.
+correlated in time, so read the p-values as a screen, not as exact. Each set is also compared with the
+reference set (``--reference``, the first one by default), per model and K, in the same way. The results
+go to ``<SWEEP_DIR>/test_sets.md``, ``test_sets.csv`` and ``test_sets.png`` (K) and
+``test_sets_vs_<reference>.csv``.
+
+``NAME=ROOT@blank_camera`` tests on ROOT with the camera inputs blanked (``seqdeepipc.training.probes``):
+against the set as written, it shows what each head owes to the camera.
 """
 
 from __future__ import annotations
@@ -20,25 +25,36 @@ import subprocess
 import sys
 from collections import defaultdict
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
 from seqdeepipc.study import stats
+from seqdeepipc.training.probes import PROBES
 
 RESULT = "result.json"
 FRAMES = "test_frames.csv"
 DEFAULT_METRICS = ("ctrl_mae", "ctrl_mae_x", "ctrl_mae_y", "ctrl_mae_theta", "wp_mae", "seg_iou")
 
 
-def parse_sets(items: list[str]) -> dict[str, Path]:
+class EvalSet(NamedTuple):
+    root: Path
+    probe: str | None  # an evaluation probe (``training.probes``), None for the frames as written
+
+
+def parse_sets(items: list[str]) -> dict[str, EvalSet]:
+    """``NAME=ROOT`` or ``NAME=ROOT@PROBE`` (e.g. ``blank_camera=data/study@blank_camera``)."""
     sets = {}
     for item in items:
-        name, sep, root = item.partition("=")
+        name, sep, spec = item.partition("=")
         if not sep or not name.isidentifier():
             raise ValueError(f"test set {item!r}: expected NAME=DATASET_ROOT with NAME a plain word")
+        root, _, probe = spec.partition("@")
+        if probe and probe not in PROBES:
+            raise ValueError(f"test set {name}: probe {probe!r} is not one of {list(PROBES)}")
         if not (Path(root) / "test_routes").is_dir():
             raise FileNotFoundError(f"test set {name}: {root} has no test_routes/ folder")
-        sets[name] = Path(root).resolve()
+        sets[name] = EvalSet(Path(root).resolve(), probe or None)
     if not sets:
         raise ValueError("no test set given: pass NAME=DATASET_ROOT")
     return sets
@@ -52,13 +68,14 @@ def finished_cells(sweep_dir: Path) -> list[Path]:
     )
 
 
-def evaluate_cell(cell: Path, name: str, root: Path) -> Path:
-    """Test ``cell``'s best checkpoint on ``root``'s test routes into ``cell/test_sets/name`` (once)."""
+def evaluate_cell(cell: Path, name: str, test_set: EvalSet) -> Path:
+    """Test ``cell``'s best checkpoint on the set's test routes into ``cell/test_sets/name`` (once)."""
     out = cell / "test_sets" / name
     if (out / RESULT).is_file() and (out / FRAMES).is_file():
         return out
     cmd = [sys.executable, "-m", "seqdeepipc.evaluate", f"ckpt_path={cell / 'checkpoints' / 'best.ckpt'}",
-           f"data.root={root}", "logger=none", f"hydra.run.dir={out}"]  # fmt: skip
+           f"data.root={test_set.root}", f"probe={test_set.probe or 'null'}", "logger=none",
+           f"hydra.run.dir={out}"]  # fmt: skip
     subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
     return out
 
@@ -80,56 +97,109 @@ def seed_mean(tables: list[dict]) -> dict:
     return {key: np.mean([t[key] for t in tables], axis=0) for key in shared}
 
 
-def compare_k(
-    sweep_dir: Path, names: list[str], metrics: tuple[str, ...], k_lo: int, k_hi: int, n_perm: int
-) -> list[dict]:
-    """One row per (model, test set, metric): means at k_lo and k_hi, their difference, the paired p."""
-    cells = defaultdict(list)  # (model, K, set) -> per-seed frame tables
+def collect(sweep_dir: Path, names: list[str], metrics: tuple[str, ...]) -> dict[tuple, list[dict]]:
+    """(model, K, test set) -> the per-frame tables of its seeds, for every finished cell tested on the set."""
+    cells = defaultdict(list)
     for cell in finished_cells(sweep_dir):
         result = json.loads((cell / RESULT).read_text())
         for name in names:
             frames = cell / "test_sets" / name / FRAMES
             if frames.is_file():
                 cells[(result["model"], int(result["seq"]), name)].append(read_frames(frames, metrics))
+    return cells
+
+
+def paired(a_seeds: list[dict], b_seeds: list[dict], metrics: tuple[str, ...], n_perm: int) -> list[dict]:
+    """Per metric: a's and b's means over the frames both have (seed means first), a - b and its p."""
+    a, b = seed_mean(a_seeds), seed_mean(b_seeds)
+    keys = sorted(set(a) & set(b))
+    out = []
+    for j, metric in enumerate(metrics):
+        x = np.array([a[k][j] for k in keys])
+        y = np.array([b[k][j] for k in keys])
+        test = stats.paired_test(x, y, n_perm, rng=np.random.default_rng(j))
+        out.append({"metric": metric, "frames": len(keys), "a": float(np.nanmean(x)),
+                    "b": float(np.nanmean(y)), "difference": test.mean_diff, "p": test.p_value})  # fmt: skip
+    return out
+
+
+def compare_k(cells: dict, names: list[str], metrics: tuple[str, ...], k_lo: int, k_hi: int,
+              n_perm: int) -> list[dict]:  # fmt: skip
+    """One row per (model, test set, metric): means at k_lo and k_hi, their difference, the paired p."""
     rows = []
     for model in sorted({m for m, _, _ in cells}):
         for name in names:
             lo, hi = cells.get((model, k_lo, name)), cells.get((model, k_hi, name))
             if not lo or not hi:
                 continue
-            a, b = seed_mean(hi), seed_mean(lo)
-            keys = sorted(set(a) & set(b))
-            for j, metric in enumerate(metrics):
-                x = np.array([a[k][j] for k in keys])
-                y = np.array([b[k][j] for k in keys])
-                test = stats.paired_test(x, y, n_perm, rng=np.random.default_rng(j))
+            for r in paired(hi, lo, metrics, n_perm):
                 rows.append({
-                    "model": model, "test_set": name, "metric": metric, "frames": len(keys),
-                    "seeds_lo": len(lo), "seeds_hi": len(hi), f"K{k_lo}": float(np.nanmean(y)),
-                    f"K{k_hi}": float(np.nanmean(x)), "difference": test.mean_diff, "p": test.p_value,
+                    "model": model, "test_set": name, "metric": r["metric"], "frames": r["frames"],
+                    "seeds_lo": len(lo), "seeds_hi": len(hi), f"K{k_lo}": r["b"], f"K{k_hi}": r["a"],
+                    "difference": r["difference"], "p": r["p"],
                 })  # fmt: skip
     return rows
 
 
-def write_outputs(sweep_dir: Path, rows: list[dict], k_lo: int, k_hi: int) -> list[Path]:
-    csv_path, md_path, png_path = (sweep_dir / f"test_sets.{ext}" for ext in ("csv", "md", "png"))
-    with csv_path.open("w", newline="") as f:
+def compare_sets(cells: dict, names: list[str], metrics: tuple[str, ...], reference: str,
+                 n_perm: int) -> list[dict]:  # fmt: skip
+    """One row per (model, K, test set other than ``reference``, metric): the set minus the reference."""
+    rows = []
+    for model, k in sorted({(m, k) for m, k, _ in cells}):
+        ref = cells.get((model, k, reference))
+        for name in names:
+            got = cells.get((model, k, name))
+            if name == reference or not ref or not got:
+                continue
+            for r in paired(got, ref, metrics, n_perm):
+                rows.append({
+                    "model": model, "K": k, "test_set": name, "metric": r["metric"], "frames": r["frames"],
+                    "seeds": min(len(got), len(ref)), reference: r["b"], "on_set": r["a"],
+                    "difference": r["difference"], "p": r["p"],
+                })  # fmt: skip
+    return rows
+
+
+def write_csv(path: Path, rows: list[dict]) -> Path:
+    with path.open("w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=list(rows[0]))
         w.writeheader()
         w.writerows(rows)
-    lines = [
-        f"K = {k_hi} minus K = {k_lo} on each test set (negative = K = {k_hi} better for an error, worse for IoU); "
-        "per-frame values averaged over the seeds, paired sign-flip test over the shared frames.",
-        "",
-        f"| model | test set | metric | frames | K={k_lo} | K={k_hi} | difference | p |",
-        "|---|---|---|---:|---:|---:|---:|---:|",
-    ]
-    for r in rows:
-        lines.append(f"| {r['model']} | {r['test_set']} | {r['metric']} | {r['frames']} | {r[f'K{k_lo}']:.4f} | "
-                     f"{r[f'K{k_hi}']:.4f} | {r['difference']:+.4f} | {r['p']:.4f} |")  # fmt: skip
-    md_path.write_text("\n".join(lines) + "\n")
-    draw(rows, k_lo, k_hi, png_path)
-    return [md_path, csv_path, png_path]
+    return path
+
+
+def md_table(rows: list[dict]) -> list[str]:
+    """A Markdown table of ``rows`` (their keys as the header), numbers to 4 decimals, differences signed."""
+
+    def cell(key: str, v) -> str:
+        if isinstance(v, float):
+            return f"{v:+.4f}" if key == "difference" else f"{v:.4f}"
+        return str(v)
+
+    keys = list(rows[0])
+    align = ["---:" if isinstance(rows[0][k], (int, float)) else "---" for k in keys]
+    lines = ["| " + " | ".join(keys) + " |", "|" + "|".join(align) + "|"]
+    lines += ["| " + " | ".join(cell(k, r[k]) for k in keys) + " |" for r in rows]
+    return lines
+
+
+def write_outputs(sweep_dir: Path, k_rows: list[dict], set_rows: list[dict], k_lo: int, k_hi: int,
+                  reference: str) -> list[Path]:  # fmt: skip
+    """test_sets.md (both comparisons), test_sets.csv + .png (K) and test_sets_vs_<reference>.csv."""
+    written, lines = [], []
+    if k_rows:
+        written += [write_csv(sweep_dir / "test_sets.csv", k_rows), sweep_dir / "test_sets.png"]
+        draw(k_rows, k_lo, k_hi, sweep_dir / "test_sets.png")
+        lines += [f"## K = {k_hi} minus K = {k_lo} on each test set", "",
+                  f"Negative: K = {k_hi} better for an error, worse for the IoU. Per-frame values averaged over "
+                  "the seeds, paired sign-flip test over the shared frames.", "", *md_table(k_rows), ""]  # fmt: skip
+    if set_rows:
+        written.append(write_csv(sweep_dir / f"test_sets_vs_{reference}.csv", set_rows))
+        lines += [f"## Each test set minus `{reference}`, per model and K", "",
+                  "The same checkpoints on the same frames; per-frame values averaged over the seeds, paired "
+                  "sign-flip test.", "", *md_table(set_rows), ""]  # fmt: skip
+    (sweep_dir / "test_sets.md").write_text("\n".join(lines))
+    return [sweep_dir / "test_sets.md", *written]
 
 
 def draw(rows: list[dict], k_lo: int, k_hi: int, out: Path) -> None:
@@ -162,27 +232,35 @@ def draw(rows: list[dict], k_lo: int, k_hi: int, out: Path) -> None:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m seqdeepipc.study.test_sets", description=__doc__)
     ap.add_argument("sweep_dir", type=Path, help="a sweep folder (logs/sweeps/<id>)")
-    ap.add_argument("sets", nargs="+", metavar="NAME=ROOT", help="test sets: a name and a dataset root")
+    ap.add_argument("sets", nargs="+", metavar="NAME=ROOT", help="a name and a dataset root, [@PROBE]")
     ap.add_argument("--metrics", default=",".join(DEFAULT_METRICS), help="per-frame columns to compare")
     ap.add_argument("--k", default="1,3", help="the two sequence lengths to compare, LOW,HIGH (1,3)")
+    ap.add_argument("--reference", help="the test set the others are compared with (default: the first)")
     ap.add_argument("--n-perm", type=int, default=10_000)
     a = ap.parse_args(argv)
     try:
         sets = parse_sets(a.sets)
         k_lo, k_hi = (int(v) for v in a.k.split(","))
+        reference = a.reference or next(iter(sets))
+        if reference not in sets:
+            raise ValueError(f"--reference {reference}: not one of the test sets {list(sets)}")
     except (ValueError, FileNotFoundError) as e:
         ap.error(str(e))
     cells = finished_cells(a.sweep_dir)
     from tqdm import tqdm
 
     for cell in tqdm(cells, desc="cells", unit="cell"):
-        for name, root in sets.items():
-            evaluate_cell(cell, name, root)
-    rows = compare_k(a.sweep_dir, list(sets), tuple(a.metrics.split(",")), k_lo, k_hi, a.n_perm)
-    if not rows:
+        for name, test_set in sets.items():
+            evaluate_cell(cell, name, test_set)
+    metrics, names = tuple(a.metrics.split(",")), list(sets)
+    found = collect(a.sweep_dir, names, metrics)
+    k_rows = compare_k(found, names, metrics, k_lo, k_hi, a.n_perm)
+    set_rows = compare_sets(found, names, metrics, reference, a.n_perm)
+    if not k_rows:
         print(f"{a.sweep_dir}: no model has finished cells at both K={k_lo} and K={k_hi}")
+    if not k_rows and not set_rows:
         return 1
-    for path in write_outputs(a.sweep_dir, rows, k_lo, k_hi):
+    for path in write_outputs(a.sweep_dir, k_rows, set_rows, k_lo, k_hi, reference):
         print(f"wrote {path}")
     return 0
 
