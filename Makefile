@@ -82,18 +82,20 @@ sweep: $(STAMP)  ## MODELS x K=SEQS x SEEDS (PROFILE=paper|quick, LAUNCHER=gpus,
 # sigmoid-head fix, i.e. the DeepIPC family; K=1,3, 2 seeds, quick profile, the fix on); STUDY=gpu the full
 # 36 jobs (quick profile, GPUs).
 STUDY ?= cpu
-STUDY_cpu = MODELS=$(shell $(PY) -m seqdeepipc.nets --names --study --option control_activation) SEQS=1,3 SEEDS=0,1 PROFILE=quick ARGS="model.net.control_activation=sigmoid $(ARGS)"
+# a resume (RESUME=) takes the grid and overrides its sweep recorded; only the launcher is passed again
+STUDY_cpu = MODELS=$(or $(MODELS),$(shell $(PY) -m seqdeepipc.nets --names --study --option control_activation)) SEQS=1,3 SEEDS=0,1 PROFILE=quick ARGS="model.net.control_activation=sigmoid $(ARGS)"
 STUDY_gpu = PROFILE=quick LAUNCHER=gpus ARGS="$(ARGS)"
 study: $(STAMP)  ## the K study on data/study (make data-study first): STUDY=cpu (8 jobs, ~2.5 h on 2 cores) | STUDY=gpu (36 jobs); RESUME=<sweep dir>
 	@test -f $(STUDY_DATA)/dataset.yml || $(MAKE) --no-print-directory data-study
-	$(MAKE) --no-print-directory sweep DATA=$(STUDY_DATA) $(STUDY_$(STUDY))
+	$(MAKE) --no-print-directory sweep DATA=$(STUDY_DATA) $(if $(RESUME),$(filter LAUNCHER=%,$(STUDY_$(STUDY))),$(STUDY_$(STUDY)))
 
 # The evaluation ablation (docs/results.md): the study's test routes written again, clean and with one group
-# of sensor effects each (the same worlds and walks), and every finished cell of SWEEP tested on each.
+# of sensor effects each (the same worlds and walks), and every finished cell of SWEEP tested on each, and on
+# the realistic set with the camera inputs blanked (what the heads owe to the camera).
 STUDY_TEST_SETS = "clean|none" "only_occlusion|none close_occlusion=on" "only_depth|none depth_holes=on depth_flicker=on" \
 	"only_photometric|none motion_blur=on auto_exposure=on" "only_gnss|none gnss_float=on gnss_outage=on"
 study-test-sets: $(STAMP)  ## test every finished cell of SWEEP=<sweep dir> (default: newest) on the study's test routes clean / one effect group each
-	@sets="real=$(STUDY_DATA)"; for spec in $(STUDY_TEST_SETS); do name=$${spec%%|*}; opts=$${spec#*|}; \
+	@sets="real=$(STUDY_DATA) blank_camera=$(STUDY_DATA)@blank_camera"; for spec in $(STUDY_TEST_SETS); do name=$${spec%%|*}; opts=$${spec#*|}; \
 	  test -f $(STUDY_DATA)-$$name/dataset.yml || $(PY) -m seqdeepipc.data.synthetic --out $(STUDY_DATA)-$$name \
 	    --routes 0,0,$(lastword $(subst $(comma), ,$(STUDY_ROUTES))) --realism "$$opts" || exit 1; \
 	  sets="$$sets $$name=$(STUDY_DATA)-$$name"; done; \

@@ -1,5 +1,7 @@
 """Evaluate a checkpoint on the held-out routes: ``python -m seqdeepipc.evaluate ckpt_path=... [data.root=...]``.
 
+``probe=blank_camera`` tests it with the camera inputs blanked (``seqdeepipc.training.probes``).
+
 The network, K and the input layout come from the checkpoint itself, so a checkpoint is tested exactly
 as it was trained; the test runs in frame order with the PID state reset per route (variant=paper).
 """
@@ -48,7 +50,7 @@ def evaluate(cfg: DictConfig) -> dict[str, float]:
         trainer.test(module, datamodule=datamodule, ckpt_path=ckpt_path)
         metrics = {k: float(v) for k, v in trainer.callback_metrics.items()}
         (out_dir / "result.json").write_text(
-            json.dumps({"ckpt_path": ckpt_path, "metrics": metrics}, indent=2)
+            json.dumps({"ckpt_path": ckpt_path, "probe": cfg.get("probe"), "metrics": metrics}, indent=2)
         )
     return metrics
 

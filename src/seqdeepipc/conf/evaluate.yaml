@@ -17,3 +17,4 @@ seq: 3
 seed: 0
 control_dim: 3
 ckpt_path: ???     # required; the model, K and variant are read from the checkpoint itself
+probe: null        # blank_camera: test with the camera inputs blanked (seqdeepipc.training.probes)

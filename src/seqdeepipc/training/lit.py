@@ -61,6 +61,8 @@ class NavModule(L.LightningModule):
         out_dir: where test artefacts (per-frame CSV, figures) go.
         channels_last: keep the network's 4-D weights and every batch's image frames in NHWC memory
             format (faster convolutions on tensor-core GPUs; the same numbers up to rounding).
+        input_probe: rewrites the network's inputs before every forward (``training.probes``; the
+            evaluation's ``probe=``), the labels untouched; None feeds the batch as it is.
     """
 
     def __init__(
@@ -71,8 +73,10 @@ class NavModule(L.LightningModule):
         figures: int = 0,
         out_dir: str | None = None,
         channels_last: bool = False,
+        input_probe: Callable[[dict[str, Tensor]], dict[str, Tensor]] | None = None,
     ) -> None:
         super().__init__()
+        self.input_probe = input_probe
         self.automatic_optimization = False
         self.channels_last = bool(channels_last)
         if self.channels_last:
@@ -102,6 +106,8 @@ class NavModule(L.LightningModule):
     # ----------------------------------------------------------------------------------------- training
     def forward(self, batch: dict) -> dict[str, Tensor]:
         inputs = tensors_of(batch)
+        if self.input_probe is not None:
+            inputs = self.input_probe(inputs)
         if self.channels_last:  # on the device already: the layout change runs there, not in the workers
             for key in IMAGE_KEYS:
                 if key in inputs and inputs[key].dim() == 5:
