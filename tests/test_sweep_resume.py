@@ -262,6 +262,12 @@ def test_make_sweep_resume_and_launcher():
                         "hydra/launcher=gpus", "jobs_per_gpu=3", "gpus=2"]  # fmt: skip
     (argv,) = make_dry("sweep", "RESUME=logs/sweeps/x", "LAUNCHER=gpus")
     assert argv[3:] == ["resume=logs/sweeps/x", "hydra/launcher=gpus"]
+    # the study's resume passes neither its grid nor its overrides again (the resume refuses them), only
+    # the launcher of STUDY=gpu
+    (argv,) = make_dry("study", "RESUME=logs/sweeps/x")
+    assert argv[3:] == ["resume=logs/sweeps/x"]
+    (argv,) = make_dry("study", "STUDY=gpu", "RESUME=logs/sweeps/x")
+    assert argv[3:] == ["resume=logs/sweeps/x", "hydra/launcher=gpus"]
 
 
 @pytest.mark.slow  # a compare run on a built sweep; the plan logic is tested fast above
