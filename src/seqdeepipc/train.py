@@ -6,7 +6,6 @@ checkpoint, and leave everything in the run folder and in MLflow.
 
 from __future__ import annotations
 
-import functools
 import io
 import json
 import subprocess
@@ -23,7 +22,7 @@ from seqdeepipc.info import git_state
 from seqdeepipc.training import tracking
 from seqdeepipc.training.bundle import read_bundle
 from seqdeepipc.training.lit import NavModule
-from seqdeepipc.training.probes import blank_camera, check_probe
+from seqdeepipc.training.probes import make_probe
 
 PROTOCOL_KEYS = (
     "lr", "weight_decay", "lr_patience", "lr_factor", "min_lr", "blend_policy", "turn_sign", "pid_reset_per_route",
@@ -67,16 +66,8 @@ def build_module(cfg: DictConfig, net: torch.nn.Module, out_dir: Path) -> NavMod
         figures=figures,
         out_dir=out_dir,
         channels_last=config_flag(cfg, "channels_last"),
-        input_probe=input_probe(cfg),
-    )
-
-
-def input_probe(cfg: DictConfig):
-    """The evaluation's ``probe=`` (``training.probes``) as a function of the inputs; None without one."""
-    if check_probe(cfg.get("probe")) is None:
-        return None
-    return functools.partial(
-        blank_camera, invalid_points=cfg.data.invalid_points, depth_range_m=cfg.data.depth_range_m
+        # the evaluation's probe= (training.probes); train.yaml has none
+        input_probe=make_probe(cfg.get("probe"), cfg.data.invalid_points, cfg.data.depth_range_m),
     )
 
 

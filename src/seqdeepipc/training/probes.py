@@ -13,19 +13,14 @@ does not change under the probe, that head does not use the camera.
 
 from __future__ import annotations
 
+import functools
+from collections.abc import Callable
+
 import numpy as np
 import torch
 from torch import Tensor
 
 from seqdeepipc.navigation.frames import DEPTH_RANGE_M, cloud_to_points_depth
-
-PROBES = ("blank_camera",)
-
-
-def check_probe(probe: str | None) -> str | None:
-    if probe is not None and probe not in PROBES:
-        raise ValueError(f"probe must be one of {list(PROBES)} or null, got {probe!r}")
-    return probe
 
 
 def invalid_pixel(invalid_points: str, depth_range_m: float = DEPTH_RANGE_M) -> tuple[Tensor, Tensor]:
@@ -55,3 +50,22 @@ def blank_camera(
         if key in out:
             out[key] = _filled(out[key], value.view(-1, 1, 1))
     return out
+
+
+# name -> probe(inputs, invalid_points, depth_range_m); the names ``probe=`` and test sets accept
+PROBES: dict[str, Callable[..., dict[str, Tensor]]] = {"blank_camera": blank_camera}
+
+
+def check_probe(probe: str | None) -> str | None:
+    if probe is not None and probe not in PROBES:
+        raise ValueError(f"probe must be one of {list(PROBES)} or null, got {probe!r}")
+    return probe
+
+
+def make_probe(
+    probe: str | None, invalid_points: str, depth_range_m: float = DEPTH_RANGE_M
+) -> Callable[[dict[str, Tensor]], dict[str, Tensor]] | None:
+    """The named probe bound to the data's invalid-pixel encoding, as a function of the inputs; None for none."""
+    if check_probe(probe) is None:
+        return None
+    return functools.partial(PROBES[probe], invalid_points=invalid_points, depth_range_m=depth_range_m)
