@@ -22,7 +22,7 @@ MAIN_OPTIONS = {
     "seqdeepipc.bench": ["models", "seq", "what", "device", "out", "quick", "size"],
     "seqdeepipc.gpu_check": ["device", "models", "tiny", "budget", "out"],
     "seqdeepipc.learning_check": ["models", "jobs", "seq", "trainer"],
-    "seqdeepipc.demo": ["training override", "seq=3", "profile=quick"],
+    "seqdeepipc.demo": ["training override", "seq=3", "profile=demo"],
     "seqdeepipc.train": ["model", "seq", "seed", "variant", "profile", "data"],
     "seqdeepipc.evaluate": ["ckpt_path", "data"],
     "seqdeepipc.closed_loop": ["artifact", "routes", "episodes", "policy"],

@@ -82,8 +82,14 @@ def test_authors_variant_reaches_data_and_model():
     assert net.config["temporal_fusion"] == "ema"  # one switch set on its own
 
 
-@pytest.mark.parametrize("profile", ["paper", "quick", "smoke"])
+@pytest.mark.parametrize("profile", ["paper", "quick", "demo", "smoke"])
 def test_profiles_compose(profile):
     cfg = compose_train(f"profile={profile}")
     assert cfg.data.batch_size >= 1
     assert "max_epochs" in cfg.trainer
+
+
+def test_demo_profile_is_the_quick_profile_for_4_epochs():
+    demo, quick = (OmegaConf.to_container(compose_train(f"profile={p}")) for p in ("demo", "quick"))
+    assert demo["trainer"].pop("max_epochs") == 4 and quick["trainer"].pop("max_epochs") == 10
+    assert demo == quick
