@@ -29,6 +29,8 @@ def _cell(sweep: Path, model: str, k: int, seed: int, sets: dict[str, np.ndarray
             frames = FRAMES[2:] if k == 3 else FRAMES  # K=3 windows start later: only shared frames pair up
             for (route, stem), v in zip(frames, values[-len(frames) :]):
                 w.writerow([route, stem, *([v] * len(DEFAULT_METRICS))])
+            for summary in ("avg", "stddev"):  # as NavModule.write_frame_csv ends it: not frames
+                w.writerow([summary, "", *([values.std()] * len(DEFAULT_METRICS))])
 
 
 def test_the_k_difference_per_test_set_is_the_seed_mean_difference_on_shared_frames(tmp_path):

@@ -29,6 +29,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from seqdeepipc.compare.collect import read_frame_csv
 from seqdeepipc.study import stats
 from seqdeepipc.training.probes import PROBES
 
@@ -81,14 +82,15 @@ def evaluate_cell(cell: Path, name: str, test_set: EvalSet) -> Path:
 
 
 def read_frames(path: Path, metrics: tuple[str, ...]) -> dict[tuple[str, str], np.ndarray]:
-    with path.open() as f:
-        rows = list(csv.DictReader(f))
-    missing = [m for m in metrics if rows and m not in rows[0]]
+    """(route, stem) -> the frame's ``metrics``, from a ``test_frames.csv`` (its summary rows left out)."""
+    table = read_frame_csv(path)
+    missing = [m for m in metrics if m not in table.values]
     if missing:
         raise ValueError(
             f"{path}: no column(s) {missing}; test it again with this version (delete the folder)"
         )
-    return {(r["route"], r["stem"]): np.array([float(r[m]) for m in metrics]) for r in rows}
+    columns = np.stack([table.values[m] for m in metrics], axis=1)
+    return dict(zip(table.keys, columns))
 
 
 def seed_mean(tables: list[dict]) -> dict:
