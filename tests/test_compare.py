@@ -7,7 +7,10 @@ from __future__ import annotations
 import csv
 import json
 import math
+import os
 import statistics
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -380,6 +383,17 @@ def test_entry_point_reads_the_new_options(tmp_path):
     assert float(stats_row(rows, "seg_iou", "huang", 1)["p_value"]) == pytest.approx(1 / 500)
     assert "0.805 ± 0.007 †" in (tmp_path / "out" / "comparison.md").read_text()
     assert stats.MIN_SEEDS_TO_RESAMPLE == 3  # the rule the docs state
+
+
+def test_the_command_keeps_its_log_under_the_log_folder_not_in_the_working_directory(tmp_path):
+    sweep, cwd, root = fake_sweep(tmp_path / "sweep"), tmp_path / "cwd", tmp_path / "root"
+    cwd.mkdir()
+    cmd = [sys.executable, "-m", "seqdeepipc.compare", f"sweep_dir={sweep}", "n_boot=200", "n_perm=199"]
+    env = {**os.environ, "SEQDEEPIPC_ROOT": str(root)}  # paths.root_dir: the log folder and MLflow store
+    subprocess.run(cmd, cwd=cwd, env=env, check=True, capture_output=True)
+    assert list(cwd.iterdir()) == []
+    (log,) = (root / "logs" / "compare" / "_runs").glob("*/compare.log")
+    assert (sweep / "comparison.md").is_file()  # the tables still go to the sweep folder
 
 
 # ------------------------------------------------------------------------------------ grid and cells

@@ -28,6 +28,6 @@ seed: 0                    # seeds the resampling: the same results give the sam
 hydra:
   output_subdir: null
   run:
-    dir: .
+    dir: ${paths.log_dir}/compare/_runs/${now:%Y%m%d-%H%M%S}-${pid:}   # its log only: the tables go to out_dir
   job:
     name: compare          # the job's name (its log file), as when the command was one module, compare.py
