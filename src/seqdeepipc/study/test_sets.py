@@ -29,12 +29,11 @@ from typing import NamedTuple
 
 import numpy as np
 
-from seqdeepipc.compare.collect import read_frame_csv
+from seqdeepipc.compare.collect import FRAME_CSV, read_frame_csv
 from seqdeepipc.study import stats
 from seqdeepipc.training.probes import PROBES
 
 RESULT = "result.json"
-FRAMES = "test_frames.csv"
 DEFAULT_METRICS = ("ctrl_mae", "ctrl_mae_x", "ctrl_mae_y", "ctrl_mae_theta", "wp_mae", "seg_iou")
 
 
@@ -72,7 +71,7 @@ def finished_cells(sweep_dir: Path) -> list[Path]:
 def evaluate_cell(cell: Path, name: str, test_set: EvalSet) -> Path:
     """Test ``cell``'s best checkpoint on the set's test routes into ``cell/test_sets/name`` (once)."""
     out = cell / "test_sets" / name
-    if (out / RESULT).is_file() and (out / FRAMES).is_file():
+    if (out / RESULT).is_file() and (out / FRAME_CSV).is_file():
         return out
     cmd = [sys.executable, "-m", "seqdeepipc.evaluate", f"ckpt_path={cell / 'checkpoints' / 'best.ckpt'}",
            f"data.root={test_set.root}", f"probe={test_set.probe or 'null'}", "logger=none",
@@ -105,7 +104,7 @@ def collect(sweep_dir: Path, names: list[str], metrics: tuple[str, ...]) -> dict
     for cell in finished_cells(sweep_dir):
         result = json.loads((cell / RESULT).read_text())
         for name in names:
-            frames = cell / "test_sets" / name / FRAMES
+            frames = cell / "test_sets" / name / FRAME_CSV
             if frames.is_file():
                 cells[(result["model"], int(result["seq"]), name)].append(read_frames(frames, metrics))
     return cells
