@@ -30,6 +30,7 @@ TINY_ARGS = [
     "train_repeats=1",
     "device=cpu",
     "threads=1",
+    "matmul_n=128",  # a CPU without native bf16 takes minutes for the default 2048
 ]
 
 
@@ -71,6 +72,7 @@ def test_parse_lists_size_bools_and_quick():
         (["seq=0,1"], "every K must be >= 1"),
         (["repeats=0"], "repeats=0 must be >= 1"),
         (["min_time=-1"], "min_time=-1.0 must be >= 0"),
+        (["matmul_n=0"], r"matmul_n=0 must be >= 1 \(or null for the device's default\)"),
         (["models="], "models= is empty"),
     ],
 )
@@ -122,6 +124,7 @@ def test_model_benchmarks_write_records_with_their_units(tmp_path):
     )
     assert {m for (w, _, m, _) in by if w == "streaming"} == {"eager", "torchscript"}
     assert {p for (w, _, _, p) in by if w == "memory"} == {"inference", "train"}
+    assert by[("matmul_peak", None, None, None)]["n"] == 128  # matmul_n=
     train = by[("train", None, None, None)]
     assert (
         train["batch"] == 5

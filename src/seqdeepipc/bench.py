@@ -27,7 +27,8 @@ Benchmarks (``what=``; modules in ``seqdeepipc.benchmarks``):
 Other keys: ``size=128x256`` (input H x W, multiples of 32), ``repeats=3``, ``min_time=1`` (seconds
 of timed latency runs per figure at least, up to 30 runs), ``warmup=1``, ``train_repeats=2``,
 ``batch_size=5``, ``threads=0`` (torch intra-op threads, 0 = torch's default; on a CPU shared with
-other work ``threads=1`` is often much faster), ``variants=`` (fp32, bf16, fp32_cl, bf16_cl = bf16
+other work ``threads=1`` is often much faster), ``matmul_n=`` (the peak's matmul size; default 2048 on
+CPU, 8192 on CUDA), ``variants=`` (fp32, bf16, fp32_cl, bf16_cl = bf16
 autocast and/or channels_last; default fp32 on CPU, all four on CUDA), ``quick=true`` (fewest
 repeats), ``profile=true`` (torch.profiler top-ops tables per measured step into ``DIR/profiles/``),
 ``root=`` (a dataset for ``data``), ``batches=20``, ``frames=60`` (per generated route).

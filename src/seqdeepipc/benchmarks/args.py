@@ -85,6 +85,7 @@ class BenchArgs:
     batch_size: int = 5
     frames: int = DEFAULTS["frames"][0]  # frames per route of generated datasets
     threads: int = 0  # 0 = torch's default
+    matmul_n: int | None = None  # None = 2048 on CPU, 8192 on CUDA (benchmarks.training.MATMUL_N)
     variants: list[str] | None = None  # None = fp32 on CPU, all four on CUDA
     fusions: list[str] = field(default_factory=lambda: list(FUSIONS))
     quick: bool = False
@@ -238,6 +239,8 @@ def _check(args: BenchArgs) -> None:
         low = 0 if key in ("warmup", "threads") else 1
         if getattr(args, key) < low:
             raise SystemExit(f"bench: {key}={getattr(args, key)} must be >= {low}")
+    if args.matmul_n is not None and args.matmul_n < 1:
+        raise SystemExit(f"bench: matmul_n={args.matmul_n} must be >= 1 (or null for the device's default)")
     if "cuda" in args.device:
         import torch
 

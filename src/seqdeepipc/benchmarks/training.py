@@ -7,7 +7,7 @@ epoch's last batch and is left out) -> ``backward`` -> ``AdamW.step`` (lr 1e-4, 
 variant=paper). The nets train from random initial weights on random batches (speed does not depend
 on the values).
 
-The machine's matmul peak is the best GFLOP/s of 10 large square matmuls (2048 on CPU, 8192 on CUDA)
+The machine's matmul peak is the best GFLOP/s of 10 large square matmuls (2048 on CPU, 8192 on CUDA; ``matmul_n=``)
 in the step's precision; the share is achieved FLOP/s (forward + backward FLOPs from the FLOP counter
 over the step time) over that peak.
 """
@@ -34,13 +34,12 @@ LR = WEIGHT_DECAY = 1e-4  # variant=paper's protocol
 
 
 @cache
-def matmul_rates(device: str, precision: str, repeats: int, threads: int) -> tuple[float, ...]:
-    """GFLOP/s of ``repeats`` n x n matmuls (n from ``MATMUL_N``), float32 or bfloat16, after a warm-up.
+def matmul_rates(device: str, precision: str, n: int, repeats: int, threads: int) -> tuple[float, ...]:
+    """GFLOP/s of ``repeats`` n x n matmuls, float32 or bfloat16, after a warm-up.
 
     The peak is the best of them (other processes only ever slow a run down). ``threads`` is only
     part of the cache key: the peak depends on the thread count in use.
     """
-    n = MATMUL_N[device]
     dtype = torch.bfloat16 if precision == "bf16" else torch.float32
     g = torch.Generator().manual_seed(0)
     a = torch.randn(n, n, generator=g).to(device=device, dtype=dtype)
@@ -49,14 +48,19 @@ def matmul_rates(device: str, precision: str, repeats: int, threads: int) -> tup
     return tuple(2.0 * n**3 / (t / 1000.0) / 1e9 for t in times)
 
 
+def matmul_n(args: BenchArgs, device: str) -> int:
+    """The matmul size of the peak: ``matmul_n=``, else the device's default (:data:`MATMUL_N`)."""
+    return args.matmul_n or MATMUL_N[device]
+
+
 def bench_matmul(args: BenchArgs) -> list[dict[str, Any]]:
     """The matmul rate (GFLOP/s) per device and precision of the requested variants; the training
     share divides by its max."""
     records = []
     for device in args.device:
         for precision in sorted({"bf16" if Variant(v).bf16 else "fp32" for v in args.variants_for(device)}):
-            rates = list(matmul_rates(device, precision, MATMUL_REPEATS, torch.get_num_threads()))
-            n = MATMUL_N[device]
+            n = matmul_n(args, device)
+            rates = list(matmul_rates(device, precision, n, MATMUL_REPEATS, torch.get_num_threads()))
             records.append(
                 record("matmul_peak", None, rates, "GFLOP/s", device=device, precision=precision, n=n)
             )
@@ -91,7 +95,8 @@ def bench_train(args: BenchArgs) -> list[dict[str, Any]]:
             fusion = "ema" if models.has_bev(model) else None
             for variant in (Variant(v) for v in args.variants_for(device)):
                 precision = "bf16" if variant.bf16 else "fp32"
-                peak_gflops = max(matmul_rates(device, precision, MATMUL_REPEATS, torch.get_num_threads()))
+                n = matmul_n(args, device)
+                peak_gflops = max(matmul_rates(device, precision, n, MATMUL_REPEATS, torch.get_num_threads()))
                 net = models.get_net(model, args.size, device, fusion, variant.layout).train()
                 for k in args.seq:
                     batch = to_device(random_batch(b, k, args.size, targets=True, seed=2), device)

@@ -23,6 +23,8 @@ cache: [none, packed]  # `data` reads the raw files (none) and/or the packed cac
 batch_size: 5      # training / BEV / loader batch
 frames: null       # frames per route of generated datasets; null = 60 (30 with quick=true)
 threads: 0         # torch intra-op threads; 0 = torch's default (on a shared CPU threads=1 is often faster)
+matmul_n: null     # n of the n x n matmuls of the peak (`matmul`, `train`'s share); null = 2048 on CPU, 8192 on CUDA.
+                   # A CPU without native bf16 (no AVX512-BF16 / AMX) emulates it: bf16 at 2048 takes minutes there
 variants: null     # fp32, bf16, fp32_cl, bf16_cl (bf16 autocast and/or channels_last); null = fp32 on CPU, all four on CUDA
 fusions: [ema, sum]  # temporal fusions of the BEV nets timed by `streaming`
 quick: false       # true: the same measurements with the fewest repeats (explicit values still win)
