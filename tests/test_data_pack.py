@@ -6,7 +6,10 @@ from __future__ import annotations
 import errno
 import json
 import os
+import pickle
+import time
 import warnings
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -390,3 +393,27 @@ def test_packed_loaders_read_with_threads(noisy_root):
         type(datamodule(noisy_root, "none", num_workers=2).train_dataloader()) is torch.utils.data.DataLoader
     )
     assert_same_batches(batches(datamodule(noisy_root, "none"), "train"), list(loader))
+
+
+def test_loader_threads_map_a_route_once(noisy_root, monkeypatch):
+    # np.load parses each shard header with ast, which CPython 3.11 cannot do on two threads at once
+    from seqdeepipc.data import packed
+
+    dataset = datamodule(noisy_root, "packed", num_workers=2).dataset("train")
+    calls, inside, overlapped = [], [0], [False]
+
+    def slow_open(folder, shard):
+        inside[0] += 1
+        overlapped[0] |= inside[0] > 1
+        time.sleep(0.05)  # long enough for the other threads to arrive
+        calls.append(shard["file"])
+        inside[0] -= 1
+        return open_shard(folder, shard)
+
+    monkeypatch.setattr(packed, "open_shard", slow_open)
+    with ThreadPoolExecutor(4) as pool:
+        maps = list(pool.map(lambda _: dataset._shards(0), range(4)))
+    assert len(calls) == len(set(calls)) == len(packed.FIELDS) and not overlapped[0]
+    assert all(m is maps[0] for m in maps)
+    pickled = pickle.loads(pickle.dumps(dataset))  # a worker process's copy maps its own shards
+    assert pickled._maps == {} and pickled._shards(0).keys() == maps[0].keys()

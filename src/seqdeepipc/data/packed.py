@@ -345,23 +345,34 @@ class PackedWindowDataset(WindowDataset):
         manifest = status.manifest or {}
         self._entries = [manifest["routes"][route_key(self.split, n)] for n in self.index.routes]
         self._maps: dict[int, dict[str, np.ndarray]] = {}
+        self._thread_state()
+
+    def _thread_state(self) -> None:
         self._local = threading.local()  # per loader thread: the batch rows _window_frames writes to
+        # One loader thread maps a route's shards: np.load parses each header with ast.literal_eval, and
+        # CPython 3.11's parser is not thread-safe ("AST constructor recursion depth mismatch").
+        self._open_lock = threading.Lock()
 
     def __getstate__(self) -> dict[str, Any]:
         state = dict(self.__dict__)
         state["_maps"] = {}  # each process maps the shards itself
-        del state["_local"]
+        del state["_local"], state["_open_lock"]
         return state
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         self.__dict__.update(state)
-        self._local = threading.local()
+        self._thread_state()
 
     def _shards(self, route: int) -> dict[str, np.ndarray]:
-        if route not in self._maps:
-            shards = self._entries[route]["shards"]
-            self._maps[route] = {name: open_shard(self.folder, shards[name]) for name in FIELDS}
-        return self._maps[route]
+        maps = self._maps.get(route)
+        if maps is None:
+            with self._open_lock:
+                maps = self._maps.get(route)  # another thread may have mapped it while this one waited
+                if maps is None:
+                    shards = self._entries[route]["shards"]
+                    maps = {name: open_shard(self.folder, shards[name]) for name in FIELDS}
+                    self._maps[route] = maps
+        return maps
 
     def _window_frames(self, route: int, frames: list[int]) -> tuple[np.ndarray, ...]:
         maps = self._shards(route)
