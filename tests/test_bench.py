@@ -168,6 +168,7 @@ def test_bev_benchmark_projects_batch_times_k_frames(tmp_path):
     ]
 
 
+@pytest.mark.slow  # about 45 s where the CPU lacks native bf16; test_gpu_paths covers bf16 autocast on the CPU
 def test_bf16_autocast_variant_runs_on_cpu(tmp_path):
     records = bench.main(
         ["models=aim_mt", "seq=1", "what=eager,train", "variants=bf16", f"out={tmp_path}", *TINY_ARGS]

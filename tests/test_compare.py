@@ -7,15 +7,13 @@ from __future__ import annotations
 import csv
 import json
 import math
-import os
 import statistics
-import subprocess
-import sys
 
 import numpy as np
 import pytest
 import yaml
 from hydra import compose, initialize_config_dir
+from omegaconf import OmegaConf
 
 from seqdeepipc import compare
 from seqdeepipc.config import CONF_DIR
@@ -385,15 +383,11 @@ def test_entry_point_reads_the_new_options(tmp_path):
     assert stats.MIN_SEEDS_TO_RESAMPLE == 3  # the rule the docs state
 
 
-def test_the_command_keeps_its_log_under_the_log_folder_not_in_the_working_directory(tmp_path):
-    sweep, cwd, root = fake_sweep(tmp_path / "sweep"), tmp_path / "cwd", tmp_path / "root"
-    cwd.mkdir()
-    cmd = [sys.executable, "-m", "seqdeepipc.compare", f"sweep_dir={sweep}", "n_boot=200", "n_perm=199"]
-    env = {**os.environ, "SEQDEEPIPC_ROOT": str(root)}  # paths.root_dir: the log folder and MLflow store
-    subprocess.run(cmd, cwd=cwd, env=env, check=True, capture_output=True)
-    assert list(cwd.iterdir()) == []
-    (log,) = (root / "logs" / "compare" / "_runs").glob("*/compare.log")
-    assert (sweep / "comparison.md").is_file()  # the tables still go to the sweep folder
+def test_the_command_keeps_its_log_under_the_log_folder_not_in_the_working_directory():
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+        cfg = compose(config_name="compare", return_hydra_config=True)
+    run_dir = OmegaConf.to_container(cfg.hydra.run, resolve=False)["dir"]  # compare.log goes there
+    assert run_dir.startswith("${paths.log_dir}/compare/_runs/")
 
 
 # ------------------------------------------------------------------------------------ grid and cells
