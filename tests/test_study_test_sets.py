@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from seqdeepipc.compare.collect import SUMMARY_ROUTES
 from seqdeepipc.study.test_sets import DEFAULT_METRICS, main, parse_sets
 
 FRAMES = [("r00", f"{k:06d}") for k in range(5, 45)]
@@ -29,7 +30,7 @@ def _cell(sweep: Path, model: str, k: int, seed: int, sets: dict[str, np.ndarray
             frames = FRAMES[2:] if k == 3 else FRAMES  # K=3 windows start later: only shared frames pair up
             for (route, stem), v in zip(frames, values[-len(frames) :]):
                 w.writerow([route, stem, *([v] * len(DEFAULT_METRICS))])
-            for summary in ("avg", "stddev"):  # as NavModule.write_frame_csv ends it: not frames
+            for summary in SUMMARY_ROUTES:  # as NavModule.write_frame_csv ends it: not frames
                 w.writerow([summary, "", *([values.std()] * len(DEFAULT_METRICS))])
 
 

@@ -1,9 +1,9 @@
 """``make demo``: the main job on the embedded default.
 
 Trains the default model (the paper's own, Seq-DeepIPC) with K = 3 under ``profile=demo`` (the quick
-profile cut to 2 epochs, to fit 15 minutes on 2 cores) on the synthetic dataset, tests it on the held-out
-routes, exports the best checkpoint to TorchScript for the robot (``<run>/export``, also logged to the
-run), and prints the metrics and where the run is in MLflow. Extra ``key=value`` arguments are passed
+profile shortened to fit 15 minutes on 2 cores, ``conf/profile/demo.yaml``) on the synthetic dataset,
+tests it on the held-out routes, exports the best checkpoint to TorchScript for the robot
+(``<run>/export``, also logged to the run), and prints the metrics and where the run is in MLflow. Extra ``key=value`` arguments are passed
 to ``seqdeepipc.train`` (e.g. ``python -m seqdeepipc.demo model=<name>``); ``paths.*`` ones also to the
 export. ONNX is left to ``make export`` (the parity check often refuses it on CPU builds).
 """

@@ -7,9 +7,9 @@ epoch's last batch and is left out) -> ``backward`` -> ``AdamW.step`` (lr 1e-4, 
 variant=paper). The nets train from random initial weights on random batches (speed does not depend
 on the values).
 
-The machine's matmul peak is the best GFLOP/s of 10 large square matmuls (2048 on CPU, 8192 on CUDA; ``matmul_n=``)
-in the step's precision; the share is achieved FLOP/s (forward + backward FLOPs from the FLOP counter
-over the step time) over that peak.
+The machine's matmul peak is the best GFLOP/s of 10 large square matmuls (``matmul_n=``; by default
+2048 on CPU, 8192 on CUDA) in the step's precision; the share is achieved FLOP/s (forward + backward
+FLOPs from the FLOP counter over the step time) over that peak.
 """
 
 from __future__ import annotations
