@@ -3,6 +3,7 @@
 import math
 import warnings
 
+import numpy as np
 import pytest
 import torch
 
@@ -177,6 +178,74 @@ def test_authors_blend_every_branch():
     u, branch = Blender("authors")(t(*[r[0] for r in rows]), t(*[r[1] for r in rows]))
     approx(u, t(*[r[2] for r in rows]))
     assert branch.tolist() == [r[3] for r in rows]
+
+
+def rb15_blend(u_mlp, u_pid, eps=0.1, w_pid_lat=0.5, w_pid_lon=0.5):
+    """rb15 ``mlp_pid_control``'s clipping and blend, one row at a time in numpy (docs/authors_code.md)."""
+    out = []
+    for mlp, pid in zip(np.asarray(u_mlp, np.float64), np.asarray(u_pid, np.float64)):
+        mlp_yaw = np.clip(mlp[2], -1.0, 1.0)
+        mlp_fwd = np.clip(mlp[1], 0.0, 1.0)
+        mlp_x = np.clip(mlp[0], -1.0, 1.0)
+        pid_fwd, pid_yaw = pid[1], pid[2]
+        if pid_fwd >= eps and mlp_fwd >= eps:
+            pid_steers, mlp_steers = abs(pid_yaw) >= eps, abs(mlp_yaw) >= eps
+            if pid_steers and not mlp_steers:
+                yaw = pid_yaw
+            elif mlp_steers and not pid_steers:
+                yaw = mlp_yaw
+            else:
+                yaw = w_pid_lat * pid_yaw + (1.0 - w_pid_lat) * mlp_yaw
+            fwd = w_pid_lon * pid_fwd + (1.0 - w_pid_lon) * mlp_fwd
+        elif pid_fwd >= eps:
+            yaw, fwd = pid_yaw, pid_fwd
+        elif mlp_fwd >= eps:
+            yaw, fwd = mlp_yaw, mlp_fwd
+        else:
+            yaw, fwd = 0.0, 0.0
+        out.append([mlp_x, fwd, yaw])
+    return np.array(out)
+
+
+# Every branch of the blend, each with an MLP x above 1 (a ReLU head's 2u - 1 reaches 2 and more), below
+# -1 (another head's) and in range.
+_BRANCH_PAIRS = [  # (MLP forward, yaw), (PID forward, yaw)
+    ((0.6, 0.05), (0.8, 0.5)),
+    ((0.6, -0.5), (0.8, 0.05)),
+    ((0.6, -0.4), (0.8, 0.2)),
+    ((0.6, 0.05), (0.8, -0.03)),
+    ((0.05, -0.6), (0.8, 0.2)),
+    ((0.6, -0.6), (0.05, 0.2)),
+    ((0.05, -0.6), (0.0, 0.9)),
+    ((1.4, -1.7), (0.8, 0.05)),
+]
+_MLP_X = [2.0, 1.3, 1.0, 0.3, -0.7, -1.0, -1.6]
+
+
+def _authors_inputs():
+    u_mlp = [[x, f, y] for x in _MLP_X for (f, y), _ in _BRANCH_PAIRS]
+    u_pid = [[0.0, f, y] for _ in _MLP_X for _, (f, y) in _BRANCH_PAIRS]
+    return u_mlp, u_pid
+
+
+def test_authors_blend_equals_the_rb15_rule_with_the_mlp_x_clipped():
+    u_mlp, u_pid = _authors_inputs()
+    expected = rb15_blend(u_mlp, u_pid)
+    for blender in (Blender("authors"), script(Blender("authors"))):
+        u, _ = blender(t(*u_mlp), t(*u_pid))
+        approx(u, expected)
+    expected = rb15_blend(u_mlp, u_pid, w_pid_lat=0.25, w_pid_lon=0.75)
+    approx(Blender("authors", w_pid_lat=0.25, w_pid_lon=0.75)(t(*u_mlp), t(*u_pid))[0], expected)
+
+
+def test_authors_blend_never_passes_an_mlp_x_outside_unit_range():
+    # Before the fix x went through as it was: 2.0 in, 2.0 out (1.0 too far right).
+    u_mlp, u_pid = _authors_inputs()
+    u, _ = Blender("authors")(t(*u_mlp), t(*u_pid))
+    clipped = [max(-1.0, min(1.0, x)) for x in _MLP_X for _ in _BRANCH_PAIRS]
+    approx(u[:, 0], torch.tensor(clipped))
+    u4, _ = Blender("authors")(t([2.0, 0.6, 0.2, 1.5]), t([0.0, 0.8, 0.2, 0.0]))
+    approx(u4, t([1.0, 0.7, 0.2, 1.5]))  # x clipped; ry, which rb15 does not have, stays the MLP's
 
 
 def test_authors_blend_weights_and_four_channels():

@@ -236,12 +236,12 @@ class Blender(nn.Module):
       beta10 = w_lat) for the lateral group (x, theta, ry: the u_lat pathway of Psi) and row 1
       (beta01 = 1 - w_lon, beta11 = w_lon) for the forward channel y (u_lon). Only MLP -> u_MLP; only
       PID -> u_PID; neither -> 0. No clipping.
-    - ``"authors"`` (rb15 ``mlp_pid_control`` = xr14 ``one_of``): MLP yaw clipped
-      to [-1, 1], MLP forward to [0, 1] (inferred from "as in xr14"); a throttle is active when its
+    - ``"authors"`` (rb15 ``mlp_pid_control`` = xr14 ``one_of``): MLP x and yaw clipped
+      to [-1, 1], MLP forward to [0, 1]; a throttle is active when its
       forward >= eps. Both active: yaw = the PID's if only |PID yaw| >= eps, the MLP's if only
       |MLP yaw| >= eps, else the weighted sum; forward = weighted sum. Only PID: PID yaw and
-      forward. Only MLP: MLP yaw and forward. Neither: yaw = forward = 0. Lateral x (and ry) come
-      from the MLP in every branch, unclipped.
+      forward. Only MLP: MLP yaw and forward. Neither: yaw = forward = 0. Lateral x comes from the
+      (clipped) MLP in every branch; ry (C = 4, which rb15 has no counterpart for) is the MLP's, unclipped.
     - ``"pid_only"`` (AIM-MT): u = u_PID, zeroed when its forward < eps (branch NONE or PID).
     - ``"mlp_only"`` (Huang et al.): u = u_MLP (branch MLP).
     """
@@ -287,6 +287,8 @@ class Blender(nn.Module):
         return u, _branch(mlp_on, pid_on)
 
     def _authors(self, u_mlp: Tensor, u_pid: Tensor) -> Tuple[Tensor, Tensor]:
+        # rb15 clips the MLP's x as it does its yaw: the ReLU head's 2u - 1 is unbounded above.
+        mlp_x = torch.clamp(u_mlp[:, 0], -1.0, 1.0)
         mlp_yaw = torch.clamp(u_mlp[:, 2], -1.0, 1.0)
         mlp_fwd = torch.clamp(u_mlp[:, 1], 0.0, 1.0)
         pid_yaw = u_pid[:, 2]
@@ -304,7 +306,7 @@ class Blender(nn.Module):
         both = mlp_on & pid_on
         yaw = torch.where(both, both_yaw, torch.where(pid_on, pid_yaw, torch.where(mlp_on, mlp_yaw, zero)))
         fwd = torch.where(both, both_fwd, torch.where(pid_on, pid_fwd, torch.where(mlp_on, mlp_fwd, zero)))
-        channels = [u_mlp[:, 0], fwd, yaw]
+        channels = [mlp_x, fwd, yaw]
         if u_mlp.shape[1] == 4:
             channels.append(u_mlp[:, 3])
         return torch.stack(channels, dim=1), _branch(mlp_on, pid_on)
