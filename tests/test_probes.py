@@ -16,7 +16,7 @@ from seqdeepipc.nets import build_net
 from seqdeepipc.study.test_sets import parse_sets
 from seqdeepipc.train import build_module
 from seqdeepipc.training.lit import NavModule
-from seqdeepipc.training.probes import blank_camera, check_probe
+from seqdeepipc.training.probes import CAMERA_KEYS, blank_camera, blank_current, check_probe, make_probe
 from seqdeepipc.training.weighting import FixedWeights
 from test_export import PAPER_PROTOCOL
 
@@ -64,9 +64,46 @@ def test_under_the_probe_the_outputs_do_not_depend_on_the_camera(model):
     assert any(not torch.equal(out_a[k], plain[k]) for k in out_a)  # the probe did change the inputs
 
 
+def same_bits(a, b):
+    """Equal bit for bit (NaN included): the same dtype, shape and bytes."""
+    return (
+        a.dtype == b.dtype
+        and a.shape == b.shape
+        and torch.equal(a.contiguous().view(torch.uint8), b.contiguous().view(torch.uint8))
+    )
+
+
+@pytest.mark.parametrize("invalid_points", ["nan", "authors"])
+def test_blank_current_blanks_the_newest_frame_only(invalid_points):
+    batch = random_batch(3, 3, SIZE, targets=True)
+    before = {key: value.clone() for key, value in batch.items()}
+    out = blank_current(batch, invalid_points=invalid_points)
+    every = blank_camera(batch, invalid_points=invalid_points)
+    for key in CAMERA_KEYS:
+        assert out[key].shape == batch[key].shape and out[key].dtype == batch[key].dtype
+        assert same_bits(out[key][:, :2], batch[key][:, :2])  # frames 0 and 1 as given
+        assert same_bits(out[key][:, 2], every[key][:, 2])  # frame 2 as blank_camera blanks it
+        assert not same_bits(out[key][:, 2], batch[key][:, 2])
+    for key in ("route_points", "speed", "command", "seg", "waypoints", "control"):
+        assert out[key] is batch[key]
+    for key, value in before.items():
+        assert same_bits(batch[key], value)  # the caller's batch is not written to
+
+
+def test_blank_current_at_k_1_is_blank_camera():
+    batch = random_batch(2, 1, SIZE)
+    out, every = blank_current(batch, invalid_points="nan"), blank_camera(batch, invalid_points="nan")
+    assert out.keys() == every.keys()
+    assert all(same_bits(out[key], every[key]) for key in out)
+    bound = make_probe("blank_current", "authors")
+    assert (bound(batch)["points"] == 0).all()  # make_probe binds the data's invalid points
+
+
 def test_a_misspelt_probe_is_refused_with_the_choices():
     assert check_probe(None) is None and check_probe("blank_camera") == "blank_camera"
-    with pytest.raises(ValueError, match=r"probe must be one of \['blank_camera'\] or null, got 'blank'"):
+    assert check_probe("blank_current") == "blank_current"
+    choices = r"\['blank_camera', 'blank_current'\]"
+    with pytest.raises(ValueError, match=rf"probe must be one of {choices} or null, got 'blank'"):
         check_probe("blank")
 
 
@@ -75,7 +112,7 @@ def test_a_test_set_names_its_probe_after_an_at_sign(tmp_path):
     sets = parse_sets([f"real={tmp_path}", f"blank_camera={tmp_path}@blank_camera"])
     assert sets["real"].probe is None and sets["blank_camera"].probe == "blank_camera"
     assert sets["real"].root == sets["blank_camera"].root == tmp_path.resolve()
-    with pytest.raises(ValueError, match=r"test set dark: probe 'dark' is not one of \['blank_camera'\]"):
+    with pytest.raises(ValueError, match=r"probe 'dark' is not one of \['blank_camera', 'blank_current'\]"):
         parse_sets([f"dark={tmp_path}@dark"])
 
 
@@ -90,5 +127,7 @@ def test_the_evaluation_builds_its_module_with_the_probe_it_names(tmp_path):
     probed = build_module(_evaluate_cfg("probe=blank_camera", "variant=authors"), net, tmp_path)
     blank = probed.input_probe(random_batch(1, 1, SIZE))
     assert (blank["points"] == 0).all()  # the variant's own invalid points (authors: 0 m)
+    current = build_module(_evaluate_cfg("probe=blank_current"), net, tmp_path).input_probe
+    assert current.func is blank_current
     with pytest.raises(ValueError, match="probe must be one of"):
         build_module(_evaluate_cfg("probe=blank_cmaera"), net, tmp_path)

@@ -17,4 +17,5 @@ seq: 3
 seed: 0
 control_dim: 3
 ckpt_path: ???     # required; the model, K and variant are read from the checkpoint itself
-probe: null        # blank_camera: test with the camera inputs blanked (seqdeepipc.training.probes)
+probe: null        # blank_camera: test with the camera inputs blanked (seqdeepipc.training.probes);
+                   # blank_current: only the newest frame of each window blanked, the older K - 1 kept

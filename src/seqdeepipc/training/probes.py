@@ -7,6 +7,10 @@
   ``invalid_points=nan``, the authors' fill values with ``invalid_points=authors``. That is a depth
   camera that returns nothing, so the BEV is empty.
 
+``blank_current`` blanks only the newest frame of each window (index K - 1 of the B x K camera keys),
+with exactly those values, and leaves the K - 1 older frames as they are: what a sequence model owes to
+the frame it acts on rather than to its history. At K = 1 it is ``blank_camera``.
+
 The measurements (route points, command, speed) and the labels stay as they are. If a head's test error
 does not change under the probe, that head does not use the camera.
 """
@@ -52,8 +56,27 @@ def blank_camera(
     return out
 
 
+CAMERA_KEYS = ("rgb", "points", "depth")  # B x K x ...: what the probes blank
+
+
+def blank_current(
+    inputs: dict[str, Tensor], invalid_points: str, depth_range_m: float = DEPTH_RANGE_M
+) -> dict[str, Tensor]:
+    """``inputs`` with the newest frame of each window blanked as :func:`blank_camera` blanks it."""
+    # blank_camera's values are per frame slot, so its frame K - 1 is the newest frame blanked, bit for bit
+    blanked = blank_camera(inputs, invalid_points, depth_range_m)
+    out = dict(inputs)
+    for key in CAMERA_KEYS:
+        if key in out:
+            out[key] = torch.cat([inputs[key][:, :-1], blanked[key][:, -1:]], dim=1)
+    return out
+
+
 # name -> probe(inputs, invalid_points, depth_range_m); the names ``probe=`` and test sets accept
-PROBES: dict[str, Callable[..., dict[str, Tensor]]] = {"blank_camera": blank_camera}
+PROBES: dict[str, Callable[..., dict[str, Tensor]]] = {
+    "blank_camera": blank_camera,
+    "blank_current": blank_current,
+}
 
 
 def check_probe(probe: str | None) -> str | None:
