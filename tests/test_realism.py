@@ -38,6 +38,7 @@ from seqdeepipc.data.synthetic.sensors import (
     LocalTangentPlane,
     TallBuilding,
 )
+from seqdeepipc.data.synthetic.writer import GENERATOR_VERSION
 
 TINY = dict(routes=(1, 0, 1), frames=8, size=(64, 36), seed=1, progress=False)
 
@@ -308,7 +309,7 @@ def test_realism_changes_rgb_and_depth_only_and_is_deterministic_per_seed(tmp_pa
                 and ya["local_position_xyz"] == yc["local_position_xyz"]
             )
     meta = layout.read_metadata(on)
-    assert meta["generator_version"] == 2
+    assert meta["generator_version"] == GENERATOR_VERSION
     assert meta["realism"] == {n: True for n in RealismConfig.effects()}
     assert meta["config"]["realism"]["motion_blur"]["exposure_s"] == MotionBlur().exposure_s
     assert layout.read_metadata(clean)["realism"] == {n: False for n in RealismConfig.effects()}

@@ -417,13 +417,15 @@ def test_vio_follows_the_true_path_with_bounded_drift_and_walks_about_0_2_m_per_
     assert all(np.all(np.abs(f.joystick) <= 1.0) for f in traj)
     world = scene.world
     assert not any(world.collides(Footprint(f.state.x, f.state.y, f.state.yaw), f.walker_clock) for f in traj)
-    # the route file: route points the walk passed within the loader's rp1_close (1 m), then the goal
+    # the route file: the map's route points (each off the walked lane by its map error), then the goal
     lats, lons, walked = route_points(scene, traj)
     e, n = scene.plane.to_east_north(np.array(lats), np.array(lons))
-    xy = np.array([[f.state.x, f.state.y] for f in traj])
-    assert len(lats) >= 3
-    assert all(np.hypot(xy[:, 0] - a, xy[:, 1] - b).min() < 1.0 for a, b in zip(e, n))
-    np.testing.assert_allclose([e[-1], n[-1]], walked.points[-1], atol=1e-6)
+    assert len(lats) >= 2
+    lo, hi = cfg.route.map_error_m
+    off = walked.distance(np.stack([e, n], -1))
+    assert (off <= hi + 1e-6).all()
+    np.testing.assert_allclose([e[-1], n[-1]], walked.points[-1] + scene.goal_error, atol=1e-6)
+    assert lo - 1e-6 <= np.hypot(*scene.goal_error) <= hi + 1e-6
 
 
 def test_route_points_sit_at_turns_and_at_most_a_gap_apart():

@@ -38,7 +38,6 @@ from seqdeepipc.data import layout
 from seqdeepipc.data.synthetic import Footprint, Gait, Go2Kinematics, mounted_camera_pose
 from seqdeepipc.data.synthetic.realism import ExposureWander, RealismConfig, SensorRealism, effect_streams
 from seqdeepipc.data.synthetic.robot import start_state
-from seqdeepipc.data.synthetic.scene import TERRAIN
 from seqdeepipc.data.synthetic.sensors import GnssModel
 from seqdeepipc.data.synthetic.world import Crowd
 
@@ -288,7 +287,7 @@ def run_episode(
                     state = replace(state, v_forward=0.0, v_left=0.0, yaw_rate=0.0)
             else:
                 state = nxt
-            on_grass = bool(world.ground_class(state.x, state.y) == TERRAIN)
+            on_grass = bool(world.on_rough(state.x, state.y))
             gait.step(dt, math.hypot(state.v_forward, state.v_left), state.yaw_rate, on_grass)
             xy = np.array([state.x, state.y])
             path.append((state.x, state.y))

@@ -13,7 +13,7 @@ num_workers: 2
 pin_memory: null    # null: pinned when the trainer runs on CUDA; true / false force it
 persistent_workers: true  # keep loader workers between epochs (only with num_workers > 0)
 control_dim: ${control_dim}
-rp_close: 1.0
+rp_close: 5.0       # synthetic route points carry a map error of up to 3 m (route.map_error_m): pop within 5 m
 tau1: 1.0
 tau2: 2.0
 command_priority: ${variant.command_priority}

@@ -33,12 +33,17 @@ def _size(text: str) -> tuple[int, int]:
 
 def main(argv: list[str] | None = None) -> int:
     from seqdeepipc.data.synthetic.realism import RealismConfig, parse_overrides
-    from seqdeepipc.data.synthetic.writer import SyntheticConfig, generate
+    from seqdeepipc.data.synthetic.writer import FRAMES_PER_ROUTE, SyntheticConfig, generate
 
     ap = argparse.ArgumentParser(prog="python -m seqdeepipc.data.synthetic", description=__doc__)
     ap.add_argument("--out", required=True, help="dataset root to write")
     ap.add_argument("--routes", type=_routes, default=(16, 5, 5), help="TRAIN,VAL,TEST route counts (16,5,5)")
-    ap.add_argument("--frames", type=int, default=160, help="frames per route (160 = 40 s at 4 Hz)")
+    ap.add_argument(
+        "--frames",
+        type=int,
+        default=FRAMES_PER_ROUTE,
+        help=f"frames per route ({FRAMES_PER_ROUTE} = 50 s at 4 Hz)",
+    )
     ap.add_argument("--size", type=_size, default=(256, 144), help="raw image WIDTHxHEIGHT (256x144)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="processes (default: all cores)")
@@ -51,12 +56,24 @@ def main(argv: list[str] | None = None) -> int:
         "space-separated; "
         f"effects: {', '.join(RealismConfig.effects())} (docs/synthetic.md)",
     )
+    ap.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="PART.FIELD=VALUE",
+        help="a world option, repeatable, e.g. route.rp_max_spacing_m=40 campus.obstacles_per_100m=4 "
+        "(parts: route, campus, teleop, crowd, gait, kinematics, camera, ...; docs/synthetic.md)",
+    )
     ap.add_argument("--overwrite", action="store_true", help="replace an existing dataset at --out")
     ap.add_argument("--no-progress", action="store_true")
     a = ap.parse_args(argv)
     if a.frames < 1:
         ap.error(f"--frames must be at least 1, got {a.frames}")
-    config = SyntheticConfig()
+    try:
+        config = SyntheticConfig().with_options([part for text in a.set for part in text.split()])
+        config.check()
+    except ValueError as e:
+        ap.error(f"--set: {e}")
     try:
         realism = parse_overrides([part for text in a.realism for part in text.split()])
         realism.check(config.frame_rate_hz)

@@ -1,6 +1,11 @@
-"""Procedural campus around a route: roads, sidewalks, grass, buildings, trees, hedges, poles, parked
-cars, bicycles, fences, walls and people, all kept clear of the route line (except people who stand
-or walk in the way on purpose, so the operator has to slow down or step aside).
+"""Procedural campus around a route: roads, sidewalks, worn paths across grass, buildings, trees, hedges,
+poles, parked cars, bicycles, fences, walls and people.
+
+The route is the lane the operator walks, and the walkways are laid around it by the campus rules: on a
+sidewalk the lane keeps left, ``sidewalk_lane_fraction`` of the width from the left edge; on a road it
+runs ``road_edge_offset_m`` inside the left edge; across grass it is a worn path. Scenery keeps clear of
+the lane; obstacles inside the walkway (bins, bollards, parked bicycles, people standing in groups) and
+walkers who do not all yield force the operator to pass on the free side, slow down or stop.
 """
 
 from __future__ import annotations
@@ -10,7 +15,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from seqdeepipc.data.layout import IGNORE_ID
 from seqdeepipc.data.synthetic.camera import Camera
+from seqdeepipc.data.synthetic.options import require, require_range
 from seqdeepipc.data.synthetic.routes import Route, distance_to_polyline
 from seqdeepipc.data.synthetic.scene import (
     BICYCLE,
@@ -35,6 +42,7 @@ from seqdeepipc.data.synthetic.scene import (
 )
 from seqdeepipc.data.synthetic.world import (
     PATTERN_ASPHALT,
+    PATTERN_DIRT,
     PATTERN_PAVERS,
     GroundMap,
     GroundStrip,
@@ -57,7 +65,9 @@ class CampusConfig:
     sidewalk_width_m: R = (2.0, 3.2)
     road_beside_sidewalk_prob: float = 0.7
     sidewalk_beside_road_prob: float = 0.6
-    road_edge_offset_m: R = (0.9, 1.5)  # on a road the robot walks this far inside the edge
+    sidewalk_lane_fraction: float = 0.3  # campus rule: keep left, this share of the width from the left edge
+    road_edge_offset_m: float = 1.2  # on a road the lane runs this far inside the left edge
+    worn_path_half_width_m: R = (0.45, 0.7)  # a path worn across grass (labelled sidewalk)
     strip_extension_m: R = (4.0, 30.0)  # strips run on past the route's turns
     grass_road_crossing_prob: float = 0.35
     extra_roads: tuple[int, int] = (1, 3)
@@ -89,13 +99,57 @@ class CampusConfig:
     walls: tuple[int, int] = (0, 2)
     people_in_path: tuple[int, int] = (0, 2)  # standing on the route: the operator steps around them
     people_aside: tuple[int, int] = (1, 5)
-    walkers_crossing: tuple[int, int] = (0, 2)
+    walkers_crossing: tuple[int, int] = (1, 3)
     walkers_oncoming: tuple[int, int] = (0, 2)
+    walker_yield_prob: float = 0.5  # the rest walk on whatever the robot does
+    # obstacles inside the walkway, on the lane: count per 100 m of walk (Poisson), at least min_gap apart,
+    # centred this far beside the lane; kinds by weight (bin: Cityscapes 'dynamic', trainId 255 = ignore;
+    # bollard: pole; parked bicycle: bicycle; a group of 2-3 people standing: person)
+    obstacles_per_100m: float = 8.0
+    obstacle_min_gap_m: float = 8.0
+    obstacle_offset_m: R = (-0.6, 0.6)
+    obstacle_kinds: tuple[str, ...] = ("bin", "bollard", "bicycle", "group")
+    obstacle_weights: tuple[float, ...] = (0.25, 0.2, 0.25, 0.3)
     object_clearance_m: float = 1.0  # static objects keep this ground distance from the route line
     in_path_keepout_m: float = 3.0  # people in the path stay this far from the start and the route points
     placement_tries: int = 30
 
+    def check(self) -> None:
+        """Refuse numbers that make no sense, naming the option (``campus.<field>``)."""
+        f = self.sidewalk_lane_fraction
+        require(0.0 < f < 1.0, "campus.sidewalk_lane_fraction", "a share of the width in (0, 1)", f)
+        require(self.road_edge_offset_m > 0, "campus.road_edge_offset_m", "> 0 m", self.road_edge_offset_m)
+        require(
+            self.road_edge_offset_m < self.road_width_m[0],
+            "campus.road_edge_offset_m",
+            f"less than the narrowest road ({self.road_width_m[0]} m)",
+            self.road_edge_offset_m,
+        )
+        require_range("campus.worn_path_half_width_m", self.worn_path_half_width_m, 0.1, unit=" m")
+        p = self.walker_yield_prob
+        require(0.0 <= p <= 1.0, "campus.walker_yield_prob", "a probability in [0, 1]", p)
+        require(self.obstacle_min_gap_m > 0, "campus.obstacle_min_gap_m", "> 0 m", self.obstacle_min_gap_m)
+        most = 100.0 / self.obstacle_min_gap_m
+        d = self.obstacles_per_100m
+        require(
+            0.0 <= d <= most,
+            "campus.obstacles_per_100m",
+            f"between 0 and 100 / obstacle_min_gap_m = {most:g} (denser leaves no walkable route)",
+            d,
+        )
+        require_range("campus.obstacle_offset_m", self.obstacle_offset_m, -1.0, 1.0, " m")
+        unknown = sorted(set(self.obstacle_kinds) - set(OBSTACLE_KINDS))
+        require(not unknown, "campus.obstacle_kinds", f"some of {list(OBSTACLE_KINDS)}", self.obstacle_kinds)
+        w = self.obstacle_weights
+        require(
+            len(w) == len(self.obstacle_kinds) and min(w, default=0) >= 0 and sum(w) > 0,
+            "campus.obstacle_weights",
+            "one non-negative weight per obstacle kind, not all 0",
+            w,
+        )
 
+
+OBSTACLE_KINDS = ("bin", "bollard", "bicycle", "group")
 FACADES = ((0.62, 0.62, 0.60), (0.72, 0.66, 0.55), (0.80, 0.80, 0.78), (0.55, 0.33, 0.26), (0.55, 0.60, 0.65))
 CAR_COLORS = (
     (0.85, 0.85, 0.85),
@@ -168,77 +222,137 @@ class _Placer:
         return len(p) == 0 or p.footprint_distance(pts).min() >= gap
 
 
+def _stretches(route: Route) -> list[tuple[int, int]]:
+    """(first, last) vertex index of each stretch between junctions."""
+    ends = [0, *(int(c) for c in route.corners), len(route.points) - 1]
+    return list(zip(ends[:-1], ends[1:]))
+
+
+def _road(a, b, rw, color) -> GroundStrip:
+    return GroundStrip(tuple(a), tuple(b), rw / 2, ROAD, color, PATTERN_ASPHALT, rw > 5.5)
+
+
 def _route_strips(
     route: Route, cfg: CampusConfig, rng
 ) -> tuple[list[GroundStrip], list[GroundStrip], list[GroundStrip]]:
-    """Road and sidewalk strips along the route's segments, plus roads crossing its grass segments."""
+    """The walkways of the route's stretches (laid around the lane by the campus rules), plus roads
+    crossing its grass stretches."""
     roads, walks, crossings = [], [], []
     asphalt = _shade(rng, (0.32, 0.32, 0.33), 0.12)
     paver = _jitter(rng, _pick(rng, PAVERS), 0.04)
-    for i, surface in enumerate(route.surfaces):
-        a, b = route.points[i], route.points[i + 1]
+    dirt = _jitter(rng, (0.50, 0.42, 0.31), 0.04)
+    for i0, i1 in _stretches(route):
+        surface = route.surfaces[i0]
+        a, b = route.points[i0], route.points[i1]
         u = (b - a) / np.linalg.norm(b - a)
-        n = np.array([-u[1], u[0]])
+        n = np.array([-u[1], u[0]])  # left
         e0, e1 = rng.uniform(*cfg.strip_extension_m), rng.uniform(*cfg.strip_extension_m)
         if surface == "sidewalk":
             w = rng.uniform(*cfg.sidewalk_width_m)
-            off = rng.uniform(-1.0, 1.0) * max(0.0, w / 2 - 0.6)
+            off = (cfg.sidewalk_lane_fraction - 0.5) * w  # the strip's centre, left of the lane
             c0, c1 = a - u * e0 * 0.3 + n * off, b + u * e1 * 0.3 + n * off
             walks.append(GroundStrip(tuple(c0), tuple(c1), w / 2, SIDEWALK, paver, PATTERN_PAVERS))
             if rng.random() < cfg.road_beside_sidewalk_prob:
                 rw = rng.uniform(*cfg.road_width_m)
                 side = rng.choice([-1.0, 1.0])
                 shift = n * (off + side * (w / 2 + rw / 2))
-                roads.append(
-                    GroundStrip(
-                        tuple(a - u * e0 + shift),
-                        tuple(b + u * e1 + shift),
-                        rw / 2,
-                        ROAD,
-                        asphalt,
-                        PATTERN_ASPHALT,
-                        rw > 5.5,
-                    )
-                )
+                roads.append(_road(a - u * e0 + shift, b + u * e1 + shift, rw, asphalt))
         elif surface == "road":
             rw = rng.uniform(*cfg.road_width_m)
-            side = rng.choice([-1.0, 1.0])
-            shift = -n * side * (rw / 2 - rng.uniform(*cfg.road_edge_offset_m))
-            roads.append(
-                GroundStrip(
-                    tuple(a - u * e0 + shift),
-                    tuple(b + u * e1 + shift),
-                    rw / 2,
-                    ROAD,
-                    asphalt,
-                    PATTERN_ASPHALT,
-                    rw > 5.5,
-                )
-            )
+            shift = n * (cfg.road_edge_offset_m - rw / 2)  # the lane keeps left, a fixed distance inside
+            roads.append(_road(a - u * e0 - shift, b + u * e1 - shift, rw, asphalt))
             if rng.random() < cfg.sidewalk_beside_road_prob:
                 w = rng.uniform(*cfg.sidewalk_width_m)
-                s2 = shift + n * side * (rw / 2 + w / 2)
+                side = rng.choice([-1.0, 1.0])
+                s2 = -shift + n * side * (rw / 2 + w / 2)
                 walks.append(
                     GroundStrip(
                         tuple(a - u * e0 + s2), tuple(b + u * e1 + s2), w / 2, SIDEWALK, paver, PATTERN_PAVERS
                     )
                 )
-        elif rng.random() < cfg.grass_road_crossing_prob:
-            rw = rng.uniform(*cfg.road_width_m)
-            mid = a + (b - a) * rng.uniform(0.35, 0.65)
-            half = rng.uniform(30.0, 60.0)
-            crossings.append(
-                GroundStrip(
-                    tuple(mid - n * half),
-                    tuple(mid + n * half),
-                    rw / 2,
-                    ROAD,
-                    asphalt,
-                    PATTERN_ASPHALT,
-                    rw > 5.5,
-                )
-            )
+        else:
+            hw = rng.uniform(*cfg.worn_path_half_width_m)
+            for j in range(i0, i1):
+                p, q = route.points[j], route.points[j + 1]
+                walks.append(GroundStrip(tuple(p), tuple(q), hw, SIDEWALK, dirt, PATTERN_DIRT))
+            if rng.random() < cfg.grass_road_crossing_prob:
+                rw = rng.uniform(*cfg.road_width_m)
+                mid = a + (b - a) * rng.uniform(0.35, 0.65)
+                half = rng.uniform(30.0, 60.0)
+                crossings.append(_road(mid - n * half, mid + n * half, rw, asphalt))
     return roads, walks, crossings
+
+
+BIN_COLORS = ((0.12, 0.30, 0.18), (0.25, 0.26, 0.28), (0.55, 0.45, 0.15), (0.15, 0.22, 0.45))
+
+
+def _walkway_obstacles(route: Route, pl: _Placer, rng, cfg: CampusConfig, travel, keepout_s, person, bicycle):
+    """Bins, bollards, parked bicycles and groups of people on the lane, each with a free side to pass on.
+
+    Their number is Poisson (``obstacles_per_100m`` over the walk); none within ``in_path_keepout_m`` of the
+    start or a route point, none closer than ``obstacle_min_gap_m`` to another along the lane.
+    """
+    n = int(rng.poisson(cfg.obstacles_per_100m * travel / 100.0)) if cfg.obstacles_per_100m > 0 else 0
+    weights = np.asarray(cfg.obstacle_weights, dtype=float)
+    weights = weights / weights.sum()
+    lo_s, hi_s = cfg.in_path_keepout_m + 2.0, travel - 2.0
+    placed: list[float] = []
+    clear = 0.7  # the operator's robot radius + margin: a side line this far from everything is passable
+    for _ in range(n):
+        for _t in range(cfg.placement_tries):
+            if hi_s <= lo_s:
+                return len(placed)
+            s = float(rng.uniform(lo_s, hi_s))
+            if len(keepout_s) and np.abs(np.asarray(keepout_s) - s).min() < cfg.in_path_keepout_m:
+                continue
+            if placed and np.abs(np.asarray(placed) - s).min() < cfg.obstacle_min_gap_m:
+                continue
+            kind = cfg.obstacle_kinds[int(rng.choice(len(weights), p=weights))]
+            nrm, yaw = route.normal_at(s), float(route.heading_at(s))
+            centre = route.point_at(s) + nrm * rng.uniform(*cfg.obstacle_offset_m)
+            along = np.array([math.cos(yaw), math.sin(yaw)])
+            if kind == "group":
+                spots = [centre + rng.uniform(-0.45, 0.45, 2) for _ in range(_count(rng, (2, 3)))]
+                body = np.array(spots)
+                radius = 0.25
+            elif kind == "bicycle":
+                spots = [centre]
+                body = centre[None] + along[None] * np.linspace(-0.9, 0.9, 7)[:, None]
+                radius = 0.25
+            else:
+                spots = [centre]
+                body = centre[None]
+                radius = 0.4 if kind == "bin" else 0.12
+            if not pl.free(body, 0.0, gap=radius + 0.3):
+                continue
+            passable = False
+            for o in (0.9, -0.9, 1.35, -1.35, 1.8, -1.8):
+                line = route.point_at(s + np.linspace(-1.5, 1.5, 7)) + o * route.normal_at(
+                    s + np.linspace(-1.5, 1.5, 7)
+                )
+                far = distance_to_polyline(
+                    line, body if len(body) > 1 else np.vstack([body, body + 1e-6])
+                ).min()
+                if far >= radius + clear and pl.free(line, 0.0, gap=clear):
+                    passable = True
+                    break
+            if not passable:
+                continue
+            pb = pl.pb
+            if kind == "group":
+                for x, y in spots:
+                    person(float(x), float(y))
+            elif kind == "bicycle":
+                bicycle(float(centre[0]), float(centre[1]), yaw + rng.uniform(-0.15, 0.15))
+            elif kind == "bin":
+                pb.box(float(centre[0]), float(centre[1]), 0.0, rng.uniform(0.85, 1.05), 0.55, 0.55, yaw,
+                       IGNORE_ID, _jitter(rng, _pick(rng, BIN_COLORS)), TEX_METAL)  # fmt: skip
+            else:
+                pb.cylinder(float(centre[0]), float(centre[1]), 0.0, rng.uniform(0.8, 1.0), 0.1, POLE,
+                            _jitter(rng, (0.55, 0.55, 0.57), 0.05), TEX_METAL)  # fmt: skip
+            placed.append(s)
+            break
+    return len(placed)
 
 
 def build_campus(
@@ -262,9 +376,8 @@ def build_campus(
     lo = route.points.min(0) - cfg.margin_m
     hi = route.points.max(0) + cfg.margin_m
     roads, walks, crossings = _route_strips(route, cfg, rng)
-    headings = [
-        math.atan2(*(route.points[i + 1] - route.points[i])[::-1]) for i in range(len(route.points) - 1)
-    ]
+    junctions = route.points[[0, *route.corners, len(route.points) - 1]]  # the stretches' ends
+    headings = [math.atan2(*(junctions[i + 1] - junctions[i])[::-1]) for i in range(len(junctions) - 1)]
     asphalt = roads[0].color if roads else _shade(rng, (0.32, 0.32, 0.33), 0.12)
     extra = []
     for _ in range(_count(rng, cfg.extra_roads)):
@@ -281,9 +394,7 @@ def build_campus(
     pb = pl.pb
 
     def near_route_heading(x, y):
-        d = [
-            distance_to_polyline(np.array([[x, y]]), route.points[i : i + 2])[0] for i in range(len(headings))
-        ]
+        d = [distance_to_polyline(np.array([[x, y]]), junctions[i : i + 2])[0] for i in range(len(headings))]
         return headings[int(np.argmin(d))]
 
     # buildings: first perhaps one tall building close to the route (GNSS multipath), then the rest
@@ -338,8 +449,9 @@ def build_campus(
                 TEX_FOLIAGE,
             )
 
-    # avenue trees and hedges along sidewalks, poles along roads
-    for st in walks:
+    # avenue trees and hedges along paved sidewalks, poles along roads
+    paved = [w for w in walks if w.pattern == PATTERN_PAVERS]
+    for st in paved:
         a, b = np.asarray(st.start), np.asarray(st.end)
         length = float(np.linalg.norm(b - a))
         u = (b - a) / length
@@ -353,9 +465,9 @@ def build_campus(
                     tree(x, y)
                 s += rng.uniform(*cfg.tree_spacing_m)
     for _ in range(_count(rng, cfg.hedges)):
-        if not walks:
+        if not paved:
             break
-        st = _pick(rng, walks)
+        st = _pick(rng, paved)
         a, b = np.asarray(st.start), np.asarray(st.end)
         length = float(np.linalg.norm(b - a))
         u = (b - a) / length
@@ -563,6 +675,7 @@ def build_campus(
             if any(side_free) and pl.free(np.array([[x, y]]), 0.0, gap=1.0):
                 person(float(x), float(y))
                 break
+    n_obstacles = _walkway_obstacles(route, pl, rng, cfg, travel, turns, person, bicycle)
     walkers = []
     for kind, count in (("crossing", cfg.walkers_crossing), ("oncoming", cfg.walkers_oncoming)):
         for _ in range(_count(rng, count)):
@@ -576,8 +689,9 @@ def build_campus(
                     half = rng.uniform(4.0, 7.0)
                     a, b = p0 - nrm * half, p0 + nrm * half
                 else:
-                    seg = int(route.segment_index(s))
-                    s0, s1 = route.vertex_s[seg], route.vertex_s[seg + 1]
+                    ends = np.concatenate([[0.0], route.turn_s, [route.length]])
+                    k = int(np.clip(np.searchsorted(ends, s) - 1, 0, len(ends) - 2))
+                    s0, s1 = ends[k], ends[k + 1]  # the stretch between junctions
                     off = nrm * rng.choice([-1.0, 1.0]) * rng.uniform(1.0, 1.8)
                     a, b = route.point_at(s0 + 1.0) + off, route.point_at(s1 - 1.0) + off
                 line = a[None] + (b - a)[None] * np.linspace(0, 1, 25)[:, None]
@@ -591,12 +705,13 @@ def build_campus(
                             float(rng.uniform(1.55, 1.85)),
                             _jitter(rng, _pick(rng, SHIRTS)),
                             _jitter(rng, _pick(rng, TROUSERS)),
+                            bool(rng.random() < cfg.walker_yield_prob),
                         )
                     )
                     break
 
     terrain = _jitter(rng, (0.30, 0.45, 0.17), 0.03)
-    return World(
+    world = World(
         pl.prims(),
         strips,
         lighting,
@@ -607,3 +722,5 @@ def build_campus(
         camera=camera,
         render_cfg=render_cfg,
     )
+    world.walkway_obstacles = n_obstacles
+    return world

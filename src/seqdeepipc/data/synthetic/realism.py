@@ -20,7 +20,7 @@ import cv2
 import numpy as np
 
 from seqdeepipc.data.synthetic.camera import Camera, CameraPose
-from seqdeepipc.data.synthetic.options import require, require_range
+from seqdeepipc.data.synthetic.options import read_value, require, require_range
 from seqdeepipc.data.synthetic.scene import BUILDING, ROAD, SIDEWALK, WALL
 from seqdeepipc.data.synthetic.sensors import GnssFloat, GnssOutage
 from seqdeepipc.data.synthetic.world import World, expose
@@ -96,10 +96,17 @@ class AutoExposure:
 
 @dataclass(frozen=True)
 class CloseOcclusion:
-    """A person or a branch passing close to the lens, covering much of the view for a few frames."""
+    """A person or a branch passing close to the lens, covering much of the view for a few frames.
+
+    They start ``near_factor`` times more often near people and junctions (within ``near_person_m`` of a
+    person, ``near_junction_m`` along the route of a junction), where the operator has something to react to.
+    """
 
     enabled: bool = True
-    probability_per_frame: float = 0.015  # chance that one starts at a frame (one every ~17 s at 4 Hz)
+    probability_per_frame: float = 0.01  # chance that one starts at a frame away from people and junctions
+    near_factor: float = 5.0  # ... and this many times more near them
+    near_person_m: float = 6.0
+    near_junction_m: float = 8.0
     frames: tuple[int, int] = (1, 3)  # how long it stays in view
     cover: tuple[float, float] = (0.2, 0.6)  # share of the image width it covers
     distance_m: tuple[float, float] = (0.25, 1.0)  # range from the lens (below 0.3 m the ZED says -inf)
@@ -108,6 +115,15 @@ class CloseOcclusion:
     def check(self, where: str) -> None:
         p = self.probability_per_frame
         require(0.0 <= p <= 1.0, f"{where}.probability_per_frame", "a probability in [0, 1]", p)
+        require(self.near_factor >= 0, f"{where}.near_factor", ">= 0", self.near_factor)
+        require(
+            p * self.near_factor <= 1.0,
+            f"{where}.near_factor",
+            f"at most 1 / probability_per_frame = {1 / p if p else math.inf:g} (an occlusion rate above 1)",
+            self.near_factor,
+        )
+        require(self.near_person_m >= 0, f"{where}.near_person_m", ">= 0 m", self.near_person_m)
+        require(self.near_junction_m >= 0, f"{where}.near_junction_m", ">= 0 m", self.near_junction_m)
         require_range(f"{where}.frames", self.frames, 1)
         require(
             all(float(f).is_integer() for f in self.frames), f"{where}.frames", "whole frames", self.frames
@@ -196,33 +212,11 @@ def parse_overrides(items: list[str] | tuple[str, ...], base: RealismConfig | No
             cfg,
             **{
                 effect: dataclasses.replace(
-                    current, **{fld: _value(f"{effect}.{fld}", value, getattr(current, fld))}
+                    current, **{fld: read_value(f"{effect}.{fld}", value, getattr(current, fld))}
                 )
             },
         )
     return cfg
-
-
-def _value(option: str, text: str, like):
-    text = text.strip()
-    try:
-        if isinstance(like, bool):
-            if text.lower() in ("on", "true", "1", "yes"):
-                return True
-            if text.lower() in ("off", "false", "0", "no"):
-                return False
-            raise ValueError
-        if isinstance(like, tuple):
-            parts = [p for p in text.strip("()[]").split(",") if p.strip()]
-            return tuple(
-                type(v)(float(p)) if isinstance(v, int) else float(p)
-                for v, p in zip(like, parts, strict=True)
-            )
-        return type(like)(float(text)) if isinstance(like, int) else float(text)
-    except ValueError:
-        raise ValueError(
-            f"realism option {option}: cannot read {text!r} as {type(like).__name__} like {like!r}"
-        ) from None
 
 
 # ------------------------------------------------------------------------------------------ effects
@@ -412,13 +406,14 @@ class CloseOccluders:
         return Occluder(kind, frames, cover, float(rng.uniform(*cfg.distance_m)), color,
                         0.5 - side * float(rng.uniform(0.0, 0.3)), side * float(rng.uniform(0.05, 0.2)))  # fmt: skip
 
-    def step(self) -> Occluder | None:
-        """The occluder in view at the next frame, if any."""
+    def step(self, near: bool = False) -> Occluder | None:
+        """The occluder in view at the next frame, if any (``near``: people or a junction close by)."""
         if self.current is not None:
             self.current.age += 1
             if self.current.age >= self.current.frames:
                 self.current = None
-        if self.current is None and self.rng.random() < self.cfg.probability_per_frame:
+        p = self.cfg.probability_per_frame * (self.cfg.near_factor if near else 1.0)
+        if self.current is None and self.rng.random() < p:
             self.current = self._start()
         return self.current
 
@@ -479,27 +474,37 @@ class SensorRealism:
         exposure: float,
         yaw_rate: float,
         pitch_rate: float,
+        near: bool = False,
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """What the rig logs at one pose: ``World.render``'s (rgb, xyz, seg) with the enabled effects.
+
+        ``near``: people or a junction close by (close occluders start more often).
 
         ``rng`` is the render stream of the per-pixel sensor noise (None: none), drawn in the same order
         as ``World.render``, so with every effect off the output is exactly ``World.render``'s.
         """
         img, range_m, seg = world.render_linear(pose, camera, time)
-        img, seen, factor = self.image(img, range_m, yaw_rate, pitch_rate, camera.fx, camera.fy)
+        img, seen, factor = self.image(img, range_m, yaw_rate, pitch_rate, camera.fx, camera.fy, near)
         rgb = expose(img, exposure * factor, rng, camera.cfg.pixel_noise_std)
         seen = self.depth_range(seen)
         xyz = self.depth_holes(camera.measure_cloud(seen, rng), seen, seg)
         return rgb, xyz, seg
 
     def image(
-        self, img: np.ndarray, range_m: np.ndarray, yaw_rate: float, pitch_rate: float, fx: float, fy: float
+        self,
+        img: np.ndarray,
+        range_m: np.ndarray,
+        yaw_rate: float,
+        pitch_rate: float,
+        fx: float,
+        fy: float,
+        near: bool = False,
     ) -> tuple[np.ndarray, np.ndarray, float]:
         """The camera's view of the clean linear image and range: (image, range, exposure factor)."""
         cfg = self.cfg
         info = {"occluded_share": 0.0, "exposure_ev": 0.0}
         if cfg.close_occlusion.enabled:
-            occ = self.occluders.step()
+            occ = self.occluders.step(near)
             if occ is not None:
                 img, range_m = img.copy(), range_m.copy()
                 info["occluded_share"] = float(self.occluders.paint(occ, img, range_m).mean())

@@ -13,7 +13,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from seqdeepipc.data.synthetic.routes import Route
-from seqdeepipc.data.synthetic.scene import TERRAIN
+from seqdeepipc.data.synthetic.scene import BOX, Primitives
 from seqdeepipc.data.synthetic.world import World
 
 
@@ -169,12 +169,13 @@ class Gait:
 # ------------------------------------------------------------------------------------------ teleoperator
 @dataclass(frozen=True)
 class TeleopConfig:
-    """A human following the route with a joystick: pure pursuit with lag, overshoot and noise."""
+    """A human walking the lane with a joystick: pure pursuit with lag, overshoot and noise.
 
-    cruise_speed_mps: tuple[float, float] = (
-        0.85,
-        1.1,
-    )  # per route; with slow-downs about 0.2 m per frame at 4 Hz
+    He knows only the obstacles he has seen: inside the camera's field of view (``sight_fov_deg``, set to
+    the camera's by ``simulate``) and ``sight_range_m``, remembered for ``sight_memory_s``.
+    """
+
+    cruise_speed_mps: tuple[float, float] = (1.05, 1.35)  # per route; with slow-downs ~0.25 m per 4 Hz frame
     grass_speed_factor: float = 0.85
     lookahead_min_m: float = 1.3
     lookahead_per_mps: float = 0.8
@@ -187,10 +188,14 @@ class TeleopConfig:
     anticipate_factor: float = 0.7
     lateral_gain: float = 0.8  # strafe per metre of cross-track error
     lateral_max: float = 0.35
+    sight_range_m: float = 10.0
+    sight_fov_deg: float | None = None  # None: the camera's horizontal field of view
+    sight_memory_s: float = 8.0
     avoid_offsets_m: tuple[float, ...] = (0.0, 0.45, -0.45, 0.9, -0.9, 1.35, -1.35, 1.8, -1.8)
     avoid_behind_m: float = 0.6
     avoid_horizon_m: float = 4.0
     avoid_step_m: float = 0.4
+    avoid_reach_m: float = 0.8  # a line blocked closer ahead than this cannot be stepped across
     robot_radius_m: float = 0.38
     avoid_margin_m: float = 0.3
     slow_distance_m: float = 4.0
@@ -235,29 +240,59 @@ class Teleoperator:
         self.last_raw = np.zeros(4)
         self.last_free_m = math.inf
         self._turn_sign = 0.0
+        self._now = 0.0
+        self._last_seen = np.zeros(0)
+        self.fov_deg = float(
+            cfg.sight_fov_deg if cfg.sight_fov_deg is not None else world.camera.cfg.hfov_deg
+        )
 
-    def _free_distance(self, s: float, time) -> np.ndarray:
+    def known_obstacles(self, state: RobotState, time, max_height: float = 0.45) -> Primitives:
+        """The obstacles (reaching below ``max_height``) the operator has seen in the last ``sight_memory_s``."""
+        c = self.cfg
+        p = self.world.primitives_at(time)
+        if len(self._last_seen) != len(p):  # the first call (the scene's primitives never change in number)
+            self._last_seen = np.full(len(p), -np.inf)
+        rel = p.center[:, :2] - np.array([state.x, state.y])
+        dist = np.hypot(rel[:, 0], rel[:, 1])
+        radius = np.where(p.kind == BOX, np.hypot(p.size[:, 0], p.size[:, 1]), p.size[:, 0])
+        bearing = np.abs(wrap_angle(np.arctan2(rel[:, 1], rel[:, 0]) - state.yaw))
+        half = math.radians(self.fov_deg) / 2 + np.arctan2(radius, np.maximum(dist, 1e-6))
+        self._last_seen[(dist - radius <= c.sight_range_m) & (bearing <= half)] = self._now
+        return p.select((self._now - self._last_seen <= c.sight_memory_s) & (p.zmin < max_height))
+
+    def _free_distance(self, s: float, known: Primitives) -> np.ndarray:
         """Per candidate offset line, the distance ahead to its first blocked sample (inf: free)."""
         c = self.cfg
         ss = s + self._ahead
         base = self.route.point_at(ss)
         nrm = self.route.normal_at(ss)
         lines = base[None] + self._offsets[:, None, None] * nrm[None]
-        clear = self.world.clearance(lines.reshape(-1, 2), time).reshape(len(self._offsets), -1)
+        if len(known) == 0:
+            return np.full(len(self._offsets), np.inf)
+        clear = known.footprint_distance(lines.reshape(-1, 2)).min(axis=1).reshape(len(self._offsets), -1)
         blocked = clear < c.robot_radius_m + c.avoid_margin_m
         first = np.argmax(blocked, axis=1)
         return np.where(blocked.any(1), self._ahead[first], np.inf)
 
     def _choose_offset(self, free: np.ndarray) -> float:
         o = self._offsets
-        ok = np.isinf(free)
+        # a line is reachable when every line between it and the one walked now is clear beside the robot
+        # (a human does not strafe through the obstacle he is passing to reach the other side)
+        clear_beside = free > self.cfg.avoid_reach_m
+        lo, hi = min(self.offset, 0.0), max(self.offset, 0.0)
+        reachable = np.array(
+            [clear_beside[(o >= min(lo, v) - 1e-9) & (o <= max(hi, v) + 1e-9)].all() for v in o]
+        )
+        ok = np.isinf(free) & reachable
         if ok[0]:
             return 0.0
         if ok.any():
             # nearest free line, preferring the side already chosen (no dithering)
             penalty = np.abs(o) + 0.5 * ((np.sign(o) != np.sign(self.offset)) & (self.offset != 0))
             return float(o[ok][np.argmin(penalty[ok])])
-        return float(o[np.argmax(free)])
+        if reachable.any():
+            return float(o[reachable][np.argmax(free[reachable])])
+        return float(o[np.argmin(np.abs(o - self.offset))])  # boxed in: hold the line (and stop)
 
     def raw_command(self, state: RobotState, time) -> np.ndarray:
         """The operator's intended joystick before delay, smoothing and noise."""
@@ -265,7 +300,8 @@ class Teleoperator:
         xy = np.array([state.x, state.y])
         # progress never runs backwards: after an overshoot the target stays ahead on the route
         self.s = s = max(self.s, route.project(xy, self.s - 1.0, self.s + 3.0))
-        free = self._free_distance(s, time)
+        free = self._free_distance(s, self.known_obstacles(state, time))
+        self._now += self.dt
         target_offset = self._choose_offset(free)
         step = c.offset_rate_mps * self.dt
         self.offset += float(np.clip(target_offset - self.offset, -step, step))
@@ -285,7 +321,7 @@ class Teleoperator:
         self._turn_sign = math.copysign(1.0, alpha) if abs(alpha) > math.radians(10.0) else 0.0
 
         v = self.cruise
-        if self.world.ground_class(xy[0], xy[1]) == TERRAIN:
+        if self.world.on_rough(xy[0], xy[1]):
             v *= c.grass_speed_factor
         v *= float(np.clip(1.0 - abs(alpha) / math.radians(c.turn_slow_deg), c.turn_speed_floor, 1.0))
         dh = abs(

@@ -1,7 +1,11 @@
-"""Routes: a polyline over walkable ground, with sparse route points at the turns.
+"""Routes: the lane the operator walks, and the sparse route points a map gives for it.
 
-World frame: x east, y north (metres). A route starts at ``points[0]``, turns at ``points[1:-1]`` and
-ends at ``points[-1]``; each segment carries the surface it runs on (road, sidewalk, grass).
+World frame: x east, y north (metres). A route starts at ``points[0]`` and ends at ``points[-1]``; its
+corners (``corners``: vertex indices) are the junctions where it turns; between them a path across grass
+winds through many short segments. Each segment carries the surface it runs on (road, sidewalk, grass).
+
+The route points are not vertices of the walk: a map puts one at each junction and at most one per
+``rp_max_spacing_m`` on a long straight, each off by a lasting map error (``map_route_points``).
 """
 
 from __future__ import annotations
@@ -10,6 +14,8 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+
+from seqdeepipc.data.synthetic.options import require, require_range
 
 SURFACES = ("road", "sidewalk", "grass")
 
@@ -29,7 +35,11 @@ class Route:
     """A polyline with arclength queries (point, heading, left normal, projection)."""
 
     def __init__(
-        self, points, surfaces: list[str] | tuple[str, ...] | None = None, spacing: float = 0.05
+        self,
+        points,
+        surfaces: list[str] | tuple[str, ...] | None = None,
+        spacing: float = 0.05,
+        corners=None,
     ) -> None:
         pts = np.asarray(points, dtype=float)
         if pts.ndim != 2 or pts.shape[1] != 2 or len(pts) < 2:
@@ -51,25 +61,30 @@ class Route:
             [np.interp(self.s, self.vertex_s, pts[:, 0]), np.interp(self.s, self.vertex_s, pts[:, 1])], 1
         )
         self._seg_heading = np.arctan2(seg[:, 1], seg[:, 0])
+        # the junctions (None: every interior vertex, a polyline of straight segments)
+        inner = np.arange(1, len(pts) - 1)
+        self.corners = inner if corners is None else np.asarray(corners, dtype=int).reshape(-1)
+        if not np.isin(self.corners, inner).all():
+            raise ValueError(f"route corners must be interior vertex indices, got {self.corners.tolist()}")
 
     @property
     def turn_points(self) -> np.ndarray:
-        return self.points[1:-1]
+        return self.points[self.corners]
 
     @property
     def turn_s(self) -> np.ndarray:
-        return self.vertex_s[1:-1]
+        return self.vertex_s[self.corners]
 
     def route_point_s(self, max_gap_m: float = 0.0) -> np.ndarray:
-        """Arclengths of the route points: every turn, plus evenly spaced points on segments longer than
-        ``max_gap_m`` (0 = turns only), so no two route points are farther apart along the route."""
+        """Arclengths of the route points: every corner, plus evenly spaced points on stretches between
+        corners longer than ``max_gap_m`` (0 = corners only), so no two are farther apart along the route."""
+        ends = np.concatenate([[0.0], self.turn_s, [self.length]])
         out = []
-        for i in range(len(self.points) - 1):
-            s0, s1 = float(self.vertex_s[i]), float(self.vertex_s[i + 1])
+        for i, (s0, s1) in enumerate(zip(ends[:-1], ends[1:])):
             if i > 0:
-                out.append(s0)
+                out.append(float(s0))
             n = int(math.ceil((s1 - s0) / max_gap_m - 1e-9)) if max_gap_m > 0 else 1
-            out.extend(s0 + (s1 - s0) * k / n for k in range(1, n))
+            out.extend(float(s0 + (s1 - s0) * k / n) for k in range(1, n))
         return np.array(out, dtype=float)
 
     def segment_index(self, s) -> np.ndarray:
@@ -109,26 +124,55 @@ class Route:
         s_end = float(np.clip(s_end, 1e-3, self.length))
         keep = [i for i, s in enumerate(self.vertex_s) if s < s_end - 1e-6]
         pts = np.vstack([self.points[keep], self.point_at(s_end)[None]])
-        return Route(pts, [self.surfaces[i] for i in keep], spacing=float(self.s[1] - self.s[0]))
+        corners = [c for c in self.corners if c < len(keep)]
+        return Route(pts, [self.surfaces[i] for i in keep], float(self.s[1] - self.s[0]), corners)
 
 
 @dataclass(frozen=True)
 class RouteConfig:
-    """Random route shapes: segments tens of metres apart, left and right turns."""
+    """Random route shapes (junctions tens of metres apart, turns both ways) and the map's route points."""
 
-    first_segment_m: tuple[float, float] = (7.0, 12.0)
-    segment_m: tuple[float, float] = (10.0, 20.0)
+    first_segment_m: tuple[float, float] = (20.0, 30.0)
+    segment_m: tuple[float, float] = (28.0, 45.0)
     right_angle_prob: float = 0.6  # the rest are oblique (30-75 deg) or sharp (100-135 deg) turns
     oblique_prob: float = 0.3
     oblique_deg: tuple[float, float] = (30.0, 75.0)
     sharp_deg: tuple[float, float] = (100.0, 135.0)
     surface_probs: tuple[float, float, float] = (0.25, 0.45, 0.30)  # road, sidewalk, grass
     min_separation_m: float = 14.0  # between non-adjacent segments (no loops back onto itself)
-    # route points at every turn and part-way along longer segments, so that the command (from the next
-    # two route points) is 'straight' until the turn is the next point; 0 = route points only at turns
-    route_point_gap_m: float = 10.0
-    goal_clearance_m: float = 2.0  # no route point this close before the goal
+    # the map: a route point at every junction, and on a long straight at most one per rp_max_spacing_m;
+    # each is off the walked lane by a lasting map error (metres, drawn per point, any direction)
+    rp_max_spacing_m: float = 40.0
+    map_error_m: tuple[float, float] = (1.0, 3.0)
+    goal_clearance_m: float = 8.0  # no route point this close before the goal
+    # a worn path across grass winds: lateral offset = amplitude * sin(2 pi s / wavelength + phase),
+    # tapered to 0 at the junctions; sampled every wind_step_m
+    grass_wind_amplitude_m: tuple[float, float] = (0.4, 1.2)
+    grass_wind_wavelength_m: tuple[float, float] = (9.0, 16.0)
+    wind_step_m: float = 1.5
     max_tries: int = 200
+
+    def check(self) -> None:
+        """Refuse numbers that make no sense, naming the option (``route.<field>``)."""
+        require(
+            self.rp_max_spacing_m > 0,
+            "route.rp_max_spacing_m",
+            "a positive spacing (m)",
+            self.rp_max_spacing_m,
+        )
+        require_range("route.map_error_m", self.map_error_m, 0.0, unit=" m")
+        require(
+            self.map_error_m[1] <= self.rp_max_spacing_m / 2,
+            "route.map_error_m",
+            f"at most half of rp_max_spacing_m ({self.rp_max_spacing_m / 2:g} m)",
+            self.map_error_m,
+        )
+        require_range("route.first_segment_m", self.first_segment_m, 1e-3, unit=" m")
+        require_range("route.segment_m", self.segment_m, 1e-3, unit=" m")
+        require_range("route.grass_wind_amplitude_m", self.grass_wind_amplitude_m, 0.0, unit=" m")
+        require_range("route.grass_wind_wavelength_m", self.grass_wind_wavelength_m, 1e-3, unit=" m")
+        require(self.wind_step_m > 0, "route.wind_step_m", "a positive step (m)", self.wind_step_m)
+        require(self.goal_clearance_m >= 0, "route.goal_clearance_m", ">= 0 m", self.goal_clearance_m)
 
 
 def _segments_distance(p0, p1, q0, q1) -> float:
@@ -179,8 +223,57 @@ def make_route(rng: np.random.Generator, length_m: float, cfg: RouteConfig | Non
             last_sign = sign
             seg_len = rng.uniform(*cfg.segment_m)
         if ok:
-            surfaces = list(rng.choice(SURFACES, size=len(pts) - 1, p=np.asarray(cfg.surface_probs)))
-            return Route(np.array(pts), [str(s) for s in surfaces])
+            surfaces = [
+                str(s) for s in rng.choice(SURFACES, size=len(pts) - 1, p=np.asarray(cfg.surface_probs))
+            ]
+            return _wind_grass(np.array(pts), surfaces, rng, cfg)
     raise RuntimeError(
         f"could not draw a non-self-intersecting route of {length_m:.0f} m in {cfg.max_tries} tries"
     )
+
+
+def _wind_grass(
+    corners: np.ndarray, surfaces: list[str], rng: np.random.Generator, cfg: RouteConfig
+) -> Route:
+    """The route through ``corners`` with each grass segment replaced by a winding worn path."""
+    pts, surf, corner_idx = [corners[0]], [], []
+    for i, surface in enumerate(surfaces):
+        a, b = corners[i], corners[i + 1]
+        if surface == "grass":
+            length = float(np.hypot(*(b - a)))
+            u = (b - a) / length
+            n = np.array([-u[1], u[0]])
+            amp = rng.uniform(*cfg.grass_wind_amplitude_m)
+            wavelength = rng.uniform(*cfg.grass_wind_wavelength_m)
+            phase = rng.uniform(0.0, 2 * math.pi)
+            k = max(1, int(math.ceil(length / cfg.wind_step_m)))
+            s = np.linspace(0.0, length, k + 1)[1:-1]
+            taper = np.sin(math.pi * s / length)  # 0 at both junctions: the path meets the walkways there
+            off = amp * taper * np.sin(2 * math.pi * s / wavelength + phase)
+            pts.extend(a + u * si + n * oi for si, oi in zip(s, off))
+            surf.extend(["grass"] * len(s))
+        pts.append(b)
+        surf.append(surface)
+        if i + 1 < len(surfaces):
+            corner_idx.append(len(pts) - 1)
+    return Route(np.array(pts), surf, corners=corner_idx)
+
+
+def map_route_points(
+    route: Route, rng: np.random.Generator, cfg: RouteConfig | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """The map's route points for ``route``: (arclengths on the lane, R; world xy with the map error, R x 2).
+
+    One at every junction and evenly spaced on stretches longer than ``rp_max_spacing_m``; each moved by a
+    map error of ``map_error_m`` metres in a random direction, drawn once (it lasts for the whole walk).
+    """
+    cfg = cfg or RouteConfig()
+    s = route.route_point_s(cfg.rp_max_spacing_m)
+    return s, route.point_at(s).reshape(-1, 2) + map_errors(rng, len(s), cfg.map_error_m)
+
+
+def map_errors(rng: np.random.Generator, n: int, size_m: tuple[float, float]) -> np.ndarray:
+    """``n`` map errors (n x 2): a length drawn from ``size_m`` in a uniformly random direction."""
+    r = rng.uniform(size_m[0], size_m[1], n)
+    a = rng.uniform(-math.pi, math.pi, n)
+    return np.stack([r * np.cos(a), r * np.sin(a)], -1)

@@ -30,7 +30,7 @@ from seqdeepipc.data.synthetic.scene import (
 )
 from seqdeepipc.data.synthetic.sensors import TallBuilding
 
-PATTERN_TERRAIN, PATTERN_ASPHALT, PATTERN_PAVERS = 0, 1, 2
+PATTERN_TERRAIN, PATTERN_ASPHALT, PATTERN_PAVERS, PATTERN_DIRT = 0, 1, 2, 3  # dirt: a path worn across grass
 
 
 @dataclass(frozen=True)
@@ -92,6 +92,7 @@ class Walker:
     height: float = 1.7
     shirt: tuple[float, float, float] = (0.6, 0.2, 0.2)
     trousers: tuple[float, float, float] = (0.15, 0.15, 0.25)
+    yields: bool = True  # False: walks on whatever the robot does
 
     def position(self, time: float) -> np.ndarray:
         a, b = np.asarray(self.a, dtype=float), np.asarray(self.b, dtype=float)
@@ -108,10 +109,12 @@ SKIN = (0.78, 0.6, 0.48)
 
 @dataclass(frozen=True)
 class CrowdConfig:
-    """How people react to the robot: they wait when it is in their way and turn back after a while."""
+    """How people react to the robot: they wait when it is in their way and turn back after a while; those
+    who do not yield (``Walker.yields``) keep walking until they would bump into it."""
 
     look_ahead_s: float = 0.6  # a walker checks where it will be this far ahead
     personal_space_m: float = 1.1  # ... and waits if the robot is closer than this to that spot
+    contact_m: float = 0.75  # one who does not yield walks on until he would bump into the robot
     max_wait_s: float = 3.0  # then walks back the way it came
 
 
@@ -130,7 +133,8 @@ class Crowd:
         r = np.asarray(robot_xy, dtype=float)
         for i, w in enumerate(self.walkers):
             ahead = w.position(self.clock[i] + self._dir[i] * c.look_ahead_s)
-            if float(np.hypot(*(ahead - r))) < c.personal_space_m:
+            space = c.personal_space_m if w.yields else c.contact_m
+            if float(np.hypot(*(ahead - r))) < space:
                 self._wait[i] += dt
                 if self._wait[i] > c.max_wait_s:
                     self._dir[i] = -self._dir[i]
@@ -251,6 +255,7 @@ class World:
         self.strips = list(strips)
         self.lighting = lighting or LightingConfig().make("cloudy", np.random.default_rng(0))
         self.walkers = list(walkers)
+        self.walkway_obstacles = 0  # obstacles placed on the lane (build_campus counts them)
         self.terrain_color = np.asarray(terrain_color, dtype=np.float32)
         self.camera = camera or Camera()
         self.cfg = render_cfg or RenderConfig()
@@ -300,6 +305,12 @@ class World:
     def ground_class(self, x, y) -> np.ndarray:
         """Cityscapes trainId of the ground at (x, y): road 0, sidewalk 1 or terrain 9."""
         return self.ground_info(x, y)[0]
+
+    def on_rough(self, x, y) -> np.ndarray:
+        """True on grass and on paths worn across it (where the gait shakes more and people walk slower)."""
+        cls, idx, _, _ = self.ground_info(x, y)
+        dirt = np.array([s.pattern == PATTERN_DIRT for s in self.strips] + [False], dtype=bool)
+        return (cls == TERRAIN) | dirt[idx]  # idx -1 (terrain) reads the trailing False
 
     def clearance(self, points, time=0.0, max_height: float = 0.45) -> np.ndarray:
         """Ground distance from each point (M x 2) to the nearest obstacle reaching below ``max_height``."""
@@ -395,7 +406,11 @@ class World:
                 continue
             base = np.asarray(s.color, dtype=np.float32)
             al, ac = along[m], across[m]
-            if s.pattern == PATTERN_PAVERS:
+            if s.pattern == PATTERN_DIRT:  # packed soil, frayed into the grass at its edges
+                col = base[None] * (1.0 + 0.22 * fine[m] + 0.15 * coarse[m])[:, None]
+                fray = np.clip((np.abs(ac) - (s.half_width - 0.2)) / 0.2 + 0.3 * coarse[m], 0.0, 1.0)
+                col = col * (1 - 0.6 * fray[:, None]) + 0.6 * fray[:, None] * self.terrain_color[None]
+            elif s.pattern == PATTERN_PAVERS:
                 joint = ((al % 0.4) < 0.03) | (((ac + s.half_width) % 0.2) < 0.015)
                 shade = 1.0 + 0.07 * fine[m] + 0.04 * coarse[m] - 0.28 * joint * fade[m]
                 col = base[None] * shade[:, None]

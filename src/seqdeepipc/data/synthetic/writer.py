@@ -22,6 +22,7 @@ import numpy as np
 from seqdeepipc.data import layout
 from seqdeepipc.data.synthetic.camera import Camera, CameraConfig, mounted_camera_pose
 from seqdeepipc.data.synthetic.campus import CampusConfig, build_campus
+from seqdeepipc.data.synthetic.options import read_value, require
 from seqdeepipc.data.synthetic.realism import ExposureWander, RealismConfig, SensorRealism, effect_streams
 from seqdeepipc.data.synthetic.robot import (
     Gait,
@@ -33,13 +34,15 @@ from seqdeepipc.data.synthetic.robot import (
     Teleoperator,
     start_state,
 )
-from seqdeepipc.data.synthetic.routes import Route, RouteConfig, make_route
-from seqdeepipc.data.synthetic.scene import TERRAIN
+from seqdeepipc.data.synthetic.routes import Route, RouteConfig, make_route, map_errors, map_route_points
+from seqdeepipc.data.synthetic.scene import PERSON
 from seqdeepipc.data.synthetic.sensors import GnssConfig, GnssModel, LocalTangentPlane, VioConfig, VioModel
 from seqdeepipc.data.synthetic.world import Crowd, CrowdConfig, LightingConfig, RenderConfig, World
 
 GENERATOR = "seqdeepipc.data.synthetic"
-GENERATOR_VERSION = 2  # 2: the sensor-realism options (realism.py)
+GENERATOR_VERSION = 3  # 2: the sensor-realism options (realism.py); 3: the world where the camera decides
+# (map route points, walkway lanes, obstacles in the walkway, an operator who sees, timed occlusions)
+FRAMES_PER_ROUTE = 200  # 50 s at 4 Hz, about 45 m: junctions and route points tens of metres apart
 NOTE = (
     "Synthetic campus for development, tests and method comparison only; "
     "not for training weights to put on a real robot."
@@ -72,6 +75,36 @@ class SyntheticConfig:
     exposure_jitter: float = 0.03  # auto-exposure wander of the RGB
     exposure_tau_s: float = 3.0
 
+    def check(self) -> None:
+        """Refuse options that make no sense, naming the option."""
+        self.substeps()
+        self.route.check()
+        self.campus.check()
+        self.realism.check(self.frame_rate_hz)
+        t = self.teleop
+        require(t.sight_range_m > 0, "teleop.sight_range_m", "> 0 m", t.sight_range_m)
+        fov = t.sight_fov_deg
+        require(fov is None or 0 < fov <= 360, "teleop.sight_fov_deg", "None or in (0, 360] degrees", fov)
+        require(t.sight_memory_s >= 0, "teleop.sight_memory_s", ">= 0 s", t.sight_memory_s)
+
+    def with_options(self, items: list[str] | tuple[str, ...]) -> SyntheticConfig:
+        """This config with ``PART.FIELD=VALUE`` items applied (PART: route, campus, teleop, crowd, gait, ...)."""
+        cfg = self
+        parts = [f.name for f in dataclasses.fields(self) if dataclasses.is_dataclass(getattr(self, f.name))]
+        parts.remove("realism")  # its own parser (--realism)
+        for item in items:
+            key, sep, text = item.partition("=")
+            part, _, name = key.strip().partition(".")
+            if not sep or part not in parts:
+                raise ValueError(f"world option {item!r}: expected PART.FIELD=VALUE with PART one of {parts}")
+            current = getattr(cfg, part)
+            fields = [f.name for f in dataclasses.fields(current)]
+            if name not in fields:
+                raise ValueError(f"world option {part}.{name}: unknown field; {part} has {fields}")
+            value = read_value(f"{part}.{name}", text, getattr(current, name), "world option")
+            cfg = dataclasses.replace(cfg, **{part: dataclasses.replace(current, **{name: value})})
+        return cfg
+
     def substeps(self) -> int:
         ratio = self.control_rate_hz / self.frame_rate_hz
         if self.frame_rate_hz <= 0 or abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
@@ -95,7 +128,9 @@ class RouteScene:
     plane: LocalTangentPlane
     rngs: dict
     realism_seed: np.random.SeedSequence  # the realism effects' streams (realism.effect_streams)
-    route_point_s: np.ndarray  # arclengths of the route points along the planned route
+    route_point_s: np.ndarray  # arclengths along the lane of the junctions the map's route points mark
+    route_point_xy: np.ndarray  # the map's route points (world metres, with their map error), R x 2
+    goal_error: np.ndarray  # the map error of the goal (metres, 2)
     goal_clearance_m: float
 
 
@@ -114,10 +149,12 @@ class Frame:
     gnss_mode: str  # fix, float or outage
     pitch_rate: float  # the gait's, rad/s (motion blur)
     walker_clock: np.ndarray  # pass as ``time`` to World.render to place the people as simulated
+    person_m: float = math.inf  # distance to the nearest person
+    junction_m: float = math.inf  # distance along the lane to the nearest junction
 
 
 def _streams(seed: int, split: str, index: int) -> tuple[dict, np.random.SeedSequence]:
-    names = ("route", "lighting", "campus", "gait", "teleop", "vio", "gnss", "render")
+    names = ("route", "lighting", "campus", "gait", "teleop", "vio", "gnss", "render", "map")
     ss = np.random.SeedSequence([int(seed), layout.SPLITS.index(split), int(index)])
     children = ss.spawn(len(names) + 1)  # the last one seeds the realism effects
     return {n: np.random.default_rng(c) for n, c in zip(names, children)}, children[-1]
@@ -135,7 +172,8 @@ def make_route_scene(
     east, north = rngs["route"].uniform(-cfg.origin_spread_m, cfg.origin_spread_m, 2)
     lat0, lon0 = LocalTangentPlane(cfg.origin_lat_deg, cfg.origin_lon_deg).to_latlon(east, north)
     lighting = cfg.lighting.make(condition, rngs["lighting"])
-    rp_s = route.route_point_s(cfg.route.route_point_gap_m)
+    rp_s, rp_xy = map_route_points(route, rngs["map"], cfg.route)
+    goal_error = map_errors(rngs["map"], 1, cfg.route.map_error_m)[0]
     world = build_campus(
         route,
         rngs["campus"],
@@ -157,6 +195,8 @@ def make_route_scene(
         rngs,
         realism_seed,
         rp_s,
+        rp_xy,
+        goal_error,
         cfg.route.goal_clearance_m,
     )
 
@@ -169,6 +209,7 @@ def simulate(scene: RouteScene, frames: int, config: SyntheticConfig | None = No
     world, route, rngs = scene.world, scene.route, scene.rngs
     kin = Go2Kinematics(cfg.kinematics)
     teleop = Teleoperator(world, route, cfg.teleop, cfg.kinematics, rngs["teleop"], dt)
+    people = world.static.center[world.static.cls == PERSON, :2]
     gait = Gait(cfg.gait, rngs["gait"])
     state = start_state(route)
     vio = VioModel(cfg.vio, rngs["vio"], state.x, state.y, state.yaw)
@@ -193,6 +234,11 @@ def simulate(scene: RouteScene, frames: int, config: SyntheticConfig | None = No
                 latlon = gnss.measure(t0, state.x, state.y)
                 gait_now, clock = (bob, pitch, roll), crowd.clock.copy()
                 pitch_rate = gait.rates()[0]
+                here = np.array([state.x, state.y])
+                walkers = [w.position(t) for w, t in zip(world.walkers, clock)]
+                crowd_xy = np.vstack([people, *walkers]) if len(people) or walkers else np.zeros((0, 2))
+                person_m = float(np.hypot(*(crowd_xy - here).T).min()) if len(crowd_xy) else math.inf
+                junction_m = float(np.abs(route.turn_s - teleop.s).min()) if len(route.turn_s) else math.inf
                 out.append(
                     Frame(
                         t0,
@@ -206,11 +252,13 @@ def simulate(scene: RouteScene, frames: int, config: SyntheticConfig | None = No
                         gnss.last_mode,
                         pitch_rate,
                         clock,
+                        person_m,
+                        junction_m,
                     )
                 )
             state = kin.step(state, joy, dt)
             crowd.step(dt, (state.x, state.y))
-            on_grass = bool(world.ground_class(state.x, state.y) == TERRAIN)
+            on_grass = bool(world.on_rough(state.x, state.y))
             gait.step(dt, math.hypot(state.v_forward, state.v_left), state.yaw_rate, on_grass)
             vio.update(state.x, state.y, state.yaw)
     return out
@@ -226,11 +274,12 @@ def _meta(f: Frame) -> dict:
 
 
 def route_points(scene: RouteScene, frames: list[Frame]) -> tuple[list[float], list[float], Route]:
-    """The walked part of the route: (lats, lons) of the turns passed and the goal, and the route itself."""
+    """The walked part of the route: (lats, lons) of the map's route points passed and of the goal (each with
+    its map error), and the walked lane itself."""
     s_end = max(f.progress_m for f in frames)
     walked = scene.route.truncated(s_end)
-    rp_s = scene.route_point_s[scene.route_point_s < s_end - scene.goal_clearance_m]
-    pts = np.vstack([scene.route.point_at(rp_s).reshape(-1, 2), walked.points[-1:]])
+    keep = scene.route_point_s < s_end - scene.goal_clearance_m
+    pts = np.vstack([scene.route_point_xy[keep].reshape(-1, 2), walked.points[-1:] + scene.goal_error])
     if len(pts) < 2:  # a walk too short to reach any route point: start and goal
         pts = np.vstack([walked.points[:1], pts])
     lat, lon = scene.plane.to_latlon(pts[:, 0], pts[:, 1])
@@ -258,13 +307,18 @@ def write_route(
     camera = scene.world.camera
     wander = ExposureWander(cfg.exposure_jitter, cfg.exposure_tau_s, cfg.frame_rate_hz, rng)
     realism = SensorRealism(cfg.realism, cfg.frame_rate_hz, scene.realism_seed)
-    occluded = holes = 0.0
+    occluded = holes = near_frames = 0.0
     for stem, f in zip(stems, traj):
         exposure = wander.step()
         pose = mounted_camera_pose(cfg.camera, f.state.x, f.state.y, f.state.yaw, *f.gait)
-        rgb, xyz, seg = realism.capture(
-            scene.world, camera, pose, f.walker_clock, rng, exposure, f.state.yaw_rate, f.pitch_rate
+        near = (
+            f.person_m <= cfg.realism.close_occlusion.near_person_m
+            or f.junction_m <= cfg.realism.close_occlusion.near_junction_m
         )
+        rgb, xyz, seg = realism.capture(
+            scene.world, camera, pose, f.walker_clock, rng, exposure, f.state.yaw_rate, f.pitch_rate, near
+        )
+        near_frames += near
         occluded += realism.last["occluded_share"] > 0
         holes += realism.last["hole_share"]
         files = layout.frame_files(route_dir, stem)
@@ -289,6 +343,8 @@ def write_route(
         "gnss_float_fraction": round(sum(f.gnss_mode == "float" for f in traj) / max(1, len(traj)), 3),
         "gnss_outage_fraction": round(sum(f.gnss_mode == "outage" for f in traj) / max(1, len(traj)), 3),
         "occluded_frames": int(occluded),
+        "near_people_or_junction_frames": int(near_frames),
+        "walkway_obstacles": scene.world.walkway_obstacles,
         "depth_hole_share": round(holes / max(1, len(traj)), 4),
     }
 
@@ -327,7 +383,7 @@ def _clear_previous(out: Path, overwrite: bool) -> None:
 def generate(
     out: str | os.PathLike,
     routes: tuple[int, int, int] = (16, 5, 5),
-    frames: int = 160,
+    frames: int = FRAMES_PER_ROUTE,
     size: tuple[int, int] = (256, 144),
     seed: int = 0,
     workers: int = 1,
@@ -349,8 +405,7 @@ def generate(
     cfg = dataclasses.replace(
         cfg, camera=dataclasses.replace(cfg.camera, width=int(size[0]), height=int(size[1]))
     )
-    cfg.substeps()
-    cfg.realism.check(cfg.frame_rate_hz)
+    cfg.check()
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     _clear_previous(out, overwrite)
