@@ -24,6 +24,7 @@ import numpy as np
 
 from seqdeepipc.data import layout
 from seqdeepipc.data.route import Problem, Route, inspect_route, read_cloud, read_rgb, read_seg
+from seqdeepipc.data.synthetic.routes import distance_to_polyline
 from seqdeepipc.data.windows import (
     SEG_LUT,
     WindowDataset,
@@ -31,6 +32,7 @@ from seqdeepipc.data.windows import (
     build_index,
     resolve_frame_rate,
 )
+from seqdeepipc.navigation import geo
 from seqdeepipc.navigation.geo import COMMAND_NAMES
 
 SEQ_LENS = (1, 2, 3)
@@ -133,6 +135,26 @@ def _decode_routes(routes: list[Route], workers: int, progress: bool) -> tuple[l
     return problems, stats
 
 
+def route_geometry(route: Route) -> tuple[np.ndarray, np.ndarray]:
+    """(route point spacings, GNSS fix distances to the polyline first fix -> route points -> last point), m.
+
+    How sparse the route points are and how far the walk strays from their polyline: on the real rig tens
+    of metres and metres (map points at the junctions), in a world whose route points trace the walk ~0.
+    """
+    fix = route.latlon[np.isfinite(route.latlon).all(1)]
+    if len(fix) == 0 or route.rp_lats.size == 0:
+        return np.zeros(0), np.zeros(0)
+    lat0, lon0 = fix[0]
+    x, y = geo.to_local(np.r_[lat0, route.rp_lats], np.r_[lon0, route.rp_lons], lat0, lon0, 0.0)
+    poly = np.stack([np.atleast_1d(x), np.atleast_1d(y)], -1)
+    step = np.hypot(*np.diff(poly, axis=0).T)
+    poly = poly[np.r_[True, step > 1e-3]]  # a route file may start with the start itself
+    gx, gy = geo.to_local(fix[:, 0], fix[:, 1], lat0, lon0, 0.0)
+    track = np.stack([np.atleast_1d(gx), np.atleast_1d(gy)], -1)
+    dist = distance_to_polyline(track, poly) if len(poly) >= 2 else np.hypot(*(track - poly[0]).T)
+    return step[step > 1e-3], dist
+
+
 def _range(a: np.ndarray) -> list[float] | None:
     a = np.asarray(a, dtype=np.float64)
     return [float(a.min()), float(a.max())] if a.size else None
@@ -212,6 +234,19 @@ def check_root(
                         f"{split}/{n}: {f} frames, fewer than the {params.min_frames} a K=3 window needs; "
                         "skipped"
                     )
+        if usable:
+            geometry = [route_geometry(r) for r in usable]
+            spacing = np.concatenate([g[0] for g in geometry])
+            off = np.concatenate([g[1] for g in geometry])
+            if spacing.size and off.size:
+                split_stats["route_point_spacing_m"] = [
+                    round(float(np.median(spacing)), 2),
+                    int(spacing.size),
+                ]
+                split_stats["gnss_off_route_points_m"] = [
+                    round(float(np.median(off)), 3),
+                    round(float(np.percentile(off, 90)), 3),
+                ]
         if routes:
             ctrl = np.concatenate([r.ctrl for r in routes])
             split_stats["control_ranges"] = {
@@ -293,6 +328,12 @@ def _format_stats(stats: dict[str, Any]) -> str:
         if v.get("speed_mps_k3"):
             lo, hi = v["speed_mps_k3"]
             out.append(f"  speed (K=3 windows): {lo:.3f} .. {hi:.3f} m/s")
+        if "route_point_spacing_m" in v:
+            (sp, n), (med, p90) = v["route_point_spacing_m"], v["gnss_off_route_points_m"]
+            out.append(
+                f"  route points: median spacing {sp:.1f} m ({n} gaps, first fix -> route points -> last point); "
+                f"GNSS track from that polyline: median {med:.2f} m, p90 {p90:.2f} m"
+            )
         for name, r in (v.get("control_ranges") or {}).items():
             out.append(f"  control {name}: {r[0]:+.3f} .. {r[1]:+.3f}")
         if "class_frequency" in v:

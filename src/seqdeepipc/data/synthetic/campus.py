@@ -3,7 +3,8 @@ poles, parked cars, bicycles, fences, walls and people.
 
 The route is the lane the operator walks, and the walkways are laid around it by the campus rules: on a
 sidewalk the lane keeps left, ``sidewalk_lane_fraction`` of the width from the left edge; on a road it
-runs ``road_edge_offset_m`` inside the left edge; across grass it is a worn path. Scenery keeps clear of
+runs ``road_edge_offset_m`` inside the right edge (a pedestrian on a road in Japan keeps right, facing the
+traffic); across grass it is a worn path. Scenery keeps clear of
 the lane; obstacles inside the walkway (bins, bollards, parked bicycles, people standing in groups) and
 walkers who do not all yield force the operator to pass on the free side, slow down or stop.
 """
@@ -66,7 +67,7 @@ class CampusConfig:
     road_beside_sidewalk_prob: float = 0.7
     sidewalk_beside_road_prob: float = 0.6
     sidewalk_lane_fraction: float = 0.3  # campus rule: keep left, this share of the width from the left edge
-    road_edge_offset_m: float = 1.2  # on a road the lane runs this far inside the left edge
+    road_edge_offset_m: float = 1.2  # on a road the lane runs this far inside the right edge
     worn_path_half_width_m: R = (0.45, 0.7)  # a path worn across grass (labelled sidewalk)
     strip_extension_m: R = (4.0, 30.0)  # strips run on past the route's turns
     grass_road_crossing_prob: float = 0.35
@@ -259,7 +260,7 @@ def _route_strips(
                 roads.append(_road(a - u * e0 + shift, b + u * e1 + shift, rw, asphalt))
         elif surface == "road":
             rw = rng.uniform(*cfg.road_width_m)
-            shift = n * (cfg.road_edge_offset_m - rw / 2)  # the lane keeps left, a fixed distance inside
+            shift = n * (cfg.road_edge_offset_m - rw / 2)  # the lane keeps right, a fixed distance inside
             roads.append(_road(a - u * e0 - shift, b + u * e1 - shift, rw, asphalt))
             if rng.random() < cfg.sidewalk_beside_road_prob:
                 w = rng.uniform(*cfg.sidewalk_width_m)
