@@ -211,9 +211,12 @@ def test_artifact_files_and_manifest(art):
     assert m["input"]["size"] == [H, W]
     assert m["input"]["batch"]["rgb"]["shape"] == ["B", EXPORT_K[art.model], 3, H, W]
     norm = m["input"]["normalisation"]
-    assert (norm["rgb_order"], norm["rgb_scale"]) == (net.config["rgb_order"], net.config["rgb_scale"])
-    imagenet = net.config["rgb_scale"] != "unit"  # Huang et al. (and huang_si) feed /255 RGB-D
-    assert norm["mean"] == ([0.485, 0.456, 0.406] if imagenet else None)
+    if "rgb" in net.input_keys:
+        assert (norm["rgb_order"], norm["rgb_scale"]) == (net.config["rgb_order"], net.config["rgb_scale"])
+        imagenet = net.config["rgb_scale"] != "unit"  # Huang et al. (and huang_si) feed /255 RGB-D
+        assert norm["mean"] == ([0.485, 0.456, 0.406] if imagenet else None)
+    else:  # a blind net reads no image: nothing to normalise
+        assert norm["rgb_order"] is None and norm["mean"] is None and norm["divide_255"] is None
     assert m["classes"]["names"] == list(CLASS_NAMES) and m["classes"]["palette"] == [
         list(c) for c in PALETTE
     ]

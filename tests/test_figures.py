@@ -29,3 +29,28 @@ def test_waypoint_lands_on_its_pixel(tmp_path):
     far = image[int(round(image.shape[0] - far_row_from_bottom)), int(round(far_col))]
     assert tuple(far) == PALETTE[1]  # road colour where nothing is drawn
     plt.close(fig)
+
+
+def test_a_test_figure_shows_only_the_perception_the_net_predicts():
+    import torch
+
+    from seqdeepipc.nets import build_net
+    from seqdeepipc.training.figures import draw_frame
+
+    batch = {
+        "meta": [{"route": "r0", "stem": "00003"}],
+        "command": torch.tensor([1]),
+        "rgb": torch.zeros(1, 2, 3, 8, 16, dtype=torch.uint8),
+        "seg": torch.ones(1, 2, 8, 16, dtype=torch.int64),
+        "waypoints": torch.rand(1, 5, 2),
+        "route_points": torch.rand(1, 2, 2),
+        "control": torch.rand(1, 3),
+    }
+    pred = {"waypoints": torch.rand(1, 5, 2), "control": torch.rand(1, 3)}  # a net without a camera's
+    fig = draw_frame(batch, pred, None, build_net("blind"))
+    assert [a.get_title() for a in fig.axes] == ["RGB (current)", "plan", "control"]
+    plt.close(fig)
+    pred["seg"] = torch.rand(1, 2, 20, 8, 16)
+    fig = draw_frame(batch, pred, None, build_net("blind"))
+    assert [a.get_title() for a in fig.axes][1] == "segmentation (pred)"
+    plt.close(fig)

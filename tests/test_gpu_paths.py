@@ -34,7 +34,7 @@ from seqdeepipc.nets.registry import list_models
 from seqdeepipc.train import apply_backend_switches, build_module, build_trainer, config_flag
 from seqdeepipc.training.lit import IMAGE_KEYS, frames_channels_last, grad_scale_of
 from seqdeepipc.training.losses import LOSS_TASKS, task_losses
-from seqdeepipc.training.metrics import MetricSet
+from seqdeepipc.training.metrics import METRICS, MetricSet
 from seqdeepipc.training.weighting import PAPER_GROUPS, GradNorm, MGNAsCoded
 
 MODELS = tuple(list_models())  # the registry: a new model is tested with no edit here
@@ -150,7 +150,8 @@ def test_forward_loss_and_metrics_under_bf16_autocast_create_no_deviceless_tenso
             mlp = outputs["control"][:1] if "control" in outputs else None
             policy.step(outputs["waypoints"][:1], mlp, batch["speed"][:1, 0])
     assert rec.calls == []
-    assert outputs["seg"].dtype == torch.bfloat16  # autocast did run the convolutions in bf16
+    # autocast did run the convolutions (a net without a camera: its Linear heads) in bf16
+    assert outputs["seg" if "seg" in outputs else "control"].dtype == torch.bfloat16
     assert all(v.dtype == torch.float32 and torch.isfinite(v) for v in losses.values())
     assert torch.isfinite(total) and set(losses) == set(tasks)
     assert all(torch.isfinite(v).all() for v in frame.values() if v.numel())
@@ -226,11 +227,13 @@ def test_trainer_gpu_config_trains_and_tests_under_bf16_mixed_on_the_cpu(synthet
     assert torch.get_float32_matmul_precision() == "high" and not torch.are_deterministic_algorithms_enabled()
     convs = [p for p in module.net.parameters() if p.dim() == 4]
     assert all(is_channels_last(p) for p in convs)  # still NHWC after the optimizer step
-    assert any(not p.is_contiguous() for p in convs)  # (a 1 x 1 or depthwise kernel is both)
+    assert not convs or any(not p.is_contiguous() for p in convs)  # (a 1 x 1 or depthwise kernel is both)
     batch = seen[0]  # the training step's (then the validation step's)
     frames = [batch[k][:, j] for k in ("rgb", "points") if k in batch for j in range(2)]
     assert all(is_channels_last(x) and not x.is_contiguous() for x in frames)
-    assert torch.isfinite(trainer.callback_metrics["test/seg_iou"])
+    # the first metric the net has (a net without a camera has no seg_iou)
+    first = next(f"test/{m.name}" for m in METRICS if m.output in module.net.tasks)
+    assert torch.isfinite(trainer.callback_metrics[first])
     # test figures from half-precision outputs (numpy has no bfloat16)
     assert list((tmp_path / "run" / "figures").glob("*.png"))
 
@@ -357,7 +360,8 @@ def test_channels_last_gives_the_same_fp32_losses(model):
         nhwc = {k: float(v) for k, v in task_losses(net(x), batch, tasks).items()}
     assert nchw.keys() == nhwc.keys() == set(tasks)
     assert all(nhwc[t] == pytest.approx(nchw[t], rel=1e-5) for t in tasks)
-    assert is_channels_last(next(p for p in net.parameters() if p.dim() == 4))
+    convs = [p for p in net.parameters() if p.dim() == 4]  # none in a net without a camera
+    assert all(is_channels_last(p) for p in convs)
 
 
 def test_frames_channels_last_keeps_shape_and_values_and_makes_each_frame_nhwc():

@@ -34,6 +34,12 @@ COUNTS = [
     ("aim_mt_si", {}, 27_970_391),
     ("huang_si", {"control_dim": 3}, 74_957_149),
     ("huang_si", {"control_dim": 4}, 74_957_200),
+    # the blind policy, from the layer sizes: initial state Linear(4 + 1 + 3 -> 192) 8 * 192 + 192 = 1,728
+    # and Linear(192 -> 192) 192 * 192 + 192 = 37,056; GRUCell(7, 192) 3 * 192 * (7 + 192) + 2 * 3 * 192
+    # = 115,776; waypoint head Linear(192 -> 2) 386; 3 heads Linear(192 -> C) 3 * (192 C + C) = 1,737 (C=3)
+    # or 2,316 (C=4): 1,728 + 37,056 + 115,776 + 386 + 1,737 = 156,683
+    ("blind", {"control_dim": 3}, 156_683),
+    ("blind", {"control_dim": 4}, 157_262),
 ]
 
 
@@ -64,6 +70,7 @@ def nets():
         "xr14": build_net("deepipc", preset="xr14", **SMALL_BEV),
         "aim_mt": build_net("aim_mt"),
         "huang": build_net("huang"),
+        "blind": build_net("blind"),
     }
     return {k: v.eval() for k, v in built.items()}
 
@@ -100,6 +107,7 @@ EXPECTED_INTERFACE = {
     "xr14": (("seg", "bev", "waypoints", "control"), ("rgb", "points", "route_points", "speed")),
     "aim_mt": (("seg", "depth", "waypoints"), ("rgb", "route_points")),
     "huang": (("seg", "control"), ("rgb", "depth", "command")),
+    "blind": (("waypoints", "control"), ("route_points", "speed", "command")),
 }
 
 
@@ -131,7 +139,7 @@ def test_mgn_params_resolve_the_authors_indices():
     assert conv["waypoints"] == conv["control"] == "fusion.0.weight"
 
 
-@pytest.mark.parametrize("key", ["seq_deepipc", "xr14", "aim_mt", "huang"])
+@pytest.mark.parametrize("key", ["seq_deepipc", "xr14", "aim_mt", "huang", "blind"])
 def test_config_is_json_and_rebuilds_the_net(nets, key):
     net = nets[key]
     config = json.loads(json.dumps(net.config))
@@ -367,7 +375,7 @@ def test_aim_mt_needs_only_rgb_and_route_points(nets):
     assert out["waypoints"].shape == (1, 5, 2)
 
 
-@pytest.mark.parametrize("name", ["seq_deepipc", "deepipc"])
+@pytest.mark.parametrize("name", ["seq_deepipc", "deepipc", "blind"])
 def test_sigmoid_control_head_keeps_the_state_dict_and_bounds_the_output(name):
     relu = build_net(name, control_activation="relu")
     sig = build_net(name, control_activation="sigmoid")
@@ -383,10 +391,72 @@ def test_sigmoid_control_head_keeps_the_state_dict_and_bounds_the_output(name):
 
 
 @pytest.mark.parametrize(
-    ("name", "kw"), [("deepipc", {"preset": "xr14"}), ("deepipc", {}), ("seq_deepipc", {})]
+    ("name", "kw"), [("deepipc", {"preset": "xr14"}), ("deepipc", {}), ("seq_deepipc", {}), ("blind", {})]
 )
 def test_unknown_control_activation_is_refused_by_the_builder(name, kw):
     with pytest.raises(
         ValueError, match=rf"^{name}: control_activation must be one of \['relu', 'sigmoid'\], got 'tanh'"
     ):
         build_net(name, control_activation="tanh", **kw)
+
+
+# ------------------------------------------------------------------------------------- the blind policy
+def test_blind_has_seq_deepipcs_planner_and_heads():
+    blind, seq = meta_net("blind"), meta_net("seq_deepipc")
+
+    def part(net):
+        keys = ("planner.", "control_heads.")
+        return {k: v.shape for k, v in net.state_dict().items() if k.startswith(keys)}
+
+    assert part(blind) == part(seq) and len(part(blind)) == 12
+    assert type(blind.planner) is type(seq.planner) and type(blind.control_heads) is type(seq.control_heads)
+
+
+def test_blind_reads_no_frame_whatever_k(nets):
+    net = nets["blind"]
+    batch = make_batch(3, 3, *SMALL)
+    route = {k: batch[k] for k in ("route_points", "speed", "command")}
+    alone = run(net, route)  # no rgb at all
+    for k in (1, 2, 3):
+        frames = {key: batch[key][:, :k] for key in ("rgb", "points", "depth")}
+        out = run(net, {**route, **frames})
+        assert set(out) == {"waypoints", "control"} and all(torch.equal(out[t], alone[t]) for t in out)
+    assert net.encode_frame(batch["rgb"][:, 0], batch["points"][:, 0], batch["depth"][:, 0]) == {}
+    with torch.no_grad():
+        decided = net.decide([{}, {}], route["route_points"], route["speed"], route["command"])
+    assert all(torch.equal(decided[t], alone[t]) for t in alone)
+
+
+def test_blind_initial_state_is_an_mlp_of_route_points_speed_and_command(nets):
+    net = nets["blind"]
+    batch = make_batch(3, 1, *SMALL)
+    seen = {}
+    hooks = [
+        net.initial_state.register_forward_pre_hook(lambda m, a: seen.update(mlp_in=a[0])),
+        net.planner.register_forward_pre_hook(lambda m, a: seen.update(h0=a[0], context=a[1])),
+    ]
+    out = run(net, batch)
+    for h in hooks:
+        h.remove()
+    rp = batch["route_points"]
+    context = torch.cat([rp[:, 0], rp[:, 1], batch["speed"]], 1)
+    one_hot = torch.nn.functional.one_hot(batch["command"], 3).float()
+    torch.testing.assert_close(seen["context"], context)  # the GRU's context, as Seq-DeepIPC's
+    torch.testing.assert_close(seen["mlp_in"], torch.cat([context, one_hot], 1))
+    with torch.no_grad():
+        torch.testing.assert_close(seen["h0"], net.initial_state(seen["mlp_in"]))
+    turned = run(net, dict(batch, command=(batch["command"] + 1) % 3))  # the command moves h0 too
+    assert not torch.allclose(turned["waypoints"], out["waypoints"])
+
+
+def test_blind_errors_name_the_key(nets):
+    net = nets["blind"]
+    batch = make_batch(2, 1, *SMALL)
+    with pytest.raises(ValueError, match="blind: batch lacks 'speed'"):
+        run(net, {k: v for k, v in batch.items() if k != "speed"})
+    with pytest.raises(ValueError, match=r"blind: batch 'command' must be B int64 \[2\], got \[3\]"):
+        run(net, dict(batch, command=torch.tensor([0, 1, 2])))
+    with pytest.raises(ValueError, match="command values must be in 0..2"):
+        run(net, dict(batch, command=torch.tensor([0, 3])))
+    with pytest.raises(ValueError, match="blind: control_dim must be 3"):
+        build_net("blind", control_dim=2)

@@ -18,6 +18,7 @@ NETS = {
     "xr14": ("deepipc", {"preset": "xr14", **SMALL_BEV}),
     "aim_mt": ("aim_mt", {}),
     "huang": ("huang", {}),
+    "blind": ("blind", {}),
 }
 
 

@@ -63,7 +63,8 @@ def test_every_model_and_k_runs(synthetic_root, tmp_path, model, seq):
     assert expected <= got
     assert not ({"seg_iou", "depth_mae", "wp_mae", "ctrl_mae", "ctrl_mae_blended"} - expected) & got
     frames = (tmp_path / "run" / "test_frames.csv").read_text().splitlines()
-    assert frames[0].startswith("route,stem,seg_iou")
+    first = next(m.name for m in METRICS if m.output in get_spec(model).tasks)  # seg_iou but without a camera
+    assert frames[0].startswith(f"route,stem,{first}")
     assert frames[-2].startswith("avg,") and frames[-1].startswith("stddev,")
 
 

@@ -243,7 +243,10 @@ def plot_metrics(rows: list[dict], columns=TABLE3):
         ax.set_title(col.title)
         ax.set_xlabel("K (input frames)")
         ax.set_xticks([1, 2, 3])
-    axes[0][0].legend(fontsize=7)
+    # on the first panel with a line: a sweep of nets without a camera has no Seg. IoU
+    drawn = [ax for ax in axes[0] if ax.get_legend_handles_labels()[0]]
+    if drawn:
+        drawn[0].legend(fontsize=7)
     fig.tight_layout()
     return fig
 

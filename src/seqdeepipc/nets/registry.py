@@ -29,6 +29,7 @@ import torch
 from seqdeepipc.nets.base import DrivingNet, count_parameters
 
 VARIANTS = ("paper", "authors")
+CAMERA_KEYS = ("rgb", "points", "depth")  # the batch keys the ZED camera gives (docs/batch.md)
 VARIANT_DIR = Path(__file__).resolve().parent.parent / "conf" / "variant"
 ENTRY_POINT_GROUP = "seqdeepipc.models"
 
@@ -83,15 +84,21 @@ class ModelSpec:
         return _described(self.name).params
 
     @property
+    def camera(self) -> bool:
+        """Reads a camera input (``CAMERA_KEYS``: RGB, or the stereo camera's cloud as points or depth);
+        False for a blind policy, the reference that shows what the camera is worth."""
+        return bool(set(self.input_keys) & set(CAMERA_KEYS))
+
+    @property
     def inputs_text(self) -> str:
         """Table 2's "Inputs" cell in the paper's words, e.g. "RGB-D, GNSS", from the batch keys read."""
         keys = set(self.input_keys)
-        words = ["RGB-D" if keys & {"points", "depth"} else "RGB"]
+        words = []
+        if "rgb" in keys:
+            words.append("RGB-D" if keys & {"points", "depth"} else "RGB")
         if keys & {"route_points", "speed"}:
             words.append("GNSS")
-        if (
-            "command" in keys and len(words) == 1
-        ):  # with GNSS the command is derived from it (paper's Table 2)
+        if "command" in keys and "GNSS" not in words:  # with GNSS the command is derived from it (Table 2)
             words.append("high-level command")
         return ", ".join(words)
 

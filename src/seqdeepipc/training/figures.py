@@ -84,7 +84,8 @@ def draw_control(ax: plt.Axes, series: list[tuple[str, np.ndarray, str]], title:
 
 def draw_frame(batch: dict, pred: dict[str, Tensor], blended: Tensor | None, net) -> plt.Figure:
     """One test frame (index 0 of the given batch slices) as a figure."""
-    panels = ["rgb", "seg"] + (["depth"] if "depth" in pred else []) + ["plan", "control"]
+    # the perception panels the net has (a net without a camera predicts none)
+    panels = ["rgb"] + [t for t in ("seg", "depth") if t in pred] + ["plan", "control"]
     fig, axes = plt.subplots(1, len(panels), figsize=(3.2 * len(panels), 3.0))
     ax = dict(zip(panels, axes))
     meta = batch["meta"][0]
@@ -93,9 +94,9 @@ def draw_frame(batch: dict, pred: dict[str, Tensor], blended: Tensor | None, net
     rgb = batch["rgb"][0, -1].permute(1, 2, 0).float().numpy().clip(0, 255).astype(np.uint8)
     ax["rgb"].imshow(rgb)
     ax["rgb"].set_title("RGB (current)")
-    seg = pred["seg"][0, -1].argmax(0).numpy() if "seg" in pred else batch["seg"][0, -1].numpy()
-    ax["seg"].imshow(colorize(seg))
-    ax["seg"].set_title("segmentation (pred)")
+    if "seg" in ax:
+        ax["seg"].imshow(colorize(pred["seg"][0, -1].argmax(0).numpy()))
+        ax["seg"].set_title("segmentation (pred)")
     if "depth" in ax:
         ax["depth"].imshow(pred["depth"][0, -1, 0].numpy(), cmap="magma", vmin=0, vmax=1)
         ax["depth"].set_title("depth (pred, /40 m)")
@@ -108,6 +109,7 @@ def draw_frame(batch: dict, pred: dict[str, Tensor], blended: Tensor | None, net
         batch["waypoints"][0].numpy(),
         batch["route_points"][0].numpy(),
         pred["waypoints"][0].numpy() if "waypoints" in pred else None,
+        title="BEV + plan" if labels is not None else "plan",
     )
 
     series = [("true", batch["control"][0].numpy(), "black")]
