@@ -31,7 +31,7 @@ from seqdeepipc.closed_loop import (
     run_episode,
     scenario_from_world,
 )
-from seqdeepipc.closed_loop.infractions import check_penalties, penalty_factor
+from seqdeepipc.closed_loop.infractions import check_penalties, class_name, collision_kind, penalty_factor
 from seqdeepipc.closed_loop.metrics import per_100m
 from seqdeepipc.closed_loop.scenario import dataclass_from_dict, with_camera_size
 from seqdeepipc.data import layout
@@ -404,3 +404,11 @@ def test_baselines_log_to_a_new_run_and_the_speed_figure_counts_steps(tmp_path, 
     assert (
         speed["steps"] == 6 and speed["steps_per_s"] > 0 and speed["render"] and speed["size"] == list(SIZE)
     )
+
+
+def test_a_walkway_bin_labelled_ignore_is_named_and_counted_as_a_static_collision():
+    from seqdeepipc.data.layout import IGNORE_ID
+
+    assert class_name(IGNORE_ID) == "unlabelled"
+    assert collision_kind(IGNORE_ID) == "collision_static"
+    assert class_name(11) == "person"

@@ -198,3 +198,71 @@ def test_trivial_baselines_score_both_references_in_the_test_pass(synthetic_root
     assert scores["test/ctrl_mae_blended"] == pytest.approx(pid.compute(), rel=1e-6)
     assert scores["test/ctrl_mae_command"] == pytest.approx(command.compute(), rel=1e-6)
     assert {"test/ctrl_mae", "test/wp_mae", "test/seg_iou"} <= set(scores)
+
+
+def blind_batch(rng: np.random.Generator, b: int = 64) -> dict:
+    """Windows whose targets are functions of what a blind policy sees: waypoints along rp1, control by command."""
+    rp = rng.uniform(-5, 5, size=(b, 2, 2)).astype(np.float32)
+    command = rng.integers(0, 3, size=b)
+    steps = np.linspace(0.2, 1.0, 5, dtype=np.float32)[None, :, None]
+    control = np.array([[0.0, 0.5, 0.0], [-0.5, 0.5, -0.3], [0.5, 0.5, 0.3]], dtype=np.float32)[command]
+    return {
+        "route_points": torch.from_numpy(rp),
+        "speed": torch.from_numpy(rng.uniform(0, 1.5, size=(b, 1)).astype(np.float32)),
+        "command": torch.from_numpy(command),
+        "waypoints": torch.from_numpy(rp[:, :1] * steps),
+        "control": torch.from_numpy(control),
+    }
+
+
+def test_blind_trees_learn_what_the_route_inputs_decide_and_score_with_the_metric_set():
+    from seqdeepipc.training.baselines import BlindTrees, blind_features
+    from seqdeepipc.training.metrics import MetricSet
+
+    rng = np.random.default_rng(3)
+    trees = BlindTrees(seed=0)
+    for _ in range(20):
+        trees.observe(blind_batch(rng))
+    trees.fit()
+    test = [blind_batch(rng) for _ in range(3)]
+    ref = MetricSet(("waypoints", "control"))
+    for batch in test:
+        trees.update(batch)
+        out = trees.predict(batch)
+        assert out["waypoints"].shape == (64, 5, 2) and out["control"].shape == (64, 3)
+        ref.update(out, batch)
+    got = trees.compute()
+    assert got == {f"test/{k}": pytest.approx(float(v), rel=1e-9) for k, v in ref.compute().items()}
+    mean_wp = float(np.mean([(b["waypoints"] - 0).abs().mean() for b in test]))
+    assert got["test/ctrl_mae"] < 0.01  # the command decides the control exactly
+    assert got["test/wp_mae"] < 0.2 * mean_wp
+    assert blind_features(test[0]).shape == (64, 6)  # rp1, rp2, speed, command
+    with pytest.raises(ValueError, match="no-camera trees: the training split has no windows"):
+        BlindTrees().fit()
+
+
+def test_table_shows_the_blind_trees_row_and_the_camera_gain_with_its_margins():
+    base = {"test/wp_mae": 0.6, "test/ctrl_mae": 0.12}
+    trees = {"test/wp_mae": 0.30, "test/ctrl_mae": 0.080}
+    results = [
+        {"model": "seq_deepipc", "metrics": {"test/wp_mae": 0.21, "test/ctrl_mae": 0.070}, "minutes": 1.0},
+        {"model": "aim_mt", "metrics": {"test/wp_mae": 0.27}, "minutes": 1.0},
+    ]
+    text = table(results, base, trees)
+    assert re.search(r"\| no-camera trees \(\[rp1, rp2, speed, command\]\) \|.*0\.3000", text)
+    assert "| seq_deepipc | +30.0% ✓ | +12.5% ✓ |" in text  # 1 - 0.21/0.30, 1 - 0.070/0.080
+    assert "| aim_mt | +10.0% ✗ | – |" in text  # below the 20 % waypoint margin
+
+
+def test_prepare_store_creates_the_sqlite_schema_once_so_parallel_runs_only_open_it(tmp_path):
+    import sqlite3
+
+    from seqdeepipc.training.tracking import prepare_store
+
+    db = tmp_path / "mlflow" / "mlflow.db"
+    prepare_store(f"sqlite:///{db}")
+    tables = {r[0] for r in sqlite3.connect(db).execute("select name from sqlite_master where type='table'")}
+    assert {"experiments", "runs", "alembic_version"} <= tables
+    prepare_store(f"sqlite:///{db}")  # an existing store is opened, not migrated again
+    prepare_store(None)  # logger=none: nothing to prepare
+    prepare_store("http://127.0.0.1:5000")  # a server creates its own store

@@ -345,3 +345,32 @@ def test_campus_defaults_pass_their_checks_and_the_world_is_deterministic_per_se
     c = make_route_scene(5, "val", 0, FRAMES, CFG)
     assert not np.array_equal(a.route_point_xy, c.route_point_xy)
     assert TERRAIN != SIDEWALK
+
+
+# ------------------------------------------------------------------------------------------ pictures
+def test_class_index_maps_train_ids_and_the_unlabelled_bin():
+    from seqdeepipc.data.layout import CLASS_NAMES, IGNORE_ID, class_index
+
+    np.testing.assert_array_equal(class_index(np.array([0, 11, 18, IGNORE_ID])), [1, 12, 19, 0])
+    assert CLASS_NAMES[int(class_index(11))] == "person"
+
+
+def test_map_figure_draws_the_map_and_the_sidestep_and_finds_the_walkway_obstacles(tmp_path):
+    from seqdeepipc.data.layout import IGNORE_ID
+    from seqdeepipc.data.synthetic.map_figure import (
+        WALKWAY_OBSTACLE_IDS,
+        draw,
+        label_image,
+        walkway_obstacles,
+    )
+
+    scene = make_route_scene(0, "train", 1, FRAMES, CFG)
+    found = walkway_obstacles(scene)
+    p = scene.world.static
+    assert len(found) and np.isin(p.cls[found], WALKWAY_OBSTACLE_IDS).all()
+    assert (scene.route.distance(p.center[found, :2]) < 1.5).all()
+    assert (label_image(np.array([[IGNORE_ID, 0]])) == [[[0, 0, 0], [128, 64, 128]]]).all()
+    paths = draw(0, "train", 1, 30, 96, tmp_path)
+    assert [q.name for q in paths] == ["world_map.png", "sidestep.png"] and all(
+        q.stat().st_size > 5000 for q in paths
+    )

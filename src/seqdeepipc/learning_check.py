@@ -24,9 +24,10 @@ from hydra.utils import instantiate
 from seqdeepipc.config import compose_train
 from seqdeepipc.demo import with_defaults
 from seqdeepipc.nets.registry import get_spec, list_models
-from seqdeepipc.training.baselines import trivial_baselines
+from seqdeepipc.training.baselines import reference_baselines
 from seqdeepipc.training.figures import save_baseline_ratios
 from seqdeepipc.training.metrics import METRICS
+from seqdeepipc.training.tracking import prepare_store
 
 DEFAULTS = ["seq=1", "profile=quick", "trainer.max_epochs=20"]  # each can be overridden: ARGS="seq=3"
 # the metrics spec: the titled metrics are shown, the learnt outputs' are judged
@@ -82,6 +83,8 @@ def run_all(models: tuple[str, ...], overrides: list[str], jobs: int, log_dir: P
 
 
 CLEAR_MARGIN = 0.2  # "clearly better": at least 20 % lower error (or 20 % higher IoU) than the baseline
+# what the camera must be worth: a camera model's error this much below the no-camera trees' (issue 24)
+CAMERA_MARGINS = {"wp_mae": 0.2, "ctrl_mae": 0.1}
 
 
 def verdict(metric: str, value: float, base: float) -> str:
@@ -93,8 +96,9 @@ def verdict(metric: str, value: float, base: float) -> str:
     return "✓" if gain >= CLEAR_MARGIN else ("~" if gain > 0 else "✗")
 
 
-def table(results: list[dict], baseline: dict[str, float]) -> str:
-    """Markdown: one row per model (value, ratio to the baseline, verdict), then the baseline row."""
+def table(results: list[dict], baseline: dict[str, float], trees: dict[str, float] | None = None) -> str:
+    """Markdown: one row per model (value, ratio to the baseline, verdict), then the baseline row, the blind
+    trees' row and (with ``trees``) each model's camera gain over the trees."""
     lines = ["| model | " + " | ".join(COLUMNS) + " | minutes |", "|---|" + "---:|" * (len(COLUMNS) + 1)]
     for r in results:
         cells = []
@@ -112,12 +116,40 @@ def table(results: list[dict], baseline: dict[str, float]) -> str:
         lines.append(f"| {name} | " + " | ".join(cells) + f" | {r.get('minutes', float('nan')):.1f} |")
     cells = [f"{baseline[f'test/{c}']:.4f}" if f"test/{c}" in baseline else "–" for c in COLUMNS]
     lines.append("| trivial baseline | " + " | ".join(cells) + " | |")
+    if trees:
+        cells = [f"{trees[f'test/{c}']:.4f}" if f"test/{c}" in trees else "–" for c in COLUMNS]
+        lines.append("| no-camera trees ([rp1, rp2, speed, command]) | " + " | ".join(cells) + " | |")
     return "\n".join(lines) + (
         "\n\n(ratio to the trivial baseline) ✓ clearly better (by ≥ 20 %), ~ better by less, ✗ not better.\n"
         "ctrl_mae_blended: the baseline cell is the authors' PID on the TRUE waypoints (the blend's reference;\n"
         "the PID is a fixed-gain controller, not a model of the joystick), shown as a ratio, not judged.\n"
         + command_reference(baseline)
+        + (camera_gain(results, trees) if trees else "")
     )
+
+
+def camera_gain(results: list[dict], trees: dict[str, float]) -> str:
+    """Markdown: each model's error below the no-camera trees' (1 - model / trees) and whether it clears
+    ``CAMERA_MARGINS``: what seeing the scene adds to the route points, speed and command."""
+    cols = [c for c in CAMERA_MARGINS if f"test/{c}" in trees]
+    lines = [
+        "\nCamera gain over the no-camera trees (1 − model / trees; ✓ at ≥ "
+        + ", ".join(f"{CAMERA_MARGINS[c]:.0%} in {c}" for c in cols)
+        + "):\n",
+        "| model | " + " | ".join(cols) + " |",
+        "|---|" + "---:|" * len(cols),
+    ]
+    for r in results:
+        cells = []
+        for c in cols:
+            v = r["metrics"].get(f"test/{c}")
+            if v is None:
+                cells.append("–")
+                continue
+            gain = 1.0 - v / trees[f"test/{c}"]
+            cells.append(f"{gain:+.1%} " + ("✓" if gain >= CAMERA_MARGINS[c] else "✗"))
+        lines.append(f"| {r['model']} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
 
 
 def command_reference(baseline: dict[str, float]) -> str:
@@ -166,20 +198,25 @@ def main(argv: list[str]) -> int:
     overrides = with_defaults(DEFAULTS, extra)
     cfg = compose_train(overrides)
     log_dir = Path(cfg.paths.log_dir)  # where the training runs write (paths.* overrides included)
-    print("[learn] trivial baselines: fitting on the training routes, scoring on the test routes", flush=True)
-    baseline = trivial_baselines(
+    print(
+        "[learn] trivial baselines and no-camera trees: fitting on the training routes, scoring on the test routes",
+        flush=True,
+    )
+    references = reference_baselines(
         instantiate(cfg.data), float(cfg.variant.turn_sign), bool(cfg.variant.pid_reset_per_route)
     )
+    baseline, trees = references["trivial"], references["no-camera trees"]
     out = log_dir / "learning_check.md"
     out.parent.mkdir(parents=True, exist_ok=True)
     header = f"Learning check: {' '.join(overrides)}\n\n"
 
     def write(results: list[dict]) -> None:  # after every model: a stopped check keeps what finished
-        out.write_text(header + table(results, baseline))
+        out.write_text(header + table(results, baseline, trees))
         save_baseline_ratios(
             results, baseline, JUDGED, HIGHER_IS_BETTER, CLEAR_MARGIN, out.with_suffix(".png")
         )
 
+    prepare_store(cfg.logger.get("tracking_uri") if cfg.get("logger") else None)  # before parallel runs
     results = run_all(models, overrides, jobs, log_dir, write)
     print("\n" + out.read_text() + f"\nwritten to {out}")
     return 0 if all_clear(results, baseline) else 1

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from seqdeepipc.data.layout import CLASS_NAMES
+from seqdeepipc.data.layout import CLASS_NAMES, IGNORE_ID, class_index
 from seqdeepipc.data.synthetic import Footprint, World
 from seqdeepipc.data.synthetic.scene import (
     BICYCLE,
@@ -68,7 +68,8 @@ def collision_kind(train_id: int) -> str:
 
 
 def class_name(train_id: int) -> str:
-    return CLASS_NAMES[int(train_id) + 1]
+    """The class name of a trainId; a bin (labelled ``IGNORE_ID``, no Cityscapes class) is "unlabelled"."""
+    return "unlabelled" if int(train_id) == IGNORE_ID else CLASS_NAMES[int(class_index(train_id))]
 
 
 def collided_classes(world: World, fp: Footprint, time=0.0) -> list[int]:

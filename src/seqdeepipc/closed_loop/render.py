@@ -18,7 +18,7 @@ import numpy as np
 
 from seqdeepipc.closed_loop.episode import EpisodeResult
 from seqdeepipc.closed_loop.scenario import Scenario
-from seqdeepipc.data.layout import PALETTE
+from seqdeepipc.data.layout import PALETTE, class_index
 from seqdeepipc.data.synthetic.scene import BOX
 
 COMMANDS = {0: "straight", 1: "left", 2: "right"}
@@ -28,7 +28,7 @@ PLAN_BACK_M = 2.0
 
 
 def _rgb01(train_id: int, lighten: float = 0.0) -> tuple[float, float, float]:
-    c = np.asarray(PALETTE[int(train_id) + 1], dtype=float) / 255.0
+    c = np.asarray(PALETTE[int(class_index(train_id))], dtype=float) / 255.0
     return tuple(c + (1.0 - c) * lighten)
 
 

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 import yaml
 
 FORMAT_VERSION = 1
@@ -38,6 +39,14 @@ PALETTE = (
     (220, 20, 60), (255, 0, 0), (0, 0, 142), (0, 0, 70), (0, 60, 100), (0, 80, 100), (0, 0, 230),
     (119, 11, 32),
 )  # fmt: skip
+
+
+def class_index(train_id):
+    """CLASS_NAMES / PALETTE index of a Cityscapes trainId (scalar or array): trainId + 1, and 0 ("none")
+    for ``IGNORE_ID`` (what the synthetic world labels a walkway bin, which Cityscapes has no class for)."""
+    t = np.asarray(train_id, dtype=np.int64)
+    return np.where(t == IGNORE_ID, 0, t + 1)
+
 
 # Per-frame meta keys and their lengths.
 META_KEYS = {

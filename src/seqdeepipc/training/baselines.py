@@ -8,10 +8,16 @@ for models whose control sees only the command (Huang et al.): the mean control 
 The blended (PID + MLP) control is not a learnt output: the authors' PID is a speed/turn controller
 with fixed gains, not a model of the operator's joystick. Its reference is the same PID on the TRUE
 waypoints (``PidOnTrueWaypoints``), stepped in test order with the state reset per route.
+
+What the camera is worth: ``BlindTrees``, gradient-boosted trees (scikit-learn's
+HistGradientBoostingRegressor) on what a blind policy has, [rp1, rp2, speed, command], one per waypoint
+coordinate and control channel. A camera model that does not beat them clearly drives from the route
+points, not from what it sees.
 """
 
 from __future__ import annotations
 
+import numpy as np
 import torch
 from torch import Tensor
 
@@ -22,13 +28,14 @@ from seqdeepipc.training.losses import LOSS_TASKS
 from seqdeepipc.training.metrics import MetricSet
 
 N_COMMANDS = len(COMMAND_NAMES)
+BLIND_TASKS = ("waypoints", "control")
 
 
 @torch.no_grad()
-def fit_trivial(train_loader) -> dict[str, Tensor]:
+def fit_trivial(train_loader, also=()) -> dict[str, Tensor]:
     """Training-set statistics: mean waypoints (N×2), mean control (C), majority class, mean valid depth,
     and (when batches carry ``command``) the mean control per command (N_COMMANDS×C; a command never
-    seen in training gets the overall mean)."""
+    seen in training gets the overall mean). Each of ``also`` gets ``observe(batch)`` in the same pass."""
     wp_sum = ctrl_sum = cmd_sum = None
     cmd_n = torch.zeros(N_COMMANDS, dtype=torch.float64)
     n = 0
@@ -48,6 +55,8 @@ def fit_trivial(train_loader) -> dict[str, Tensor]:
         valid = torch.isfinite(depth)
         depth_sum += float(depth[valid].double().sum())
         depth_n += int(valid.sum())
+        for extra in also:
+            extra.observe(batch)
     if n == 0:
         raise ValueError("trivial baselines: the training split has no windows")
     stats = {
@@ -120,6 +129,69 @@ class MeanControlPerCommand:
         return self.total / self.n
 
 
+def blind_features(batch: dict) -> np.ndarray:
+    """[rp1 x, rp1 y, rp2 x, rp2 y, speed (S), command] per window (B x (5 + S - 1)), float64."""
+    rp = batch["route_points"].double().reshape(len(batch["route_points"]), -1)
+    speed = batch["speed"].double().reshape(len(rp), -1)
+    return torch.cat([rp, speed, batch["command"].double().reshape(-1, 1)], 1).numpy()
+
+
+class BlindTrees:
+    """Gradient-boosted trees on [rp1, rp2, speed, command] (the command a categorical feature): one
+    HistGradientBoostingRegressor per waypoint coordinate and control channel, scikit-learn's defaults
+    (100 iterations, learning rate 0.1, 31 leaves) and a fixed ``seed``. ``observe`` training batches,
+    ``fit``, then ``update`` test batches (scored with the networks' ``MetricSet``) and ``compute``."""
+
+    def __init__(self, seed: int = 0) -> None:
+        self.seed = int(seed)
+        self._x: list[np.ndarray] = []
+        self._y: list[np.ndarray] = []
+        self.models: list = []
+        self.shapes: dict[str, tuple[int, ...]] = {}
+        self.metrics = MetricSet(BLIND_TASKS)
+
+    def observe(self, batch: dict) -> None:
+        self.shapes = {t: tuple(batch[t].shape[1:]) for t in BLIND_TASKS}
+        self._x.append(blind_features(batch))
+        self._y.append(
+            np.concatenate([batch[t].double().reshape(len(batch[t]), -1).numpy() for t in BLIND_TASKS], 1)
+        )
+
+    def fit(self) -> BlindTrees:
+        from sklearn.ensemble import HistGradientBoostingRegressor
+
+        if not self._x:
+            raise ValueError("no-camera trees: the training split has no windows")
+        x, y = np.concatenate(self._x), np.concatenate(self._y)
+        command = [x.shape[1] - 1]
+        self.models = [
+            HistGradientBoostingRegressor(categorical_features=command, random_state=self.seed).fit(
+                x, y[:, j]
+            )
+            for j in range(y.shape[1])
+        ]
+        self._x, self._y = [], []
+        return self
+
+    def predict(self, batch: dict) -> dict[str, Tensor]:
+        """The trees' waypoints (B x N x 2) and control (B x C) for a batch."""
+        x = blind_features(batch)
+        y = torch.from_numpy(np.stack([m.predict(x) for m in self.models], 1)).float()
+        out, at = {}, 0
+        for t in BLIND_TASKS:
+            size = int(np.prod(self.shapes[t]))
+            out[t] = y[:, at : at + size].reshape(len(x), *self.shapes[t])
+            at += size
+        return out
+
+    @torch.no_grad()
+    def update(self, batch: dict) -> None:
+        self.metrics.update(self.predict(batch), batch)
+
+    def compute(self) -> dict[str, float]:
+        return {f"test/{k}": float(v) for k, v in self.metrics.compute().items()}
+
+
 @torch.no_grad()
 def score_trivial(stats: dict[str, Tensor], test_loader, also=()) -> dict[str, float]:
     """The trivial predictions' test metrics; each of ``also`` gets ``update(batch)`` in the same pass."""
@@ -134,13 +206,26 @@ def score_trivial(stats: dict[str, Tensor], test_loader, also=()) -> dict[str, f
 def trivial_baselines(datamodule, turn_sign: float = -1.0, reset_per_route: bool = True) -> dict[str, float]:
     """Fit on the training routes, score on the test routes (one pass over them); ``test/ctrl_mae_blended``
     is the PID reference."""
+    return reference_baselines(datamodule, turn_sign, reset_per_route)["trivial"]
+
+
+def reference_baselines(
+    datamodule, turn_sign: float = -1.0, reset_per_route: bool = True, trees_seed: int = 0
+) -> dict[str, dict[str, float]]:
+    """``{"trivial": trivial_baselines' scores, "no-camera trees": BlindTrees' test metrics}``, fitted in one
+    pass over the training routes and scored in one pass over the test routes."""
     datamodule.setup("fit")
-    stats = fit_trivial(datamodule.train_dataloader())
+    trees = BlindTrees(trees_seed)
+    stats = fit_trivial(datamodule.train_dataloader(), also=[trees])
+    trees.fit()
     datamodule.setup("test")
     references = {
         "test/ctrl_mae_blended": PidOnTrueWaypoints(turn_sign, int(stats["control"].numel()), reset_per_route)
     }
     if "control_per_command" in stats:
         references["test/ctrl_mae_command"] = MeanControlPerCommand(stats["control_per_command"])
-    scores = score_trivial(stats, datamodule.test_dataloader(), also=references.values())
-    return scores | {key: ref.compute() for key, ref in references.items()}
+    scores = score_trivial(stats, datamodule.test_dataloader(), also=[*references.values(), trees])
+    return {
+        "trivial": scores | {key: ref.compute() for key, ref in references.items()},
+        "no-camera trees": trees.compute(),
+    }

@@ -35,6 +35,16 @@ def store_uri(tracking_uri: str) -> str:
     return tracking_uri
 
 
+def prepare_store(tracking_uri: str | None) -> None:
+    """Create (and migrate) a SQLite store once, before runs start in parallel: two processes that open a
+    new store at once both run its schema migration, and one fails ("Online migration expected to match
+    one row")."""
+    if tracking_uri and str(tracking_uri).startswith("sqlite:///"):
+        from mlflow.tracking import MlflowClient
+
+        MlflowClient(store_uri(str(tracking_uri))).search_experiments(max_results=1)
+
+
 def artifact_uri(location: str | None, tracking_uri: str) -> str | None:
     """The artifact root as a URI (folder created); none for a tracking server (it stores artifacts itself)."""
     if not location or tracking_uri.startswith(("http://", "https://")):
