@@ -26,7 +26,7 @@ from seqdeepipc.data.synthetic import (
 )
 from seqdeepipc.data.synthetic.__main__ import main as cli_main
 from seqdeepipc.data.synthetic.campus import CampusConfig
-from seqdeepipc.data.synthetic.realism import CloseOccluders, CloseOcclusion, RealismConfig
+from seqdeepipc.data.synthetic.realism import CloseOccluders, CloseOcclusion, RealismConfig, parse_overrides
 from seqdeepipc.data.synthetic.robot import start_state
 from seqdeepipc.data.synthetic.routes import RouteConfig, make_route, map_route_points
 from seqdeepipc.data.synthetic.scene import BICYCLE, PERSON, POLE, ROAD, SIDEWALK, TERRAIN, PrimitiveBuilder
@@ -374,3 +374,12 @@ def test_map_figure_draws_the_map_and_the_sidestep_and_finds_the_walkway_obstacl
     assert [q.name for q in paths] == ["world_map.png", "sidestep.png"] and all(
         q.stat().st_size > 5000 for q in paths
     )
+
+
+def test_world_option_refusals_say_world_and_realism_ones_realism():
+    with pytest.raises(ValueError, match=r"^world option route\.rp_max_spacing_m must be a positive spacing"):
+        SyntheticConfig().with_options(["route.rp_max_spacing_m=-5"]).check()
+    with pytest.raises(
+        ValueError, match=r"^realism option realism\.close_occlusion\.near_factor must be at most"
+    ):
+        parse_overrides(["close_occlusion.near_factor=200"]).check(4.0)

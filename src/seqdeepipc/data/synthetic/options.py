@@ -7,7 +7,8 @@ import math
 
 def require(ok: bool, option: str, expected: str, value) -> None:
     if not ok:
-        raise ValueError(f"realism option {option} must be {expected}, got {value!r}")
+        kind = "realism option" if option.startswith("realism.") else "world option"  # --realism / --set
+        raise ValueError(f"{kind} {option} must be {expected}, got {value!r}")
 
 
 def require_range(option: str, pair, lo: float, hi: float = math.inf, unit: str = "") -> None:
