@@ -628,3 +628,57 @@ def test_closed_loop_column_group_appears_only_when_measured(tmp_path):
     md = (tmp_path / "b" / "comparison.md").read_text()
     assert "## Closed loop in the synthetic world" in md
     assert "**50.000 ± 14.142**" in md and "**80.000 ± 0.000**" in md
+
+
+# --------------------------------------------------------------------------------- camera gain
+def blind_and_camera_sweep(tmp_path, camera_err: dict[str, float], blind_err: float = 0.5):
+    """seq_deepipc and blind at K=1, 2 seeds; per-frame wp_mae = level + the shared offset, so the paired
+    difference of a frame is exactly blind - camera; route r2 gets ``camera_err["r2"]``."""
+    keys = frame_keys(1)
+    for model in ("blind", "seq_deepipc"):
+        for s in (0, 1):
+            if model == "blind":
+                per_frame = [blind_err + frame_offset(*key) for key in keys]
+            else:
+                per_frame = [camera_err[key[0]] + frame_offset(*key) for key in keys]
+            metrics = {"test/wp_mae": float(np.mean(per_frame))}
+            write_job(tmp_path, model, 1, s, metrics, {"wp_mae": per_frame}, keys, ("waypoints", "control"))
+    return tmp_path
+
+
+def test_camera_gain_is_blind_minus_model_with_a_route_bootstrap_interval(tmp_path):
+    from seqdeepipc.compare.camera_gain import camera_gains, markdown_gains
+
+    root = blind_and_camera_sweep(tmp_path, {"r1": 0.3, "r2": 0.4})
+    gains = camera_gains(compare.load_sweep(root), compare.load_frames(root), n_boot=500)
+    g = gains[("seq_deepipc", 1, "wp_mae")]
+    assert g.mean == pytest.approx(0.5 - 0.35, abs=1e-12)  # both routes have N_FRAMES frames
+    assert (g.n_routes, g.n_frames) == (2, 2 * N_FRAMES)
+    # resampling the two route means (0.2, 0.1): the interval lies within [0.1, 0.2] and spans the mean
+    assert 0.1 - 1e-12 <= g.low <= g.mean <= g.high <= 0.2 + 1e-12
+    assert ("blind", 1, "wp_mae") not in gains and ("seq_deepipc", 1, "ctrl_mae") not in gains
+    text = markdown_gains(gains)
+    assert "| Seq-DeepIPC | 1 | +0.150 [" in text and "] ✓ |" in text
+
+
+def test_camera_gain_without_frames_is_the_difference_of_seed_means_and_absent_without_a_blind_run(tmp_path):
+    from seqdeepipc.compare.camera_gain import camera_gains
+
+    root = blind_and_camera_sweep(tmp_path, {"r1": 0.6, "r2": 0.6})
+    g = camera_gains(compare.load_sweep(root), None)[("seq_deepipc", 1, "wp_mae")]
+    assert g.mean == pytest.approx(-0.1, abs=1e-3) and math.isnan(g.low)  # the camera model is worse
+    assert camera_gains(compare.load_sweep(fake_sweep(tmp_path / "no_blind")), None) == {}
+
+
+def test_write_tables_adds_the_camera_gain_section_and_csv_when_a_blind_model_ran(tmp_path):
+    root = blind_and_camera_sweep(tmp_path / "s", {"r1": 0.3, "r2": 0.4})
+    paths = compare.write_tables(
+        compare.load_sweep(root), tmp_path / "out", frames=compare.load_frames(root), **FAST
+    )
+    assert (
+        "## Camera gain (blind error − model error; 95% interval over test routes)"
+        in (tmp_path / "out" / "comparison.md").read_text()
+    )
+    (row,) = read_rows(tmp_path / "out" / "camera_gain.csv")
+    assert (row["model"], row["seq"], row["metric"]) == ("seq_deepipc", "1", "wp_mae")
+    assert float(row["gain"]) == pytest.approx(0.15) and tmp_path / "out" / "camera_gain.csv" in paths

@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Sequence
 
 from seqdeepipc.compare.analysis import SIGNIFICANT, Analysis, analyse, summarize
+from seqdeepipc.compare.camera_gain import camera_gains, markdown_gains, write_gains_csv
 from seqdeepipc.compare.cells import Cell
 from seqdeepipc.compare.collect import FrameTable
 from seqdeepipc.compare.columns import CLOSED_LOOP, EXTRA, FRAME_MEAN_METRICS, TABLE3, Column
@@ -299,7 +300,8 @@ def write_tables(
     seed: int = 0,
     notes: Sequence[str] = (),
 ) -> list[Path]:
-    """All artefacts of a comparison (:data:`OUTPUT_FILES`, plus stats.csv with ``frames``); their paths.
+    """All artefacts of a comparison (:data:`OUTPUT_FILES`, plus stats.csv with ``frames`` and
+    camera_gain.csv when a blind model ran); their paths.
 
     ``frames`` (from :func:`load_frames` or MLflow) enables per-frame intervals, the tests against
     ``reference`` and stats.csv; without it the tables carry no markers and say why. ``missing`` items are
@@ -310,6 +312,8 @@ def write_tables(
     rows = summarize(results)
     analysis = analyse(results, frames, reference, TABLE3 + EXTRA, n_boot, n_perm, level, alpha, seed)
     md = TABLE3_TITLE + markdown_table3(rows, analysis=analysis) + legend(analysis) + missing_text(missing)
+    gains = camera_gains(results, frames, level=level, n_boot=n_boot, seed=seed)
+    md += markdown_gains(gains, level=level)
     if any("test/cl_score" in r.get("metrics", {}) for r in results):
         md += CLOSED_LOOP_TITLE + markdown_table3(summarize(results, CLOSED_LOOP), columns=CLOSED_LOOP)
     md += "".join(f"\n{note}\n" for note in notes)
@@ -324,6 +328,8 @@ def write_tables(
         figure(rows, paths["comparison.png"])
     else:
         del paths["comparison.png"]
+    if gains:
+        paths["camera_gain.csv"] = write_gains_csv(gains, out / "camera_gain.csv")
     if frames is not None:
         paths["stats.csv"] = out / "stats.csv"
         write_stats_csv(rows, analysis, paths["stats.csv"])
