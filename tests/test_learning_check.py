@@ -266,3 +266,32 @@ def test_prepare_store_creates_the_sqlite_schema_once_so_parallel_runs_only_open
     prepare_store(f"sqlite:///{db}")  # an existing store is opened, not migrated again
     prepare_store(None)  # logger=none: nothing to prepare
     prepare_store("http://127.0.0.1:5000")  # a server creates its own store
+
+
+def test_blind_trees_with_extra_features_use_them_and_keep_the_command_categorical():
+    from seqdeepipc.training.baselines import BlindTrees
+
+    rng = np.random.default_rng(4)
+    hidden = {}
+
+    def batches(n):
+        out = []
+        for _ in range(n):
+            b = blind_batch(rng)
+            h = rng.uniform(-1, 1, size=(64, 1)).astype(np.float32)  # what only the "scene" shows
+            b["control"] = b["control"] + torch.from_numpy(np.repeat(h, 3, 1))
+            hidden[id(b)] = h
+            out.append(b)
+        return out
+
+    plain, seeing = BlindTrees(), BlindTrees(extra=lambda b: hidden[id(b)])
+    train = batches(20)
+    for b in train:
+        plain.observe(b)
+        seeing.observe(b)
+    plain.fit(), seeing.fit()
+    assert seeing._command_column == 5  # rp1, rp2, speed, then the command; the extra comes after it
+    for b in batches(3):
+        plain.update(b)
+        seeing.update(b)
+    assert seeing.compute()["test/ctrl_mae"] < 0.3 * plain.compute()["test/ctrl_mae"]

@@ -142,17 +142,23 @@ class BlindTrees:
     (100 iterations, learning rate 0.1, 31 leaves) and a fixed ``seed``. ``observe`` training batches,
     ``fit``, then ``update`` test batches (scored with the networks' ``MetricSet``) and ``compute``."""
 
-    def __init__(self, seed: int = 0) -> None:
+    def __init__(self, seed: int = 0, extra=None) -> None:
         self.seed = int(seed)
+        self.extra = extra  # batch -> B x E more features after the route inputs (None: none)
         self._x: list[np.ndarray] = []
         self._y: list[np.ndarray] = []
         self.models: list = []
         self.shapes: dict[str, tuple[int, ...]] = {}
         self.metrics = MetricSet(BLIND_TASKS)
 
+    def features(self, batch: dict) -> np.ndarray:
+        x = blind_features(batch)
+        return x if self.extra is None else np.concatenate([x, self.extra(batch)], 1)
+
     def observe(self, batch: dict) -> None:
         self.shapes = {t: tuple(batch[t].shape[1:]) for t in BLIND_TASKS}
-        self._x.append(blind_features(batch))
+        self._command_column = blind_features(batch).shape[1] - 1  # the route inputs end with it
+        self._x.append(self.features(batch))
         self._y.append(
             np.concatenate([batch[t].double().reshape(len(batch[t]), -1).numpy() for t in BLIND_TASKS], 1)
         )
@@ -163,7 +169,7 @@ class BlindTrees:
         if not self._x:
             raise ValueError("no-camera trees: the training split has no windows")
         x, y = np.concatenate(self._x), np.concatenate(self._y)
-        command = [x.shape[1] - 1]
+        command = [self._command_column]
         self.models = [
             HistGradientBoostingRegressor(categorical_features=command, random_state=self.seed).fit(
                 x, y[:, j]
@@ -175,7 +181,7 @@ class BlindTrees:
 
     def predict(self, batch: dict) -> dict[str, Tensor]:
         """The trees' waypoints (B x N x 2) and control (B x C) for a batch."""
-        x = blind_features(batch)
+        x = self.features(batch)
         y = torch.from_numpy(np.stack([m.predict(x) for m in self.models], 1)).float()
         out, at = {}, 0
         for t in BLIND_TASKS:
