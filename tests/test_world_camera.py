@@ -8,6 +8,7 @@ import math
 
 import numpy as np
 import pytest
+import torch
 
 from seqdeepipc.data import layout
 from seqdeepipc.data.check import route_geometry
@@ -383,3 +384,29 @@ def test_world_option_refusals_say_world_and_realism_ones_realism():
         ValueError, match=r"^realism option realism\.close_occlusion\.near_factor must be at most"
     ):
         parse_overrides(["close_occlusion.near_factor=200"]).check(4.0)
+
+
+# ------------------------------------------------------------------------------------------ versions
+def test_a_version_2_dataset_with_dense_route_points_still_loads_into_windows(tmp_path):
+    from seqdeepipc.data.check import check_root
+    from seqdeepipc.data.datamodule import Go2DataModule
+
+    root = tmp_path / "v2"
+    generate(root, (1, 1, 1), 40, (64, 36), seed=2, progress=False)
+    meta = layout.read_metadata(root)
+    meta["generator_version"] = 2
+    for key in ("rp_max_spacing_m", "map_error_m", "goal_clearance_m"):  # fields version 2 did not have
+        del meta["config"]["route"][key]
+    layout.write_yaml(root / layout.METADATA_FILE, meta)
+    for split in ("train", "val", "test"):  # version 2's route file: a point every few metres of the walk
+        for route_dir in sorted(layout.split_dir(root, split).iterdir()):
+            lats, lons = layout.read_routepoints(route_dir)
+            dense_lat = np.linspace(lats[0], lats[-1], 8).tolist()
+            dense_lon = np.linspace(lons[0], lons[-1], 8).tolist()
+            layout.write_routepoints(route_dir, dense_lat, dense_lon)
+    report = check_root(root, quick=True)
+    assert report.usable, report.problems
+    dm = Go2DataModule(root, seq_len=2, batch_size=4, num_workers=0, input_size=(16, 32), cache="none")
+    dm.setup("fit")
+    batch = next(iter(dm.train_dataloader()))
+    assert batch["route_points"].shape == (4, 2, 2) and torch.isfinite(batch["route_points"]).all()
