@@ -676,7 +676,7 @@ def test_write_tables_adds_the_camera_gain_section_and_csv_when_a_blind_model_ra
         compare.load_sweep(root), tmp_path / "out", frames=compare.load_frames(root), **FAST
     )
     assert (
-        "## Camera gain (blind error − model error; 95% interval over test routes)"
+        "## Camera gain (no-camera error − model error; 95% interval over test routes)"
         in (tmp_path / "out" / "comparison.md").read_text()
     )
     (row,) = read_rows(tmp_path / "out" / "camera_gain.csv")

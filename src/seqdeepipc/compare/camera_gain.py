@@ -35,7 +35,7 @@ class Gain:
     n_frames: int = 0
 
 
-def blind_models(models) -> list[str]:
+def no_camera_models(models) -> list[str]:
     """The models among ``models`` that read no camera (registered models only)."""
     known = set(list_models())
     return [m for m in models if m in known and not get_spec(m).camera]
@@ -82,11 +82,11 @@ def camera_gains(
     cells: dict[tuple[str, int], dict[int, dict]] = {}
     for r in results:
         cells.setdefault((r["model"], int(r["seq"])), {})[int(r["seed"])] = r["metrics"]
-    blind = blind_models({m for m, _ in cells})
+    no_camera = no_camera_models({m for m, _ in cells})
     out: dict[tuple[str, int, str], Gain] = {}
-    for ref in blind:
+    for ref in no_camera:
         for (model, k), by_seed in cells.items():
-            if model in blind or (ref, k) not in cells:
+            if model in no_camera or (ref, k) not in cells:
                 continue
             for metric in metrics:
                 ours = [v[f"test/{metric}"] for v in by_seed.values() if f"test/{metric}" in v]
@@ -111,7 +111,7 @@ def markdown_gains(gains: dict[tuple[str, int, str], Gain], metrics=GAIN_METRICS
         return ""
     rows = sorted({(m, k) for m, k, _ in gains}, key=lambda c: (table_order(c[0]), c[1]))
     lines = [
-        f"\n## Camera gain (blind error − model error; {level:.0%} interval over test routes)\n",
+        f"\n## Camera gain (no-camera error − model error; {level:.0%} interval over test routes)\n",
         "| Model | K | " + " | ".join(metrics) + " |",
         "|---|---:|" + "---:|" * len(metrics),
     ]

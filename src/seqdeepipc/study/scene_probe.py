@@ -101,18 +101,18 @@ def run(overrides: list[str]) -> dict[str, dict[str, float]]:
     dm = instantiate(cfg.data)
     table = scene_table(cfg.data.root)
     dm.setup("fit")
-    blind, seeing = BlindTrees(), BlindTrees(extra=scene_of(table))
+    route_only, seeing = BlindTrees(), BlindTrees(extra=scene_of(table))
     with torch.no_grad():
         for batch in tqdm(dm.train_dataloader(), desc="scene probe: training windows", unit="batch"):
-            blind.observe(batch)
+            route_only.observe(batch)
             seeing.observe(batch)
-        blind.fit()
+        route_only.fit()
         seeing.fit()
         dm.setup("test")
         for batch in tqdm(dm.test_dataloader(), desc="scene probe: test windows", unit="batch"):
-            blind.update(batch)
+            route_only.update(batch)
             seeing.update(batch)
-    return {"no-camera trees": blind.compute(), "trees that see the scene": seeing.compute()}
+    return {"no-camera trees": route_only.compute(), "trees that see the scene": seeing.compute()}
 
 
 def main(argv: list[str]) -> int:
