@@ -410,3 +410,14 @@ def test_a_version_2_dataset_with_dense_route_points_still_loads_into_windows(tm
     dm.setup("fit")
     batch = next(iter(dm.train_dataloader()))
     assert batch["route_points"].shape == (4, 2, 2) and torch.isfinite(batch["route_points"]).all()
+
+
+def test_the_share_of_walkers_who_yield_follows_walker_yield_prob():
+    def share(p: float) -> tuple[float, int]:
+        cfg = dataclasses.replace(CFG, campus=dataclasses.replace(CFG.campus, walker_yield_prob=p))
+        walkers = [w for i in range(16) for w in make_route_scene(5, "train", i, 40, cfg).world.walkers]
+        return float(np.mean([w.yields for w in walkers])), len(walkers)
+
+    half, n = share(CFG.campus.walker_yield_prob)
+    assert n >= 30 and abs(half - CFG.campus.walker_yield_prob) <= 3 * math.sqrt(0.25 / n)  # binomial 3 sigma
+    assert share(0.0)[0] == 0.0 and share(1.0)[0] == 1.0
