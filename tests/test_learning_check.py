@@ -236,7 +236,7 @@ def test_blind_trees_learn_what_the_route_inputs_decide_and_score_with_the_metri
     mean_wp = float(np.mean([(b["waypoints"] - 0).abs().mean() for b in test]))
     assert got["test/ctrl_mae"] < 0.01  # the command decides the control exactly
     assert got["test/wp_mae"] < 0.2 * mean_wp
-    assert blind_features(test[0]).shape == (64, 6)  # rp1, rp2, speed, command
+    assert blind_features(test[0]).shape == (64, 6)  # command, rp1, rp2, speed
     with pytest.raises(ValueError, match="no-camera trees: the training split has no windows"):
         BlindTrees().fit()
 
@@ -290,7 +290,9 @@ def test_blind_trees_with_extra_features_use_them_and_keep_the_command_categoric
         plain.observe(b)
         seeing.observe(b)
     plain.fit(), seeing.fit()
-    assert seeing._command_column == 5  # rp1, rp2, speed, then the command; the extra comes after it
+    assert (
+        seeing.features(train[0])[:, 0].tolist() == train[0]["command"].tolist()
+    )  # command first, categorical
     for b in batches(3):
         plain.update(b)
         seeing.update(b)

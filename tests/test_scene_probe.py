@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 from types import SimpleNamespace
 
 import numpy as np
@@ -11,12 +10,7 @@ import pytest
 from seqdeepipc.data.synthetic import Route
 from seqdeepipc.data.synthetic.robot import RobotState
 from seqdeepipc.data.synthetic.scene import PERSON, PrimitiveBuilder
-from seqdeepipc.study.scene_probe import LANE_AHEAD_M, SIGHT_M, frame_features, robot_frame
-
-
-def test_robot_frame_rotates_world_points_into_x_forward_y_left():
-    out = robot_frame(np.array([[1.0, 3.0], [0.0, 2.0]]), 0.0, 2.0, math.pi / 2)  # facing north from (0, 2)
-    np.testing.assert_allclose(out, [[1.0, -1.0], [0.0, 0.0]], atol=1e-12)
+from seqdeepipc.study.scene_probe import LANE_AHEAD_M, SIGHT_M, frame_features
 
 
 def _scene(obstacles):
@@ -34,10 +28,11 @@ def test_frame_features_give_the_lane_ahead_and_the_nearest_obstacles_in_view():
     scene = _scene([(6.0, -1.0), (-3.0, 0.5), (3.0, 8.0), (12.0, 0.5), (4.0, 0.5)])
     frame = SimpleNamespace(state=RobotState(x=2.0, y=0.5, yaw=0.0), walker_clock=0.0)
     f = frame_features(scene, frame, 105.0)
+    # the project's robot frame (docs/frames.md): x right, y forward
     lane = f[: 2 * len(LANE_AHEAD_M)].reshape(-1, 2)
-    np.testing.assert_allclose(lane[:, 1], -0.5, atol=1e-6)  # the lane is 0.5 m to the right
-    np.testing.assert_allclose(lane[:, 0], LANE_AHEAD_M, atol=0.05)
+    np.testing.assert_allclose(lane[:, 0], 0.5, atol=1e-6)  # the lane is 0.5 m to the right
+    np.testing.assert_allclose(lane[:, 1], LANE_AHEAD_M, atol=0.05)
     near = f[2 * len(LANE_AHEAD_M) :].reshape(-1, 2)
-    np.testing.assert_allclose(near, [[2.0, 0.0], [4.0, -1.5]], atol=1e-6)  # nearest first
+    np.testing.assert_allclose(near, [[0.0, 2.0], [1.5, 4.0]], atol=1e-6)  # nearest first
     empty = frame_features(_scene([(-3.0, 0.0)]), frame, 105.0)[2 * len(LANE_AHEAD_M) :]
-    assert empty.tolist() == pytest.approx([SIGHT_M, 0.0, SIGHT_M, 0.0])
+    assert empty.tolist() == pytest.approx([0.0, SIGHT_M, 0.0, SIGHT_M])

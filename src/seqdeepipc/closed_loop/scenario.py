@@ -194,16 +194,10 @@ def fresh_scenarios(
     ]
 
 
-def dataset_scenarios(
-    root: str | Path, split: str, render_size: tuple[int, int] | None = None
-) -> list[Scenario]:
-    """Every route of ``split`` of the synthetic dataset at ``root``, rebuilt from its ``dataset.yml``.
-
-    The rebuilt route points are checked against the route file on disk, so a dataset written by a
-    different generator version or config is refused instead of evaluated on the wrong world.
-    """
-    root = Path(root)
-    meta_path = root / layout.METADATA_FILE
+def dataset_config(root: str | Path) -> tuple[dict, SyntheticConfig]:
+    """``(dataset.yml as read, the SyntheticConfig that rebuilds its worlds)`` of a synthetic dataset;
+    refuses a dataset without metadata, another generator's, or one missing the fields a rebuild needs."""
+    meta_path = Path(root) / layout.METADATA_FILE
     if not meta_path.is_file():
         raise FileNotFoundError(
             f"{meta_path}: no dataset metadata; closed-loop evaluation rebuilds the synthetic worlds from it "
@@ -218,14 +212,28 @@ def dataset_scenarios(
     for key in ("seed", "frames_per_route", "config", "routes"):
         if key not in meta:
             raise ValueError(f"{meta_path}: field {key!r} missing")
+    cfg = dataclass_from_dict(SyntheticConfig, meta["config"], f"{meta_path}: config")
+    if "realism" not in meta["config"]:  # generator version 1: written before the realism options
+        cfg = dataclasses.replace(cfg, realism=RealismConfig.version1())
+    return meta, cfg
+
+
+def dataset_scenarios(
+    root: str | Path, split: str, render_size: tuple[int, int] | None = None
+) -> list[Scenario]:
+    """Every route of ``split`` of the synthetic dataset at ``root``, rebuilt from its ``dataset.yml``.
+
+    The rebuilt route points are checked against the route file on disk, so a dataset written by a
+    different generator version or config is refused instead of evaluated on the wrong world.
+    """
+    root = Path(root)
+    meta_path = root / layout.METADATA_FILE
+    meta, cfg = dataset_config(root)
     if split not in layout.SPLITS:
         raise ValueError(f"routes must be one of {layout.SPLITS}, got {split!r}")
     names = list((meta["routes"] or {}).get(split) or [])
     if not names:
         raise ValueError(f"{meta_path}: field routes.{split} lists no routes")
-    cfg = dataclass_from_dict(SyntheticConfig, meta["config"], f"{meta_path}: config")
-    if "realism" not in meta["config"]:  # generator version 1: written before the realism options
-        cfg = dataclasses.replace(cfg, realism=RealismConfig.version1())
     cfg = with_camera_size(cfg, render_size)
     seed, frames = int(meta["seed"]), int(meta["frames_per_route"])
     out = []

@@ -97,7 +97,7 @@ def _seed_frames(frames, model: str, k: int, seeds: list[int], metric: str) -> l
     return tables
 
 
-def _seed_averaged(tables: list[FrameTable], metric: str) -> dict[tuple[str, str], float]:
+def seed_averaged(tables: list[FrameTable], metric: str) -> dict[tuple[str, str], float]:
     """Per-frame value averaged over seeds, on the frames every seed has (NaN if any seed's is NaN)."""
     maps = [dict(zip(t.keys, t.values[metric])) for t in tables]
     common = set(maps[0]).intersection(*maps[1:])
@@ -158,7 +158,7 @@ def analyse(
                 else:
                     per_seed = [t.values[metric][np.isfinite(t.values[metric])] for t in tables]
                     per_seed = per_seed if all(v.size for v in per_seed) else None
-                    averaged[(model, k)] = _seed_averaged(tables, metric)
+                    averaged[(model, k)] = seed_averaged(tables, metric)
             interval = stats.cell_interval(
                 values, per_seed, n_boot, level, _cell_rng(seed, "ci", metric, model, k)
             )

@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from seqdeepipc.compare.analysis import seed_averaged
 from seqdeepipc.compare.collect import FrameTable
 from seqdeepipc.nets.registry import display_name, get_spec, list_models, table_order
 
@@ -41,16 +42,10 @@ def no_camera_models(models) -> list[str]:
     return [m for m in models if m in known and not get_spec(m).camera]
 
 
-def _seed_mean(by_seed: dict[int, FrameTable], metric: str) -> dict[tuple[str, str], float]:
-    """Per frame (route, stem), the mean over the seeds that have it finite."""
-    sums: dict[tuple[str, str], list[float]] = {}
-    for table in by_seed.values():
-        if metric not in table.values:
-            continue
-        for key, v in zip(table.keys, table.values[metric]):
-            if np.isfinite(v):
-                sums.setdefault(key, []).append(float(v))
-    return {key: float(np.mean(v)) for key, v in sums.items()}
+def _tables(frames, model: str, k: int, seeds, metric: str) -> list[FrameTable]:
+    """The frame tables of a cell's seeds that have ``metric`` (none without per-frame values)."""
+    found = [frames.get((model, k, s)) for s in seeds] if frames else []
+    return [t for t in found if t is not None and metric in t.values]
 
 
 def route_interval(diffs: dict[tuple[str, str], float], level: float, n_boot: int, seed: int) -> Gain:
@@ -93,11 +88,11 @@ def camera_gains(
                 theirs = [v[f"test/{metric}"] for v in cells[(ref, k)].values() if f"test/{metric}" in v]
                 if not ours or not theirs:
                     continue
-                mine = {s: frames[(model, k, s)] for s in by_seed if frames and (model, k, s) in frames}
-                base = {s: frames[(ref, k, s)] for s in cells[(ref, k)] if frames and (ref, k, s) in frames}
+                mine = _tables(frames, model, k, by_seed, metric)
+                base = _tables(frames, ref, k, cells[(ref, k)], metric)
                 if mine and base:
-                    a, b = _seed_mean(mine, metric), _seed_mean(base, metric)
-                    diffs = {key: b[key] - a[key] for key in a if key in b}
+                    a, b = seed_averaged(mine, metric), seed_averaged(base, metric)
+                    diffs = {key: b[key] - a[key] for key in a if key in b and np.isfinite(b[key] - a[key])}
                     if diffs:
                         out[(model, k, metric)] = route_interval(diffs, level, n_boot, seed)
                         continue

@@ -6,7 +6,7 @@ trees given the scene's truth as well, then scores both on the test windows. The
 perception of the camera would give, rebuilt from the synthetic dataset's ``dataset.yml``:
 
 - the lane ahead: the lane at 1, 2.5, 5 and 8 m past the robot's place on it, in the robot frame
-  (lateral offset, heading error and the bend ahead);
+  (x right, y forward: lateral offset, heading error and the bend ahead);
 - what stands ahead: robot-frame (x, y) of the two nearest obstacles below the robot's height inside the
   camera's field of view and 10 m (people included, where they are at that frame).
 
@@ -24,35 +24,31 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from seqdeepipc.navigation import geo
+
 LANE_AHEAD_M = (1.0, 2.5, 5.0, 8.0)
 SIGHT_M = 10.0
 OBSTACLES = 2
 LOW_M = 0.45  # what a Go2 cannot step over (the closed loop's collision height)
 
 
-def robot_frame(points: np.ndarray, x: float, y: float, yaw: float) -> np.ndarray:
-    """World (N x 2) -> robot frame (x forward, y left)."""
-    c, s = math.cos(yaw), math.sin(yaw)
-    d = np.asarray(points, dtype=float) - (x, y)
-    return np.stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]], -1)
-
-
 def frame_features(scene, frame, hfov_deg: float) -> np.ndarray:
     """The lane ahead (len(LANE_AHEAD_M) x 2) and the nearest OBSTACLES in view (x 2), flattened."""
     st = frame.state
+    pose = (st.x, st.y, st.yaw)
     here = scene.route.project(np.array([st.x, st.y]))
     lane = scene.route.point_at(np.minimum(here + np.array(LANE_AHEAD_M), scene.route.length))
-    feats = [robot_frame(lane, st.x, st.y, st.yaw).ravel()]
+    feats = [geo.odometry_to_local(lane, None, pose).ravel()]
     prims = scene.world.primitives_at(frame.walker_clock)
     low = prims.select(prims.zmin < LOW_M)
-    near = np.full((OBSTACLES, 2), (SIGHT_M, 0.0))
+    near = np.full((OBSTACLES, 2), (0.0, SIGHT_M))  # none in view: "nothing within sight, straight ahead"
     if len(low.center):
-        rel = robot_frame(low.center[:, :2], st.x, st.y, st.yaw)
+        rel = geo.odometry_to_local(low.center[:, :2], None, pose)
         dist = np.hypot(rel[:, 0], rel[:, 1])
         seen = (
-            (rel[:, 0] > 0)
+            (rel[:, 1] > 0)
             & (dist <= SIGHT_M)
-            & (np.abs(np.arctan2(rel[:, 1], rel[:, 0])) <= math.radians(hfov_deg) / 2)
+            & (np.abs(np.arctan2(rel[:, 0], rel[:, 1])) <= math.radians(hfov_deg) / 2)
         )
         order = np.argsort(np.where(seen, dist, np.inf))[:OBSTACLES]
         order = order[seen[order]]
@@ -63,14 +59,10 @@ def frame_features(scene, frame, hfov_deg: float) -> np.ndarray:
 
 def scene_table(root) -> dict[tuple[str, str, str], np.ndarray]:
     """``{(split, route, stem): features}`` for every frame of the synthetic dataset at ``root``."""
-    from seqdeepipc.closed_loop.scenario import dataclass_from_dict
-    from seqdeepipc.data import layout
-    from seqdeepipc.data.synthetic import SyntheticConfig, make_route_scene, simulate
+    from seqdeepipc.closed_loop.scenario import dataset_config
+    from seqdeepipc.data.synthetic import make_route_scene, simulate
 
-    meta = layout.read_metadata(root)
-    if meta.get("generator") != "seqdeepipc.data.synthetic":
-        raise ValueError(f"{root}/dataset.yml: the scene probe needs a synthetic dataset (field generator)")
-    cfg = dataclass_from_dict(SyntheticConfig, meta["config"], f"{root}/dataset.yml: config")
+    meta, cfg = dataset_config(root)
     seed, frames = int(meta["seed"]), int(meta["frames_per_route"])
     table = {}
     jobs = [(split, i, name) for split in ("train", "test") for i, name in enumerate(meta["routes"][split])]

@@ -129,11 +129,14 @@ class MeanControlPerCommand:
         return self.total / self.n
 
 
+COMMAND_COLUMN = 0  # blind_features' first column, a categorical feature for the trees
+
+
 def blind_features(batch: dict) -> np.ndarray:
-    """[rp1 x, rp1 y, rp2 x, rp2 y, speed (S), command] per window (B x (5 + S - 1)), float64."""
+    """[command, rp1 x, rp1 y, rp2 x, rp2 y, speed (S)] per window (B x (5 + S)), float64."""
     rp = batch["route_points"].double().reshape(len(batch["route_points"]), -1)
     speed = batch["speed"].double().reshape(len(rp), -1)
-    return torch.cat([rp, speed, batch["command"].double().reshape(-1, 1)], 1).numpy()
+    return torch.cat([batch["command"].double().reshape(-1, 1), rp, speed], 1).numpy()
 
 
 class BlindTrees:
@@ -157,7 +160,6 @@ class BlindTrees:
 
     def observe(self, batch: dict) -> None:
         self.shapes = {t: tuple(batch[t].shape[1:]) for t in BLIND_TASKS}
-        self._command_column = blind_features(batch).shape[1] - 1  # the route inputs end with it
         self._x.append(self.features(batch))
         self._y.append(
             np.concatenate([batch[t].double().reshape(len(batch[t]), -1).numpy() for t in BLIND_TASKS], 1)
@@ -169,9 +171,8 @@ class BlindTrees:
         if not self._x:
             raise ValueError("no-camera trees: the training split has no windows")
         x, y = np.concatenate(self._x), np.concatenate(self._y)
-        command = [self._command_column]
         self.models = [
-            HistGradientBoostingRegressor(categorical_features=command, random_state=self.seed).fit(
+            HistGradientBoostingRegressor(categorical_features=[COMMAND_COLUMN], random_state=self.seed).fit(
                 x, y[:, j]
             )
             for j in range(y.shape[1])
@@ -212,26 +213,28 @@ def score_trivial(stats: dict[str, Tensor], test_loader, also=()) -> dict[str, f
 def trivial_baselines(datamodule, turn_sign: float = -1.0, reset_per_route: bool = True) -> dict[str, float]:
     """Fit on the training routes, score on the test routes (one pass over them); ``test/ctrl_mae_blended``
     is the PID reference."""
-    return reference_baselines(datamodule, turn_sign, reset_per_route)["trivial"]
+    return reference_baselines(datamodule, turn_sign, reset_per_route, trees_seed=None)["trivial"]
 
 
 def reference_baselines(
-    datamodule, turn_sign: float = -1.0, reset_per_route: bool = True, trees_seed: int = 0
+    datamodule, turn_sign: float = -1.0, reset_per_route: bool = True, trees_seed: int | None = 0
 ) -> dict[str, dict[str, float]]:
     """``{"trivial": trivial_baselines' scores, "no-camera trees": BlindTrees' test metrics}``, fitted in one
-    pass over the training routes and scored in one pass over the test routes."""
+    pass over the training routes and scored in one pass over the test routes (``trees_seed=None``: no
+    trees)."""
     datamodule.setup("fit")
-    trees = BlindTrees(trees_seed)
-    stats = fit_trivial(datamodule.train_dataloader(), also=[trees])
-    trees.fit()
+    trees = [] if trees_seed is None else [BlindTrees(trees_seed)]
+    stats = fit_trivial(datamodule.train_dataloader(), also=trees)
+    for t in trees:
+        t.fit()
     datamodule.setup("test")
     references = {
         "test/ctrl_mae_blended": PidOnTrueWaypoints(turn_sign, int(stats["control"].numel()), reset_per_route)
     }
     if "control_per_command" in stats:
         references["test/ctrl_mae_command"] = MeanControlPerCommand(stats["control_per_command"])
-    scores = score_trivial(stats, datamodule.test_dataloader(), also=[*references.values(), trees])
-    return {
-        "trivial": scores | {key: ref.compute() for key, ref in references.items()},
-        "no-camera trees": trees.compute(),
-    }
+    scores = score_trivial(stats, datamodule.test_dataloader(), also=[*references.values(), *trees])
+    out = {"trivial": scores | {key: ref.compute() for key, ref in references.items()}}
+    if trees:
+        out["no-camera trees"] = trees[0].compute()
+    return out
