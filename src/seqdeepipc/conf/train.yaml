@@ -21,4 +21,7 @@ train: true
 test: true
 closed_loop: false  # true: export the best checkpoint and walk it through the synthetic world after the test
 closed_loop_overrides: []  # extra overrides for python -m seqdeepipc.closed_loop (e.g. ["episodes=2"])
+# How a clip batch (data.clip_windows > 1) scores segmentation and depth: distinct = once per distinct frame;
+# per_window = once per window slot (a frame shared by K windows counts K times, the authors' counting).
+perception_frames: distinct
 ckpt_path: null    # a .ckpt path, or "last" to resume the newest run of this model/K/seed/variant

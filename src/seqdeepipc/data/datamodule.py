@@ -25,6 +25,7 @@ import torch
 from torch.utils.data import DataLoader, Sampler
 
 from seqdeepipc.data import layout
+from seqdeepipc.data.clips import ClipBatchSampler, collate_clips, window_clips
 from seqdeepipc.data.pack import ensure_packed, route_folders
 from seqdeepipc.data.packed import (
     FLOAT_DTYPES,
@@ -113,6 +114,7 @@ class Go2DataModule(L.LightningDataModule):
         cache_build: bool = True,
         cache_dtype: Literal["float32", "float16"] = "float32",
         cache_dir: str | Path | None = None,
+        clip_windows: int = 1,
     ) -> None:
         super().__init__()
         self.save_hyperparameters()  # stored in checkpoints with the dataset fingerprint
@@ -124,6 +126,8 @@ class Go2DataModule(L.LightningDataModule):
             raise ValueError(f"data.cache_dtype must be one of {FLOAT_DTYPES}, got {cache_dtype!r}")
         if batch_size < 1:
             raise ValueError(f"batch_size must be >= 1, got {batch_size!r}")
+        if isinstance(clip_windows, bool) or not isinstance(clip_windows, int) or clip_windows < 1:
+            raise ValueError(f"data.clip_windows must be an integer >= 1, got {clip_windows!r}")
         self.root = Path(root)
         if not self.root.is_dir():
             raise FileNotFoundError(
@@ -161,6 +165,7 @@ class Go2DataModule(L.LightningDataModule):
         self.cache_build = bool(cache_build)
         self.cache_dtype = cache_dtype
         self.cache_dir = cache_dir
+        self.clip_windows = int(clip_windows)
         self.datasets: dict[str, WindowDataset] = {}
 
     # -- splits ---------------------------------------------------------------------------------
@@ -218,30 +223,44 @@ class Go2DataModule(L.LightningDataModule):
 
     def _loader(self, split: str, shuffle: bool) -> DataLoader:
         ds = self.dataset(split)
+        drop = False
         if shuffle:
             drop = (
                 authors_drop_last(len(ds), self.batch_size) if self.drop_last == "authors" else self.drop_last
             )
-            sampler = EpochShuffleSampler(len(ds), self.seed)
-        else:
-            drop, sampler = False, None
         # the packed cache is read by threads (a copy from a memory map releases the GIL)
         loader_class = ThreadedDataLoader if isinstance(ds, PackedWindowDataset) else DataLoader
-        return loader_class(
-            ds,
-            batch_size=self.batch_size,
-            sampler=sampler,
-            shuffle=False,
-            drop_last=bool(drop),
+        common = dict(
             num_workers=self.num_workers,
             pin_memory=self.use_pin_memory(),
-            collate_fn=collate,
             worker_init_fn=seed_worker,
             generator=torch.Generator().manual_seed(self.seed),
             persistent_workers=self.persistent_workers
             and self.num_workers > 0
             and loader_class is DataLoader,
         )
+        if shuffle and self.clip_windows > 1:
+            self._check_single_process()
+            clips = window_clips(ds.index.route, ds.index.start, self.params.seq_gap, self.clip_windows)
+            sampler = ClipBatchSampler(clips, self.batch_size, self.seed, drop_last=bool(drop))
+            return loader_class(ds, batch_sampler=sampler, collate_fn=collate_clips, **common)
+        return loader_class(
+            ds,
+            batch_size=self.batch_size,
+            sampler=EpochShuffleSampler(len(ds), self.seed) if shuffle else None,
+            shuffle=False,
+            drop_last=bool(drop),
+            collate_fn=collate,
+            **common,
+        )
+
+    def _check_single_process(self) -> None:
+        trainer = self.trainer
+        if trainer is not None and trainer.world_size > 1:
+            raise ValueError(
+                f"data.clip_windows={self.clip_windows} runs in one process only (its batch sampler does not "
+                f"shard across the {trainer.world_size} ranks): set data.clip_windows=1 for multi-GPU training"
+            )
 
     def use_pin_memory(self) -> bool:
         """``pin_memory`` as given, else (None) whether the attached trainer runs on CUDA."""
@@ -278,6 +297,7 @@ class Go2DataModule(L.LightningDataModule):
             "control_dim": self.control_dim,
             "invalid_points": self.invalid_points,
             "cache": self.cache,
+            "clip_windows": self.clip_windows,
             "splits": {},
         }
         for split in layout.SPLITS:

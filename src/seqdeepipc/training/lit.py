@@ -21,6 +21,7 @@ from seqdeepipc.data.layout import CLASS_NAMES
 from seqdeepipc.navigation.control import ControlPolicy
 from seqdeepipc.nets.blocks import IMAGENET_MEAN, IMAGENET_STD
 from seqdeepipc.training.bundle import BUNDLE_KEY, BUNDLE_VERSION
+from seqdeepipc.training.clips import PERCEPTION_FRAMES, clip_forward, clip_targets, is_clip_batch
 from seqdeepipc.training.losses import LOSS_TASKS, task_losses
 from seqdeepipc.training.metrics import METRIC_NAMES, MetricSet
 from seqdeepipc.training.weighting import TaskWeighting
@@ -63,6 +64,9 @@ class NavModule(L.LightningModule):
             format (faster convolutions on tensor-core GPUs; the same numbers up to rounding).
         input_probe: rewrites the network's inputs before every forward (``training.probes``; the
             evaluation's ``probe=``), the labels untouched; None feeds the batch as it is.
+        perception_frames: how a clip batch (``data.clip_windows`` > 1) scores segmentation and depth:
+            ``"distinct"`` once per distinct frame, ``"per_window"`` once per window slot as the authors
+            (``training.clips``). Batches of single windows are scored per slot either way.
     """
 
     def __init__(
@@ -74,8 +78,14 @@ class NavModule(L.LightningModule):
         out_dir: str | None = None,
         channels_last: bool = False,
         input_probe: Callable[[dict[str, Tensor]], dict[str, Tensor]] | None = None,
+        perception_frames: str = "distinct",
     ) -> None:
         super().__init__()
+        if perception_frames not in PERCEPTION_FRAMES:
+            raise ValueError(
+                f"training.perception_frames must be one of {PERCEPTION_FRAMES}, got {perception_frames!r}"
+            )
+        self.perception_frames = perception_frames
         self.input_probe = input_probe
         self.automatic_optimization = False
         self.channels_last = bool(channels_last)
@@ -115,8 +125,19 @@ class NavModule(L.LightningModule):
         return self.net(inputs)
 
     def _losses(self, batch: dict) -> tuple[dict[str, Tensor], dict[str, Tensor]]:
+        if is_clip_batch(batch):
+            return self._clip_losses(batch)
         outputs = self(batch)
         return outputs, task_losses(outputs, batch, self.loss_tasks)
+
+    def _clip_losses(self, batch: dict) -> tuple[dict[str, Tensor], dict[str, Tensor]]:
+        """A clip batch: each distinct frame encoded once (``training.clips``)."""
+        if self.input_probe is not None:
+            # a probe rewrites window slots, and one frame fills different slots of different windows
+            raise ValueError("a probe= cannot run on clip batches: set data.clip_windows=1")
+        outputs, encoded = clip_forward(self.net, tensors_of(batch), self.channels_last)
+        scored, targets = clip_targets(outputs, encoded, batch, self.perception_frames)
+        return outputs, task_losses(scored, targets, self.loss_tasks)
 
     def on_train_epoch_start(self) -> None:
         self.weighting.on_epoch_start()

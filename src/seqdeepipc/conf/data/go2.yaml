@@ -31,3 +31,7 @@ cache: packed
 cache_build: true   # false: refuse a missing or stale packed cache (with the reason) instead of packing
 cache_dtype: float32  # float16 halves points / depth in the cache (error: see README, Performance)
 cache_dir: null     # null: <root>/.seqdeepipc_cache (index and packed cache); set it for a read-only root
+# Training batches of clips: up to clip_windows consecutive windows of a route, seq_gap frames apart, so
+# that they share frames and each distinct frame is encoded once (data.clips, training.clips). 1 = single
+# windows in random order, as the authors.
+clip_windows: 1
