@@ -35,14 +35,28 @@ def store_uri(tracking_uri: str) -> str:
     return tracking_uri
 
 
-def prepare_store(tracking_uri: str | None) -> None:
-    """Create (and migrate) a SQLite store once, before runs start in parallel: two processes that open a
-    new store at once both run its schema migration, and one fails ("Online migration expected to match
-    one row")."""
-    if tracking_uri and str(tracking_uri).startswith("sqlite:///"):
-        from mlflow.tracking import MlflowClient
+def prepare_store(
+    tracking_uri: str | None, experiment_name: str | None = None, artifact_location: str | None = None
+) -> None:
+    """Create and migrate a SQLite store, and the experiment if named, once, under a file lock
+    (``<store>.lock`` beside the file), before a run touches it.
 
-        MlflowClient(store_uri(str(tracking_uri))).search_experiments(max_results=1)
+    Why: jobs that start together on a new store (a SLURM array, two terminals, a parallel launcher)
+    otherwise all run MLflow's schema migration and all but one die in it ("Online migration expected to
+    match one row ... 0 found"), and two that find no experiment both create it. Under the lock the first
+    job builds the store, the others wait and then only open it. Writes after that wait on each other
+    through SQLite's busy timeout, which MLflow sets for its sessions (20 s): no "database is locked".
+    """
+    if not (tracking_uri and str(tracking_uri).startswith("sqlite:///")):
+        return  # logger=none, or a server, which creates its own store
+    from filelock import FileLock
+    from mlflow.tracking import MlflowClient
+
+    uri = store_uri(str(tracking_uri))
+    with FileLock(uri.removeprefix("sqlite:///").split("?", 1)[0] + ".lock"):
+        client = MlflowClient(uri)  # opening a store creates and migrates it
+        if experiment_name and client.get_experiment_by_name(experiment_name) is None:
+            client.create_experiment(experiment_name, artifact_location=artifact_location)
 
 
 def artifact_uri(location: str | None, tracking_uri: str) -> str | None:
@@ -69,11 +83,13 @@ def make_logger(cfg: DictConfig, run_id: str | None = None) -> MLFlowLogger | No
         tags["sweep_id"] = os.environ["SEQDEEPIPC_SWEEP_ID"]
     if os.environ.get(RUN_KIND_ENV):
         tags["kind"] = os.environ[RUN_KIND_ENV]
+    artifacts = artifact_uri(lcfg.get("artifact_location"), str(lcfg.tracking_uri))
+    prepare_store(str(lcfg.tracking_uri), lcfg.experiment_name, artifacts)  # before MLflow opens it
     return MLFlowLogger(
         experiment_name=lcfg.experiment_name,
         run_name=lcfg.run_name,
         tracking_uri=store_uri(str(lcfg.tracking_uri)),
-        artifact_location=artifact_uri(lcfg.get("artifact_location"), str(lcfg.tracking_uri)),
+        artifact_location=artifacts,
         tags=tags if run_id is None else None,
         run_id=run_id,
     )
