@@ -252,7 +252,9 @@ class CommandHeads(nn.Module):
         if command.is_floating_point():
             raise ValueError("command must be an integer tensor (0 straight, 1 left, 2 right)")
         index = command.to(torch.int64)
-        if bool((index < 0).any()) or bool((index >= self.n_commands).any()):
+        # checked on the CPU only (on an accelerator the check would wait for the device every step; an
+        # out-of-range index fails in gather there)
+        if index.device.type == "cpu" and (bool((index < 0).any()) or bool((index >= self.n_commands).any())):
             raise ValueError(
                 "command values must be in 0.." + str(self.n_commands - 1) + ", got " + str(index)
             )

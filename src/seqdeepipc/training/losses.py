@@ -45,13 +45,19 @@ def bce_dice(pred: Tensor, target: Tensor) -> Tensor:
 
 
 def one_hot_frames(seg: Tensor, n_classes: int) -> Tensor:
-    """``... x H x W`` int64 class ids -> ``... x C x H x W`` float one-hot."""
+    """``... x H x W`` int64 class ids -> ``... x C x H x W`` float one-hot.
+
+    The range is checked on the CPU only: on an accelerator the check would wait for the device every
+    step, and the loader has already refused label files with unknown ids (``data.route.read_seg``).
+    """
     if seg.dtype != torch.int64:
         raise ValueError(f"seg labels must be int64 class ids, got dtype {seg.dtype}")
-    lo, hi = int(seg.min()), int(seg.max())
-    if lo < 0 or hi >= n_classes:
-        raise ValueError(f"seg labels must be in [0, {n_classes - 1}], got values in [{lo}, {hi}]")
-    return F.one_hot(seg, n_classes).movedim(-1, -3).float()
+    if seg.device.type == "cpu":
+        lo, hi = int(seg.min()), int(seg.max())
+        if lo < 0 or hi >= n_classes:
+            raise ValueError(f"seg labels must be in [0, {n_classes - 1}], got values in [{lo}, {hi}]")
+    classes = torch.arange(n_classes, device=seg.device).view(n_classes, 1, 1)
+    return (seg.unsqueeze(-3) == classes).float()
 
 
 def seg_loss(pred: Tensor, seg: Tensor) -> Tensor:

@@ -290,7 +290,7 @@ class MetricSet(Metric):
         for i, m in enumerate(self.means):
             values = frame[m.name].detach().to(self.value_sum.device)
             ok = ~torch.isnan(values)
-            self.value_sum[i] += values[ok].sum()
+            self.value_sum[i] += torch.where(ok, values, torch.zeros_like(values)).sum()  # no mask: no sync
             self.frames[i] += ok.sum()
         if any(m.pooled for m in self.specs):
             pred, labels = _seg_pair(outputs, batch)
