@@ -102,9 +102,15 @@ def clip_batch(k: int, n_windows: int, size: tuple[int, int] = SMALL) -> dict:
     """Windows w_i = frames i .. i + K - 1 of one route of n_windows + K - 1 frames, as a clip batch."""
     n_frames = n_windows + k - 1
     frames = make_batch(n_frames, 1, *size, seed=k)
-    batch = {key: torch.stack([frames[key][i : i + k, 0] for i in range(n_windows)]) for key in frames if frames[key].dim() == 5}
+    batch = {
+        key: torch.stack([frames[key][i : i + k, 0] for i in range(n_windows)])
+        for key in frames
+        if frames[key].dim() == 5
+    }
     batch.update({key: frames[key][:n_windows] for key in ("route_points", "speed", "command")})
-    batch["frame_first"] = torch.tensor([i * k for i in range(n_windows)] + [(n_windows - 1) * k + j for j in range(1, k)])
+    batch["frame_first"] = torch.tensor(
+        [i * k for i in range(n_windows)] + [(n_windows - 1) * k + j for j in range(1, k)]
+    )
     batch["frame_inverse"] = torch.arange(n_windows).view(-1, 1) + torch.arange(k).view(1, -1)
     return batch
 
@@ -125,7 +131,9 @@ def test_clip_forward_equals_the_windows_one_by_one(name):
     options = {"bev_rows": TINY[0], "bev_cols": TINY[1]} if "deepipc" in name else {}
     net = build_net(name, **options).eval().double()
     for k in (1, 3):
-        batch = {key: v.double() if v.dtype != torch.int64 else v for key, v in clip_batch(k, 3, TINY).items()}
+        batch = {
+            key: v.double() if v.dtype != torch.int64 else v for key, v in clip_batch(k, 3, TINY).items()
+        }
         with torch.no_grad():
             outputs, encoded = clip_forward(net, batch)
             for i in range(3):
@@ -146,7 +154,9 @@ def test_clip_losses_per_window_are_the_authors_and_distinct_counts_each_frame_o
     tasks = [t for t in LOSS_TASKS if t in net.tasks]
     labels = {**batch, "depth": batch["depth"] * 0 + 0.5}  # the depth target (the input keeps its NaN rows)
     with torch.no_grad():
-        plain = task_losses(net({key: v for key, v in batch.items() if not key.startswith("frame_")}), labels, tasks)
+        plain = task_losses(
+            net({key: v for key, v in batch.items() if not key.startswith("frame_")}), labels, tasks
+        )
         outputs, encoded = clip_forward(net, batch)
         per_window = task_losses(*clip_targets(outputs, encoded, labels, "per_window"), tasks)
         once = task_losses(*clip_targets(outputs, encoded, labels, "distinct"), tasks)

@@ -7,6 +7,7 @@ entry points, the tests and a notebook.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import os
 import sys
@@ -43,13 +44,29 @@ def default_root_dir() -> Path:
     return Path(os.environ.get("SEQDEEPIPC_ROOT") or Path.cwd()).resolve()
 
 
+@contextlib.contextmanager
+def own_hydra():
+    """Compose a config of its own, also inside a running Hydra app (a benchmark composing training
+    configs): the app's global Hydra is set aside for the while and put back."""
+    from hydra.core.global_hydra import GlobalHydra
+
+    state = GlobalHydra.instance()
+    running = state.hydra
+    state.clear()
+    try:
+        yield
+    finally:
+        state.clear()
+        state.hydra = running
+
+
 def compose_train(overrides: Sequence[str] = ()) -> DictConfig:
     """conf/train.yaml with ``overrides``, outside a Hydra run, its paths as ``seqdeepipc.train`` would
     resolve them: ``${hydra:runtime.cwd}`` has no value here, so an un-overridden ``paths.root_dir`` is
     set to :func:`default_root_dir` (after composing: a path needs no quoting that way)."""
     from hydra import compose, initialize_config_dir
 
-    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+    with own_hydra(), initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
         cfg = compose("train", overrides=list(overrides))
     if not any(o.split("=", 1)[0].lstrip("+~") == "paths.root_dir" for o in overrides):
         cfg.paths.root_dir = str(default_root_dir())

@@ -9,6 +9,7 @@ defaults:
   - trainer: default
   - callbacks: default
   - logger: mlflow
+  - speed: reference   # the training path (data.clip_windows, compile): reference or fast; the profiles pick
   - profile: paper
   - hydra: default
   - experiment: null

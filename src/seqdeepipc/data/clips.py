@@ -42,7 +42,9 @@ def window_clips(route: np.ndarray, start: np.ndarray, seq_gap: int, length: int
     clips: list[list[int]] = []
     current: list[int] = []
     for i in order.tolist():
-        follows = bool(current) and route[i] == route[current[-1]] and start[i] == start[current[-1]] + seq_gap
+        follows = (
+            bool(current) and route[i] == route[current[-1]] and start[i] == start[current[-1]] + seq_gap
+        )
         if not follows or len(current) == length:
             if current:
                 clips.append(current)

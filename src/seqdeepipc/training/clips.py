@@ -36,13 +36,17 @@ def distinct(x: Tensor, first: Tensor) -> Tensor:
     return x.flatten(0, 1).index_select(0, first)
 
 
-def clip_forward(net: nn.Module, inputs: dict[str, Tensor], channels_last: bool = False):
+def clip_forward(
+    net: nn.Module, inputs: dict[str, Tensor], channels_last: bool = False, encode=None, decide=None
+):
     """(outputs as ``net(inputs)`` gives them, the per-frame outputs of the N distinct frames).
 
-    A net that reads no camera frame (``blind``) runs its own forward; its per-frame outputs are empty.
+    ``encode`` / ``decide``: what runs ``net.encode_frame`` / ``net.decide`` (e.g. their compiled
+    versions); a net that reads no camera frame (``blind``) runs its own forward, with no per-frame outputs.
     """
+    encode, decide = encode or net.encode_frame, decide or net.decide
     if "rgb" not in net.input_keys:
-        return net(inputs), {}
+        return decide([], *decision_inputs(net, inputs)), {}
     first, inverse = inputs["frame_first"], inputs["frame_inverse"]
     rgb = inputs["rgb"]
     if rgb.dim() != 5 or tuple(inverse.shape) != tuple(rgb.shape[:2]):
@@ -50,12 +54,17 @@ def clip_forward(net: nn.Module, inputs: dict[str, Tensor], channels_last: bool 
             f"clip batch: frame_inverse {list(inverse.shape)} must be the B x K of rgb {list(rgb.shape)}"
         )
     empty = torch.zeros(0, device=rgb.device)
-    frames = {key: distinct(inputs[key], first) for key in ("rgb", "points", "depth") if key in net.input_keys}
+    frames = {
+        key: distinct(inputs[key], first) for key in ("rgb", "points", "depth") if key in net.input_keys
+    }
     if channels_last:  # the distinct frames are a fresh copy: lay it out NHWC once
         frames = {key: x.contiguous(memory_format=torch.channels_last) for key, x in frames.items()}
-    encoded = net.encode_frame(frames["rgb"], frames.get("points", empty), frames.get("depth", empty))
-    slots = [{name: t.index_select(0, inverse[:, j]) for name, t in encoded.items()} for j in range(inverse.shape[1])]
-    outputs = net.decide(slots, *decision_inputs(net, inputs))
+    encoded = encode(frames["rgb"], frames.get("points", empty), frames.get("depth", empty))
+    slots = [
+        {name: t.index_select(0, inverse[:, j]) for name, t in encoded.items()}
+        for j in range(inverse.shape[1])
+    ]
+    outputs = decide(slots, *decision_inputs(net, inputs))
     return outputs, encoded
 
 

@@ -67,6 +67,8 @@ class NavModule(L.LightningModule):
         perception_frames: how a clip batch (``data.clip_windows`` > 1) scores segmentation and depth:
             ``"distinct"`` once per distinct frame, ``"per_window"`` once per window slot as the authors
             (``training.clips``). Batches of single windows are scored per slot either way.
+        compile: run the network's ``forward``, ``encode_frame`` and ``decide`` through ``torch.compile``
+            (compiled on first use; the network itself, its state dict and checkpoints stay as they are).
     """
 
     def __init__(
@@ -79,6 +81,7 @@ class NavModule(L.LightningModule):
         channels_last: bool = False,
         input_probe: Callable[[dict[str, Tensor]], dict[str, Tensor]] | None = None,
         perception_frames: str = "distinct",
+        compile: bool = False,
     ) -> None:
         super().__init__()
         if perception_frames not in PERCEPTION_FRAMES:
@@ -92,6 +95,9 @@ class NavModule(L.LightningModule):
         if self.channels_last:
             net = net.to(memory_format=torch.channels_last)
         self.net = net
+        # plain functions, not submodules: the state dict keeps the network's own keys
+        calls = (net.forward, net.encode_frame, net.decide)
+        self._forward, self._encode, self._decide = (torch.compile(f) for f in calls) if compile else calls
         self.protocol = dict(protocol)
         self.loss_tasks = [t for t in LOSS_TASKS if t in net.tasks]
         self.weighting = weighting(tasks=self.loss_tasks)
@@ -122,7 +128,7 @@ class NavModule(L.LightningModule):
             for key in IMAGE_KEYS:
                 if key in inputs and inputs[key].dim() == 5:
                     inputs[key] = frames_channels_last(inputs[key])
-        return self.net(inputs)
+        return self._forward(inputs)
 
     def _losses(self, batch: dict) -> tuple[dict[str, Tensor], dict[str, Tensor]]:
         if is_clip_batch(batch):
@@ -135,7 +141,9 @@ class NavModule(L.LightningModule):
         if self.input_probe is not None:
             # a probe rewrites window slots, and one frame fills different slots of different windows
             raise ValueError("a probe= cannot run on clip batches: set data.clip_windows=1")
-        outputs, encoded = clip_forward(self.net, tensors_of(batch), self.channels_last)
+        outputs, encoded = clip_forward(
+            self.net, tensors_of(batch), self.channels_last, encode=self._encode, decide=self._decide
+        )
         scored, targets = clip_targets(outputs, encoded, batch, self.perception_frames)
         return outputs, task_losses(scored, targets, self.loss_tasks)
 
@@ -209,10 +217,11 @@ class NavModule(L.LightningModule):
         blended = self._blended_control(outputs, batch)
         scored = outputs if blended is None else {**outputs, "control_blended": blended}
         self.test_metrics.update(scored, batch)
-        frame = self.test_metrics.frame_values  # the per-frame values it accumulated, computed once
+        # the per-frame values it accumulated, computed once and copied to the host once per batch
+        frame = {k: v.detach().float().cpu().tolist() for k, v in self.test_metrics.frame_values.items()}
         for i, meta in enumerate(batch["meta"]):
             row = {"route": meta["route"], "stem": meta["stem"]}
-            row.update({k: float(v[i]) for k, v in frame.items()})
+            row.update({k: values[i] for k, values in frame.items()})
             self._test_rows.append(row)
         if len(self._figure_samples) < self.figures:
             keep = {k: (v[:1].detach().cpu() if isinstance(v, Tensor) else v[:1]) for k, v in batch.items()}
@@ -224,15 +233,18 @@ class NavModule(L.LightningModule):
         """PID (+ MLP) control, stepped frame by frame in test order; PID state reset per route if asked."""
         if "waypoints" not in outputs or "control" not in batch:
             return None
+        # the controller steps frame by frame on the host: one copy per batch, not one per frame
+        waypoints, speed = _float_cpu(outputs["waypoints"]), _float_cpu(batch["speed"])
+        control = _float_cpu(outputs["control"]) if "control" in outputs else None
         rows = []
         for i, meta in enumerate(batch["meta"]):
             if self.protocol["pid_reset_per_route"] and meta["route"] != self._last_route:
                 self.policy.reset()
             self._last_route = meta["route"]
-            mlp = outputs["control"][i : i + 1] if "control" in outputs else None
-            u, _ = self.policy.step(outputs["waypoints"][i : i + 1], mlp, batch["speed"][i : i + 1, 0])
+            mlp = control[i : i + 1] if control is not None else None
+            u, _ = self.policy.step(waypoints[i : i + 1], mlp, speed[i : i + 1, 0])
             rows.append(u)
-        return torch.cat(rows, dim=0)
+        return torch.cat(rows, dim=0).to(outputs["waypoints"].device)
 
     def on_test_epoch_end(self) -> None:
         self.log_dict({f"test/{k}": v for k, v in self.test_metrics.compute().items()})

@@ -3,6 +3,9 @@
 # From scratch (pretrained off) the paper's lr 1e-4 with a plateau patience of 5 epochs barely moves the
 # control heads in 500 steps; the quick profile trains 10x faster and halves the lr after one flat epoch.
 # Everything else (AdamW, the plateau schedule on the unweighted val total, MGN) is the variant's protocol.
+defaults:
+  - override /speed: fast   # the fast training path: the same windows seen, each distinct frame encoded once
+  - _self_
 data:
   batch_size: 5
   input_size: [64, 128]

@@ -1,0 +1,6 @@
+# @package _global_
+# The training path as the authors run it: batches of single windows (each window encodes its K frames),
+# eager. bench what=fit measures the fast path against it (docs/performance.md).
+data:
+  clip_windows: 1
+compile: false
