@@ -4,7 +4,8 @@ import json
 
 import pytest
 
-from seqdeepipc.demo import main, with_defaults
+from seqdeepipc.config import with_defaults
+from seqdeepipc.demo import main
 
 
 def test_with_defaults_keeps_what_the_user_sets():

@@ -39,6 +39,12 @@ def check_seq(k) -> int:
     return value
 
 
+def clip_windows_for(k, batch_size) -> int:
+    """The fast path's ``data.clip_windows``: one clip a batch when windows share frames (K > 1); at
+    K = 1 no two windows share one, and a clip would only make the batch less varied."""
+    return int(batch_size) if check_seq(k) > 1 else 1
+
+
 def default_root_dir() -> Path:
     """``paths.root_dir`` as conf/paths/default.yaml resolves it in a run: $SEQDEEPIPC_ROOT, else the cwd."""
     return Path(os.environ.get("SEQDEEPIPC_ROOT") or Path.cwd()).resolve()
@@ -71,6 +77,12 @@ def compose_train(overrides: Sequence[str] = ()) -> DictConfig:
     if not any(o.split("=", 1)[0].lstrip("+~") == "paths.root_dir" for o in overrides):
         cfg.paths.root_dir = str(default_root_dir())
     return cfg
+
+
+def with_defaults(defaults: Sequence[str], argv: Sequence[str]) -> list[str]:
+    """``defaults`` (``key=value``) whose key ``argv`` does not set, then ``argv``."""
+    keys = {a.split("=", 1)[0] for a in argv}
+    return [d for d in defaults if d.split("=", 1)[0] not in keys] + list(argv)
 
 
 def split_list(value) -> list | None:
@@ -198,6 +210,6 @@ def _store_help() -> None:
     ConfigStore.instance().store(group="hydra/help", name="seqdeepipc", node=OmegaConf.load(HELP_CONFIG))
 
 
-for _name, _fn in {"check_seq": check_seq, "pid": _pid}.items():
+for _name, _fn in {"check_seq": check_seq, "clip_windows_for": clip_windows_for, "pid": _pid}.items():
     if not OmegaConf.has_resolver(_name):
         OmegaConf.register_new_resolver(_name, _fn)

@@ -2,8 +2,10 @@
 
 Trains the default model (the paper's own, Seq-DeepIPC) with K = 3 under ``profile=demo`` (the quick
 profile shortened to fit 15 minutes on 2 cores, ``conf/profile/demo.yaml``) on the synthetic dataset,
-tests it on the held-out routes, exports the best checkpoint to TorchScript for the robot
-(``<run>/export``, also logged to the run), and prints the metrics and where the run is in MLflow. Extra ``key=value`` arguments are passed
+tests it on the held-out routes, sets its test metrics beside the trivial baselines (mean waypoints, mean
+control, majority class, mean depth; fitted on the training routes) in a table and a bar chart
+(``<run>/baselines.png``), exports the best checkpoint to TorchScript for the robot (``<run>/export``,
+also logged to the run), and prints the metrics and where the run is in MLflow. Extra ``key=value`` arguments are passed
 to ``seqdeepipc.train`` (e.g. ``python -m seqdeepipc.demo model=<name>``); ``paths.*`` ones also to the
 export. ONNX is left to ``make export`` (the parity check often refuses it on CPU builds).
 """
@@ -17,11 +19,41 @@ import sys
 import time
 from pathlib import Path
 
-from seqdeepipc.config import compose_train
+from seqdeepipc.config import compose_train, with_defaults
 from seqdeepipc.study.ui_links import print_run_links
 from seqdeepipc.training.tracking import RUN_KIND_ENV
 
 DEFAULTS = ["seq=3", "profile=demo"]  # the model: train.yaml's default
+
+
+def compare_to_baselines(cfg, result: dict, run_dir: Path) -> bool:
+    """Print the learning check's table for this run beside the trivial baselines, draw its bars into
+    ``<run>/baselines.png``; True when the model beats them on every head it has."""
+    from hydra.utils import instantiate
+
+    from seqdeepipc import learning_check as check
+    from seqdeepipc.training.baselines import trivial_baselines
+    from seqdeepipc.training.figures import save_baseline_ratios
+
+    baseline = trivial_baselines(
+        instantiate(cfg.data), float(cfg.variant.turn_sign), bool(cfg.variant.pid_reset_per_route)
+    )
+    row = {"model": f"{result['model']} K={result['seq']}", "metrics": result["metrics"]}
+    print("\nBeside the trivial baselines (test routes):\n" + check.table([row], baseline))
+    figure = save_baseline_ratios(
+        [row], baseline, check.JUDGED, check.HIGHER_IS_BETTER, check.CLEAR_MARGIN, run_dir / "baselines.png"
+    )
+    print(f"bar chart: {figure}")
+    verdicts = {
+        c: check.verdict(c, result["metrics"][f"test/{c}"], baseline[f"test/{c}"])
+        for c in check.JUDGED
+        if f"test/{c}" in result["metrics"] and f"test/{c}" in baseline
+    }
+    beaten = [c for c, v in verdicts.items() if v != "✗"]
+    print(
+        f"beats the trivial baselines on {len(beaten)} of its {len(verdicts)} heads ({', '.join(verdicts)})"
+    )
+    return len(beaten) == len(verdicts)
 
 
 def newest_result(log_dir: Path, since: float) -> Path:
@@ -29,12 +61,6 @@ def newest_result(log_dir: Path, since: float) -> Path:
     if not results:
         raise FileNotFoundError(f"no result.json under {log_dir}/runs written by this demo")
     return max(results, key=lambda p: p.stat().st_mtime)
-
-
-def with_defaults(defaults: list[str], argv: list[str]) -> list[str]:
-    """``defaults`` (``key=value``) whose key ``argv`` does not set, then ``argv``."""
-    keys = {a.split("=", 1)[0] for a in argv}
-    return [d for d in defaults if d.split("=", 1)[0] not in keys] + argv
 
 
 def main(argv: list[str]) -> int:
@@ -61,6 +87,8 @@ def main(argv: list[str]) -> int:
     for key in sorted(k for k in result["metrics"] if k.startswith("test/")):
         print(f"  {key:26s} {result['metrics'][key]:.4f}")
     run_dir = result_path.parent
+    if "test/wp_mae" in result["metrics"] or "test/ctrl_mae" in result["metrics"]:
+        compare_to_baselines(cfg, result, run_dir)
     export_cmd = [
         sys.executable, "-m", "seqdeepipc.export", f"ckpt_path={run_dir / 'checkpoints' / 'best.ckpt'}",
         f"out_dir={run_dir / 'export'}", "format=torchscript", *[a for a in argv if a.startswith("paths.")],

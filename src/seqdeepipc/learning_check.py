@@ -21,8 +21,7 @@ from pathlib import Path
 
 from hydra.utils import instantiate
 
-from seqdeepipc.config import compose_train
-from seqdeepipc.demo import with_defaults
+from seqdeepipc.config import compose_train, with_defaults
 from seqdeepipc.nets.registry import get_spec, list_models
 from seqdeepipc.training.baselines import reference_baselines
 from seqdeepipc.training.figures import save_baseline_ratios

@@ -70,6 +70,7 @@ def build_module(cfg: DictConfig, net: torch.nn.Module, out_dir: Path) -> NavMod
         input_probe=make_probe(cfg.get("probe"), cfg.data.invalid_points, cfg.data.depth_range_m),
         perception_frames=str(cfg.get("perception_frames", "distinct")),
         compile=config_flag(cfg, "compile"),
+        adamw=str(cfg.get("adamw", "default")),
     )
 
 

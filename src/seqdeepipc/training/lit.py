@@ -42,6 +42,10 @@ def frames_channels_last(x: Tensor) -> Tensor:
     return x.permute(1, 0, 3, 4, 2).contiguous().permute(1, 0, 4, 2, 3)
 
 
+# AdamW's implementations (torch.optim.AdamW's switches): one update rule, different kernels
+ADAMW_IMPLEMENTATIONS = {"default": {}, "foreach": {"foreach": True}, "fused": {"fused": True}}
+
+
 def grad_scale_of(trainer) -> float:
     """The loss scale of the trainer's GradScaler (``16-mixed``), 1.0 without one."""
     scaler = getattr(getattr(trainer, "precision_plugin", None), "scaler", None)
@@ -69,6 +73,8 @@ class NavModule(L.LightningModule):
             (``training.clips``). Batches of single windows are scored per slot either way.
         compile: run the network's ``forward``, ``encode_frame`` and ``decide`` through ``torch.compile``
             (compiled on first use; the network itself, its state dict and checkpoints stay as they are).
+        adamw: AdamW's implementation, ``"default"`` (torch's choice for the device), ``"foreach"``
+            (multi-tensor) or ``"fused"``: the same update, computed in fewer passes.
     """
 
     def __init__(
@@ -82,6 +88,7 @@ class NavModule(L.LightningModule):
         input_probe: Callable[[dict[str, Tensor]], dict[str, Tensor]] | None = None,
         perception_frames: str = "distinct",
         compile: bool = False,
+        adamw: str = "default",
     ) -> None:
         super().__init__()
         if perception_frames not in PERCEPTION_FRAMES:
@@ -89,6 +96,9 @@ class NavModule(L.LightningModule):
                 f"training.perception_frames must be one of {PERCEPTION_FRAMES}, got {perception_frames!r}"
             )
         self.perception_frames = perception_frames
+        if adamw not in ADAMW_IMPLEMENTATIONS:
+            raise ValueError(f"adamw must be one of {tuple(ADAMW_IMPLEMENTATIONS)}, got {adamw!r}")
+        self.adamw_options = ADAMW_IMPLEMENTATIONS[adamw]
         self.input_probe = input_probe
         self.automatic_optimization = False
         self.channels_last = bool(channels_last)
@@ -275,7 +285,9 @@ class NavModule(L.LightningModule):
     # ------------------------------------------------------------------------------------- optimisation
     def configure_optimizers(self):
         p = self.protocol
-        optimizer = torch.optim.AdamW(self.net.parameters(), lr=p["lr"], weight_decay=p["weight_decay"])
+        optimizer = torch.optim.AdamW(
+            self.net.parameters(), lr=p["lr"], weight_decay=p["weight_decay"], **self.adamw_options
+        )
         scheduler = torch.optim.lr_scheduler.ReduceLROnPlateau(
             optimizer, mode="min", factor=p["lr_factor"], patience=p["lr_patience"], min_lr=p["min_lr"]
         )

@@ -4,3 +4,4 @@
 data:
   clip_windows: 1
 compile: false
+adamw: default      # torch's choice: a per-parameter loop on the CPU, multi-tensor (foreach) on CUDA
