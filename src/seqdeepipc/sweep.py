@@ -174,16 +174,13 @@ def create_parent_run(config: DictConfig, sweep_dir: Path, sweep_id: str) -> str
     from seqdeepipc.training import tracking
 
     uri = tracking.store_uri(str(config.logger.tracking_uri))
-    client = MlflowClient(uri)
     name = config.logger.experiment_name
+    artifacts = tracking.artifact_uri(config.logger.get("artifact_location"), str(config.logger.tracking_uri))
+    tracking.prepare_store(str(config.logger.tracking_uri), name, artifacts)  # two sweeps at once: one creates
+    client = MlflowClient(uri)
     experiment = client.get_experiment_by_name(name)
-    if experiment is None:
-        experiment_id = client.create_experiment(
-            name,
-            artifact_location=tracking.artifact_uri(
-                config.logger.get("artifact_location"), str(config.logger.tracking_uri)
-            ),
-        )
+    if experiment is None:  # a tracking server: prepare_store leaves it to the server
+        experiment_id = client.create_experiment(name, artifact_location=artifacts)
     else:
         experiment_id = experiment.experiment_id
     overrides = [str(o) for o in OmegaConf.to_container(config.hydra.overrides.task, resolve=False)]
