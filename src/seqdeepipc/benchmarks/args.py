@@ -47,7 +47,9 @@ DEFAULTS = {
     "frames": (60, 30),
 }
 QUICK = {key: quick for key, (_, quick) in DEFAULTS.items()}
-LISTS = ("what", "models", "seq", "device", "workers", "cache", "variants", "fusions")
+LISTS = ("what", "models", "seq", "device", "workers", "cache", "variants", "fusions", "heads")
+# the exported head sets (seqdeepipc.export.drive.HEADS); a ``heads`` entry may add optimisations with "+"
+HEADS = ("full", "drive")
 
 
 def registered_models(study_only: bool = False) -> list[str]:
@@ -88,6 +90,8 @@ class BenchArgs:
     matmul_n: int | None = None  # None = 2048 on CPU, 8192 on CUDA (benchmarks.training.MATMUL_N)
     variants: list[str] | None = None  # None = fp32 on CPU, all four on CUDA
     fusions: list[str] = field(default_factory=lambda: list(FUSIONS))
+    # the artifacts the scripted latencies time, interleaved: full, drive, drive+freeze, full+fold+channels_last, ...
+    heads: list[str] = field(default_factory=lambda: ["full"])
     quick: bool = False
     profile: bool = False
 
@@ -142,6 +146,7 @@ PARSERS: dict[str, Any] = {
     "workers": _ints,
     "variants": _strs,
     "fusions": _strs,
+    "heads": _strs,
     "cache": _strs,
     "quick": _bool,
     "profile": _bool,
@@ -215,6 +220,33 @@ def from_config(cfg: Any) -> BenchArgs:
     return args
 
 
+def split_heads(label: str) -> tuple[str, list[str]]:
+    """``"drive+freeze+channels_last"`` -> ("drive", ["freeze", "channels_last"])."""
+    heads, *optimize = label.split("+")
+    return heads, optimize
+
+
+def _check_heads(labels: list[str]) -> None:
+    if not labels:
+        raise SystemExit(f"bench: heads= is empty; expected some of {', '.join(HEADS)} (+ optimisations)")
+    for label in labels:
+        heads, optimize = split_heads(label)
+        if heads not in HEADS:
+            raise SystemExit(
+                f"bench: unknown heads={label}; expected {' or '.join(HEADS)}, optionally +freeze, +fold, "
+                "+channels_last (e.g. drive+freeze)"
+            )
+        if optimize:
+            from seqdeepipc.export.drive import check_optimize  # torch: only when asked for
+
+            try:
+                check_optimize(optimize)
+            except ValueError as e:
+                raise SystemExit(f"bench: heads={label}: {e}") from None
+    if len(set(labels)) != len(labels):
+        raise SystemExit(f"bench: heads={','.join(labels)} names an artifact twice")
+
+
 def _check(args: BenchArgs) -> None:
     for key, choices in CHOICES.items():
         choices = choices() if callable(choices) else choices
@@ -228,6 +260,7 @@ def _check(args: BenchArgs) -> None:
             )
         if not values:
             raise SystemExit(f"bench: {key}= is empty; expected some of {', '.join(choices)}")
+    _check_heads(args.heads)
     h, w = args.size
     if h <= 0 or w <= 0 or h % 32 or w % 32:
         raise SystemExit(f"bench: size={h}x{w}: H and W must be positive multiples of 32 (e.g. 128x256)")

@@ -27,6 +27,9 @@ matmul_n: null     # n of the n x n matmuls of the peak (`matmul`, `train`'s sha
                    # A CPU without native bf16 (no AVX512-BF16 / AMX) emulates it: bf16 at 2048 takes minutes there
 variants: null     # fp32, bf16, fp32_cl, bf16_cl (bf16 autocast and/or channels_last); null = fp32 on CPU, all four on CUDA
 fusions: [ema, sum]  # temporal fusions of the BEV nets timed by `streaming`
+heads: [full]      # the artifacts `torchscript` and `streaming` time, interleaved: full (every output) and/or drive (export
+                   # heads=drive: no training-only decoders), each optionally +freeze, +fold, +channels_last (export optimize=);
+                   # with full and others, results.md gives each one's latency / full's (per-round ratios, median / min / max)
 quick: false       # true: the same measurements with the fewest repeats (explicit values still win)
 profile: false     # true: torch.profiler top-ops tables per measured step into <out>/profiles/
 
