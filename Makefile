@@ -117,15 +117,21 @@ space   := $(empty) $(empty)
 RUNTIME_PYTHONS = $(abspath $(wildcard .venv-runtime-*/bin/python))
 CHECK_RUNTIMES = $(if $(RUNTIME_PYTHONS),check_runtimes=[$(subst $(space),$(comma),$(strip $(RUNTIME_PYTHONS)))])
 
-export: $(STAMP)  ## TorchScript (+ ONNX) artifact of a checkpoint: make export CKPT=path [TORCH=robot's version] [ARGS=...]
+# heads=drive (or HEADS=drive): the artifact without the decoders that feed only a training loss (docs/deploy.md);
+# OPTIMIZE=freeze,channels_last (or optimize=...): the export's optimisations.
+EXPORT_HEADS    = $(or $(HEADS),$(heads))
+EXPORT_OPTIMIZE = $(or $(OPTIMIZE),$(optimize))
+EXPORT_OPTIONS  = $(if $(EXPORT_HEADS),heads=$(EXPORT_HEADS)) $(if $(EXPORT_OPTIMIZE),optimize=[$(EXPORT_OPTIMIZE)])
+
+export: $(STAMP)  ## TorchScript (+ ONNX) artifact of a checkpoint: make export CKPT=path [heads=drive] [OPTIMIZE=...] [TORCH=robot's version] [ARGS=...]
 ifeq ($(TORCH),)
-	$(PY) -m seqdeepipc.export ckpt_path=$(CKPT) $(CHECK_RUNTIMES) $(ARGS)
+	$(PY) -m seqdeepipc.export ckpt_path=$(CKPT) $(EXPORT_OPTIONS) $(CHECK_RUNTIMES) $(ARGS)
 else
 	test -x .venv-export-$(TORCH)/bin/python || python3 -m venv .venv-export-$(TORCH)
 	.venv-export-$(TORCH)/bin/pip install -q torch==$(TORCH) torchvision numpy pyyaml 'hydra-core>=1.3.2,<1.4'
 	.venv-export-$(TORCH)/bin/pip install -q --no-deps --force-reinstall .
 	cd /tmp && $(CURDIR)/.venv-export-$(TORCH)/bin/python -m seqdeepipc.export ckpt_path=$(abspath $(CKPT)) \
-		paths.log_dir=$(CURDIR)/logs mlflow=false format=torchscript $(CHECK_RUNTIMES) $(ARGS)
+		paths.log_dir=$(CURDIR)/logs mlflow=false format=torchscript $(EXPORT_OPTIONS) $(CHECK_RUNTIMES) $(ARGS)
 endif
 
 # The onboard runtime with torch + numpy only: .venv-runtime-<TORCH> (pip install torch==TORCH numpy, then

@@ -335,3 +335,81 @@ def test_summary_row_per_model_and_k():
     ]
     (row,) = [line for line in summary_markdown(records).splitlines() if line.startswith("| cpu")]
     assert row == "| cpu | seq_deepipc | 3 | 12.29 | - | - | - | - | 80.0 | - | 30.0 / - | - | - |"
+
+
+# ------------------------------------------------------------------------------- full vs drive artifact
+def test_parse_heads_with_optimisations_and_refusals():
+    assert parse_args([]).heads == ["full"]
+    args = parse_args(["heads=full,drive,drive+freeze+channels_last"])
+    assert args.heads == ["full", "drive", "drive+freeze+channels_last"]
+    for argv, message in (
+        (["heads=half"], "unknown heads=half"),
+        (["heads=drive+fast"], r"heads=drive\+fast: optimize must list"),
+        (["heads=drive,drive"], "names an artifact twice"),
+        (["heads="], "heads= is empty"),
+    ):
+        with pytest.raises(SystemExit, match=message):
+            parse_args(argv)
+
+
+def test_full_and_drive_artifacts_timed_in_the_same_rounds(tmp_path):
+    """heads=full,drive: every scripted record names its heads, and each drive latency has a per-round
+    ratio to the full one's (the forward at every K and the scripted streaming step)."""
+    out = tmp_path / "bench"
+    argv = ["models=aim_mt", "seq=1,3", "what=torchscript,streaming", "heads=full,drive", f"out={out}"]
+    records = bench.main(argv + TINY_ARGS)
+    timed = [r for r in records if r["what"] in ("torchscript", "streaming")]
+    assert {(r["what"], r.get("mode"), r["seq"], r["heads"]) for r in timed} == {
+        ("torchscript", None, 1, "full"),
+        ("torchscript", None, 3, "full"),
+        ("torchscript", None, 1, "drive"),
+        ("torchscript", None, 3, "drive"),
+        ("streaming", "eager", 1, "full"),
+        ("streaming", "eager", 3, "full"),
+        ("streaming", "torchscript", 1, "full"),
+        ("streaming", "torchscript", 3, "full"),
+        ("streaming", "torchscript", 1, "drive"),
+        ("streaming", "torchscript", 3, "drive"),
+    }
+    assert all(r["optimize"] == "none" for r in timed)
+    ratios = [r for r in records if r["what"] == "ratio_to_full"]
+    assert sorted((r["of"], r["seq"]) for r in ratios) == [
+        ("streaming", 1), ("streaming", 3), ("torchscript", 1), ("torchscript", 3),
+    ]  # fmt: skip
+    for r in ratios:
+        assert r["unit"] == "x" and r["heads"] == "drive" and r["min"] <= r["median"] <= r["max"]
+        drive = next(
+            t for t in timed if t["what"] == r["of"] and t["seq"] == r["seq"] and t["heads"] == "drive"
+        )
+        assert r["ms"] == drive["median"]
+    md = (out / "results.md").read_text()
+    assert (
+        "## Artifacts against the full one" in md and "| aim_mt | 1 | torchscript | - | cpu | drive |" in md
+    )
+    # the summary and the TorchScript <= eager target read the full artifact only
+    (row,) = [line for line in md.splitlines() if line.startswith("| cpu | aim_mt | 1 |")]
+    full_ts = next(t for t in timed if t["what"] == "torchscript" and t["seq"] == 1 and t["heads"] == "full")
+    assert f"| {full_ts['median']:.1f} |" in row
+
+
+def test_drive_target_from_the_per_round_ratios():
+    def ratio(median, lo, hi, optimize="none", seq=1, model="seq_deepipc"):
+        return _r("ratio_to_full", model, seq, median, lo, hi, unit="x", of="torchscript", mode="torchscript",
+                  heads="drive", optimize=optimize, variant="fp32", fusion="ema", ms=70.0, full_ms=100.0)  # fmt: skip
+
+    records = [
+        ratio(0.70, 0.65, 0.72),
+        ratio(0.72, 0.60, 0.80, optimize="freeze"),
+        ratio(0.80, 0.78, 0.82, optimize="fold+channels_last"),
+        ratio(0.50, 0.40, 0.60, seq=3),  # K=3: not the target's
+        ratio(0.50, 0.40, 0.60, model="aim_mt"),  # not the proposed model
+    ]
+    checks = [c for c in evaluate_targets(records) if c.target.startswith("drive artifact")]
+    assert [(c.subject, c.status) for c in checks] == [
+        ("seq_deepipc torchscript ema cpu drive", "met"),
+        ("seq_deepipc torchscript ema cpu drive+freeze", "met (within noise)"),
+        ("seq_deepipc torchscript ema cpu drive+fold+channels_last", "missed"),
+    ]
+    assert checks[0].value == pytest.approx(0.70) and checks[0].limit == "<= 0.75x"
+    assert "per-round ratio 0.65..0.72" in checks[0].numbers
+    assert not [c for c in evaluate_targets(SYNTHETIC) if c.target.startswith("drive artifact")]

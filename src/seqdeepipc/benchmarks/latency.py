@@ -5,10 +5,17 @@ Streaming is what a robot runs: each control step encodes only the newest frame
 cache. With ``temporal_fusion="ema"`` ``decide`` runs the BEV encoder once on the EMA of the K cached
 BEV maps; with ``"sum"`` each cached frame already holds its BEV features, so ``decide`` only sums.
 The full forward instead re-encodes all K frames every step (the paper's 44 -> 16 frames/s).
+
+``heads=`` picks the scripted artifacts: ``full`` (the net as exported by default) and/or ``drive``
+(export ``heads=drive``: without the training-only decoders), each optionally with the export's
+optimisations (``drive+freeze``, ``drive+fold+channels_last``). They are timed in the same interleaved
+rounds, and each one's latency over the full artifact's in the same round gives a ``ratio_to_full``
+record (per-round ratios: median / min / max).
 """
 
 from __future__ import annotations
 
+import statistics
 from collections import deque
 from pathlib import Path
 from typing import Any
@@ -17,9 +24,10 @@ import torch
 from torch import Tensor
 
 from seqdeepipc.benchmarks import models
-from seqdeepipc.benchmarks.args import BenchArgs
+from seqdeepipc.benchmarks.args import BenchArgs, split_heads
 from seqdeepipc.benchmarks.common import Variant, profile_table, record, time_interleaved
 from seqdeepipc.benchmarks.inputs import frame_inputs, random_batch, to_device
+from seqdeepipc.export.drive import export_net, script_for_export
 
 SCRIPTED_EXTRA_WARMUP = 2  # the profiling executor specialises the graph on its first calls
 STREAM_POOL = 4  # distinct frames cycled through, so each step sees a new frame
@@ -107,10 +115,42 @@ def _profile_path(args: BenchArgs, *parts: Any) -> Path:
     return args.out / "profiles" / ("_".join(str(p) for p in parts if p is not None) + ".txt")
 
 
+def _artifact(model: str, size: tuple[int, int], device: str, fusion: str | None, layout: str, label: str):
+    """The scripted net an export of ``label`` writes: ``full`` is the shared scripted net; ``drive`` and
+    the optimised ones are built by the export's own functions (:mod:`seqdeepipc.export.drive`)."""
+    if label == "full":
+        return models.get_scripted(model, size, device, fusion, layout).eval()
+    heads, optimize = split_heads(label)
+    net = models.get_net(model, size, device, fusion, layout).eval()
+    return script_for_export(export_net(net, heads), optimize).eval()
+
+
+def _heads_fields(label: str) -> dict[str, str]:
+    heads, optimize = split_heads(label)
+    return {"heads": heads, "optimize": "+".join(optimize) or "none"}
+
+
+def _ratio_records(
+    of: str, times: dict[tuple, list[float]], extras: dict[tuple, dict]
+) -> list[dict[str, Any]]:
+    """Each artifact's latency over the full artifact's in the same round (keys (mode, k, label))."""
+    records = []
+    for key, values in times.items():
+        mode, k, label = key
+        full = times.get((mode, k, "full"))
+        if label == "full" or full is None:
+            continue
+        ratios = [v / f for v, f in zip(values, full)]
+        extra = dict(extras[key])
+        extra.update(of=of, mode=mode, ms=statistics.median(values), full_ms=statistics.median(full))
+        records.append(record("ratio_to_full", k, ratios, "x", **extra))
+    return records
+
+
 def _time(args: BenchArgs, device: str, runners: dict[tuple, Any]) -> dict[tuple, list[float]]:
-    """Interleaved timing of runners keyed (mode, k); scripted ones get extra warm-up calls first."""
-    for (mode, _), run in runners.items():
-        if mode == "torchscript":
+    """Interleaved timing of runners keyed (mode, k, ...); scripted ones get extra warm-up calls first."""
+    for key, run in runners.items():
+        if key[0] == "torchscript":
             for _ in range(SCRIPTED_EXTRA_WARMUP):
                 run()
     return time_interleaved(runners, device, args.warmup, args.repeats, args.min_time)
@@ -128,17 +168,26 @@ def _full_forward(args: BenchArgs, modes: list[str]) -> list[dict[str, Any]]:
                     continue
                 runners = {}
                 for mode in run_modes:
-                    get = models.get_scripted if mode == "torchscript" else models.get_net
-                    net = get(model, args.size, device, fusion, variant.layout).eval()
-                    for k in args.seq:
-                        runners[(mode, k)] = _full_runner(net, k, device, args.size, variant)
+                    for label in args.heads if mode == "torchscript" else ["full"]:
+                        if mode == "torchscript":
+                            net = _artifact(model, args.size, device, fusion, variant.layout, label)
+                        else:
+                            net = models.get_net(model, args.size, device, fusion, variant.layout).eval()
+                        for k in args.seq:
+                            runners[(mode, k, label)] = _full_runner(net, k, device, args.size, variant)
                 times = _time(args, device, runners)
-                for (mode, k), run in runners.items():
+                extras = {}
+                for (mode, k, label), run in runners.items():
                     extra = _extras(args, model, device, variant, fusion)
-                    records.append(record(mode, k, times[(mode, k)], "ms", **extra))
+                    extra.update(_heads_fields(label))
+                    extras[(mode, k, label)] = extra
+                    records.append(record(mode, k, times[(mode, k, label)], "ms", **extra))
                     if args.profile:
-                        path = _profile_path(args, mode, model, f"K{k}", device, variant.name)
-                        profile_table(run, device, path, f"{mode} {model} K={k} {device} {variant.name}")
+                        tag = None if label == "full" else label
+                        path = _profile_path(args, mode, model, f"K{k}", device, variant.name, tag)
+                        title = f"{mode} {model} K={k} {device} {variant.name}" + (f" {tag}" if tag else "")
+                        profile_table(run, device, path, title)
+                records += _ratio_records("torchscript", times, extras)
     return records
 
 
@@ -165,18 +214,28 @@ def bench_streaming(args: BenchArgs) -> list[dict[str, Any]]:
                     flags = models.get_net(model, args.size, device, fusion, variant.layout).eval()
                     runners = {}
                     for mode in ["eager"] + ([] if variant.bf16 else ["torchscript"]):
-                        if mode == "torchscript":
-                            net = models.get_scripted(model, args.size, device, fusion, variant.layout).eval()
-                        else:
-                            net = flags
-                        for k in args.seq:
-                            runners[(mode, k)] = streaming_runner(net, flags, k, device, args.size, variant)
+                        for label in args.heads if mode == "torchscript" else ["full"]:
+                            if mode == "torchscript":
+                                net = _artifact(model, args.size, device, fusion, variant.layout, label)
+                            else:
+                                net = flags
+                            for k in args.seq:
+                                run = streaming_runner(net, flags, k, device, args.size, variant)
+                                runners[(mode, k, label)] = run
                     times = _time(args, device, runners)
-                    for (mode, k), run in runners.items():
+                    extras = {}
+                    for (mode, k, label), run in runners.items():
                         extra = _extras(args, model, device, variant, fusion)
-                        records.append(record("streaming", k, times[(mode, k)], "ms", mode=mode, **extra))
+                        extra.update(_heads_fields(label))
+                        extras[(mode, k, label)] = extra
+                        values = times[(mode, k, label)]
+                        records.append(record("streaming", k, values, "ms", mode=mode, **extra))
                         if args.profile:
-                            parts = ("streaming", model, f"K{k}", fusion, mode, device, variant.name)
+                            tag = None if label == "full" else label
+                            parts = ("streaming", model, f"K{k}", fusion, mode, device, variant.name, tag)
                             title = f"streaming {mode} {model} K={k} fusion={fusion} {device} {variant.name}"
-                            profile_table(run, device, _profile_path(args, *parts), title)
+                            profile_table(
+                                run, device, _profile_path(args, *parts), title + (f" {tag}" if tag else "")
+                            )
+                    records += _ratio_records("streaming", times, extras)
     return records

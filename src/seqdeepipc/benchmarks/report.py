@@ -18,6 +18,7 @@ BEV_SHARE_PCT = 5.0
 PACKED_FACTOR = 10.0  # packed loader >= 10 x the raw loader (K=3, 2 workers)
 PACKED_RATE = 1000.0  # samples/s
 CACHE_MB_PER_FRAME = 0.7
+DRIVE_RATIO = 0.75  # the drive artifact's K=1 latency <= 0.75 x the full artifact's (the proposed model)
 
 
 def _cell(value: Any) -> str:
@@ -44,6 +45,18 @@ def select(records: list[dict[str, Any]], **match: Any) -> list[dict[str, Any]]:
 def _one(records: list[dict[str, Any]], **match: Any) -> dict[str, Any] | None:
     found = select(records, **match)
     return found[0] if found else None
+
+
+def is_full_artifact(r: dict[str, Any]) -> bool:
+    """A record of the full network as exported by default (records before ``heads`` count as full)."""
+    return r.get("heads", "full") == "full" and r.get("optimize", "none") == "none"
+
+
+def heads_label(r: dict[str, Any]) -> str:
+    """``drive``, ``drive+freeze``, ... of a record; ``full`` for the default artifact."""
+    heads = str(r.get("heads", "full"))
+    optimize = r.get("optimize", "none")
+    return heads if optimize in (None, "none") else f"{heads}+{optimize}"
 
 
 # ----------------------------------------------------------------------------------------------- targets
@@ -108,12 +121,14 @@ def streaming_targets(records: list[dict[str, Any]]) -> list[TargetCheck]:
         k3s = select(records, what="streaming", model=model, seq=3)
         found = False
         for k3 in k3s:
-            match = {key: k3.get(key) for key in ("device", "fusion", "mode", "variant")}
+            match = {key: k3.get(key) for key in ("device", "fusion", "mode", "variant", "heads", "optimize")}
             k1 = _one(records, what="streaming", model=model, seq=1, **match)
             if k1 is None:
                 continue
             found = True
             subject = f"{model} {k3.get('fusion')} {k3.get('mode')} {_variant_label(k3)}"
+            if not is_full_artifact(k3):
+                subject += f" {heads_label(k3)}"
             numbers = f"K=3 {k3['median']:.1f} ms / K=1 {k1['median']:.1f} ms"
             checks.append(_ratio_check(name, subject, k3, k1, STREAMING_RATIO, at_most=True, numbers=numbers))
         if not found:
@@ -125,6 +140,7 @@ def torchscript_targets(records: list[dict[str, Any]]) -> list[TargetCheck]:
     """TorchScript latency <= eager latency, full forward and streaming."""
     name = "TorchScript <= eager"
     checks = []
+    records = [r for r in records if is_full_artifact(r)]  # the other artifacts: drive_targets
     for ts in select(records, what="torchscript"):
         match = {key: ts.get(key) for key in ("model", "seq", "device", "variant")}
         eager = _one(records, what="eager", **match)
@@ -233,6 +249,25 @@ def packed_targets(records: list[dict[str, Any]]) -> list[TargetCheck]:
     return checks
 
 
+def drive_targets(records: list[dict[str, Any]]) -> list[TargetCheck]:
+    """The proposed model's drive artifact at K = 1: latency <= 0.75 x the full artifact's, from the
+    per-round ratios (``ratio_to_full`` records; "within noise" when the rounds' min / max cross the limit).
+    Only when the benchmark timed a drive artifact beside the full one (``heads=full,drive``)."""
+    model = proposed_model()
+    name = f"drive artifact <= {DRIVE_RATIO:g} x full (K=1)"
+    one = {"median": 1.0, "min": 1.0, "max": 1.0}
+    checks = []
+    for r in select(records, what="ratio_to_full", model=model, seq=1, heads="drive"):
+        fusion = f" {r['fusion']}" if r.get("fusion") else ""
+        subject = f"{model} {r['of']}{fusion} {_variant_label(r)} {heads_label(r)}"
+        numbers = (
+            f"{heads_label(r)} {r['ms']:.1f} ms / full {r['full_ms']:.1f} ms; "
+            f"per-round ratio {r['min']:.2f}..{r['max']:.2f}"
+        )
+        checks.append(_ratio_check(name, subject, r, one, DRIVE_RATIO, at_most=True, numbers=numbers))
+    return checks
+
+
 def evaluate_targets(records: list[dict[str, Any]]) -> list[TargetCheck]:
     """Every target of the benchmark issue, computed from the records alone."""
     return (
@@ -241,7 +276,26 @@ def evaluate_targets(records: list[dict[str, Any]]) -> list[TargetCheck]:
         + loader_targets(records)
         + bev_targets(records)
         + packed_targets(records)
+        + drive_targets(records)
     )
+
+
+def ratios_markdown(records: list[dict[str, Any]]) -> str:
+    """One row per ``ratio_to_full`` record: an artifact's latency over the full artifact's, per round."""
+    rows = select(records, what="ratio_to_full")
+    if not rows:
+        return ""
+    lines = [
+        "| model | K | timed | fusion | device | artifact | full ms | ms | ratio median | min | max | threads |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        lines.append(
+            f"| {r['model']} | {r['seq']} | {r['of']} | {r.get('fusion') or '-'} | {_variant_label(r)} "
+            f"| {heads_label(r)} | {r['full_ms']:.1f} | {r['ms']:.1f} | {r['median']:.3f} | {r['min']:.3f} "
+            f"| {r['max']:.3f} | {r.get('threads', '-')} |"
+        )
+    return "\n".join(lines) + "\n"
 
 
 def targets_markdown(checks: list[TargetCheck]) -> str:
@@ -286,7 +340,9 @@ def _median(r: dict[str, Any] | None, fmt: str = "{:.1f}") -> str:
 
 
 def summary_markdown(records: list[dict[str, Any]]) -> str:
-    """One row per device x model x K (fp32, default fusion "ema"): the numbers a user picks a model by."""
+    """One row per device x model x K (fp32, default fusion "ema"): the numbers a user picks a model by
+    (the full artifact's; the others are in the ratio table)."""
+    records = [r for r in records if is_full_artifact(r)]
     keys = []
     for r in records:
         if r["model"] != "-" and r["seq"] is not None:
@@ -330,6 +386,17 @@ def render(records: list[dict[str, Any]], header: list[str]) -> str:
     if summary:
         parts += ["## Summary (medians; fp32; BEV nets with temporal_fusion=ema)", "", summary]
     parts += ["## Targets", "", targets_markdown(evaluate_targets(records))]
+    ratios = ratios_markdown(records)
+    if ratios:
+        parts += [
+            "## Artifacts against the full one (latency / full's, per interleaved round)",
+            "",
+            "Each round times every artifact once, one after the other; the ratio is taken within the round. "
+            "drive = export heads=drive (no training-only decoders); +freeze / +fold / +channels_last = export "
+            "optimize=.",
+            "",
+            ratios,
+        ]
     parts += ["## Details", ""]
     whats = []
     for r in records:

@@ -9,13 +9,17 @@ defaults:
 task_name: export
 ckpt_path: ???            # a training checkpoint (.ckpt) or a net file (python -m seqdeepipc.nets.convert output)
 format: [torchscript, onnx]  # on the command line format=torchscript or format=[torchscript,onnx] (a bare comma means a sweep to Hydra); onnx is skipped with a message when it cannot be made
-name: null                # artifact name; null = <model>_K<K>
+name: null                # artifact name; null = <model>_K<K> (<model>_K<K>_drive with heads=drive)
 out_dir: null             # null = ${export_root}/<name>
 export_root: ${paths.log_dir}/export
 tolerance: 1.0e-5         # max abs diff allowed between the exported graph and the eager network
 mlflow: true              # log the files to the checkpoint's training run (when it names one)
 require_onnx: false       # true: an ONNX graph that cannot be made or fails the parity check fails the export
 frame_rate_hz: null       # override the training frame rate (only needed when the checkpoint cannot tell it)
+heads: full               # full = every output (seg, depth, bev, waypoints, control as the net has them); drive = without the
+                          # decoders that feed only a training loss (name <model>_K<K>_drive), its outputs equal the full ones
+optimize: []              # some of freeze (exact: weights as constants, inlined), fold (freeze + conv-BN folds), channels_last
+                          # (NHWC weights); fold and channels_last change rounding (checked within tolerance); docs/deploy.md
 check_runtimes: null      # python interpreters (torch + numpy) to load + run the artifact in; manifest.json "portability" (make export fills in .venv-runtime-*)
 
 # Only for a net file (e.g. an authors' checkpoint converted with seqdeepipc.nets.convert): it carries no

@@ -1,6 +1,7 @@
 """Write the artifact :mod:`seqdeepipc.runtime.artifact` reads: ``<name>.ts`` (``torch.jit.script`` of the
 eval-mode float32 network), ``manifest.json`` beside it (also embedded in the ``.ts``) and, optionally,
-``<name>.onnx``; every file passes the parity check before it is written."""
+``<name>.onnx``; every file passes the parity check before it is written. ``heads="drive"`` scripts the
+network without its training-only decoders and ``optimize`` freezes / converts it (:mod:`.drive`)."""
 
 from __future__ import annotations
 
@@ -14,11 +15,13 @@ from typing import Any, Dict, Sequence
 import torch
 from torch import nn
 
+from seqdeepipc.export.drive import export_net, heads_section, outputs_of, restrict, script_for_export
 from seqdeepipc.export.manifest import build_manifest, write_json
 from seqdeepipc.export.onnx import onnx_part
 from seqdeepipc.export.parity import TOLERANCE, check_parity, parity_batch
 from seqdeepipc.export.publish import log_artifacts
 from seqdeepipc.export.source import Source
+from seqdeepipc.nets import count_parameters
 from seqdeepipc.runtime.artifact import MANIFEST_FILE, sha256_file
 
 FORMATS = ("torchscript", "onnx")
@@ -43,6 +46,12 @@ def script_net(net: nn.Module) -> torch.jit.ScriptModule:
         return torch.jit.script(net)
 
 
+def default_name(source: Source, heads: str = "full") -> str:
+    """``<model>_K<K>``, with ``_drive`` for a drive artifact."""
+    name = f"{source.net.name}_K{int(source.input_spec['seq_len'])}"
+    return name if heads == "full" else f"{name}_{heads}"
+
+
 def export(
     source: Source,
     out_dir: str | Path,
@@ -52,8 +61,15 @@ def export(
     parity_batch_size: int = 3,
     log_to_mlflow: bool = True,
     require_onnx: bool = False,
+    heads: str = "full",
+    optimize: Sequence[str] = (),
 ) -> ExportResult:
     """Script (and ONNX-export) ``source.net``, check parity, write the artifact; see the module docstring.
+
+    ``heads``: ``"full"`` (every output, the default) or ``"drive"`` (without the decoders that feed only
+    a training loss; its outputs are checked against the full network's same outputs; default name
+    ``<model>_K<K>_drive``). ``optimize``: some of ``freeze``, ``fold``, ``channels_last``
+    (:func:`seqdeepipc.export.drive.script_for_export`); the manifest's ``heads`` section says both.
 
     A TorchScript file that fails the parity check raises :class:`ParityError` and nothing is written. An
     ONNX graph that cannot be made or fails the check is not written either; the manifest says why
@@ -65,14 +81,24 @@ def export(
         raise ValueError(
             f"format must list torchscript (and optionally onnx), from {FORMATS}; got {list(formats)}"
         )
-    net = source.net.float().eval()
-    name = name or f"{net.name}_K{int(source.input_spec['seq_len'])}"
+    source_net = source.net.float().eval()
+    net = export_net(source_net, heads)
+    section = heads_section(source_net, heads, optimize)
+    name = name or default_name(source, heads)
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     manifest = build_manifest(source, name)
+    manifest["heads"] = section
+    if heads != "full":  # the outputs and the parameters of what the file holds
+        manifest["outputs"] = restrict(manifest["outputs"], section["outputs"])
+        manifest["parameters"] = {
+            "trainable": count_parameters(net),
+            "total": count_parameters(net, trainable_only=False),
+        }
     batch = parity_batch(manifest, parity_batch_size)
     with torch.no_grad():
-        expected = net(batch)
+        # the eager full network's outputs: a drive artifact must give the same ones
+        expected = restrict(source_net(batch), outputs_of(net))
     manifest_core = json.dumps(manifest, default=str)
 
     ts_final, ts_tmp = out_dir / f"{name}.ts", out_dir / f".{name}.ts.tmp"
@@ -81,7 +107,7 @@ def export(
     parity: Dict[str, Any] = {}
     skipped: Dict[str, str] = {}
     try:
-        scripted = script_net(net)
+        scripted = script_net(net) if not section["optimize"] else script_for_export(net, section["optimize"])
         scripted.save(str(ts_tmp), _extra_files={MANIFEST_FILE: manifest_core})
         loaded = torch.jit.load(str(ts_tmp))
         # optimized_execution(False): no profiling runs (seconds on a big graph); the same kernels on the CPU
@@ -116,5 +142,6 @@ def export(
     written["manifest"] = out_dir / MANIFEST_FILE
     result = ExportResult(out_dir=out_dir, files=written, manifest=manifest, skipped=skipped)
     if log_to_mlflow:
-        result.mlflow_logged = log_artifacts(source, list(written.values()))
+        folder = "export" if heads == "full" else f"export/{heads}"  # a drive artifact beside the full one
+        result.mlflow_logged = log_artifacts(source, list(written.values()), folder)
     return result

@@ -6,7 +6,8 @@ from __future__ import annotations
 from pathlib import Path
 from typing import List
 
-from seqdeepipc.export.artifact import ExportResult, export
+from seqdeepipc.export.artifact import ExportResult, default_name, export
+from seqdeepipc.export.drive import HEADS, check_optimize
 from seqdeepipc.export.source import source_from_config
 
 
@@ -17,8 +18,12 @@ def parse_formats(value) -> List[str]:
 
 
 def main_from_config(cfg) -> ExportResult:
+    heads = str(cfg.get("heads") or "full")
+    if heads not in HEADS:  # before the checkpoint is read
+        raise ValueError(f"heads={heads!r}: expected one of {', '.join(HEADS)}")
+    optimize = check_optimize(parse_formats(cfg.get("optimize") or []))
     source = source_from_config(cfg)
-    name = cfg.get("name") or f"{source.net.name}_K{int(source.input_spec['seq_len'])}"
+    name = cfg.get("name") or default_name(source, heads)
     out_dir = Path(str(cfg.out_dir)) if cfg.get("out_dir") else Path(str(cfg.export_root)) / name
     result = export(
         source,
@@ -28,6 +33,19 @@ def main_from_config(cfg) -> ExportResult:
         tolerance=float(cfg.tolerance),
         log_to_mlflow=bool(cfg.mlflow),
         require_onnx=bool(cfg.get("require_onnx", False)),
+        heads=heads,
+        optimize=optimize,
+    )
+    section = result.manifest["heads"]
+    left = section["left_out"]
+    print(
+        f"{'heads':12s} {section['kind']}: outputs {', '.join(section['outputs'])}"
+        + (
+            f"; left out {', '.join(left['modules'])} ({left['parameters']:,} parameters)"
+            if left["modules"]
+            else ""
+        )
+        + (f"; optimize {', '.join(section['optimize'])}" if section["optimize"] else "")
     )
     for fmt, path in result.files.items():
         diff = result.manifest["parity"].get(fmt, {}).get("max_abs_diff")
@@ -35,7 +53,8 @@ def main_from_config(cfg) -> ExportResult:
     for fmt, reason in result.skipped.items():
         print(f"{fmt:12s} {reason}")
     if result.mlflow_logged:
-        print(f"logged to MLflow run {source.mlflow_run_id} under export/")
+        folder = "export/" if heads == "full" else f"export/{heads}/"
+        print(f"logged to MLflow run {source.mlflow_run_id} under {folder}")
     runtimes = cfg.get("check_runtimes")
     if runtimes:  # measured portability: load + forward under each runtime torch (manifest "portability")
         from seqdeepipc.runtime.portability import measure_and_record
@@ -53,7 +72,7 @@ def main() -> None:
     """The Hydra entry point (hydra is imported on the call, not with the package)."""
     from seqdeepipc.config import hydra_main
 
-    @hydra_main("export")
+    @hydra_main("export", lists=("optimize",))  # optimize=freeze,channels_last is a list, not a sweep
     def task(cfg) -> None:
         main_from_config(cfg)
 

@@ -9,8 +9,9 @@ from typing import Sequence
 from seqdeepipc.export.source import Source
 
 
-def log_artifacts(source: Source, paths: Sequence[Path]) -> bool:
-    """Log the files under ``export/`` of the training run the checkpoint names; False when it names none."""
+def log_artifacts(source: Source, paths: Sequence[Path], folder: str = "export") -> bool:
+    """Log the files under ``folder`` (``export/``; a drive artifact ``export/drive/``) of the training run
+    the checkpoint names; False when it names none."""
     if not source.mlflow_run_id:
         return False
     if not source.tracking_uri:
@@ -25,5 +26,5 @@ def log_artifacts(source: Source, paths: Sequence[Path]) -> bool:
 
     client = MlflowClient(store_uri(str(source.tracking_uri)))
     for path in paths:
-        client.log_artifact(source.mlflow_run_id, str(path), "export")
+        client.log_artifact(source.mlflow_run_id, str(path), folder)
     return True

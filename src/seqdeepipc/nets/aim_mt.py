@@ -42,6 +42,10 @@ class AimMT(DrivingNet):
     GRU input is ``[xy, rp1, rp2, speed]`` (7). Both off = the paper's AIM-MT.
     """
 
+    # The modules that feed only a training loss -> the output each makes: ``export heads=drive`` leaves
+    # them out (docs/deploy.md); the waypoints come from layer4 alone.
+    TRAINING_ONLY_HEADS = {"seg_decoder": "seg", "depth_decoder": "depth"}
+
     def __init__(
         self,
         *,

@@ -67,6 +67,11 @@ class DeepIPC(DrivingNet):
             temporal_fusion: ``"ema"`` or ``"sum"``; ema_alpha: EMA factor.
     """
 
+    # The modules that feed only a training loss -> the output each makes: ``export heads=drive`` leaves
+    # them out (docs/deploy.md). The depth decoder (Seq-DeepIPC's) only; the seg decoder drives: its
+    # classes place the points in the BEV.
+    TRAINING_ONLY_HEADS = {"depth_decoder": "depth"}
+
     def __init__(
         self,
         *,

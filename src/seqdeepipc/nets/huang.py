@@ -42,6 +42,10 @@ class Huang(DrivingNet):
     Huang et al.
     """
 
+    # The modules that feed only a training loss -> the output each makes: ``export heads=drive`` leaves
+    # them out (docs/deploy.md); the control comes from layer4 alone.
+    TRAINING_ONLY_HEADS = {"seg_decoder": "seg"}
+
     def __init__(
         self,
         *,

@@ -39,6 +39,21 @@ class Artifact:
         h, w = self.manifest["input"]["size"]
         return int(h), int(w)
 
+    @property
+    def heads(self) -> str:
+        """``"full"`` (every output the network has) or ``"drive"`` (without the decoders that feed only a
+        training loss); manifests written before the option say nothing and hold the full network."""
+        section = self.manifest.get("heads")
+        return str(section["kind"]) if isinstance(section, dict) and "kind" in section else "full"
+
+    @property
+    def outputs(self) -> list[str]:
+        """The output keys of ``decide`` / ``forward`` (manifest ``heads.outputs``, else ``outputs``)."""
+        section = self.manifest.get("heads")
+        if isinstance(section, dict) and "outputs" in section:
+            return [str(k) for k in section["outputs"]]
+        return [str(k) for k in self.manifest.get("outputs", {})]
+
 
 def sha256_file(path: Path) -> str:
     h = hashlib.sha256()

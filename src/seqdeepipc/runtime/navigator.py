@@ -11,6 +11,10 @@
 3. runs the network's ``decide`` on the K buffered frames at the trained spacing and the controller
    (:class:`seqdeepipc.navigation.control.ControlPolicy`: PID + blend, state kept across steps).
 
+Either artifact runs: the full one (every output) or a drive one (``heads=drive``: without the
+decoders that feed only a training loss); the controller reads ``waypoints`` and ``control`` only, which
+both hold alike (``diagnostics["heads"]`` says which one drives).
+
 Whenever an input is unusable it returns a zero command and says why (``diagnostics["fallback"]``):
 ``stamp_not_increasing``, ``no_route``, ``goal_reached``, ``invalid_frame``, ``no_gnss_fix``,
 ``gnss_stale``, ``no_heading``, ``invalid_speed``, ``no_speed``, ``warming_up``, ``buffer_filling``. Until
@@ -177,6 +181,15 @@ class Navigator:
         ).eval()
         self._check_pid_constants(ctrl)
         self.control_dim = int(ctrl["dim"])
+        self.heads = artifact.heads
+        needed = {"blend": ["waypoints", "control"], "pid_only": ["waypoints"], "mlp_only": ["control"]}
+        needed = needed.get(ctrl["controller"], [])
+        lacking = [k for k in needed if artifact.outputs and k not in artifact.outputs]
+        if lacking:
+            raise ValueError(
+                f"{artifact.path}: the {self.heads} artifact's outputs {artifact.outputs} lack {lacking}, "
+                f"which its controller {ctrl['controller']!r} reads; export it again"
+            )
         self.needs_speed = self.policy.uses_pid or "speed" in keys
         self.buffer = FrameBuffer(self.seq_len, float(timing["seq_gap_s"]), self.tolerance_s)
         self.gnss = GnssHeading(
@@ -279,7 +292,13 @@ class Navigator:
             (control, diagnostics): control is a float32 array of the manifest's control channels
             (zeros on a fallback); diagnostics says what was used and, on a fallback, why.
         """
-        diag: Dict[str, Any] = {"stamp": stamp, "fallback": None, "reasons": [], "encoded": False}
+        diag: Dict[str, Any] = {
+            "stamp": stamp,
+            "fallback": None,
+            "reasons": [],
+            "encoded": False,
+            "heads": self.heads,
+        }
         stamp = float(stamp)
         if not math.isfinite(stamp) or (self._last_stamp is not None and stamp <= self._last_stamp):
             return self._zero([f"stamp_not_increasing: {stamp} after {self._last_stamp}"], diag)
