@@ -84,6 +84,12 @@ def test_clip_loader_covers_every_window_and_its_index_rebuilds_the_batch(clip_r
             rebuilt = distinct(x, first)[inverse.flatten()].view_as(x)
             assert torch.equal(rebuilt.nan_to_num(-9), x.nan_to_num(-9)), key
     assert n_distinct < 17 * 3  # windows of one clip share frames
+    val = [_windows(clips.val_dataloader()) for _ in range(2)]  # clips in their own order, every window once
+    assert val[0] == val[1] and sorted(val[0]) == sorted(_windows(single.val_dataloader()))
+    assert all("frame_first" in b for b in clips.val_dataloader())
+    test = list(clips.test_dataloader())  # frame order (the stepped controller), shared frames marked
+    assert _windows(test) == _windows(single.test_dataloader())
+    assert all("frame_first" in b and len(b["frame_first"]) < b["rgb"].shape[0] * 3 for b in test[:-1])
 
 
 def test_clip_windows_1_is_todays_loader(clip_root):
@@ -172,3 +178,45 @@ def test_clip_losses_per_window_are_the_authors_and_distinct_counts_each_frame_o
         assert torch.allclose(once["seg"], plain["seg"], atol=1e-6)
     with pytest.raises(ValueError, match="perception_frames must be one of"):
         clip_targets(outputs, encoded, labels, "twice")
+
+
+def test_the_module_picks_adamws_implementation_and_refuses_others():
+    from functools import partial
+
+    from seqdeepipc.training.lit import NavModule
+    from seqdeepipc.training.weighting import FixedWeights
+    from test_export import PAPER_PROTOCOL
+
+    net = build_net("blind")
+    for name, flag in (("default", None), ("foreach", "foreach"), ("fused", "fused")):
+        module = NavModule(net, weighting=partial(FixedWeights), protocol=PAPER_PROTOCOL, adamw=name)
+        optimizer = module.configure_optimizers()["optimizer"]
+        assert isinstance(optimizer, torch.optim.AdamW)
+        if flag:
+            assert optimizer.defaults[flag] is True
+    with pytest.raises(
+        ValueError, match=r"adamw must be one of \('default', 'foreach', 'fused'\), got 'fast'"
+    ):
+        NavModule(net, weighting=partial(FixedWeights), protocol=PAPER_PROTOCOL, adamw="fast")
+    with pytest.raises(ValueError, match="perception_frames must be one of"):
+        NavModule(net, weighting=partial(FixedWeights), protocol=PAPER_PROTOCOL, perception_frames="all")
+
+
+@pytest.mark.slow  # a Lightning fit per training path (about a minute on 2 cores)
+def test_bench_fit_records_windows_per_second_for_each_path(synthetic_root, tmp_path):
+    import json
+
+    from seqdeepipc.bench import run
+    from seqdeepipc.benchmarks.args import parse_args
+
+    argv = ["what=fit", "models=seq_deepipc", "seq=3", "size=32x64", "fit_steps=1", "warmup=1",
+            "train_repeats=1", f"root={synthetic_root}", f"out={tmp_path}"]  # fmt: skip
+    run(parse_args(argv), argv)
+    records = json.loads((tmp_path / "results.json").read_text())
+    fits = {r["path"]: r for r in records if r["what"] == "fit"}
+    assert set(fits) == {"reference", "fast"}
+    for r in fits.values():
+        assert r["model"] == "seq_deepipc" and r["seq"] == 3 and r["device"] == "cpu" and r["threads"] >= 1
+        assert r["windows_per_s"] == r["median"] > 0 and r["unit"] == "windows/s"
+    assert [r["path"] for r in records if r["what"] == "fit_speedup"] == ["fast"]
+    assert {r["path"] for r in records if r["what"] == "fit_overhead"} == {"reference", "fast"}

@@ -1,7 +1,7 @@
 """Speed benchmarks: what each model and K costs to train and to run onboard.
 
 ``python -m seqdeepipc.bench [models=seq_deepipc,aim_mt] [seq=1,3]
-[what=cost,eager,torchscript,streaming,train,matmul,bev,data,synthetic] [device=cpu,cuda] [out=DIR]``
+[what=cost,eager,torchscript,streaming,train,matmul,bev,data,synthetic,closed_loop,fit] [device=cpu,cuda] [out=DIR]``
 
 Every argument is a Hydra ``key=value`` override of conf/bench.yaml (which lists every key, its default
 and meaning; ``--help`` prints them); lists are comma-separated (``models=a,b``, read as a list, not a
@@ -20,6 +20,9 @@ Benchmarks (``what=``; modules in ``seqdeepipc.benchmarks``):
   encoded), eager and scripted, both temporal fusions of the BEV nets (``fusions=ema,sum``);
 - ``train``: training samples/s at ``batch_size`` (5), share of the matmul peak, GFLOPs and peak
   memory of a step; ``matmul``: the measured matmul peak (GFLOP/s);
+- ``fit``: training windows/s through a Lightning fit on a packed dataset (``root=`` or a generated
+  one), each training path of ``fit_paths=reference,fast`` (conf/speed/) interleaved, ``fit_steps``
+  timed batches each; with the fit step / bare step overhead and the warm-up (compile) time;
 - ``bev``: BEV projection ms per training batch; ``data``: loader samples/s with ``workers=0,2``
   from the raw files and the packed cache (``cache=none,packed``), and the cache's MB per frame;
   ``synthetic``: generator frames/s.
@@ -52,6 +55,7 @@ from seqdeepipc.benchmarks import models
 from seqdeepipc.benchmarks.args import DEFAULT_OUT, LISTS, WHATS, BenchArgs, from_config, parse_args
 from seqdeepipc.benchmarks.common import CPU_MEMORY_MEASURE, CUDA_MEMORY_MEASURE, record, torch_threads
 from seqdeepipc.benchmarks.cost import bench_cost
+from seqdeepipc.benchmarks.fit import bench_fit
 from seqdeepipc.benchmarks.latency import bench_eager, bench_streaming, bench_torchscript
 from seqdeepipc.benchmarks.pipeline import bench_bev, bench_closed_loop, bench_data, bench_synthetic
 from seqdeepipc.benchmarks.report import evaluate_targets, render, to_markdown
@@ -80,6 +84,7 @@ BENCHMARKS: dict[str, Callable[[BenchArgs], list[dict[str, Any]]]] = {
     "data": bench_data,
     "synthetic": bench_synthetic,
     "closed_loop": bench_closed_loop,
+    "fit": bench_fit,
 }
 assert tuple(BENCHMARKS) == WHATS, "args.WHATS and BENCHMARKS must list the same benchmarks"
 

@@ -63,7 +63,7 @@ EXPORT_ATOL = 1e-3  # scripted graph on the device vs eager CPU, per continuous 
 BEV_MISMATCH = 1e-3  # share of BEV cells allowed to differ (a near-tied argmax may flip)
 LR = WEIGHT_DECAY = 1e-4  # variant=paper's protocol
 TRAIN_METRICS = ("test/seg_iou", "test/seg_miou", "test/depth_mae", "test/wp_mae", "test/ctrl_mae")
-BENCH_WHAT = "cost,eager,torchscript,streaming,train,matmul,bev"
+BENCH_WHAT = "cost,eager,torchscript,streaming,train,matmul,bev,fit"
 
 
 @dataclass
@@ -405,14 +405,23 @@ def training_phase(args: Args) -> tuple[dict[str, Any], str | None]:
     fp32 += ["float32_matmul_precision=highest"] if args.device == "cuda" else []
     device_default = run_training(args, root, f"{args.device}-trainer_gpu", args.device, base)
     device_fp32 = run_training(args, root, f"{args.device}-trainer_gpu-fp32", args.device, base + fp32)
+    # the quick profile's fast path (clip batches) everywhere; compiled on the device as well
+    # (not at toy size on a CPU, the tests' mode: compiling takes minutes there)
+    compiled = None
+    if not args.tiny:
+        compiled = run_training(
+            args, root, f"{args.device}-trainer_gpu-compile", args.device, base + ["speed=compiled"]
+        )
     cpu = run_training(args, root, "cpu", "cpu", [])
     section = {
-        "runs": [cpu, device_default, device_fp32],
+        "runs": [cpu, device_default, device_fp32] + ([compiled] if compiled else []),
         "comparisons": {
             f"{args.device} trainer=gpu": compare_training(cpu, device_default),
             f"{args.device} trainer=gpu fp32": compare_training(cpu, device_fp32),
         },
     }
+    if compiled:
+        section["comparisons"][f"{args.device} trainer=gpu speed=compiled"] = compare_training(cpu, compiled)
     return section, device_default.get("best")
 
 
@@ -462,7 +471,7 @@ def run_bench(args: Args, seconds_left: float) -> dict[str, Any]:
     if args.tiny:
         what = ["what=cost", "models=" + args.models[0], "seq=1", f"size={args.size[0]}x{args.size[1]}"]
     else:
-        what = [f"what={BENCH_WHAT}", "quick=true"]
+        what = [f"what={BENCH_WHAT}", "quick=true", "fit_paths=reference,fast,compiled"]
     cmd = [sys.executable, "-m", "seqdeepipc.bench", f"device={args.device}", f"out={out}", *what]
     if args.threads > 0:
         cmd.append(f"threads={args.threads}")

@@ -25,6 +25,7 @@ WHATS = (
     "data",
     "synthetic",
     "closed_loop",
+    "fit",
 )
 DEVICES = ("cpu", "cuda")
 VARIANTS = (
@@ -57,6 +58,13 @@ def registered_models(study_only: bool = False) -> list[str]:
     from seqdeepipc.nets.registry import list_models
 
     return list_models(study_only=study_only)
+
+
+def speed_paths() -> list[str]:
+    """The training paths of conf/speed/ (``reference``, ``fast``)."""
+    from seqdeepipc.config import CONF_DIR
+
+    return sorted(p.stem for p in (CONF_DIR / "speed").glob("*.yaml"))
 
 
 def default_devices() -> list[str]:
@@ -94,6 +102,8 @@ class BenchArgs:
     heads: list[str] = field(default_factory=lambda: ["full"])
     quick: bool = False
     profile: bool = False
+    fit_paths: list[str] = field(default_factory=lambda: ["reference", "fast"])  # conf/speed/ choices
+    fit_steps: int = 6  # timed training batches per fit (after `warmup` untimed ones)
 
     def variants_for(self, device: str) -> list[str]:
         """The precision / memory-format variants to run on ``device``."""
@@ -148,6 +158,7 @@ PARSERS: dict[str, Any] = {
     "fusions": _strs,
     "heads": _strs,
     "cache": _strs,
+    "fit_paths": _strs,
     "quick": _bool,
     "profile": _bool,
     "min_time": float,
@@ -159,6 +170,7 @@ CHOICES = {
     "variants": VARIANTS,
     "fusions": FUSIONS,
     "cache": CACHES,
+    "fit_paths": speed_paths,
 }
 
 
@@ -268,7 +280,16 @@ def _check(args: BenchArgs) -> None:
         raise SystemExit(f"bench: seq={args.seq}: every K must be >= 1")
     if args.min_time < 0:
         raise SystemExit(f"bench: min_time={args.min_time} must be >= 0 (seconds)")
-    for key in ("repeats", "warmup", "train_repeats", "batches", "batch_size", "frames", "threads"):
+    for key in (
+        "repeats",
+        "warmup",
+        "train_repeats",
+        "batches",
+        "batch_size",
+        "frames",
+        "threads",
+        "fit_steps",
+    ):
         low = 0 if key in ("warmup", "threads") else 1
         if getattr(args, key) < low:
             raise SystemExit(f"bench: {key}={getattr(args, key)} must be >= {low}")

@@ -12,7 +12,10 @@ the docs/batch.md schema (B x K image fields) and adds where its distinct frames
 
 The training step encodes the N frames once (``training.clips``). Every window is still sampled once
 an epoch: the clips are shuffled (seeded by ``seed`` and the epoch), laid end to end and cut into
-batches of ``batch_size`` windows, so a clip is split only at a batch boundary.
+batches of ``batch_size`` windows, so a clip is split only at a batch boundary. Validation takes its
+clips in order (its metrics are means, the order does not matter). The test keeps its windows in frame
+order, which the stepped controller and the per-frame CSV need; its consecutive windows still share
+frames, and the test step encodes each once unless a ``probe=`` rewrites the window slots.
 """
 
 from __future__ import annotations
@@ -58,12 +61,17 @@ def window_clips(route: np.ndarray, start: np.ndarray, seq_gap: int, length: int
 class ClipBatchSampler(Sampler[list[int]]):
     """Batches of ``batch_size`` windows made of whole clips (see the module docstring).
 
-    The order is a function of ``seed`` and the epoch (``set_epoch``, which Lightning calls);
-    ``drop_last`` drops a short last batch.
+    The order is a function of ``seed`` and the epoch (``set_epoch``, which Lightning calls), or the
+    clips' own with ``shuffle=False`` (validation); ``drop_last`` drops a short last batch.
     """
 
     def __init__(
-        self, clips: Sequence[Sequence[int]], batch_size: int, seed: int = 0, drop_last: bool = False
+        self,
+        clips: Sequence[Sequence[int]],
+        batch_size: int,
+        seed: int = 0,
+        drop_last: bool = False,
+        shuffle: bool = True,
     ) -> None:
         if batch_size < 1:
             raise ValueError(f"batch_size must be >= 1, got {batch_size!r}")
@@ -72,6 +80,7 @@ class ClipBatchSampler(Sampler[list[int]]):
         self.batch_size = int(batch_size)
         self.seed = int(seed)
         self.drop_last = bool(drop_last)
+        self.shuffle = bool(shuffle)
         self.epoch = 0
 
     def set_epoch(self, epoch: int) -> None:
@@ -82,8 +91,10 @@ class ClipBatchSampler(Sampler[list[int]]):
         return full + (1 if rest and not self.drop_last else 0)
 
     def __iter__(self) -> Iterator[list[int]]:
-        g = torch.Generator().manual_seed(self.seed * 1_000_003 + self.epoch)
-        order = torch.randperm(len(self.clips), generator=g).tolist()
+        order = list(range(len(self.clips)))
+        if self.shuffle:
+            g = torch.Generator().manual_seed(self.seed * 1_000_003 + self.epoch)
+            order = torch.randperm(len(self.clips), generator=g).tolist()
         windows = [w for c in order for w in self.clips[c]]
         for b in range(len(self)):
             yield windows[b * self.batch_size : (b + 1) * self.batch_size]

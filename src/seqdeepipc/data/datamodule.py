@@ -115,6 +115,7 @@ class Go2DataModule(L.LightningDataModule):
         cache_dtype: Literal["float32", "float16"] = "float32",
         cache_dir: str | Path | None = None,
         clip_windows: int = 1,
+        test_batch_size: int | None = None,
     ) -> None:
         super().__init__()
         self.save_hyperparameters()  # stored in checkpoints with the dataset fingerprint
@@ -126,6 +127,8 @@ class Go2DataModule(L.LightningDataModule):
             raise ValueError(f"data.cache_dtype must be one of {FLOAT_DTYPES}, got {cache_dtype!r}")
         if batch_size < 1:
             raise ValueError(f"batch_size must be >= 1, got {batch_size!r}")
+        if test_batch_size is not None and (isinstance(test_batch_size, bool) or int(test_batch_size) < 1):
+            raise ValueError(f"data.test_batch_size must be an integer >= 1 or null, got {test_batch_size!r}")
         if isinstance(clip_windows, bool) or not isinstance(clip_windows, int) or clip_windows < 1:
             raise ValueError(f"data.clip_windows must be an integer >= 1, got {clip_windows!r}")
         self.root = Path(root)
@@ -166,6 +169,7 @@ class Go2DataModule(L.LightningDataModule):
         self.cache_dtype = cache_dtype
         self.cache_dir = cache_dir
         self.clip_windows = int(clip_windows)
+        self.test_batch_size = self.batch_size if test_batch_size is None else int(test_batch_size)
         self.datasets: dict[str, WindowDataset] = {}
 
     # -- splits ---------------------------------------------------------------------------------
@@ -239,18 +243,23 @@ class Go2DataModule(L.LightningDataModule):
             and self.num_workers > 0
             and loader_class is DataLoader,
         )
-        if shuffle and self.clip_windows > 1:
+        if self.clip_windows > 1:
             self._check_single_process()
+        if self.clip_windows > 1 and split in ("train", "val"):
             clips = window_clips(ds.index.route, ds.index.start, self.params.seq_gap, self.clip_windows)
-            sampler = ClipBatchSampler(clips, self.batch_size, self.seed, drop_last=bool(drop))
+            sampler = ClipBatchSampler(
+                clips, self.batch_size, self.seed, drop_last=bool(drop), shuffle=shuffle
+            )
             return loader_class(ds, batch_sampler=sampler, collate_fn=collate_clips, **common)
         return loader_class(
             ds,
-            batch_size=self.batch_size,
+            batch_size=self.test_batch_size if split == "test" else self.batch_size,
             sampler=EpochShuffleSampler(len(ds), self.seed) if shuffle else None,
             shuffle=False,
             drop_last=bool(drop),
-            collate_fn=collate,
+            # the test keeps frame order (the stepped controller, the per-frame CSV); with clips on, its
+            # consecutive windows still share frames, each encoded once
+            collate_fn=collate_clips if self.clip_windows > 1 else collate,
             **common,
         )
 

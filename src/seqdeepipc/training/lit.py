@@ -146,6 +146,16 @@ class NavModule(L.LightningModule):
         outputs = self(batch)
         return outputs, task_losses(outputs, batch, self.loss_tasks)
 
+    def _outputs(self, batch: dict) -> dict[str, Tensor]:
+        """The batch's outputs; a batch that shares frames encodes each once (the same numbers in eval
+        mode), unless a probe rewrites the window slots: then every slot is encoded as it is."""
+        if is_clip_batch(batch) and self.input_probe is None:
+            outputs, _ = clip_forward(
+                self.net, tensors_of(batch), self.channels_last, encode=self._encode, decide=self._decide
+            )
+            return outputs
+        return self(batch)
+
     def _clip_losses(self, batch: dict) -> tuple[dict[str, Tensor], dict[str, Tensor]]:
         """A clip batch: each distinct frame encoded once (``training.clips``)."""
         if self.input_probe is not None:
@@ -223,7 +233,7 @@ class NavModule(L.LightningModule):
         self.policy.reset()
 
     def test_step(self, batch: dict, batch_idx: int) -> None:
-        outputs = self(batch)
+        outputs = self._outputs(batch)
         blended = self._blended_control(outputs, batch)
         scored = outputs if blended is None else {**outputs, "control_blended": blended}
         self.test_metrics.update(scored, batch)

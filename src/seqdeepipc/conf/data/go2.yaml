@@ -35,3 +35,4 @@ cache_dir: null     # null: <root>/.seqdeepipc_cache (index and packed cache); s
 # that they share frames and each distinct frame is encoded once (data.clips, training.clips). 1 = single
 # windows in random order, as the authors.
 clip_windows: 1
+test_batch_size: null  # null = batch_size; the test's outputs do not depend on it (eval mode), its time does

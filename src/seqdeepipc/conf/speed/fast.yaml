@@ -7,5 +7,6 @@
 # set compile=true where `make gpu-check` measures it faster.
 data:
   clip_windows: ${clip_windows_for:${seq},${data.batch_size}}
+  test_batch_size: 20  # 20 consecutive test windows at K = 3 hold 26 distinct frames (60 without sharing)
 compile: false
 adamw: fused

@@ -6,7 +6,7 @@ defaults:
   - override hydra/help: seqdeepipc
   - _self_
 
-what: [cost, eager, torchscript, streaming, train, matmul, bev, data, synthetic, closed_loop]  # the benchmarks, run in this order
+what: [cost, eager, torchscript, streaming, train, matmul, bev, data, synthetic, closed_loop, fit]  # the benchmarks, run in this order
 models: null       # null = the registry's study models (python -m seqdeepipc.nets lists them)
 seq: [1, 3]        # the K (input frames) to measure
 device: null       # cpu and/or cuda; null = cpu, plus cuda when torch sees a GPU
@@ -30,6 +30,8 @@ fusions: [ema, sum]  # temporal fusions of the BEV nets timed by `streaming`
 heads: [full]      # the artifacts `torchscript` and `streaming` time, interleaved: full (every output) and/or drive (export
                    # heads=drive: no training-only decoders), each optionally +freeze, +fold, +channels_last (export optimize=);
                    # with full and others, results.md gives each one's latency / full's (per-round ratios, median / min / max)
+fit_paths: [reference, fast]  # `fit`: the training paths (conf/speed/) timed side by side through a Lightning fit
+fit_steps: 6       # `fit`: timed training batches per fit, after `warmup` untimed ones (compilation, first reads)
 quick: false       # true: the same measurements with the fewest repeats (explicit values still win)
 profile: false     # true: torch.profiler top-ops tables per measured step into <out>/profiles/
 

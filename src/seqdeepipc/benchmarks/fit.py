@@ -1,0 +1,162 @@
+"""``what=fit``: training windows a second through the real path, a Lightning fit on a packed dataset.
+
+For each device, model and K, every path of ``fit_paths`` (a ``conf/speed/`` choice: ``reference`` =
+single windows, eager, the defaults before the fast path; ``fast`` = what the quick and demo profiles
+use) runs a fit of ``warmup + fit_steps`` training batches of the quick profile (no validation, no
+test, no logger), the paths interleaved over ``train_repeats`` rounds. A callback times the last
+``fit_steps`` batches end to end (loading, step, Lightning's loop): ``windows_per_s``.
+
+Beside it, ``fit_overhead``: the median loop iteration (batch end to batch end: loading, Lightning's
+hooks and logging) over the median bare step (batch start to batch end: ``training_step``, the
+optimizer included), what Lightning's loop adds to the step. The warm-up batches (compilation with
+``compile=true``, the first touch of the data) are timed on their own (``fit_warmup``).
+"""
+
+from __future__ import annotations
+
+import statistics
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import torch
+from lightning.pytorch.callbacks import Callback
+
+from seqdeepipc.benchmarks.args import BenchArgs
+from seqdeepipc.benchmarks.common import record, synchronize
+
+
+class BatchClock(Callback):
+    """Lightning callback: each training batch's step (batch start to batch end: the training step, the
+    optimizer included) and its whole loop iteration (batch end to batch end: loading and hooks too)."""
+
+    def __init__(self, device: str) -> None:
+        super().__init__()
+        self.device = device
+        self.starts: list[float] = []
+        self.ends: list[float] = []
+
+    def on_train_batch_start(self, *args, **kwargs) -> None:
+        synchronize(self.device)
+        self.starts.append(time.perf_counter())
+
+    def on_train_batch_end(self, *args, **kwargs) -> None:
+        synchronize(self.device)
+        self.ends.append(time.perf_counter())
+
+
+def _train_config(args: BenchArgs, root: Path, out: Path, model: str, k: int, path: str, device: str):
+    from seqdeepipc.config import compose_train
+
+    steps = args.warmup + args.fit_steps
+    overrides = [
+        f"model={model}",
+        f"seq={k}",
+        "profile=quick",
+        f"speed={path}",
+        f"data.root={root}",
+        f"data.input_size=[{args.size[0]},{args.size[1]}]",
+        "logger=none",
+        "callbacks=none",
+        "test=false",
+        f"paths.log_dir={out}",
+        f"paths.output_dir={out}",
+        "trainer.max_epochs=1",
+        f"trainer.limit_train_batches={steps}",
+        "trainer.limit_val_batches=0",
+        "+trainer.enable_progress_bar=false",
+        "+trainer.enable_checkpointing=false",
+        f"trainer.accelerator={'gpu' if device == 'cuda' else 'cpu'}",
+    ]
+    if "control_activation" in compose_model_keys(model):
+        overrides.append("model.net.control_activation=sigmoid")
+    return compose_train(overrides)
+
+
+def compose_model_keys(model: str) -> set[str]:
+    from omegaconf import OmegaConf
+
+    from seqdeepipc.config import CONF_DIR
+
+    return set(OmegaConf.load(CONF_DIR / "model" / f"{model}.yaml").net.keys())
+
+
+def _fit_once(cfg, device: str) -> tuple[list[float], list[float]]:
+    """One fit: (each batch's loop iteration in seconds, the first from the fit's start; each step's)."""
+    import lightning as L
+    from hydra.utils import instantiate
+
+    from seqdeepipc.train import build_module
+
+    L.seed_everything(0, workers=True)
+    datamodule = instantiate(cfg.data)
+    module = build_module(cfg, instantiate(cfg.model.net), Path(cfg.paths.output_dir))
+    clock = BatchClock(device)
+    trainer = instantiate(cfg.trainer, callbacks=[clock], logger=False)
+    start = time.perf_counter()
+    trainer.fit(module, datamodule=datamodule)
+    marks = [start, *clock.ends]
+    loops = [b - a for a, b in zip(marks, marks[1:])]
+    steps = [b - a for a, b in zip(clock.starts, clock.ends)]
+    return loops, steps
+
+
+def bench_fit(args: BenchArgs) -> list[dict[str, Any]]:
+    """``windows_per_s`` per device x model x K x path, interleaved; ``fit_bare`` and the overhead."""
+    from seqdeepipc.benchmarks.pipeline import _generate
+
+    records: list[dict[str, Any]] = []
+    with tempfile.TemporaryDirectory(prefix="seqdeepipc-fit-") as tmp:
+        root = args.root
+        if root is None:
+            root = Path(tmp) / "data"
+            width, height = args.size[1] * 2, args.size[0] * 2
+            _generate(root, (2, 1, 1), max(args.frames, 60), (width, height))
+        for device in args.device:
+            for model in args.models:
+                for k in args.seq:
+                    records.extend(_bench_cell(args, Path(root), Path(tmp), device, model, k))
+    return records
+
+
+def _bench_cell(args: BenchArgs, root: Path, tmp: Path, device: str, model: str, k: int) -> list[dict]:
+    rates: dict[str, list[float]] = {p: [] for p in args.fit_paths}
+    warmups: dict[str, list[float]] = {p: [] for p in args.fit_paths}
+    overhead: dict[str, list[float]] = {p: [] for p in args.fit_paths}
+    batch_windows: dict[str, int] = {}
+    for round_ in range(args.train_repeats):
+        for path in args.fit_paths:  # interleaved: a slow spell of a shared machine hits both paths
+            cfg = _train_config(args, root, tmp / f"{path}-{round_}", model, k, path, device)
+            loops, steps = _fit_once(cfg, device)
+            timed = loops[args.warmup :]
+            if not timed:
+                raise RuntimeError(
+                    f"bench fit: {model} K={k} {path}: the training split gave {len(loops)} batches, fewer "
+                    f"than warmup + fit_steps = {args.warmup + args.fit_steps}: generate more frames (frames=)"
+                )
+            windows = int(cfg.data.batch_size)
+            batch_windows[path] = windows
+            rates[path].append(windows * len(timed) / sum(timed))
+            warmups[path].append(sum(loops[: args.warmup]))
+            overhead[path].append(statistics.median(timed) / statistics.median(steps[args.warmup :]))
+    common = {
+        "model": model,
+        "device": device,
+        "size": "x".join(map(str, args.size)),
+        "threads": torch.get_num_threads(),
+        "steps": args.fit_steps,
+    }
+    records = []
+    for path in args.fit_paths:
+        extra = {**common, "path": path, "batch": batch_windows[path]}
+        rate = record("fit", k, rates[path], "windows/s", **extra)
+        records.append({**rate, "windows_per_s": rate["median"]})
+        records.append(record("fit_warmup", k, warmups[path], "s", **extra))
+        records.append(record("fit_overhead", k, overhead[path], "x", **extra))
+    if "reference" in rates and len(rates) > 1:
+        for path in args.fit_paths:
+            if path != "reference":
+                ratio = [a / b for a, b in zip(rates[path], rates["reference"])]
+                records.append(record("fit_speedup", k, ratio, "x", path=path, **common))
+    return records
