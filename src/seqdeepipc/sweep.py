@@ -176,7 +176,9 @@ def create_parent_run(config: DictConfig, sweep_dir: Path, sweep_id: str) -> str
     uri = tracking.store_uri(str(config.logger.tracking_uri))
     name = config.logger.experiment_name
     artifacts = tracking.artifact_uri(config.logger.get("artifact_location"), str(config.logger.tracking_uri))
-    tracking.prepare_store(str(config.logger.tracking_uri), name, artifacts)  # two sweeps at once: one creates
+    tracking.prepare_store(
+        str(config.logger.tracking_uri), name, artifacts
+    )  # two sweeps at once: one creates
     client = MlflowClient(uri)
     experiment = client.get_experiment_by_name(name)
     if experiment is None:  # a tracking server: prepare_store leaves it to the server
