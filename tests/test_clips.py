@@ -220,3 +220,35 @@ def test_bench_fit_records_windows_per_second_for_each_path(synthetic_root, tmp_
         assert r["windows_per_s"] == r["median"] > 0 and r["unit"] == "windows/s"
     assert [r["path"] for r in records if r["what"] == "fit_speedup"] == ["fast"]
     assert {r["path"] for r in records if r["what"] == "fit_overhead"} == {"reference", "fast"}
+
+
+def test_the_speed_groups_set_the_fast_path_and_its_switches_apply():
+    from omegaconf import OmegaConf
+
+    from seqdeepipc.config import compose_train
+    from seqdeepipc.train import apply_backend_switches
+
+    fast = compose_train(["profile=quick", "seq=3"])
+    assert (fast.data.clip_windows, fast.adamw, fast.compile, fast.fill_uninitialized_memory) == (
+        5,
+        "fused",
+        False,
+        False,
+    )
+    assert compose_train(["profile=quick", "seq=1"]).data.clip_windows == 1  # K = 1 windows share no frame
+    reference = compose_train(["profile=quick", "seq=3", "speed=reference"])
+    assert (reference.data.clip_windows, reference.adamw, reference.fill_uninitialized_memory) == (
+        1,
+        "default",
+        True,
+    )
+    assert compose_train(["seq=3"]).data.clip_windows == 1  # the paper profile: the authors' path
+    try:
+        apply_backend_switches(fast)
+        assert torch.utils.deterministic.fill_uninitialized_memory is False
+        apply_backend_switches(reference)
+        assert torch.utils.deterministic.fill_uninitialized_memory is True
+        with pytest.raises(ValueError, match="fill_uninitialized_memory='no': expected true or false"):
+            apply_backend_switches(OmegaConf.create({"fill_uninitialized_memory": "no"}))
+    finally:
+        torch.utils.deterministic.fill_uninitialized_memory = True

@@ -1,7 +1,8 @@
 """``make demo``: the main job on the embedded default.
 
 Trains the default model (the paper's own, Seq-DeepIPC) with K = 3 under ``profile=demo`` (the quick
-profile shortened to fit 15 minutes on 2 cores, ``conf/profile/demo.yaml``) on the synthetic dataset,
+profile's fast path, sized to fit 15 minutes on 2 cores, ``conf/profile/demo.yaml``; the control heads
+with the dead-ReLU fix, ``model.net.control_activation=sigmoid``) on the synthetic dataset,
 tests it on the held-out routes, sets its test metrics beside the trivial baselines (mean waypoints, mean
 control, majority class, mean depth; fitted on the training routes) in a table and a bar chart
 (``<run>/baselines.png``), exports the best checkpoint to TorchScript for the robot (``<run>/export``,
@@ -24,9 +25,10 @@ from seqdeepipc.study.ui_links import print_run_links
 from seqdeepipc.training.tracking import RUN_KIND_ENV
 
 DEFAULTS = ["seq=3", "profile=demo"]  # the model: train.yaml's default
+FIX = "model.net.control_activation=sigmoid"  # for the models that have the switch, unless it is given
 
 
-def compare_to_baselines(cfg, result: dict, run_dir: Path) -> bool:
+def compare_to_baselines(cfg, result: dict, run_dir: Path, minutes: float) -> bool:
     """Print the learning check's table for this run beside the trivial baselines, draw its bars into
     ``<run>/baselines.png``; True when the model beats them on every head it has."""
     from hydra.utils import instantiate
@@ -38,7 +40,7 @@ def compare_to_baselines(cfg, result: dict, run_dir: Path) -> bool:
     baseline = trivial_baselines(
         instantiate(cfg.data), float(cfg.variant.turn_sign), bool(cfg.variant.pid_reset_per_route)
     )
-    row = {"model": f"{result['model']} K={result['seq']}", "metrics": result["metrics"]}
+    row = {"model": f"{result['model']} K={result['seq']}", "metrics": result["metrics"], "minutes": minutes}
     print("\nBeside the trivial baselines (test routes):\n" + check.table([row], baseline))
     figure = save_baseline_ratios(
         [row], baseline, check.JUDGED, check.HIGHER_IS_BETTER, check.CLEAR_MARGIN, run_dir / "baselines.png"
@@ -73,6 +75,10 @@ def main(argv: list[str]) -> int:
         )
         return 0
     overrides = with_defaults(DEFAULTS, argv)
+    if "control_activation" in compose_train(overrides).model.net:
+        # the dead-ReLU fix (docs/variants.md): with the authors' ReLU heads a unit that is off stays at -1,
+        # and the short demo would show control heads that never learnt
+        overrides = with_defaults([FIX], overrides)
     started = time.time()
     cmd = [sys.executable, "-m", "seqdeepipc.train", *overrides]
     print("$", " ".join(cmd), flush=True)
@@ -88,7 +94,7 @@ def main(argv: list[str]) -> int:
         print(f"  {key:26s} {result['metrics'][key]:.4f}")
     run_dir = result_path.parent
     if "test/wp_mae" in result["metrics"] or "test/ctrl_mae" in result["metrics"]:
-        compare_to_baselines(cfg, result, run_dir)
+        compare_to_baselines(cfg, result, run_dir, (time.time() - started) / 60)
     export_cmd = [
         sys.executable, "-m", "seqdeepipc.export", f"ckpt_path={run_dir / 'checkpoints' / 'best.ckpt'}",
         f"out_dir={run_dir / 'export'}", "format=torchscript", *[a for a in argv if a.startswith("paths.")],

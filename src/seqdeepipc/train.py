@@ -42,10 +42,15 @@ def config_flag(cfg: DictConfig, key: str, default: bool = False) -> bool:
 
 
 def apply_backend_switches(cfg: DictConfig) -> None:
-    """Process-wide torch switches of the config (``float32_matmul_precision``; trainer=gpu sets it).
+    """Process-wide torch switches of the config: ``float32_matmul_precision`` (trainer=gpu sets it) and
+    ``fill_uninitialized_memory`` (the speed= group sets it).
 
     ``cudnn.benchmark`` is the Trainer's own ``trainer.benchmark``.
     """
+    # Under deterministic algorithms (trainer.deterministic) torch fills every new tensor with NaN so that
+    # a read of uninitialised memory shows; correct code never reads it, and the fills cost a Seq-DeepIPC
+    # CPU step about half its time (docs/performance.md). The results are the same either way.
+    torch.utils.deterministic.fill_uninitialized_memory = config_flag(cfg, "fill_uninitialized_memory", True)
     precision = cfg.get("float32_matmul_precision")
     if precision is None:
         return

@@ -6,9 +6,10 @@ use) runs a fit of ``warmup + fit_steps`` training batches of the quick profile 
 test, no logger), the paths interleaved over ``train_repeats`` rounds. A callback times the last
 ``fit_steps`` batches end to end (loading, step, Lightning's loop): ``windows_per_s``.
 
-Beside it, ``fit_overhead``: the median loop iteration (batch end to batch end: loading, Lightning's
-hooks and logging) over the median bare step (batch start to batch end: ``training_step``, the
-optimizer included), what Lightning's loop adds to the step. The warm-up batches (compilation with
+Beside it, ``fit_overhead``: the median loop iteration of the fit (batch end to batch end: loading,
+Lightning's hooks, logging and the step) over the median bare step, the same module's losses, weighted
+total, backward and AdamW step on batches loaded beforehand, outside the Trainer (the first bare step
+left out as warm-up): what the Lightning loop adds to the step. The warm-up batches (compilation with
 ``compile=true``, the first touch of the data) are timed on their own (``fit_warmup``).
 """
 
@@ -82,14 +83,39 @@ def compose_model_keys(model: str) -> set[str]:
     return set(OmegaConf.load(CONF_DIR / "model" / f"{model}.yaml").net.keys())
 
 
+def _bare_steps(module, datamodule, device: str, n: int) -> list[float]:
+    """Seconds of ``n`` optimisation steps of the fitted module outside the Trainer: the training
+    step's own path (losses, weighted total, backward, AdamW) on batches loaded beforehand."""
+    optimizer = module.optimizers(use_pl_optimizer=False)
+    batches = []
+    for batch in datamodule.train_dataloader():
+        batches.append(module.transfer_batch_to_device(batch, torch.device(device), 0))
+        if len(batches) == n:
+            break
+    module.train()
+    seconds = []
+    for batch in batches:
+        synchronize(device)
+        start = time.perf_counter()
+        _, losses = module._losses(batch)
+        optimizer.zero_grad()
+        module.weighting.total(losses).backward()
+        optimizer.step()
+        synchronize(device)
+        seconds.append(time.perf_counter() - start)
+    return seconds
+
+
 def _fit_once(cfg, device: str) -> tuple[list[float], list[float]]:
-    """One fit: (each batch's loop iteration in seconds, the first from the fit's start; each step's)."""
+    """One fit: (each batch's loop iteration in seconds, the first from the fit's start; each bare
+    step's outside the Trainer, after it)."""
     import lightning as L
     from hydra.utils import instantiate
 
-    from seqdeepipc.train import build_module
+    from seqdeepipc.train import apply_backend_switches, build_module
 
     L.seed_everything(0, workers=True)
+    apply_backend_switches(cfg)  # the path's process-wide switches, as the train command sets them
     datamodule = instantiate(cfg.data)
     module = build_module(cfg, instantiate(cfg.model.net), Path(cfg.paths.output_dir))
     clock = BatchClock(device)
@@ -98,8 +124,7 @@ def _fit_once(cfg, device: str) -> tuple[list[float], list[float]]:
     trainer.fit(module, datamodule=datamodule)
     marks = [start, *clock.ends]
     loops = [b - a for a, b in zip(marks, marks[1:])]
-    steps = [b - a for a, b in zip(clock.starts, clock.ends)]
-    return loops, steps
+    return loops, _bare_steps(module, datamodule, device, max(len(loops) - 1, 1))
 
 
 def bench_fit(args: BenchArgs) -> list[dict[str, Any]]:
@@ -139,7 +164,7 @@ def _bench_cell(args: BenchArgs, root: Path, tmp: Path, device: str, model: str,
             batch_windows[path] = windows
             rates[path].append(windows * len(timed) / sum(timed))
             warmups[path].append(sum(loops[: args.warmup]))
-            overhead[path].append(statistics.median(timed) / statistics.median(steps[args.warmup :]))
+            overhead[path].append(statistics.median(timed) / statistics.median(steps[1:] or steps))
     common = {
         "model": model,
         "device": device,

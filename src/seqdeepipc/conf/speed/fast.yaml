@@ -10,3 +10,6 @@ data:
   test_batch_size: 20  # 20 consecutive test windows at K = 3 hold 26 distinct frames (60 without sharing)
 compile: false
 adamw: fused
+# deterministic algorithms stay on (repeatable runs), without NaN-filling every new tensor: the fills cost
+# about half of a CPU step (docs/performance.md) and change no result
+fill_uninitialized_memory: false

@@ -5,3 +5,4 @@ data:
   clip_windows: 1
 compile: false
 adamw: default      # torch's choice: a per-parameter loop on the CPU, multi-tensor (foreach) on CUDA
+fill_uninitialized_memory: true  # torch's default: under deterministic algorithms every new tensor is NaN-filled
