@@ -42,7 +42,8 @@ def clip_forward(
     """(outputs as ``net(inputs)`` gives them, the per-frame outputs of the N distinct frames).
 
     ``encode`` / ``decide``: what runs ``net.encode_frame`` / ``net.decide`` (e.g. their compiled
-    versions); a net that reads no camera frame (``blind``) runs its own forward, with no per-frame outputs.
+    versions); a net that reads no camera frame (``blind``) decides from its measurements alone, with no
+    per-frame outputs.
     """
     encode, decide = encode or net.encode_frame, decide or net.decide
     if "rgb" not in net.input_keys:
