@@ -252,3 +252,25 @@ def test_the_speed_groups_set_the_fast_path_and_its_switches_apply():
             apply_backend_switches(OmegaConf.create({"fill_uninitialized_memory": "no"}))
     finally:
         torch.utils.deterministic.fill_uninitialized_memory = True
+
+
+@pytest.mark.slow  # torch.compile on a CPU: tens of seconds even for the small blind net
+def test_compile_keeps_the_networks_outputs_and_state_dict():
+    from functools import partial
+
+    from seqdeepipc.training.lit import NavModule
+    from seqdeepipc.training.weighting import FixedWeights
+    from test_export import PAPER_PROTOCOL
+
+    torch.manual_seed(0)
+    net = build_net("blind").eval()
+    batch = make_batch(4, 1, *TINY)
+    eager = net(batch)
+    module = NavModule(net, weighting=partial(FixedWeights), protocol=PAPER_PROTOCOL, compile=True).eval()
+    compiled = module(batch)
+    for key, value in eager.items():
+        assert torch.allclose(compiled[key], value, atol=1e-5), key
+    assert set(module.state_dict()) == {f"net.{k}" for k in net.state_dict()} | {
+        k for k in module.state_dict() if not k.startswith("net.")
+    }
+    assert not any("_orig_mod" in k for k in module.state_dict())

@@ -89,7 +89,7 @@ def test_profiles_compose(profile):
     assert "max_epochs" in cfg.trainer
 
 
-def test_demo_profile_is_the_quick_profile_for_2_epochs():
+def test_demo_profile_is_the_quick_profile_for_8_epochs():
     demo, quick = (OmegaConf.to_container(compose_train(f"profile={p}")) for p in ("demo", "quick"))
-    assert demo["trainer"].pop("max_epochs") == 2 and quick["trainer"].pop("max_epochs") == 10
+    assert demo["trainer"].pop("max_epochs") == 8 and quick["trainer"].pop("max_epochs") == 10
     assert demo == quick

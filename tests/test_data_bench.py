@@ -15,7 +15,7 @@ def test_parse_args_key_value_lists():
     assert args.repeats == 2 and args.workers == [0] and args.root is None
     defaults = bench.parse_args([])
     assert (
-        defaults.what[-3:] == ["data", "synthetic", "closed_loop"]
+        defaults.what[-4:] == ["data", "synthetic", "closed_loop", "fit"]
         and defaults.seq == [1, 3]
         and defaults.workers == [0, 2]
     )

@@ -105,9 +105,10 @@ class NavModule(L.LightningModule):
         if self.channels_last:
             net = net.to(memory_format=torch.channels_last)
         self.net = net
-        # plain functions, not submodules: the state dict keeps the network's own keys
-        calls = (net.forward, net.encode_frame, net.decide)
-        self._forward, self._encode, self._decide = (torch.compile(f) for f in calls) if compile else calls
+        # what runs the network: the module itself (its hooks run) and its split, or their compiled
+        # versions, kept in a tuple so that no compiled wrapper becomes a submodule of the state dict
+        calls = (net, net.encode_frame, net.decide)
+        self._calls = tuple(torch.compile(f) for f in calls) if compile else calls
         self.protocol = dict(protocol)
         self.loss_tasks = [t for t in LOSS_TASKS if t in net.tasks]
         self.weighting = weighting(tasks=self.loss_tasks)
@@ -138,7 +139,7 @@ class NavModule(L.LightningModule):
             for key in IMAGE_KEYS:
                 if key in inputs and inputs[key].dim() == 5:
                     inputs[key] = frames_channels_last(inputs[key])
-        return self._forward(inputs)
+        return self._calls[0](inputs)
 
     def _losses(self, batch: dict) -> tuple[dict[str, Tensor], dict[str, Tensor]]:
         if is_clip_batch(batch):
@@ -151,7 +152,7 @@ class NavModule(L.LightningModule):
         mode), unless a probe rewrites the window slots: then every slot is encoded as it is."""
         if is_clip_batch(batch) and self.input_probe is None:
             outputs, _ = clip_forward(
-                self.net, tensors_of(batch), self.channels_last, encode=self._encode, decide=self._decide
+                self.net, tensors_of(batch), self.channels_last, encode=self._calls[1], decide=self._calls[2]
             )
             return outputs
         return self(batch)
@@ -162,7 +163,7 @@ class NavModule(L.LightningModule):
             # a probe rewrites window slots, and one frame fills different slots of different windows
             raise ValueError("a probe= cannot run on clip batches: set data.clip_windows=1")
         outputs, encoded = clip_forward(
-            self.net, tensors_of(batch), self.channels_last, encode=self._encode, decide=self._decide
+            self.net, tensors_of(batch), self.channels_last, encode=self._calls[1], decide=self._calls[2]
         )
         scored, targets = clip_targets(outputs, encoded, batch, self.perception_frames)
         return outputs, task_losses(scored, targets, self.loss_tasks)
