@@ -61,3 +61,21 @@ def synthetic_root(tmp_path_factory) -> Path:
         warnings.simplefilter("ignore")
         generate(out, **SYNTHETIC_KW)
     return out
+
+
+@pytest.fixture(scope="module")
+def one_thread():
+    """One torch thread for a test module (``pytestmark = pytest.mark.usefixtures("one_thread")``): tiny
+    inputs on a shared 2-core machine cost 5-10x less CPU on one intra-op thread than on two spinning."""
+    import torch
+
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
+@pytest.fixture(scope="session")
+def export_root(tmp_path_factory) -> Path:
+    """Where ``test_export.exported`` keeps the exported networks, shared by the export and runtime tests."""
+    return tmp_path_factory.getbasetemp() / "exported"

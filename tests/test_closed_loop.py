@@ -40,21 +40,13 @@ from seqdeepipc.data.synthetic.scene import BUILDING, CAR, SIDEWALK, PrimitiveBu
 from seqdeepipc.data.synthetic.world import add_person
 from seqdeepipc.data.synthetic.writer import _plain
 
+pytestmark = pytest.mark.usefixtures("one_thread")  # conftest: tiny nets run faster on one thread
+
 SIZE = (64, 32)  # rendered camera width x height; the network input is 32 x 64
 CONFIG = with_camera_size(SyntheticConfig(), SIZE)
 PERIOD = 1.0 / CONFIG.frame_rate_hz
 TICK = PERIOD / CONFIG.substeps()
 FAST = EpisodeConfig(timeout_margin_s=2.0)
-
-
-@pytest.fixture(scope="module", autouse=True)
-def one_thread():
-    """Single-threaded torch: the small nets run several times faster than with two threads on a busy
-    two-core machine (and the export's parity forward with them)."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
 
 
 @pytest.fixture(scope="module")

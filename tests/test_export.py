@@ -36,6 +36,8 @@ from seqdeepipc.nets import (
 from seqdeepipc.nets.registry import get_spec, list_models
 from seqdeepipc.runtime.artifact import MANIFEST_FILE, read_manifest, sha256_file
 
+pytestmark = pytest.mark.usefixtures("one_thread")  # conftest: tiny nets run faster on one thread
+
 MODELS = tuple(list_models())  # the registry: a new model is tested with no edit here
 H, W = 32, 64
 RATE_HZ = 4.0
@@ -164,20 +166,6 @@ def exported(model: str, root: Path) -> Exported:
         )
         _EXPORTED[model] = Exported(model, source.net, source, result)
     return _EXPORTED[model]
-
-
-@pytest.fixture(autouse=True, scope="module")
-def one_thread():
-    """Tiny inputs on a shared 2-core machine: one intra-op thread costs 5-10x less CPU than two spinning."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
-
-
-@pytest.fixture(scope="session")
-def export_root(tmp_path_factory) -> Path:
-    return tmp_path_factory.getbasetemp() / "exported"
 
 
 @pytest.fixture(scope="module", params=model_params())

@@ -27,21 +27,9 @@ from seqdeepipc.runtime.artifact import MANIFEST_FILE, read_manifest
 from test_export import EXPORT_K, SEEDS, exported, random_batch, small_net
 from test_runtime import PERIOD, ahead, random_frame, with_timing
 
+pytestmark = pytest.mark.usefixtures("one_thread")  # conftest: tiny nets run faster on one thread
+
 _DRIVE: dict = {}
-
-
-@pytest.fixture(scope="session")
-def export_root(tmp_path_factory) -> Path:
-    """Where ``test_export.exported`` keeps the full artifacts (shared with tests/test_export.py)."""
-    return tmp_path_factory.getbasetemp() / "exported"
-
-
-@pytest.fixture(autouse=True, scope="module")
-def one_thread():
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
 
 
 def drive_export(model: str, root: Path) -> ex.ExportResult:

@@ -30,24 +30,11 @@ from seqdeepipc.runtime import Artifact, FrameBuffer, GnssHeading, Navigator, lo
 from seqdeepipc.runtime.preprocess import nearest_indices, prepare_frame
 from test_export import PAPER_PROTOCOL, RATE_HZ, H, W, exported
 
+pytestmark = pytest.mark.usefixtures("one_thread")  # conftest: tiny nets run faster on one thread
+
 LAT0, LON0 = 34.7, 137.41
 PERIOD = 1.0 / RATE_HZ
 _MODULES: Dict[str, torch.jit.ScriptModule] = {}
-
-
-@pytest.fixture(scope="session")
-def export_root(tmp_path_factory) -> Path:
-    """Where ``test_export.exported`` keeps the exported networks (shared with tests/test_export.py)."""
-    return tmp_path_factory.getbasetemp() / "exported"
-
-
-@pytest.fixture(autouse=True, scope="module")
-def one_thread():
-    """Tiny inputs on a shared 2-core machine: one intra-op thread costs 5-10x less CPU than two spinning."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
 
 
 def module_of(model: str, root: Path) -> torch.jit.ScriptModule:

@@ -29,12 +29,6 @@ from test_export import exported
 REPO = Path(__file__).resolve().parents[1]
 
 
-@pytest.fixture(scope="session")
-def export_root(tmp_path_factory) -> Path:
-    """Where ``test_export.exported`` keeps the exported networks (shared with the other export tests)."""
-    return tmp_path_factory.getbasetemp() / "exported"
-
-
 def same(a, b) -> bool:
     """Equal values and types, NaN equal to NaN (what yaml.safe_load gives vs the subset reader)."""
     if isinstance(a, float) and isinstance(b, float):

@@ -32,16 +32,9 @@ from seqdeepipc.data.view import (
 from seqdeepipc.nets import build_net
 from seqdeepipc.training.bundle import load
 
+pytestmark = pytest.mark.usefixtures("one_thread")  # conftest: tiny nets run faster on one thread
+
 SIZE = (32, 64)  # H, W: the synthetic fixture's native size, a multiple of 32 for the nets
-
-
-@pytest.fixture(scope="module", autouse=True)
-def one_thread():
-    """The tiny forward passes run faster on one thread than contending for the shared cores."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
 
 
 @pytest.fixture(scope="module")

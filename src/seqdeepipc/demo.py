@@ -28,9 +28,9 @@ DEFAULTS = ["seq=3", "profile=demo"]  # the model: train.yaml's default
 FIX = "model.net.control_activation=sigmoid"  # for the models that have the switch, unless it is given
 
 
-def compare_to_baselines(cfg, result: dict, run_dir: Path, minutes: float) -> bool:
-    """Print the learning check's table for this run beside the trivial baselines, draw its bars into
-    ``<run>/baselines.png``; True when the model beats them on every head it has."""
+def compare_to_baselines(cfg, result: dict, run_dir: Path, minutes: float) -> None:
+    """Print the learning check's table for this run beside the trivial baselines, on how many heads it
+    beats them, and draw its bars into ``<run>/baselines.png``."""
     from hydra.utils import instantiate
 
     from seqdeepipc import learning_check as check
@@ -55,7 +55,6 @@ def compare_to_baselines(cfg, result: dict, run_dir: Path, minutes: float) -> bo
     print(
         f"beats the trivial baselines on {len(beaten)} of its {len(verdicts)} heads ({', '.join(verdicts)})"
     )
-    return len(beaten) == len(verdicts)
 
 
 def newest_result(log_dir: Path, since: float) -> Path:

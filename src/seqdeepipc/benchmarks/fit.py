@@ -29,18 +29,12 @@ from seqdeepipc.benchmarks.common import record, synchronize
 
 
 class BatchClock(Callback):
-    """Lightning callback: each training batch's step (batch start to batch end: the training step, the
-    optimizer included) and its whole loop iteration (batch end to batch end: loading and hooks too)."""
+    """Lightning callback: when each training batch ends (a loop iteration is the time between two)."""
 
     def __init__(self, device: str) -> None:
         super().__init__()
         self.device = device
-        self.starts: list[float] = []
         self.ends: list[float] = []
-
-    def on_train_batch_start(self, *args, **kwargs) -> None:
-        synchronize(self.device)
-        self.starts.append(time.perf_counter())
 
     def on_train_batch_end(self, *args, **kwargs) -> None:
         synchronize(self.device)
@@ -70,17 +64,7 @@ def _train_config(args: BenchArgs, root: Path, out: Path, model: str, k: int, pa
         "+trainer.enable_checkpointing=false",
         f"trainer.accelerator={'gpu' if device == 'cuda' else 'cpu'}",
     ]
-    if "control_activation" in compose_model_keys(model):
-        overrides.append("model.net.control_activation=sigmoid")
     return compose_train(overrides)
-
-
-def compose_model_keys(model: str) -> set[str]:
-    from omegaconf import OmegaConf
-
-    from seqdeepipc.config import CONF_DIR
-
-    return set(OmegaConf.load(CONF_DIR / "model" / f"{model}.yaml").net.keys())
 
 
 def _bare_steps(module, datamodule, device: str, n: int) -> list[float]:
@@ -128,7 +112,8 @@ def _fit_once(cfg, device: str) -> tuple[list[float], list[float]]:
 
 
 def bench_fit(args: BenchArgs) -> list[dict[str, Any]]:
-    """``windows_per_s`` per device x model x K x path, interleaved; ``fit_bare`` and the overhead."""
+    """``windows_per_s`` per device x model x K x path, interleaved; the warm-up, the overhead and the
+    speed-up over ``reference``."""
     from seqdeepipc.benchmarks.pipeline import _generate
 
     records: list[dict[str, Any]] = []

@@ -30,6 +30,12 @@ from torch.utils.data import Sampler
 from seqdeepipc.data.windows import collate
 
 
+def epoch_permutation(n: int, seed: int, epoch: int) -> list[int]:
+    """A permutation of ``range(n)`` drawn from ``seed`` and ``epoch``: the same for the same pair."""
+    g = torch.Generator().manual_seed(int(seed) * 1_000_003 + int(epoch))
+    return torch.randperm(n, generator=g).tolist()
+
+
 def window_clips(route: np.ndarray, start: np.ndarray, seq_gap: int, length: int) -> list[list[int]]:
     """The windows (indices into ``route`` / ``start``) grouped into clips of at most ``length``.
 
@@ -91,10 +97,8 @@ class ClipBatchSampler(Sampler[list[int]]):
         return full + (1 if rest and not self.drop_last else 0)
 
     def __iter__(self) -> Iterator[list[int]]:
-        order = list(range(len(self.clips)))
-        if self.shuffle:
-            g = torch.Generator().manual_seed(self.seed * 1_000_003 + self.epoch)
-            order = torch.randperm(len(self.clips), generator=g).tolist()
+        n = len(self.clips)
+        order = epoch_permutation(n, self.seed, self.epoch) if self.shuffle else range(n)
         windows = [w for c in order for w in self.clips[c]]
         for b in range(len(self)):
             yield windows[b * self.batch_size : (b + 1) * self.batch_size]

@@ -25,7 +25,7 @@ import torch
 from torch.utils.data import DataLoader, Sampler
 
 from seqdeepipc.data import layout
-from seqdeepipc.data.clips import ClipBatchSampler, collate_clips, window_clips
+from seqdeepipc.data.clips import ClipBatchSampler, collate_clips, epoch_permutation, window_clips
 from seqdeepipc.data.pack import ensure_packed, route_folders
 from seqdeepipc.data.packed import (
     FLOAT_DTYPES,
@@ -57,8 +57,7 @@ class EpochShuffleSampler(Sampler[int]):
         return self.n
 
     def __iter__(self) -> Iterator[int]:
-        g = torch.Generator().manual_seed(self.seed * 1_000_003 + self.epoch)
-        return iter(torch.randperm(self.n, generator=g).tolist())
+        return iter(epoch_permutation(self.n, self.seed, self.epoch))
 
 
 def seed_worker(worker_id: int) -> None:

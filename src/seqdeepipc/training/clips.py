@@ -27,6 +27,12 @@ PER_FRAME_TARGETS = ("seg", "depth")
 CLIP_KEYS = ("frame_first", "frame_inverse")
 
 
+def check_perception_frames(value: str) -> str:
+    if value not in PERCEPTION_FRAMES:
+        raise ValueError(f"perception_frames must be one of {PERCEPTION_FRAMES}, got {value!r}")
+    return value
+
+
 def is_clip_batch(batch: dict) -> bool:
     return all(key in batch for key in CLIP_KEYS)
 
@@ -81,9 +87,7 @@ def decision_inputs(net: nn.Module, inputs: dict[str, Tensor]) -> tuple[Tensor, 
 def clip_targets(outputs: dict[str, Tensor], encoded: dict[str, Tensor], batch: dict, perception_frames: str):
     """(outputs, batch) to score: with ``"distinct"`` the per-frame tasks hold the N distinct frames
     as one slot (N x 1 x ...), predictions and labels alike."""
-    if perception_frames not in PERCEPTION_FRAMES:
-        raise ValueError(f"perception_frames must be one of {PERCEPTION_FRAMES}, got {perception_frames!r}")
-    if perception_frames == "per_window":
+    if check_perception_frames(perception_frames) == "per_window":
         return outputs, batch
     first = batch["frame_first"]
     scored, targets = dict(outputs), dict(batch)

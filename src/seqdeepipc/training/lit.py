@@ -21,7 +21,7 @@ from seqdeepipc.data.layout import CLASS_NAMES
 from seqdeepipc.navigation.control import ControlPolicy
 from seqdeepipc.nets.blocks import IMAGENET_MEAN, IMAGENET_STD
 from seqdeepipc.training.bundle import BUNDLE_KEY, BUNDLE_VERSION
-from seqdeepipc.training.clips import PERCEPTION_FRAMES, clip_forward, clip_targets, is_clip_batch
+from seqdeepipc.training.clips import check_perception_frames, clip_forward, clip_targets, is_clip_batch
 from seqdeepipc.training.losses import LOSS_TASKS, task_losses
 from seqdeepipc.training.metrics import METRIC_NAMES, MetricSet
 from seqdeepipc.training.weighting import TaskWeighting
@@ -91,11 +91,7 @@ class NavModule(L.LightningModule):
         adamw: str = "default",
     ) -> None:
         super().__init__()
-        if perception_frames not in PERCEPTION_FRAMES:
-            raise ValueError(
-                f"training.perception_frames must be one of {PERCEPTION_FRAMES}, got {perception_frames!r}"
-            )
-        self.perception_frames = perception_frames
+        self.perception_frames = check_perception_frames(perception_frames)
         if adamw not in ADAMW_IMPLEMENTATIONS:
             raise ValueError(f"adamw must be one of {tuple(ADAMW_IMPLEMENTATIONS)}, got {adamw!r}")
         self.adamw_options = ADAMW_IMPLEMENTATIONS[adamw]
@@ -151,20 +147,20 @@ class NavModule(L.LightningModule):
         """The batch's outputs; a batch that shares frames encodes each once (the same numbers in eval
         mode), unless a probe rewrites the window slots: then every slot is encoded as it is."""
         if is_clip_batch(batch) and self.input_probe is None:
-            outputs, _ = clip_forward(
-                self.net, tensors_of(batch), self.channels_last, encode=self._calls[1], decide=self._calls[2]
-            )
-            return outputs
+            return self._clip_forward(batch)[0]
         return self(batch)
+
+    def _clip_forward(self, batch: dict) -> tuple[dict[str, Tensor], dict[str, Tensor]]:
+        """(outputs per window, per-frame outputs of the distinct frames): ``training.clips``."""
+        _, encode, decide = self._calls
+        return clip_forward(self.net, tensors_of(batch), self.channels_last, encode=encode, decide=decide)
 
     def _clip_losses(self, batch: dict) -> tuple[dict[str, Tensor], dict[str, Tensor]]:
         """A clip batch: each distinct frame encoded once (``training.clips``)."""
         if self.input_probe is not None:
             # a probe rewrites window slots, and one frame fills different slots of different windows
             raise ValueError("a probe= cannot run on clip batches: set data.clip_windows=1")
-        outputs, encoded = clip_forward(
-            self.net, tensors_of(batch), self.channels_last, encode=self._calls[1], decide=self._calls[2]
-        )
+        outputs, encoded = self._clip_forward(batch)
         scored, targets = clip_targets(outputs, encoded, batch, self.perception_frames)
         return outputs, task_losses(scored, targets, self.loss_tasks)
 
