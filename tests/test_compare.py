@@ -19,18 +19,20 @@ from seqdeepipc import compare
 from seqdeepipc.config import CONF_DIR
 from seqdeepipc.study import stats
 
-ROUTES = ("r1", "r2")
+# 8 test routes: the paired test flips whole routes, and 8 routes allow p down to 2 / 2^8 (exact: 256 <= n_perm)
+ROUTES = tuple(f"r{i}" for i in range(1, 9))
 N_FRAMES = 20  # frames per route; a K-frame window needs (K - 1) * 3 earlier frames
 FAST = dict(n_boot=500, n_perm=999)
+P_MIN = 2 / 2 ** len(ROUTES)  # every route's difference of one sign: that pattern and its mirror
 
 
-def frame_keys(k: int) -> list[tuple[str, str]]:
-    return [(route, f"{i:05d}") for route in ROUTES for i in range((k - 1) * 3, N_FRAMES)]
+def frame_keys(k: int, routes=ROUTES) -> list[tuple[str, str]]:
+    return [(route, f"{i:05d}") for route in routes for i in range((k - 1) * 3, N_FRAMES)]
 
 
 def frame_offset(route: str, stem: str) -> float:
     """A per-frame deviation shared by every model: frames differ in difficulty, models in level."""
-    return 0.01 * math.sin(int(stem) + 7 * ROUTES.index(route))
+    return 0.01 * math.sin(int(stem) + 7 * int(route.removeprefix("r")))
 
 
 def write_frame_csv(path, keys, columns: dict[str, list[float]]) -> None:
@@ -58,7 +60,7 @@ def write_job(root, model, k, seed, metrics, frames=None, keys=None, tasks=("seg
     return job
 
 
-def fake_sweep(tmp_path, skip=("huang", 2, 1), frames=True):
+def fake_sweep(tmp_path, skip=("huang", 2, 1), frames=True, routes=ROUTES):
     """A 2-model × 2-K × 2-seed sweep folder with one job missing; each job's per-frame CSV holds its
     metric plus the shared per-frame offset (so every per-frame difference between cells is constant)."""
     metrics_of = {
@@ -81,7 +83,7 @@ def fake_sweep(tmp_path, skip=("huang", 2, 1), frames=True):
                     else ["seg", "depth", "bev", "waypoints", "control"]
                 )
                 metrics = fn(k, s)
-                keys = frame_keys(k)
+                keys = frame_keys(k, routes)
                 columns = {
                     m.removeprefix("test/"): [v + frame_offset(*key) for key in keys]
                     for m, v in metrics.items()
@@ -193,9 +195,8 @@ def test_frame_csv_errors_name_file_line_and_field(tmp_path):
 def test_load_frames_keys_by_cell(tmp_path):
     frames = compare.load_frames(fake_sweep(tmp_path))
     assert len(frames) == 7
-    assert len(frames[("huang", 1, 0)].keys) == 2 * N_FRAMES and len(frames[("huang", 2, 0)].keys) == 2 * (
-        N_FRAMES - 3
-    )
+    assert len(frames[("huang", 1, 0)].keys) == len(ROUTES) * N_FRAMES
+    assert len(frames[("huang", 2, 0)].keys) == len(ROUTES) * (N_FRAMES - 3)
     assert set(frames[("seq_deepipc", 2, 1)].values) == {"seg_iou", "depth_mae", "wp_mae", "ctrl_mae"}
 
 
@@ -227,19 +228,23 @@ def test_markers_legend_and_stats_csv(tmp_path):
 
     rows = read_rows(tmp_path / "out" / "stats.csv")
     assert len(rows) == 4 + 2 + 2 + 4  # seg_iou and ctrl_mae in 4 rows, depth and wp in 2
-    p_min = 1 / (FAST["n_perm"] + 1)
     seg = stats_row(rows, "seg_iou", "huang", 1)
-    assert int(seg["n_pairs"]) == 2 * (N_FRAMES - 3)  # K=1 frames ∩ K=2 frames
+    assert int(seg["n_pairs"]) == len(ROUTES) * (N_FRAMES - 3)  # K=1 frames ∩ K=2 frames
+    assert int(seg["n_routes"]) == len(ROUTES)  # the unit the test flips
     assert float(seg["mean_diff"]) == pytest.approx(0.805 - 0.841)
-    assert float(seg["p_value"]) == pytest.approx(p_min)
-    assert float(seg["p_adjusted"]) == pytest.approx(3 * p_min)  # Holm: three equal p-values in the family
+    assert float(seg["p_value"]) == pytest.approx(P_MIN)  # exact: all 2^8 sign patterns
+    assert float(seg["p_adjusted"]) == pytest.approx(3 * P_MIN)  # Holm: three equal p-values in the family
     assert seg["significant"] == "True" and seg["row_vs_ref"] == "worse" and seg["family_size"] == "3"
     depth = stats_row(rows, "depth_mae", "seq_deepipc", 1)
-    assert depth["family_size"] == "1" and float(depth["p_adjusted"]) == pytest.approx(p_min)
+    assert depth["family_size"] == "1" and float(depth["p_adjusted"]) == pytest.approx(P_MIN)
     assert float(depth["mean_diff"]) == pytest.approx(0.002)
     ref = stats_row(rows, "seg_iou", "seq_deepipc", 2)
-    assert ref["note"] == "reference" and ref["p_value"] == "" and ref["ci_method"] == "frames"
-    assert stats_row(rows, "seg_iou", "huang", 2)["ci_method"] == "frames"
+    assert ref["note"] == "reference" and ref["p_value"] == "" and ref["ci_method"] == "routes"
+    assert ref["n_routes"] == ""
+    assert stats_row(rows, "seg_iou", "huang", 2)["ci_method"] == "routes"  # two seeds or one: routes
+    assert "two-sided paired sign-flip permutation test over test routes" in md
+    assert "Bootstrap 95% intervals in comparison.csv (resampled: routes); every test in stats.csv." in md
+    assert "Too few test routes" not in md
 
 
 def test_intervals_in_comparison_csv_hold_the_cell(tmp_path):
@@ -251,8 +256,11 @@ def test_intervals_in_comparison_csv_hold_the_cell(tmp_path):
     per_seed = [frames[("seq_deepipc", 2, s)].values["seg_iou"] for s in (0, 1)]
     estimate = np.mean([v.mean() for v in per_seed])
     assert float(ref["seg_iou_ci_low"]) < estimate < float(ref["seg_iou_ci_high"])
-    # width of the frame bootstrap of the seed-averaged mean, against the analytic normal interval
-    se = math.sqrt(sum(v.var(ddof=1) / v.size for v in per_seed)) / 2
+    # width of the route bootstrap (2 seeds: routes only) of the seed-averaged route means, against the
+    # normal interval of their mean (plug-in variance, as the bootstrap's)
+    routes = [r for r, _ in frames[("seq_deepipc", 2, 0)].keys]
+    route_means = np.mean([list(stats.route_means(v, routes).values()) for v in per_seed], axis=0)
+    se = route_means.std() / math.sqrt(route_means.size)
     width = float(ref["seg_iou_ci_high"]) - float(ref["seg_iou_ci_low"])
     assert abs(width / (2 * 1.96 * se) - 1) < 0.2
     assert ref["latency_ms_ci_low"] == "" and table[("huang", "1")]["depth_mae_ci_low"] == ""
@@ -290,10 +298,11 @@ def test_equal_rows_are_not_marked_and_three_seeds_resample_seeds(tmp_path):
     equal = analysis.comparisons[("deepipc", 3, "ctrl_mae")]
     shifted = analysis.comparisons[("aim_mt", 3, "ctrl_mae")]
     assert equal.p_value == 1.0 and not equal.significant and equal.mean_diff == pytest.approx(0.0, abs=1e-12)
-    p_min = 1 / (FAST["n_perm"] + 1)
-    assert shifted.p_value == pytest.approx(p_min) and shifted.p_adjusted == pytest.approx(2 * p_min)
+    assert shifted.p_value == pytest.approx(P_MIN) and shifted.p_adjusted == pytest.approx(2 * P_MIN)
     assert shifted.significant and shifted.n_pairs == len(keys) and shifted.mean_diff == pytest.approx(0.019)
-    assert analysis.intervals[("seq_deepipc", 3, "ctrl_mae")].method == "seeds+frames"
+    assert shifted.n_routes == len(ROUTES)
+    assert analysis.intervals[("seq_deepipc", 3, "ctrl_mae")].method == "seeds+routes"
+    assert analysis.intervals[("aim_mt", 3, "ctrl_mae")].method == "routes"
     rows = compare.summarize(compare.load_sweep(tmp_path))
     md = compare.markdown_table3(rows, analysis=analysis)
     assert (
@@ -305,9 +314,23 @@ def test_equal_rows_are_not_marked_and_three_seeds_resample_seeds(tmp_path):
     assert by_seeds.method == "seeds" and by_seeds.low >= 0.6 and by_seeds.high <= 0.62
     assert ("aim_mt", 3, "seg_miou") not in analysis.comparisons
     assert analysis.untested[("aim_mt", 3, "seg_miou")] == "seg_miou is not a mean of per-frame values"
-    assert "Not tested (not per-frame means): Seg. mIoU ↑. Bootstrap 95% intervals" in compare.legend(
-        analysis
+    legend = compare.legend(analysis)
+    assert "Not tested (not per-frame means): Seg. mIoU ↑. Bootstrap 95% intervals" in legend
+    assert "intervals in comparison.csv (resampled: routes, seeds+routes, seeds);" in legend
+
+
+def test_three_test_routes_cannot_mark_a_row_and_the_tables_say_so(tmp_path):
+    sweep = fake_sweep(tmp_path / "sweep", routes=("r1", "r2", "r3"))
+    results, frames = compare.load_sweep(sweep), compare.load_frames(sweep)
+    compare.write_tables(results, tmp_path / "out", (), frames, reference="seq_deepipc:2", **FAST)
+    md = (tmp_path / "out" / "comparison.md").read_text()
+    assert "†" not in md.split("\n\n†:")[0]  # the table: no marker, though every frame differs alike
+    assert (
+        "Too few test routes for a marker: a paired test over 3 route(s) cannot reach p <= 0.05 "
+        "(the smallest p over R routes is 2 / 2^R: 0.25 with 3)." in md
     )
+    seg = stats_row(read_rows(tmp_path / "out" / "stats.csv"), "seg_iou", "huang", 1)
+    assert (seg["n_routes"], float(seg["p_value"]), seg["significant"]) == ("3", 0.25, "False")
 
 
 # ------------------------------------------------------------------------------------------- fallbacks
@@ -345,7 +368,7 @@ def test_absent_reference_is_said(tmp_path):
     assert "†" not in md
     assert "No significance markers: the reference seq_deepipc K=3 is not among the results" in md
     row = stats_row(read_rows(tmp_path / "out" / "stats.csv"), "seg_iou", "huang", 1)
-    assert row["note"] == "reference not among the results" and row["ci_method"] == "frames"
+    assert row["note"] == "reference not among the results" and row["ci_method"] == "routes"
 
 
 def test_a_cell_without_frames_is_left_unmarked(tmp_path):
@@ -378,7 +401,7 @@ def test_entry_point_reads_the_new_options(tmp_path):
     paths = compare.compare(cfg)
     assert "stats.csv" in {p.name for p in paths}
     rows = read_rows(tmp_path / "out" / "stats.csv")
-    assert float(stats_row(rows, "seg_iou", "huang", 1)["p_value"]) == pytest.approx(1 / 500)
+    assert float(stats_row(rows, "seg_iou", "huang", 1)["p_value"]) == pytest.approx(P_MIN)  # 256 <= 499
     assert "0.805 ± 0.007 †" in (tmp_path / "out" / "comparison.md").read_text()
     assert stats.MIN_SEEDS_TO_RESAMPLE == 3  # the rule the docs state
 
@@ -634,7 +657,7 @@ def test_closed_loop_column_group_appears_only_when_measured(tmp_path):
 def blind_and_camera_sweep(tmp_path, camera_err: dict[str, float], blind_err: float = 0.5):
     """seq_deepipc and blind at K=1, 2 seeds; per-frame wp_mae = level + the shared offset, so the paired
     difference of a frame is exactly blind - camera; route r2 gets ``camera_err["r2"]``."""
-    keys = frame_keys(1)
+    keys = frame_keys(1, routes=tuple(camera_err))
     for model in ("blind", "seq_deepipc"):
         for s in (0, 1):
             if model == "blind":

@@ -12,7 +12,8 @@ import pytest
 from seqdeepipc.compare.collect import SUMMARY_ROUTES
 from seqdeepipc.study.test_sets import DEFAULT_METRICS, main, parse_sets
 
-FRAMES = [("r00", f"{k:06d}") for k in range(5, 45)]
+# 8 routes of 5 frames: the paired test flips whole routes (8 allow p down to 2 / 2^8)
+FRAMES = [(f"r{k // 5:02d}", f"{k:06d}") for k in range(5, 45)]
 
 
 def _cell(sweep: Path, model: str, k: int, seed: int, sets: dict[str, np.ndarray]) -> None:
@@ -55,7 +56,7 @@ def test_the_k_difference_per_test_set_is_the_seed_mean_difference_on_shared_fra
     real = next(r for r in rows if r["test_set"] == "real" and r["metric"] == "ctrl_mae")
     k3 = (values[(3, 0)]["real"][-38:] + values[(3, 1)]["real"][-38:]) / 2  # the 38 frames K=3 has
     k1 = (values[(1, 0)]["real"] + values[(1, 1)]["real"])[2:] / 2
-    assert int(real["frames"]) == 38
+    assert int(real["frames"]) == 38 and int(real["routes"]) == 8
     assert float(real["difference"]) == pytest.approx((k3 - k1).mean())
     assert float(real["p"]) < 0.01  # K=1 is 0.02 worse on the realistic set
     clean = next(r for r in rows if r["test_set"] == "clean" and r["metric"] == "ctrl_mae")
@@ -70,7 +71,8 @@ def test_the_k_difference_per_test_set_is_the_seed_mean_difference_on_shared_fra
     clean1 = (values[(1, 0)]["clean"] + values[(1, 1)]["clean"]) / 2
     real1 = (values[(1, 0)]["real"] + values[(1, 1)]["real"]) / 2
     assert int(k1["frames"]) == 40 and float(k1["difference"]) == pytest.approx((real1 - clean1).mean())
-    assert float(k1["p"]) < 0.01 and md.count("| seq_deepipc | 1 | real |") == len(DEFAULT_METRICS)
+    assert float(k1["p"]) == pytest.approx(2 / 2**8)  # all 8 routes one sign: the smallest p
+    assert md.count("| seq_deepipc | 1 | real |") == len(DEFAULT_METRICS)
 
 
 def test_test_sets_are_named_roots_with_test_routes(tmp_path):

@@ -15,15 +15,17 @@ its cell is named as missing; the tables are built from what finished.
 Statistics (:mod:`seqdeepipc.study.stats`), from the ``test_frames.csv`` beside each ``result.json`` (a sweep
 folder) or logged as an artifact of each run (MLflow):
 
-- every cell gets a bootstrap interval of its mean (comparison.csv ``<metric>_ci_low/_ci_high``): seeds
-  and test frames resampled when the cell has >= 3 seeds, test frames alone when fewer, seeds alone when
-  there are no per-frame values and >= 3 seeds;
+- the unit resampled is the test route (the ``route`` column of ``test_frames.csv``), not the frame:
+  frames of one route are correlated;
+- every cell gets a bootstrap interval of its mean (comparison.csv ``<metric>_ci_low/_ci_high``): test
+  routes resampled (seeds too when the cell has >= 3 seeds), seeds alone when there are no per-frame
+  values and >= 3 seeds (stats.csv ``ci_method``: ``routes``, ``seeds+routes``, ``seeds``);
 - every row is compared with a reference row (``reference=model:K``, default the registry's proposed model
-  at K = 3) by a
-  paired sign-flip permutation test on the test frames both share (the intersection of (route, stem);
-  each frame's value averaged over the cell's seeds first). The family for Holm's correction is one
-  metric: all rows against the reference in that column. A cell whose difference survives gets ``†``;
-  the full numbers go to stats.csv.
+  at K = 3) by a paired sign-flip permutation test over test routes: on the test frames both share (the
+  intersection of (route, stem); each frame's value averaged over the cell's seeds first) the
+  differences are averaged per route, and whole routes are flipped. The family for Holm's correction is
+  one metric: all rows against the reference in that column. A cell whose difference survives gets
+  ``†``; the full numbers go to stats.csv.
 
 Only metrics whose test value is the mean of the per-frame values (``FRAME_MEAN_METRICS``) get
 per-frame statistics: ``seg_miou`` pools intersections and unions over the test set, so its per-frame

@@ -1,6 +1,7 @@
 """The statistics of a comparison (:mod:`seqdeepipc.study.stats`): mean ± std per (model, K) over seeds,
 bootstrap intervals per cell, and paired sign-flip tests of every row against the reference row, Holm-
-corrected per metric."""
+corrected per metric. The unit resampled is the test route (each frame's route is the ``route`` column of
+``test_frames.csv``, the first part of :attr:`FrameTable.keys`): frames of one route are correlated."""
 
 from __future__ import annotations
 
@@ -46,9 +47,11 @@ def summarize(results: list[dict], columns=TABLE3 + EXTRA) -> list[dict]:
 
 @dataclass
 class Comparison:
-    """One row against the reference in one metric (difference = row - reference, over paired frames)."""
+    """One row against the reference in one metric (difference = row - reference, over paired frames;
+    the test is over the ``n_routes`` routes those frames come from)."""
 
     n_pairs: int = 0
+    n_routes: int = 0
     mean_diff: float = math.nan
     p_value: float = math.nan
     p_adjusted: float = math.nan
@@ -97,6 +100,11 @@ def _seed_frames(frames, model: str, k: int, seeds: list[int], metric: str) -> l
     return tables
 
 
+def frame_routes(table: FrameTable) -> np.ndarray:
+    """The route of every frame of a table (the ``route`` column of its ``test_frames.csv``)."""
+    return np.array([route for route, _ in table.keys], dtype=str)
+
+
 def seed_averaged(tables: list[FrameTable], metric: str) -> dict[tuple[str, str], float]:
     """Per-frame value averaged over seeds, on the frames every seed has (NaN if any seed's is NaN)."""
     maps = [dict(zip(t.keys, t.values[metric])) for t in tables]
@@ -117,8 +125,10 @@ def analyse(
 ) -> Analysis:
     """Bootstrap intervals per cell and Holm-corrected paired tests against ``reference`` per metric.
 
-    ``frames=None`` means the results carry no per-frame values (MLflow): intervals over seeds only, no
-    tests. The Holm family is one metric: every row with a test against the reference in that column.
+    With per-frame values both resample test routes (the intervals the seeds too, for cells with >= 3):
+    see :func:`stats.route_bootstrap_ci` and :func:`stats.paired_test`. ``frames=None`` means the results
+    carry no per-frame values (MLflow): intervals over seeds only, no tests. The Holm family is one
+    metric: every row with a test against the reference in that column.
     """
     ref = parse_reference(reference)
     out = Analysis(ref, level, alpha, n_boot, n_perm)
@@ -145,7 +155,7 @@ def analyse(
             values = [v for v in values if not math.isnan(v)]
             if not values:
                 continue
-            per_seed = None
+            per_seed = routes = None
             if frames is None:
                 out.untested[(model, k, metric)] = f"no per-frame values ({FRAME_CSV})"
             elif metric not in FRAME_MEAN_METRICS:
@@ -156,12 +166,15 @@ def analyse(
                     unusable.setdefault((model, k), tables)
                     out.untested[(model, k, metric)] = tables
                 else:
-                    per_seed = [t.values[metric][np.isfinite(t.values[metric])] for t in tables]
+                    finite = [np.isfinite(t.values[metric]) for t in tables]
+                    per_seed = [t.values[metric][f] for t, f in zip(tables, finite)]
+                    routes = [frame_routes(t)[f] for t, f in zip(tables, finite)]
                     per_seed = per_seed if all(v.size for v in per_seed) else None
                     averaged[(model, k)] = seed_averaged(tables, metric)
             interval = stats.cell_interval(
-                values, per_seed, n_boot, level, _cell_rng(seed, "ci", metric, model, k)
-            )
+                values, per_seed, n_boot, level, _cell_rng(seed, "ci", metric, model, k),
+                per_seed_routes=routes if per_seed else None,
+            )  # fmt: skip
             if interval is not None:
                 out.intervals[(model, k, metric)] = interval
         if ref in averaged:
@@ -184,6 +197,13 @@ def analyse(
         if rest:
             listed = "; ".join(f"{display_name(m)} K={k}: {why}" for (m, k), why in rest.items())
             out.notes.append(f"Not tested (no markers): {listed}.")
+    few = sorted({c.n_routes for c in out.comparisons.values() if c.n_routes and 2 / 2**c.n_routes > alpha})
+    if few:
+        out.notes.append(
+            f"Too few test routes for a marker: a paired test over {' or '.join(map(str, few))} route(s) "
+            f"cannot reach p <= {alpha:g} (the smallest p over R routes is 2 / 2^R: "
+            f"{2 / 2 ** few[-1]:.3g} with {few[-1]})."
+        )
     return out
 
 
@@ -202,8 +222,10 @@ def _compare_to_reference(out: Analysis, averaged: dict, metric: str, seed: int)
         if c.n_pairs == 0:
             c.note = "no test frame in common with the reference"
         else:
-            result = stats.paired_test(a, b, out.n_perm, _cell_rng(seed, "test", metric, model, k))
-            c.mean_diff, c.p_value = result.mean_diff, result.p_value
+            result = stats.paired_test(
+                a, b, out.n_perm, _cell_rng(seed, "test", metric, model, k), routes=[r for r, _ in common]
+            )
+            c.mean_diff, c.p_value, c.n_routes = result.mean_diff, result.p_value, result.n_routes
             tested.append((model, k))
         out.comparisons[(model, k, metric)] = c
     if tested:

@@ -44,28 +44,42 @@ def legend(analysis: Analysis | None, columns=TABLE3 + EXTRA) -> str:
     if analysis.tested:
         m, k = analysis.reference
         present = {metric for _, _, metric in analysis.untested}  # columns some row has a value in
+        units = resampled_units(analysis)
         untested = [c.title for c in columns if c.key not in FRAME_MEAN_METRICS and c.key in present]
         lines.append(
             f"{SIGNIFICANT}: differs from the reference row ({display_name(m)} K={k}, marked ref) with "
-            f"Holm-adjusted p <= {analysis.alpha:g}: two-sided paired sign-flip permutation test "
-            f"({analysis.n_perm:,} flips) on the test frames both rows share, each frame's value averaged "
-            "over the row's seeds; Holm family = all rows of one column."
+            f"Holm-adjusted p <= {analysis.alpha:g}: two-sided paired sign-flip permutation test over test "
+            "routes (each route's mean difference over the frames both rows share, each frame's value "
+            f"averaged over the row's seeds first; all sign patterns when 2^routes <= {analysis.n_perm:,}, "
+            f"else {analysis.n_perm:,} random ones); Holm family = all rows of one column."
             + (f" Not tested (not per-frame means): {', '.join(untested)}." if untested else "")
-            + f" Bootstrap {analysis.level:.0%} intervals in comparison.csv; every test in stats.csv."
+            + f" Bootstrap {analysis.level:.0%} intervals in comparison.csv"
+            + (f" (resampled: {', '.join(units)})" if units else "")
+            + "; every test in stats.csv."
         )
     lines += analysis.notes
     return "".join(f"\n{line}\n" for line in lines)
 
 
+def resampled_units(analysis: Analysis) -> list[str]:
+    """What the intervals of ``analysis`` resampled, in the order routes, seeds+routes, seeds, others."""
+    found = {ci.method for ci in analysis.intervals.values()}
+    known = [u for u in ("routes", "seeds+routes", "seeds") if u in found]
+    return known + sorted(found - set(known))
+
+
 def write_stats_csv(rows: list[dict], analysis: Analysis, path: Path, columns=TABLE3 + EXTRA) -> None:
-    """One line per (metric, model, K): the cell's mean and interval, and its test against the reference."""
+    """One line per (metric, model, K): the cell's mean and interval, and its test against the reference.
+
+    ``ci_method`` is what the interval resampled (``routes``, ``seeds+routes`` or ``seeds``); the test
+    resamples routes (sign flips of whole routes): ``n_routes`` of them, holding ``n_pairs`` frames."""
     ref = f"{analysis.reference[0]}:{analysis.reference[1]}"
     with open(path, "w", newline="") as f:
         writer = csv.writer(f)
         writer.writerow(
             ["metric", "model", "seq", "seeds", "reference", "mean", "ci_low", "ci_high", "ci_method",
-             "ci_level", "n_pairs", "mean_diff", "p_value", "p_adjusted", "significant", "row_vs_ref",
-             "family_size", "note"]
+             "ci_level", "n_pairs", "n_routes", "mean_diff", "p_value", "p_adjusted", "significant",
+             "row_vs_ref", "family_size", "note"]
         )  # fmt: skip
         for col in columns:
             for row in rows:
@@ -76,13 +90,13 @@ def write_stats_csv(rows: list[dict], analysis: Analysis, path: Path, columns=TA
                 ci = analysis.intervals.get(key)
                 c = analysis.comparisons.get(key)
                 if (row["model"], row["seq"]) == analysis.reference:
-                    test, note = ["", "", "", "", "", "", ""], "reference"
+                    test, note = [""] * 8, "reference"
                 elif c is None:
-                    test, note = ["", "", "", "", "", "", ""], analysis.untested.get(key, "")
+                    test, note = [""] * 8, analysis.untested.get(key, "")
                 else:
                     significant = c.significant if c.family_size else ""
-                    test = [c.n_pairs, _num(c.mean_diff), _num(c.p_value), _num(c.p_adjusted), significant,
-                            _direction(c.mean_diff, col), c.family_size]  # fmt: skip
+                    test = [c.n_pairs, c.n_routes, _num(c.mean_diff), _num(c.p_value), _num(c.p_adjusted),
+                            significant, _direction(c.mean_diff, col), c.family_size]  # fmt: skip
                     note = c.note
                 writer.writerow(
                     [col.key, row["model"], row["seq"], " ".join(map(str, row["seeds"])), ref, stat["mean"]]
@@ -159,13 +173,15 @@ def latex_table3(rows: list[dict], columns=TABLE3, analysis: Analysis | None = N
         m, k = analysis.reference
         lines.append(
             rf"% $^\dagger$: differs from {display_name(m)} K={k} (ref), "
-            f"Holm-adjusted p <= {analysis.alpha:g}, paired sign-flip permutation test, shared test frames"
+            f"Holm-adjusted p <= {analysis.alpha:g}, paired sign-flip permutation test over the shared "
+            "test routes"
         )
     return "\n".join(lines) + "\n"
 
 
 def write_csv(rows: list[dict], path: Path, columns=TABLE3 + EXTRA, analysis: Analysis | None = None) -> None:
-    """comparison.csv: per metric mean, std, n and the bootstrap interval (empty where there is none)."""
+    """comparison.csv: per metric mean, std, n and the bootstrap interval (empty where there is none; what
+    it resampled is stats.csv's ``ci_method``)."""
     parts = ("mean", "std", "n", "ci_low", "ci_high")
     with open(path, "w", newline="") as f:
         writer = csv.writer(f)

@@ -6,11 +6,11 @@ evaluation ablation: the same worlds and walks written with different sensor-rea
 (``make data DATA=data/study-clean ROUTES=0,0,5 REALISM=none``) show which imperfection a longer
 sequence copes with. Then, per model and test set, the K = ``k_hi`` cells are compared with the K =
 ``k_lo`` cells: the mean difference over the test frames both have (each K's per-frame values averaged
-over its seeds first) and a paired sign-flip test. Test frames come from a few routes and are
-correlated in time, so read the p-values as a screen, not as exact. Each set is also compared with the
-reference set (``--reference``, the first one by default), per model and K, in the same way. The results
-go to ``<SWEEP_DIR>/test_sets.md``, ``test_sets.csv`` and ``test_sets.png`` (K) and
-``test_sets_vs_<reference>.csv``.
+over its seeds first) and a paired sign-flip test over the test routes (per-route mean differences:
+frames of a route are correlated in time, so whole routes are flipped; with R routes the smallest p is
+2 / 2^R). Each set is also compared with the reference set (``--reference``, the first one by default),
+per model and K, in the same way. The results go to ``<SWEEP_DIR>/test_sets.md``, ``test_sets.csv``
+and ``test_sets.png`` (K) and ``test_sets_vs_<reference>.csv``.
 
 ``NAME=ROOT@blank_camera`` tests on ROOT with the camera inputs blanked (``seqdeepipc.training.probes``):
 against the set as written, it shows what each head owes to the camera.
@@ -111,16 +111,18 @@ def collect(sweep_dir: Path, names: list[str], metrics: tuple[str, ...]) -> dict
 
 
 def paired(a_seeds: list[dict], b_seeds: list[dict], metrics: tuple[str, ...], n_perm: int) -> list[dict]:
-    """Per metric: a's and b's means over the frames both have (seed means first), a - b and its p."""
+    """Per metric: a's and b's means over the frames both have (seed means first), a - b and its p (a
+    sign-flip test over the routes of those frames)."""
     a, b = seed_mean(a_seeds), seed_mean(b_seeds)
     keys = sorted(set(a) & set(b))
     out = []
     for j, metric in enumerate(metrics):
         x = np.array([a[k][j] for k in keys])
         y = np.array([b[k][j] for k in keys])
-        test = stats.paired_test(x, y, n_perm, rng=np.random.default_rng(j))
-        out.append({"metric": metric, "frames": len(keys), "a": float(np.nanmean(x)),
-                    "b": float(np.nanmean(y)), "difference": test.mean_diff, "p": test.p_value})  # fmt: skip
+        test = stats.paired_test(x, y, n_perm, rng=np.random.default_rng(j), routes=[r for r, _ in keys])
+        out.append({"metric": metric, "frames": len(keys), "routes": test.n_routes,
+                    "a": float(np.nanmean(x)), "b": float(np.nanmean(y)), "difference": test.mean_diff,
+                    "p": test.p_value})  # fmt: skip
     return out
 
 
@@ -136,8 +138,8 @@ def compare_k(cells: dict, names: list[str], metrics: tuple[str, ...], k_lo: int
             for r in paired(hi, lo, metrics, n_perm):
                 rows.append({
                     "model": model, "test_set": name, "metric": r["metric"], "frames": r["frames"],
-                    "seeds_lo": len(lo), "seeds_hi": len(hi), f"K{k_lo}": r["b"], f"K{k_hi}": r["a"],
-                    "difference": r["difference"], "p": r["p"],
+                    "routes": r["routes"], "seeds_lo": len(lo), "seeds_hi": len(hi), f"K{k_lo}": r["b"],
+                    f"K{k_hi}": r["a"], "difference": r["difference"], "p": r["p"],
                 })  # fmt: skip
     return rows
 
@@ -155,8 +157,8 @@ def compare_sets(cells: dict, names: list[str], metrics: tuple[str, ...], refere
             for r in paired(got, ref, metrics, n_perm):
                 rows.append({
                     "model": model, "K": k, "test_set": name, "metric": r["metric"], "frames": r["frames"],
-                    "seeds": min(len(got), len(ref)), reference: r["b"], "on_set": r["a"],
-                    "difference": r["difference"], "p": r["p"],
+                    "routes": r["routes"], "seeds": min(len(got), len(ref)), reference: r["b"],
+                    "on_set": r["a"], "difference": r["difference"], "p": r["p"],
                 })  # fmt: skip
     return rows
 
@@ -193,12 +195,13 @@ def write_outputs(sweep_dir: Path, k_rows: list[dict], set_rows: list[dict], k_l
         draw(k_rows, k_lo, k_hi, sweep_dir / "test_sets.png")
         lines += [f"## K = {k_hi} minus K = {k_lo} on each test set", "",
                   f"Negative: K = {k_hi} better for an error, worse for the IoU. Per-frame values averaged over "
-                  "the seeds, paired sign-flip test over the shared frames.", "", *md_table(k_rows), ""]  # fmt: skip
+                  "the seeds, paired sign-flip test over the routes of the shared frames.", "",
+                  *md_table(k_rows), ""]  # fmt: skip
     if set_rows:
         written.append(write_csv(sweep_dir / f"test_sets_vs_{reference}.csv", set_rows))
         lines += [f"## Each test set minus `{reference}`, per model and K", "",
                   "The same checkpoints on the same frames; per-frame values averaged over the seeds, paired "
-                  "sign-flip test.", "", *md_table(set_rows), ""]  # fmt: skip
+                  "sign-flip test over the routes.", "", *md_table(set_rows), ""]  # fmt: skip
     (sweep_dir / "test_sets.md").write_text("\n".join(lines))
     return [sweep_dir / "test_sets.md", *written]
 
