@@ -5,7 +5,7 @@ DATA    ?= data/synthetic
 ROUTES  ?= 16,5,5
 STAMP   := .venv/.install-stamp
 
-.PHONY: help install test test-full test-oldest lint format data data-study demo learn sweep study study-closed-loop study-test-sets compare export runtime-check ui bench clean
+.PHONY: help install test test-full test-oldest lint format data data-study pretrain demo learn sweep study study-closed-loop study-test-sets compare export runtime-check ui bench clean
 PROFILE ?= paper
 ARGS    ?=
 # the registry's study models (python -m seqdeepipc.nets lists them all; the same-input baselines are opt-in)
@@ -61,6 +61,13 @@ STUDY_DATA   ?= data/study
 STUDY_ROUTES ?= 48,5,5
 data-study: $(STAMP)  ## the study's synthetic dataset: ROUTES=48,5,5 to data/study (STUDY_DATA=...), sensor realism on
 	$(MAKE) --no-print-directory data DATA=$(STUDY_DATA) ROUTES=$(STUDY_ROUTES)
+
+# The pretraining stage (docs/learning_check.md): each RGB encoder the authors start from ImageNet, trained on
+# the study's training frames for segmentation and depth, to weights/pretrained/ (model.net.pretrained=<file>).
+PRETRAIN_MODELS ?= seq_deepipc deepipc aim_mt
+pretrain: $(STAMP)  ## pretrain the RGB encoders on $(STUDY_DATA)'s training frames (PRETRAIN_MODELS=..., ARGS=pretrain.steps=...)
+	@test -f $(STUDY_DATA)/dataset.yml || $(MAKE) --no-print-directory data-study
+	for m in $(PRETRAIN_MODELS); do $(PY) -m seqdeepipc.pretrain model=$$m data.root=$(abspath $(STUDY_DATA)) $(ARGS) || exit 1; done
 
 demo: $(STAMP)  ## the main job: synthetic data if missing, train Seq-DeepIPC K=3 (quick), test, MLflow, export
 	@test -f $(DATA)/dataset.yml || $(MAKE) --no-print-directory data

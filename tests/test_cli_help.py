@@ -25,6 +25,7 @@ MAIN_OPTIONS = {
     "seqdeepipc.demo": ["training override", "seq=3", "profile=demo"],
     "seqdeepipc.train": ["model", "seq", "seed", "variant", "profile", "data"],
     "seqdeepipc.evaluate": ["ckpt_path", "data"],
+    "seqdeepipc.pretrain": ["model", "steps", "data"],
     "seqdeepipc.closed_loop": ["artifact", "routes", "episodes", "policy"],
     "seqdeepipc.compare": ["sweep_dir"],
     "seqdeepipc.export": ["ckpt_path", "format"],
