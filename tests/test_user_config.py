@@ -11,6 +11,7 @@ from hydra.errors import ConfigCompositionException
 from omegaconf import OmegaConf
 
 from seqdeepipc import config
+from seqdeepipc.errors import InputError
 
 USER_CONF = Path(__file__).resolve().parents[1] / "examples" / "user_conf"
 
@@ -35,13 +36,13 @@ def test_command_line_folders_are_found():
 def test_missing_or_wrong_folder_is_refused(tmp_path):
     config.check_user_config_dirs([f"hydra.searchpath=[file://{USER_CONF}]", f"-cd={tmp_path}"])  # fine
     with pytest.raises(
-        SystemExit, match=r"hydra.searchpath: the user config folder '/no/such' does not exist"
+        InputError, match=r"hydra.searchpath: the user config folder '/no/such' does not exist"
     ):
         config.check_user_config_dirs(["hydra.searchpath=[file:///no/such]"])
     (tmp_path / "f.yaml").write_text("a: 1\n")
-    with pytest.raises(SystemExit, match=r"--config-dir: the user config folder '.*f.yaml' is not a folder"):
+    with pytest.raises(InputError, match=r"--config-dir: the user config folder '.*f.yaml' is not a folder"):
         config.check_user_config_dirs(["--config-dir", str(tmp_path / "f.yaml")])
-    with pytest.raises(SystemExit, match=r"-cd: the user config folder '' is empty"):
+    with pytest.raises(InputError, match=r"-cd: the user config folder '' is empty"):
         config.check_user_config_dirs(["-cd"])
 
 
@@ -71,11 +72,15 @@ def test_unknown_choice_lists_the_user_options_too():
         assert f"\t{name}" in text
 
 
-def test_entry_point_refuses_a_missing_folder_before_hydra(tmp_path, monkeypatch):
+def test_entry_point_refuses_a_missing_folder_before_hydra(tmp_path, monkeypatch, capsys):
     from seqdeepipc import evaluate
 
     missing = tmp_path / "nope"
     monkeypatch.setattr(sys, "argv", ["seqdeepipc.evaluate", f"hydra.searchpath=[file://{missing}]"])
     with pytest.raises(SystemExit) as err:
         evaluate.main()
-    assert f"hydra.searchpath: the user config folder '{missing}' does not exist" in str(err.value.code)
+    assert err.value.code == 2  # an input error (seqdeepipc.config.hydra_main): one line on stderr
+    message = (
+        f"seqdeepipc.evaluate: error: hydra.searchpath: the user config folder '{missing}' does not exist"
+    )
+    assert capsys.readouterr().err.startswith(message)

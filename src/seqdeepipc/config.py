@@ -16,6 +16,8 @@ from pathlib import Path
 
 from omegaconf import DictConfig, OmegaConf
 
+from seqdeepipc.errors import InputError, describe, input_error, traceback_wanted
+
 # Shipped inside the package, so a wheel install finds them from any folder.
 CONF_DIR = Path(__file__).resolve().parent / "conf"
 # The stand-alone commands' configs (bench, gpu_check): a folder of their own, so that none of their keys
@@ -35,7 +37,7 @@ def check_seq(k) -> int:
         value = None
     if value not in ALLOWED_SEQ or str(k).strip() != str(value):
         allowed = ", ".join(map(str, ALLOWED_SEQ))
-        raise ValueError(f"seq={k!r} is not allowed: K (the number of input frames) must be one of {allowed}")
+        raise InputError(f"seq={k!r} is not allowed: K (the number of input frames) must be one of {allowed}")
     return value
 
 
@@ -167,8 +169,8 @@ def check_user_config_dirs(argv: Sequence[str]) -> None:
             problem = "is not readable"
         else:
             continue
-        raise SystemExit(
-            f"error: {option}: the user config folder {folder!r} {problem}; expected a folder of config "
+        raise InputError(
+            f"{option}: the user config folder {folder!r} {problem}; expected a folder of config "
             f"groups, e.g. {folder or 'DIR'}/data/<name>.yaml (see docs/configs.md)"
         )
 
@@ -176,25 +178,86 @@ def check_user_config_dirs(argv: Sequence[str]) -> None:
 def hydra_main(config_name: str, lists: Sequence[str] = ()) -> Callable:
     """``hydra.main`` on the package's config folder, after :func:`check_user_config_dirs` on the command
     line: the one decorator of every entry point. ``lists``: keys whose bare ``key=a,b`` is a list, not a
-    sweep (:func:`bracket_lists`)."""
+    sweep (:func:`bracket_lists`).
+
+    Bad input reads as one message. Started from the command line (called with no arguments), a single
+    run whose task raises *our input error* prints ``seqdeepipc.<command>: error: <message>`` on stderr
+    and exits with status 2; so does a missing user config folder. The rule is
+    :func:`seqdeepipc.errors.input_error`: an :class:`~seqdeepipc.errors.InputError` (what the input
+    checks raise), one of the project's older input-error classes (``CheckpointError``,
+    ``CheckpointNotFoundError``, ``DataError``, ``CacheError``, ``PackError``, ``ArtifactLoadError``, ...),
+    a ``FileNotFoundError`` / ``NotADirectoryError`` / ... raised by the package's own code (not from
+    inside torch, lightning or another library), an unset required option (``???``), or one of these
+    wrapped by Hydra's ``instantiate`` or an OmegaConf resolver. A plain ``ValueError`` is not one. Any
+    other exception is a bug: it goes on to Hydra, which prints its traceback and exits with 1.
+
+    The error is caught inside the task function: Hydra's ``run_and_report`` would print it as a
+    traceback after "Error executing job with overrides" (or re-raise it whole under
+    ``HYDRA_FULL_ERROR=1``). ``SEQDEEPIPC_TRACEBACK=1`` or ``HYDRA_FULL_ERROR=1`` leaves input errors to
+    Hydra too, for their traceback (the complete one with ``HYDRA_FULL_ERROR=1``). Also left alone: a
+    call with a config (``main(cfg)``: the exception itself, for tests and library use), a job of a
+    multirun (``-m``: Hydra records the failed job and runs the others, where an exit would end the
+    sweep) and ``SystemExit`` (a command's own exit status).
+    """
     import hydra
 
     _store_help()
+    command = f"seqdeepipc.{config_name}"
 
     def decorate(fn: Callable) -> Callable:
         folder = str(config_dir(config_name))
-        run = hydra.main(version_base="1.3", config_path=folder, config_name=config_name)(fn)
+        from_command_line = False
+
+        @functools.wraps(fn)
+        def task(cfg):
+            try:
+                return fn(cfg)
+            except Exception as exc:
+                found = input_error(exc)
+                if found is None or not from_command_line or traceback_wanted() or not _single_run():
+                    raise
+                _exit_input_error(command, found)
+
+        run = hydra.main(version_base="1.3", config_path=folder, config_name=config_name)(task)
 
         @functools.wraps(fn)
         def main(*args, **kwargs):
-            if not args and not kwargs:  # a command line, not a call with a config
+            nonlocal from_command_line
+            if args or kwargs:  # a call with a config, not a command line
+                return run(*args, **kwargs)
+            try:
                 check_user_config_dirs(sys.argv[1:])
-                sys.argv[1:] = bracket_lists(sys.argv[1:], lists)
-            return run(*args, **kwargs)
+            except InputError as exc:
+                if traceback_wanted():
+                    raise
+                _exit_input_error(command, exc)
+            sys.argv[1:] = bracket_lists(sys.argv[1:], lists)
+            from_command_line = True
+            try:
+                return run()
+            finally:
+                from_command_line = False
 
         return main
 
     return decorate
+
+
+def _single_run() -> bool:
+    """Whether the running Hydra job is a single run (not one job of a multirun)."""
+    from hydra.core.hydra_config import HydraConfig
+    from hydra.types import RunMode
+
+    return HydraConfig.initialized() and HydraConfig.get().mode == RunMode.RUN
+
+
+def _exit_input_error(command: str, exc: BaseException) -> None:
+    """``<command>: error: <message>`` on stderr (a message that starts with the command's short name,
+    ``compare: ...``, without it), then exit status 2 (an input error, as argparse's)."""
+    message = describe(exc).removeprefix(f"{command.rsplit('.', 1)[-1]}: ")
+    sys.stdout.flush()
+    print(f"{command}: error: {message}", file=sys.stderr, flush=True)
+    raise SystemExit(2) from None
 
 
 def _pid() -> str:

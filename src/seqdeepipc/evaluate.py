@@ -23,11 +23,12 @@ from seqdeepipc.training.bundle import read_bundle, require_fields
 
 
 def evaluate(cfg: DictConfig) -> dict[str, float]:
-    L.seed_everything(int(cfg.seed), workers=True)
     ckpt_path = str(cfg.ckpt_path)
-    # refuses a missing, cut-short or foreign file by name before any data is read
+    # refuses a missing, cut-short or foreign file by name before any data is read (and before the seed's
+    # log line: a refusal is the one line on stderr)
     bundle = read_bundle(ckpt_path, require=("state_dict",), purpose="to test its weights")
     require_fields(ckpt_path, bundle, ("input_spec",))
+    L.seed_everything(int(cfg.seed), workers=True)
     out_dir = Path(cfg.paths.output_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     with open_dict(cfg):

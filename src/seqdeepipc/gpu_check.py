@@ -51,6 +51,7 @@ from torch import Tensor
 
 from seqdeepipc.benchmarks.inputs import random_batch
 from seqdeepipc.config import compose_app, hydra_main, split_list
+from seqdeepipc.errors import InputError
 from seqdeepipc.nets.registry import list_models, proposed_model
 from seqdeepipc.training.losses import LOSS_TASKS, task_losses
 from seqdeepipc.training.weighting import PAPER_GROUPS, MGNAsCoded
@@ -145,7 +146,7 @@ def parse_args(argv: list[str]) -> Args:
     for arg in argv:
         key, sep, _ = arg.partition("=")
         if not sep or key not in PARSERS:
-            raise ValueError(
+            raise InputError(
                 f"gpu_check: unknown argument {arg!r}; expected key=value with key in {sorted(PARSERS)}"
             )
     return from_config(compose_app("gpu_check", argv, LISTS))
@@ -164,26 +165,26 @@ def from_config(cfg: Any) -> Args:
         try:
             values[key] = parse(cfg[key])
         except (ValueError, TypeError) as err:
-            raise ValueError(f"gpu_check: {key}={_shown(cfg[key])!r}: {err}") from err
+            raise InputError(f"gpu_check: {key}={_shown(cfg[key])!r}: {err}") from err
     if values.get("tiny"):  # toy sizes unless given explicitly
         values = {**TINY, **values}
     args = Args(**values)
     if args.device not in ("cuda", "cpu"):
-        raise ValueError(f"gpu_check: device={args.device!r}: expected cuda or cpu")
+        raise InputError(f"gpu_check: device={args.device!r}: expected cuda or cpu")
     if args.device == "cuda" and not torch.cuda.is_available():
-        raise ValueError(
+        raise InputError(
             "gpu_check: device=cuda but torch.cuda.is_available() is False; device=cpu tiny=true tests the plumbing"
         )
     unknown = [m for m in args.models if m not in list_models()]
     if unknown or not args.models:
-        raise ValueError(f"gpu_check: models={args.models}: expected some of {list_models()}")
+        raise InputError(f"gpu_check: models={args.models}: expected some of {list_models()}")
     if not args.seq or any(k not in (1, 2, 3) for k in args.seq):
-        raise ValueError(f"gpu_check: seq={args.seq}: expected some of 1, 2, 3")
+        raise InputError(f"gpu_check: seq={args.seq}: expected some of 1, 2, 3")
     if not args.precisions or any(p not in PRECISIONS for p in args.precisions):
-        raise ValueError(f"gpu_check: precisions={args.precisions}: expected some of {list(PRECISIONS)}")
+        raise InputError(f"gpu_check: precisions={args.precisions}: expected some of {list(PRECISIONS)}")
     for key in ("batch", "steps", "epochs"):
         if getattr(args, key) < 1:
-            raise ValueError(f"gpu_check: {key}={getattr(args, key)}: expected >= 1")
+            raise InputError(f"gpu_check: {key}={getattr(args, key)}: expected >= 1")
     return args
 
 
@@ -644,12 +645,9 @@ def main(argv: list[str] | None = None) -> int:
 @hydra_main("gpu_check", lists=LISTS)
 def cli(cfg: DictConfig) -> int:
     """``python -m seqdeepipc.gpu_check``: conf/gpu_check.yaml with the command line's overrides; exits with
-    :func:`check`'s status (Hydra drops a task's return value)."""
-    try:
-        args = from_config(cfg)
-    except ValueError as err:
-        raise SystemExit(str(err)) from None
-    raise SystemExit(check(args))
+    :func:`check`'s status (Hydra drops a task's return value); a bad option is refused by
+    :func:`~seqdeepipc.config.hydra_main` (one line, status 2)."""
+    raise SystemExit(check(from_config(cfg)))
 
 
 def check(args: Args) -> int:

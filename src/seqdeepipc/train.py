@@ -18,6 +18,7 @@ from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
 from seqdeepipc.config import hydra_main
+from seqdeepipc.errors import InputError
 from seqdeepipc.info import git_state
 from seqdeepipc.training import tracking
 from seqdeepipc.training.bundle import read_bundle
@@ -37,7 +38,7 @@ def config_flag(cfg: DictConfig, key: str, default: bool = False) -> bool:
     """A top-level true/false switch (set by e.g. trainer=gpu), refused by name when not a boolean."""
     value = cfg.get(key, default)
     if not isinstance(value, bool):
-        raise ValueError(f"config {key}={value!r}: expected true or false")
+        raise InputError(f"config {key}={value!r}: expected true or false")
     return value
 
 
@@ -55,7 +56,7 @@ def apply_backend_switches(cfg: DictConfig) -> None:
     if precision is None:
         return
     if precision not in MATMUL_PRECISIONS:
-        raise ValueError(
+        raise InputError(
             f"config float32_matmul_precision={precision!r}: expected one of {MATMUL_PRECISIONS}"
         )
     torch.set_float32_matmul_precision(precision)
@@ -180,7 +181,6 @@ def run_closed_loop(cfg: DictConfig, ckpt: str, out_dir: Path) -> dict[str, floa
 
 def train(cfg: DictConfig) -> dict[str, float]:
     """Fit and test one configuration; returns the final metrics (also written to metrics.json)."""
-    L.seed_everything(int(cfg.seed), workers=True)
     out_dir = Path(cfg.paths.output_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     ckpt_path = resolve_ckpt_path(cfg)
@@ -188,6 +188,7 @@ def train(cfg: DictConfig) -> dict[str, float]:
     if ckpt_path:  # read before any data or logger is set up: a truncated last.ckpt fails here, by name
         resume = read_bundle(ckpt_path, require=RESUME_KEYS, purpose="to resume training (ckpt_path=)")
         resume_run_id = resume.get("mlflow_run_id")
+    L.seed_everything(int(cfg.seed), workers=True)  # after the refusals: their message is stderr's one line
 
     datamodule = instantiate(cfg.data)
     net = instantiate(cfg.model.net)

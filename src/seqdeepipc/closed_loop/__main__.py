@@ -47,6 +47,10 @@ def main_from_config(cfg: DictConfig) -> ClosedLoopRun:
         import torch
 
         torch.set_num_threads(int(cfg.torch_threads))
+    if str(cfg.policy) == "artifact" and cfg.get("artifact"):
+        from seqdeepipc.runtime.artifact import read_manifest
+
+        read_manifest(str(cfg.artifact))  # a missing or foreign artifact: refused before building worlds
     scenarios, world = scenarios_from_config(cfg)
     period = 1.0 / float(scenarios[0].config.frame_rate_hz)
     policy = make_policy(str(cfg.policy), period, cfg.get("artifact"), str(cfg.speed_input))

@@ -40,6 +40,7 @@ from seqdeepipc.data.synthetic.realism import ExposureWander, RealismConfig, Sen
 from seqdeepipc.data.synthetic.robot import start_state
 from seqdeepipc.data.synthetic.sensors import GnssModel
 from seqdeepipc.data.synthetic.world import Crowd
+from seqdeepipc.errors import InputError
 
 OUTCOMES = ("goal", "timeout", "collision", "off_walkable", "off_route")
 HANDOVERS = ("oracle", "none")
@@ -84,16 +85,16 @@ class EpisodeConfig:
         }
         bad = {k: v for k, v in positive.items() if not float(v) > 0}
         if bad or not self.timeout_margin_s >= 0 or not self.handover_max_s >= 0:
-            raise ValueError(
+            raise InputError(
                 f"episode: goal_radius_m, max_route_deviation_m, timeout_speed_mps must be > 0 {bad or ''}, "
                 f"timeout_margin_s, handover_max_s >= 0 (got {self.timeout_margin_s}, {self.handover_max_s})"
             )
         if self.handover not in HANDOVERS:
-            raise ValueError(f"episode.handover must be one of {HANDOVERS}, got {self.handover!r}")
+            raise InputError(f"episode.handover must be one of {HANDOVERS}, got {self.handover!r}")
         object.__setattr__(self, "walkable_ground", tuple(self.walkable_ground))
         unknown = [g for g in self.walkable_ground if g not in GROUND]
         if unknown or not self.walkable_ground:
-            raise ValueError(
+            raise InputError(
                 f"episode.walkable_ground: expected a subset of {sorted(GROUND)}, got {unknown or '[]'}"
             )
 

@@ -15,6 +15,7 @@ import numpy as np
 
 from seqdeepipc.closed_loop.scenario import Scenario
 from seqdeepipc.data.synthetic import RobotState, Teleoperator
+from seqdeepipc.errors import InputError
 
 JOYSTICK = ("lx", "ly", "rx", "ry")
 
@@ -145,7 +146,7 @@ class RuntimePolicy:
         from seqdeepipc.runtime import Navigator
 
         if speed_input not in ("gnss", "truth"):
-            raise ValueError(f"speed_input must be 'gnss' or 'truth', got {speed_input!r}")
+            raise InputError(f"speed_input must be 'gnss' or 'truth', got {speed_input!r}")
         self.navigator = Navigator.from_artifact(artifact, None, device=device)
         manifest = self.navigator.manifest
         self.manifest = manifest
@@ -185,7 +186,7 @@ def joystick_indices(manifest: dict, where: str) -> list[int]:
     """Joystick slot of each control channel, from the manifest's ``control.recorded_channels``."""
     recorded = (manifest.get("control") or {}).get("recorded_channels")
     if not recorded or any(c not in JOYSTICK for c in recorded):
-        raise ValueError(
+        raise InputError(
             f"{where}: manifest field control.recorded_channels is {recorded!r}; expected joystick channels "
             f"from {JOYSTICK} (one per control channel)"
         )
@@ -217,11 +218,11 @@ def make_policy(
         return ZeroPolicy()
     if kind == "artifact":
         if not artifact:
-            raise ValueError(
+            raise InputError(
                 "policy=artifact needs artifact=<folder, .ts or manifest.json of an exported network>"
             )
         return RuntimePolicy(artifact, speed_input)
-    raise ValueError(f"policy must be one of artifact, oracle, zero; got {kind!r}")
+    raise InputError(f"policy must be one of artifact, oracle, zero; got {kind!r}")
 
 
 __all__ = [

@@ -21,6 +21,7 @@ from seqdeepipc.closed_loop.metrics import aggregate, episode_row, mlflow_metric
 from seqdeepipc.closed_loop.policies import Policy, RuntimePolicy
 from seqdeepipc.closed_loop.render import draw_map, write_gif
 from seqdeepipc.closed_loop.scenario import Scenario
+from seqdeepipc.errors import InputError
 
 RESULT_FORMAT = "seqdeepipc-closed-loop"
 RESULT_VERSION = 1
@@ -46,7 +47,7 @@ def schedule(n_scenarios: int, episodes: int | None) -> list[tuple[int, int]]:
         raise ValueError("closed loop: no routes to walk")
     n = n_scenarios if episodes is None else int(episodes)
     if n < 1:
-        raise ValueError(f"episodes must be >= 1 (or null for one per route), got {episodes}")
+        raise InputError(f"episodes must be >= 1 (or null for one per route), got {episodes}")
     return [(i % n_scenarios, i // n_scenarios) for i in range(n)]
 
 

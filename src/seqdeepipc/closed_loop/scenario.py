@@ -27,6 +27,7 @@ from seqdeepipc.data.synthetic import (
 from seqdeepipc.data.synthetic.realism import RealismConfig
 from seqdeepipc.data.synthetic.sensors import LocalTangentPlane
 from seqdeepipc.data.synthetic.writer import GENERATOR, RouteScene, route_points
+from seqdeepipc.errors import InputError
 
 # The route points of a rebuilt route must equal the dataset's to this many degrees (~1 mm).
 ROUTE_POINT_TOLERANCE_DEG = 1e-8
@@ -88,12 +89,12 @@ def dataclass_from_dict(cls: type, data: Mapping[str, Any], where: str):
     Unknown fields are refused with their dotted name; missing ones keep their defaults.
     """
     if not isinstance(data, Mapping):
-        raise ValueError(f"{where}: expected a mapping for {cls.__name__}, got {type(data).__name__}")
+        raise InputError(f"{where}: expected a mapping for {cls.__name__}, got {type(data).__name__}")
     defaults = cls()
     names = {f.name for f in dataclasses.fields(cls)}
     unknown = sorted(set(data) - names)
     if unknown:
-        raise ValueError(
+        raise InputError(
             f"{where}: unknown field(s) {unknown} for {cls.__name__}; expected some of {sorted(names)}"
         )
     kwargs = {}
@@ -113,7 +114,7 @@ def with_camera_size(cfg: SyntheticConfig, size: tuple[int, int] | None) -> Synt
     if size is None:
         return cfg
     if len(size) != 2:
-        raise ValueError(f"render size must be (width, height), got {size}")
+        raise InputError(f"render size must be (width, height), got {size}")
     camera = dataclasses.replace(cfg.camera, width=int(size[0]), height=int(size[1]))
     return dataclasses.replace(cfg, camera=camera)
 
@@ -184,9 +185,9 @@ def fresh_scenarios(
     """``routes`` routes of ``split`` built from ``seed`` as ``generate`` builds them (nothing on disk)."""
     cfg = config or SyntheticConfig()
     if split not in layout.SPLITS:
-        raise ValueError(f"routes must be one of {layout.SPLITS}, got {split!r}")
+        raise InputError(f"routes must be one of {layout.SPLITS}, got {split!r}")
     if routes < 1 or frames < 1:
-        raise ValueError(
+        raise InputError(
             f"need at least one route of at least one frame, got routes={routes}, frames={frames}"
         )
     return [
@@ -205,13 +206,13 @@ def dataset_config(root: str | Path) -> tuple[dict, SyntheticConfig]:
         )
     meta = layout.read_metadata(root)
     if meta.get("generator") != GENERATOR:
-        raise ValueError(
+        raise InputError(
             f"{meta_path}: field generator is {meta.get('generator')!r}; closed-loop evaluation needs a "
             f"dataset written by {GENERATOR} (the real recordings have no world to walk in)"
         )
     for key in ("seed", "frames_per_route", "config", "routes"):
         if key not in meta:
-            raise ValueError(f"{meta_path}: field {key!r} missing")
+            raise InputError(f"{meta_path}: field {key!r} missing")
     cfg = dataclass_from_dict(SyntheticConfig, meta["config"], f"{meta_path}: config")
     if "realism" not in meta["config"]:  # generator version 1: written before the realism options
         cfg = dataclasses.replace(cfg, realism=RealismConfig.version1())
@@ -230,17 +231,17 @@ def dataset_scenarios(
     meta_path = root / layout.METADATA_FILE
     meta, cfg = dataset_config(root)
     if split not in layout.SPLITS:
-        raise ValueError(f"routes must be one of {layout.SPLITS}, got {split!r}")
+        raise InputError(f"routes must be one of {layout.SPLITS}, got {split!r}")
     names = list((meta["routes"] or {}).get(split) or [])
     if not names:
-        raise ValueError(f"{meta_path}: field routes.{split} lists no routes")
+        raise InputError(f"{meta_path}: field routes.{split} lists no routes")
     cfg = with_camera_size(cfg, render_size)
     seed, frames = int(meta["seed"]), int(meta["frames_per_route"])
     out = []
     for index, name in enumerate(names):
         scene = make_route_scene(seed, split, index, frames, cfg)
         if scene.name != name:
-            raise ValueError(
+            raise InputError(
                 f"{meta_path}: routes.{split}[{index}] is {name!r} but the config rebuilds {scene.name!r}"
             )
         scenario = scenario_from_scene(scene, frames, cfg)
@@ -252,7 +253,7 @@ def dataset_scenarios(
                 ours.shape != (2, len(lats))
                 or np.abs(ours - np.array([lats, lons])).max() > ROUTE_POINT_TOLERANCE_DEG
             ):
-                raise ValueError(
+                raise InputError(
                     f"{layout.routepoint_file(route_dir)}: the route points differ from those rebuilt from "
                     f"{meta_path} (another generator version or config?); regenerate the dataset"
                 )

@@ -9,6 +9,7 @@ from typing import Sequence
 import yaml
 
 from seqdeepipc.config import ALLOWED_SEQ
+from seqdeepipc.errors import InputError
 from seqdeepipc.nets.registry import proposed_model
 
 
@@ -26,7 +27,7 @@ def parse_reference(text: str | tuple[str, int] | None) -> tuple[str, int]:
     model, sep, k = str(text).partition(":")
     if not sep or not model or not k.strip().isdigit():
         example = ":".join(map(str, default_reference()))
-        raise ValueError(f"reference={text!r}: expected model:K, e.g. {example}")
+        raise InputError(f"reference={text!r}: expected model:K, e.g. {example}")
     return model.strip(), int(k)
 
 
@@ -52,7 +53,7 @@ def grid_from_overrides(overrides: Sequence[str], base: Cell | None = None) -> l
             try:
                 values = list(override.sweep_string_iterator())
             except Exception as err:  # glob() and interval() sweeps have no list of values here
-                raise ValueError(
+                raise InputError(
                     f"override {override.input_line!r}: cannot list its values ({err})"
                 ) from None
         else:
@@ -61,7 +62,7 @@ def grid_from_overrides(overrides: Sequence[str], base: Cell | None = None) -> l
     try:
         return [(m, int(k), int(s)) for m in axes["model"] for k in axes["seq"] for s in axes["seed"]]
     except ValueError:
-        raise ValueError(f"overrides {list(overrides)}: seq and seed must be integers, got {axes}") from None
+        raise InputError(f"overrides {list(overrides)}: seq and seed must be integers, got {axes}") from None
 
 
 def format_cells(cells: Sequence[Cell]) -> str:
@@ -75,7 +76,7 @@ def parse_cells(text: str) -> list[Cell]:
     for item in filter(None, (t.strip() for t in text.split(","))):
         parts = item.split(":")
         if len(parts) != 3 or not parts[1].isdigit() or not parts[2].lstrip("-").isdigit():
-            raise ValueError(f"{CELLS_TAG} tag: expected model:K:seed items, got {item!r}")
+            raise InputError(f"{CELLS_TAG} tag: expected model:K:seed items, got {item!r}")
         cells.append((parts[0], int(parts[1]), int(parts[2])))
     return cells
 
@@ -89,7 +90,7 @@ def expected_grid(sweep_dir: str | Path) -> list[Cell]:
     try:
         overrides = saved["hydra"]["overrides"]["task"]
     except (KeyError, TypeError):
-        raise ValueError(f"{path}: no hydra.overrides.task list (is this a Hydra multirun.yaml?)") from None
+        raise InputError(f"{path}: no hydra.overrides.task list (is this a Hydra multirun.yaml?)") from None
     ref_model, ref_k = default_reference()
     base = ((saved.get("model") or {}).get("name", ref_model), saved.get("seq", ref_k), saved.get("seed", 0))
     return grid_from_overrides(overrides, base)

@@ -13,6 +13,7 @@ import numpy as np
 from omegaconf import DictConfig
 
 from seqdeepipc.compare.cells import AXES, CELLS_TAG, Cell, expected_grid, missing_cells, parse_cells
+from seqdeepipc.errors import InputError
 
 FRAME_CSV = "test_frames.csv"
 SUMMARY_ROUTES = ("avg", "stddev")  # the summary rows lit.write_frame_csv appends
@@ -44,7 +45,7 @@ def read_frame_csv(path: str | Path) -> FrameTable:
         header = reader.fieldnames or []
         for needed in ("route", "stem"):
             if needed not in header:
-                raise ValueError(
+                raise InputError(
                     f"{path}: missing column {needed!r} "
                     f"(expected route, stem, then per-frame metrics; got {header})"
                 )
@@ -57,7 +58,7 @@ def read_frame_csv(path: str | Path) -> FrameTable:
                 continue
             key = (row["route"], row["stem"])
             if key in seen:
-                raise ValueError(
+                raise InputError(
                     f"{path}, line {line}: frame route={key[0]!r} stem={key[1]!r} repeats line {seen[key]}"
                 )
             seen[key] = line
@@ -67,7 +68,7 @@ def read_frame_csv(path: str | Path) -> FrameTable:
                 try:
                     columns[m].append(float(text) if text else math.nan)
                 except ValueError:
-                    raise ValueError(
+                    raise InputError(
                         f"{path}, line {line}, column {m!r}: expected a number, got {row[m]!r}"
                     ) from None
     return FrameTable(path, tuple(keys), {m: np.asarray(v, dtype=np.float64) for m, v in columns.items()})
@@ -142,7 +143,7 @@ def collect_mlflow(
         try:
             parent = client.get_run(parent_run)
         except MlflowException as err:
-            raise ValueError(
+            raise InputError(
                 f"parent_run={parent_run}: no such run in {tracking_uri} ({err.message})"
             ) from None
         experiment_ids = [parent.info.experiment_id]
@@ -154,7 +155,7 @@ def collect_mlflow(
         found = client.get_experiment_by_name(experiment) if experiment else None
         if found is None:
             names = sorted(e.name for e in client.search_experiments())
-            raise ValueError(f"experiment={experiment!r}: not in {tracking_uri} (its experiments: {names})")
+            raise InputError(f"experiment={experiment!r}: not in {tracking_uri} (its experiments: {names})")
         experiment_ids = [found.experiment_id]
     runs = _search_all(client, experiment_ids, " and ".join(clauses))
     by_cell: dict[Cell, list] = {}
@@ -283,7 +284,7 @@ def collect_from_config(cfg: DictConfig) -> Collected:
         collected.parent_run = parent or collected.parent_run
         return collected
     if not cfg.get("tracking_uri"):
-        raise ValueError(
+        raise InputError(
             "compare: nothing to read: give sweep_dir=DIR, or parent_run=ID or experiment=NAME with "
             "tracking_uri=... (logger=none leaves it empty)"
         )

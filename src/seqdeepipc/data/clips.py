@@ -28,6 +28,7 @@ import torch
 from torch.utils.data import Sampler
 
 from seqdeepipc.data.windows import collate
+from seqdeepipc.errors import InputError
 
 
 def epoch_permutation(n: int, seed: int, epoch: int) -> list[int]:
@@ -43,7 +44,7 @@ def window_clips(route: np.ndarray, start: np.ndarray, seq_gap: int, length: int
     such windows longer than ``length`` is cut into consecutive clips. Every window is in exactly one.
     """
     if length < 1:
-        raise ValueError(f"data.clip_windows must be an integer >= 1, got {length!r}")
+        raise InputError(f"data.clip_windows must be an integer >= 1, got {length!r}")
     route = np.asarray(route, dtype=np.int64)
     start = np.asarray(start, dtype=np.int64)
     # chains: one route, one residue of the start modulo seq_gap, in start order

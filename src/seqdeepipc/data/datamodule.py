@@ -37,6 +37,7 @@ from seqdeepipc.data.packed import (
     pack_dir,
 )
 from seqdeepipc.data.windows import DEPTH_RANGE_M, WindowDataset, WindowParams, collate, resolve_frame_rate
+from seqdeepipc.errors import InputError
 from seqdeepipc.navigation import geo
 
 CACHE_MODES = ("packed", "none")
@@ -119,17 +120,17 @@ class Go2DataModule(L.LightningDataModule):
         super().__init__()
         self.save_hyperparameters()  # stored in checkpoints with the dataset fingerprint
         if drop_last != "authors" and not isinstance(drop_last, bool):
-            raise ValueError(f"drop_last must be 'authors', True or False, got {drop_last!r}")
+            raise InputError(f"drop_last must be 'authors', True or False, got {drop_last!r}")
         if cache not in CACHE_MODES:
-            raise ValueError(f"data.cache must be one of {CACHE_MODES}, got {cache!r}")
+            raise InputError(f"data.cache must be one of {CACHE_MODES}, got {cache!r}")
         if cache_dtype not in FLOAT_DTYPES:
-            raise ValueError(f"data.cache_dtype must be one of {FLOAT_DTYPES}, got {cache_dtype!r}")
+            raise InputError(f"data.cache_dtype must be one of {FLOAT_DTYPES}, got {cache_dtype!r}")
         if batch_size < 1:
-            raise ValueError(f"batch_size must be >= 1, got {batch_size!r}")
+            raise InputError(f"batch_size must be >= 1, got {batch_size!r}")
         if test_batch_size is not None and (isinstance(test_batch_size, bool) or int(test_batch_size) < 1):
-            raise ValueError(f"data.test_batch_size must be an integer >= 1 or null, got {test_batch_size!r}")
+            raise InputError(f"data.test_batch_size must be an integer >= 1 or null, got {test_batch_size!r}")
         if isinstance(clip_windows, bool) or not isinstance(clip_windows, int) or clip_windows < 1:
-            raise ValueError(f"data.clip_windows must be an integer >= 1, got {clip_windows!r}")
+            raise InputError(f"data.clip_windows must be an integer >= 1, got {clip_windows!r}")
         self.root = Path(root)
         if not self.root.is_dir():
             raise FileNotFoundError(
@@ -265,7 +266,7 @@ class Go2DataModule(L.LightningDataModule):
     def _check_single_process(self) -> None:
         trainer = self.trainer
         if trainer is not None and trainer.world_size > 1:
-            raise ValueError(
+            raise InputError(
                 f"data.clip_windows={self.clip_windows} runs in one process only (its batch sampler does not "
                 f"shard across the {trainer.world_size} ranks): set data.clip_windows=1 for multi-GPU training"
             )

@@ -21,6 +21,8 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from seqdeepipc.errors import InputError
+
 FORMAT_VERSION = 1
 METADATA_FILE = "dataset.yml"
 SPLITS = ("train", "val", "test")
@@ -113,7 +115,7 @@ def read_yaml(path: Path) -> dict:
     with open(path) as f:
         data = yaml.load(f, Loader=loader)
     if not isinstance(data, dict):
-        raise ValueError(f"{path}: expected a YAML mapping, got {type(data).__name__}")
+        raise InputError(f"{path}: expected a YAML mapping, got {type(data).__name__}")
     return data
 
 
@@ -146,16 +148,16 @@ def read_routepoints(route_dir: Path) -> tuple[list[float], list[float]]:
         lats.append(float(last["latitude"]))
         lons.append(float(last["longitude"]))
     except (KeyError, TypeError, AttributeError) as e:
-        raise ValueError(
+        raise InputError(
             f"{path}: field {e} missing or malformed; expected route_point: {{latitude: [..], longitude: [..]}} "
             "and last_point: {latitude: .., longitude: ..}"
         ) from None
     if len(lats) != len(lons):
-        raise ValueError(
+        raise InputError(
             f"{path}: route_point.latitude has {len(lats) - 1} entries, longitude {len(lons) - 1}"
         )
     if len(lats) < 2:
-        raise ValueError(
+        raise InputError(
             f"{path}: expected at least 2 route points (including last_point), found {len(lats)}"
         )
     return lats, lons
@@ -176,13 +178,13 @@ def read_metadata(root: str | Path) -> dict:
     meta = read_yaml(path)
     version = meta.get("format_version")
     if not isinstance(version, int):
-        raise ValueError(f"{path}: field format_version missing or not an integer")
+        raise InputError(f"{path}: field format_version missing or not an integer")
     if version > FORMAT_VERSION:
-        raise ValueError(
+        raise InputError(
             f"{path}: format_version {version} is newer than this seqdeepipc reads ({FORMAT_VERSION}); upgrade seqdeepipc"
         )
     if version < FORMAT_VERSION:
-        raise ValueError(
+        raise InputError(
             f"{path}: format_version {version} is older than {FORMAT_VERSION}; "
             "regenerate it with `python -m seqdeepipc.data.synthetic`"
         )

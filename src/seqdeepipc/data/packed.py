@@ -46,6 +46,7 @@ from torch.utils.data._utils.pin_memory import pin_memory
 
 from seqdeepipc.data import layout
 from seqdeepipc.data.windows import CACHE_DIR_NAME, DEPTH_RANGE_M, INVALID_POINTS, WindowDataset
+from seqdeepipc.errors import InputError
 
 FORMAT = "seqdeepipc-packed"
 FORMAT_VERSION = 1
@@ -75,13 +76,13 @@ class Preprocessing:
     def __post_init__(self) -> None:
         h, w = (int(v) for v in self.input_size)
         if h < 1 or w < 1:
-            raise ValueError(f"input_size must be (H, W) with positive sizes, got {self.input_size!r}")
+            raise InputError(f"input_size must be (H, W) with positive sizes, got {self.input_size!r}")
         object.__setattr__(self, "input_size", (h, w))
         object.__setattr__(self, "depth_range_m", float(self.depth_range_m))
         if self.invalid_points not in INVALID_POINTS:
-            raise ValueError(f"invalid_points must be one of {INVALID_POINTS}, got {self.invalid_points!r}")
+            raise InputError(f"invalid_points must be one of {INVALID_POINTS}, got {self.invalid_points!r}")
         if self.float_dtype not in FLOAT_DTYPES:
-            raise ValueError(f"cache_dtype must be one of {FLOAT_DTYPES}, got {self.float_dtype!r}")
+            raise InputError(f"cache_dtype must be one of {FLOAT_DTYPES}, got {self.float_dtype!r}")
 
     def to_json(self) -> dict[str, Any]:
         return {**asdict(self), "input_size": list(self.input_size)}

@@ -28,6 +28,7 @@ from torch.utils.data import Dataset
 
 from seqdeepipc.data import layout
 from seqdeepipc.data.route import DataError, Problem, Route, inspect_route, read_cloud, read_rgb, read_seg
+from seqdeepipc.errors import InputError
 from seqdeepipc.navigation import geo
 from seqdeepipc.navigation.frames import (  # noqa: F401  (re-exported: the data module's public names)
     AUTHORS_DEPTH_RANGE_M,
@@ -94,7 +95,7 @@ class WindowParams:
         for name in ("seq_len", "seq_gap", "wp_gap", "n_waypoints", "bearing_gap"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int | np.integer) or v < 1:
-                raise ValueError(f"{name} must be an integer >= 1, got {v!r}")
+                raise InputError(f"{name} must be an integer >= 1, got {v!r}")
         choices = {
             "command_priority": ("left_first", "right_first"),
             "speed_unit": SPEED_UNITS,
@@ -103,9 +104,9 @@ class WindowParams:
         }
         for name, allowed in choices.items():
             if getattr(self, name) not in allowed:
-                raise ValueError(f"{name} must be one of {allowed}, got {getattr(self, name)!r}")
+                raise InputError(f"{name} must be one of {allowed}, got {getattr(self, name)!r}")
         if not self.frame_rate_hz > 0 or not self.rp_close > 0:
-            raise ValueError(
+            raise InputError(
                 f"frame_rate_hz and rp_close must be > 0, got {self.frame_rate_hz}, {self.rp_close}"
             )
 
@@ -391,7 +392,7 @@ def read_frame(
     seg_path = layout.seg_file(route_dir, stem)
     seg = read_seg(seg_path)
     if seg.shape != hw:
-        raise ValueError(
+        raise InputError(
             f"{seg_path}: seg: shape {seg.shape}; expected {hw} like the frame's rgb {rgb_path.name}"
         )
     rows = nearest_indices(hw[0], input_size[0])
@@ -447,12 +448,12 @@ class WindowDataset(Dataset):
         cache_dir: str | Path | None = None,
     ) -> None:
         if control_dim not in (3, 4):
-            raise ValueError(f"control_dim must be 3 (lx, ly, rx) or 4 (lx, ly, rx, ry), got {control_dim!r}")
+            raise InputError(f"control_dim must be 3 (lx, ly, rx) or 4 (lx, ly, rx, ry), got {control_dim!r}")
         if invalid_points not in INVALID_POINTS:
-            raise ValueError(f"invalid_points must be one of {INVALID_POINTS}, got {invalid_points!r}")
+            raise InputError(f"invalid_points must be one of {INVALID_POINTS}, got {invalid_points!r}")
         h, w = (int(v) for v in input_size)
         if h < 1 or w < 1:
-            raise ValueError(f"input_size must be (H, W) with positive sizes, got {input_size!r}")
+            raise InputError(f"input_size must be (H, W) with positive sizes, got {input_size!r}")
         self.root = Path(root)
         self.split = split
         self.params = params or WindowParams()

@@ -15,6 +15,7 @@ from typing import Any, Dict, Sequence
 import torch
 from torch import nn
 
+from seqdeepipc.errors import InputError
 from seqdeepipc.export.drive import export_net, heads_section, outputs_of, restrict, script_for_export
 from seqdeepipc.export.manifest import build_manifest, write_json
 from seqdeepipc.export.onnx import onnx_part
@@ -78,7 +79,7 @@ def export(
     """
     unknown = [f for f in formats if f not in FORMATS]
     if unknown or "torchscript" not in formats:
-        raise ValueError(
+        raise InputError(
             f"format must list torchscript (and optionally onnx), from {FORMATS}; got {list(formats)}"
         )
     source_net = source.net.float().eval()

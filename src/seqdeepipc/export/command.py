@@ -6,6 +6,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import List
 
+from seqdeepipc.errors import InputError
 from seqdeepipc.export.artifact import ExportResult, default_name, export
 from seqdeepipc.export.drive import HEADS, check_optimize
 from seqdeepipc.export.source import source_from_config
@@ -20,7 +21,7 @@ def parse_formats(value) -> List[str]:
 def main_from_config(cfg) -> ExportResult:
     heads = str(cfg.get("heads") or "full")
     if heads not in HEADS:  # before the checkpoint is read
-        raise ValueError(f"heads={heads!r}: expected one of {', '.join(HEADS)}")
+        raise InputError(f"heads={heads!r}: expected one of {', '.join(HEADS)}")
     optimize = check_optimize(parse_formats(cfg.get("optimize") or []))
     source = source_from_config(cfg)
     name = cfg.get("name") or default_name(source, heads)

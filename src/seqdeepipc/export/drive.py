@@ -36,6 +36,8 @@ from typing import Any, Dict, List, Mapping, Sequence
 import torch
 from torch import Tensor, nn
 
+from seqdeepipc.errors import InputError
+
 HEADS = ("full", "drive")
 OPTIMIZATIONS = ("freeze", "fold", "channels_last")
 # the outputs the onboard runtime reads (seqdeepipc.runtime.navigator): what a drive artifact must keep
@@ -120,14 +122,14 @@ def drive_net(net: nn.Module) -> DriveNet:
         setattr(copied, module, LeftOut())
     kept = [t for t in net.tasks if t not in left_out.values()]
     if not any(t in kept for t in DRIVING_OUTPUTS):
-        raise ValueError(f"heads=drive: {net.name} would keep none of {DRIVING_OUTPUTS}")
+        raise InputError(f"heads=drive: {net.name} would keep none of {DRIVING_OUTPUTS}")
     return DriveNet(copied, list(left_out.values())).eval()
 
 
 def export_net(net: nn.Module, heads: str) -> nn.Module:
     """The eager network an export of ``heads`` scripts: ``net`` itself (full) or :func:`drive_net`."""
     if heads not in HEADS:
-        raise ValueError(f"heads must be one of {HEADS}, got {heads!r}")
+        raise InputError(f"heads must be one of {HEADS}, got {heads!r}")
     return net if heads == "full" else drive_net(net)
 
 
@@ -136,7 +138,7 @@ def check_optimize(optimize: Sequence[str]) -> List[str]:
     names = [str(o) for o in optimize]
     unknown = [o for o in names if o not in OPTIMIZATIONS]
     if unknown or len(set(names)) != len(names) or {"freeze", "fold"} <= set(names):
-        raise ValueError(
+        raise InputError(
             f"optimize must list some of {OPTIMIZATIONS} once each (freeze or fold, not both); got {names}"
         )
     return [o for o in OPTIMIZATIONS if o in names]  # a canonical order

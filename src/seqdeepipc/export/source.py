@@ -9,6 +9,7 @@ from typing import Any, Dict, Mapping
 
 from torch import nn
 
+from seqdeepipc.errors import InputError
 from seqdeepipc.nets import load_net, variant_options
 from seqdeepipc.training.bundle import BUNDLE_KEY, read_checkpoint
 from seqdeepipc.training.checkpoint_io import load_checkpoint
@@ -60,7 +61,7 @@ def _frame_rate_from_data(data: Mapping[str, Any], where: str) -> float:
         return float(data["frame_rate_hz"])
     if root and Path(str(root)).is_dir():
         return 1.0  # the data module's default for a root without dataset.yml (the real recordings)
-    raise ValueError(
+    raise InputError(
         f"{where}: cannot tell the training frame rate: the dataset root {root!r} is not on this machine and "
         "the checkpoint stores no frame_rate_hz; pass frame_rate_hz=<Hz> (the synthetic data is 4 Hz)"
     )
@@ -74,7 +75,7 @@ def source_from_checkpoint(path: str | Path, frame_rate_hz: float | None = None)
     info = read_checkpoint(path)[BUNDLE_KEY]
     for key in ("net_name", "net_config", "input_spec", "protocol"):
         if key not in info:
-            raise ValueError(f"{path}: the '{BUNDLE_KEY}' section lacks field {key!r}")
+            raise InputError(f"{path}: the '{BUNDLE_KEY}' section lacks field {key!r}")
     config = info.get("config") or {}
     data = dict(config.get("data") or {})
     variant = config.get("variant")
@@ -82,7 +83,7 @@ def source_from_checkpoint(path: str | Path, frame_rate_hz: float | None = None)
     spec = dict(info["input_spec"])
     missing = [k for k in SPEC_KEYS if k not in spec]
     if missing:
-        raise ValueError(f"{path}: input_spec lacks {missing}")
+        raise InputError(f"{path}: input_spec lacks {missing}")
     if frame_rate_hz is None:
         frame_rate_hz = spec.get("frame_rate_hz")
     if frame_rate_hz is None:
@@ -107,7 +108,7 @@ def _infer_variant(name: str, config: Mapping[str, Any], where: str) -> str:
     for variant in ("paper", "authors"):
         if all(config.get(k) == v for k, v in variant_options(name, variant).items()):
             return variant
-    raise ValueError(
+    raise InputError(
         f"{where}: the net's switches match neither variant=paper nor variant=authors "
         f"({ {k: config.get(k) for k in variant_options(name, 'paper')} }); "
         "pass net_file.variant=<paper|authors>"
@@ -131,11 +132,11 @@ def source_from_net_file(
     net = load_net(path).eval()
     name = variant or _infer_variant(net.name, net.config, str(path))
     if name not in presets:
-        raise ValueError(f"{path}: variant {name!r} unknown; expected one of {sorted(presets)}")
+        raise InputError(f"{path}: variant {name!r} unknown; expected one of {sorted(presets)}")
     required = [k for k in SPEC_KEYS if k != "control_dim"] + ["frame_rate_hz"]
     missing = [k for k in required if spec.get(k) is None]
     if missing:
-        raise ValueError(f"{path}: a net file carries no input spec, and net_file lacks {missing}")
+        raise InputError(f"{path}: a net file carries no input spec, and net_file lacks {missing}")
     input_spec = {k: spec[k] for k in required if k != "frame_rate_hz"}
     input_spec["input_size"] = [int(v) for v in spec["input_size"]]
     input_spec["control_dim"] = int(net.config.get("control_dim", 3))

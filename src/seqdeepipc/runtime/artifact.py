@@ -16,6 +16,8 @@ from typing import Any, Dict
 
 import torch
 
+from seqdeepipc.errors import InputError
+
 # The writer (seqdeepipc.export.manifest / .artifact) imports these: they are defined here only.
 MANIFEST_FILE = "manifest.json"
 MANIFEST_FORMAT = "seqdeepipc-artifact"
@@ -76,6 +78,11 @@ def _version_tuple(version: str) -> tuple[int, ...]:
 def read_manifest(path: str | Path) -> Dict[str, Any]:
     """The manifest of an artifact folder, ``.ts`` file or ``manifest.json`` (checked format and version)."""
     path = Path(path)
+    if not path.exists():  # name the path given, not the manifest.json its parent folder would hold
+        raise FileNotFoundError(
+            f"{path}: no such file or folder; expected an artifact (a folder with <name>.ts and "
+            "manifest.json, written by python -m seqdeepipc.export), its .ts or its manifest.json"
+        )
     file = (
         path / MANIFEST_FILE
         if path.is_dir()
@@ -90,20 +97,20 @@ def read_manifest(path: str | Path) -> Dict[str, Any]:
     try:
         manifest = json.loads(file.read_text())
     except json.JSONDecodeError as e:
-        raise ValueError(f"{file}: not valid JSON ({e})") from None
+        raise InputError(f"{file}: not valid JSON ({e})") from None
     if not isinstance(manifest, dict) or manifest.get("format") != MANIFEST_FORMAT:
-        raise ValueError(
+        raise InputError(
             f"{file}: field 'format' must be {MANIFEST_FORMAT!r}, got {manifest.get('format')!r}"
         )
     version = manifest.get("version")
     if not isinstance(version, int) or version > MANIFEST_VERSION:
-        raise ValueError(
+        raise InputError(
             f"{file}: field 'version' is {version!r}; "
             f"this runtime reads manifest versions <= {MANIFEST_VERSION}"
         )
     for key in ("model", "seq_len", "input", "files", "control", "navigation", "timing"):
         if key not in manifest:
-            raise ValueError(f"{file}: field {key!r} missing")
+            raise InputError(f"{file}: field {key!r} missing")
     return manifest
 
 
@@ -122,7 +129,7 @@ def load_artifact(
     folder = path if path.is_dir() else path.parent
     entry = manifest["files"].get("torchscript")
     if not entry or "file" not in entry:
-        raise ValueError(f"{folder / MANIFEST_FILE}: field files.torchscript.file missing")
+        raise InputError(f"{folder / MANIFEST_FILE}: field files.torchscript.file missing")
     ts_file = folder / entry["file"]
     if not ts_file.is_file():
         raise FileNotFoundError(
@@ -168,7 +175,7 @@ def check_file(path: Path, entry: Dict[str, Any], field: str, manifest_file: Pat
     size = path.stat().st_size
     expected_size = entry.get("bytes")
     if isinstance(expected_size, int) and size != expected_size:
-        raise ValueError(
+        raise InputError(
             f"{path}: {size} bytes, but {manifest_file} says {field}.bytes = {expected_size}"
             + (" (truncated or incomplete copy?)" if size < expected_size else " (a different file?)")
         )
@@ -176,7 +183,7 @@ def check_file(path: Path, entry: Dict[str, Any], field: str, manifest_file: Pat
     if expected_sha:
         got = sha256_file(path)
         if got != expected_sha:
-            raise ValueError(
+            raise InputError(
                 f"{path}: sha256 differs from {field}.sha256 in the manifest {manifest_file} "
                 f"(file changed?): file {got}, manifest {expected_sha}"
             )

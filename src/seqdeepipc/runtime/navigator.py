@@ -36,6 +36,7 @@ from typing import Any, Dict, Sequence, Tuple
 import numpy as np
 import torch
 
+from seqdeepipc.errors import InputError
 from seqdeepipc.navigation import geo
 from seqdeepipc.navigation.control import ControlPolicy, pid_constants
 from seqdeepipc.runtime.artifact import Artifact, load_artifact
@@ -67,11 +68,11 @@ def read_route_file(route: str | Path) -> Tuple[list[float], list[float]]:
         try:
             data = json.loads(path.read_text())
         except (json.JSONDecodeError, UnicodeDecodeError) as e:
-            raise ValueError(f"{path}: not valid JSON ({e})") from None
+            raise InputError(f"{path}: not valid JSON ({e})") from None
     else:
         data = read_yaml_file(path)  # PyYAML when installed, else the runtime's reader of this subset
     if not isinstance(data, dict):
-        raise ValueError(
+        raise InputError(
             f"{path}: expected a mapping with route_point and last_point, got {type(data).__name__}"
         )
     try:
@@ -85,17 +86,17 @@ def read_route_file(route: str | Path) -> Tuple[list[float], list[float]]:
             lats = [float(v) for v in data["latitude"]]
             lons = [float(v) for v in data["longitude"]]
     except (KeyError, TypeError, AttributeError, ValueError) as e:
-        raise ValueError(
+        raise InputError(
             f"{path}: field {e} missing or malformed; "
             "expected route_point: {latitude: [..], longitude: [..]} "
             "and last_point: {latitude: .., longitude: ..}"
         ) from None
     if len(lats) != len(lons) or not lats:
-        raise ValueError(
+        raise InputError(
             f"{path}: {len(lats)} latitudes and {len(lons)} longitudes; expected equal, non-zero counts"
         )
     if not all(math.isfinite(v) for v in lats + lons):
-        raise ValueError(f"{path}: route points must be finite degrees")
+        raise InputError(f"{path}: route points must be finite degrees")
     return lats, lons
 
 
@@ -164,7 +165,7 @@ class Navigator:
         self.warmup_s = float(timing["warmup_s"] if warmup_s is None else warmup_s)
         self.pid_reset_per_route = bool(ctrl["pid_reset_per_route"])
         if ctrl.get("controller") is None or self.speed_dim != 1:
-            raise ValueError(
+            raise InputError(
                 f"{artifact.path}: model {m['model']} has no legged-robot control mapping "
                 f"(control dim {ctrl.get('dim')}, speed dim {self.speed_dim}); "
                 "the runtime drives (x, y, theta) "
@@ -186,7 +187,7 @@ class Navigator:
         needed = needed.get(ctrl["controller"], [])
         lacking = [k for k in needed if artifact.outputs and k not in artifact.outputs]
         if lacking:
-            raise ValueError(
+            raise InputError(
                 f"{artifact.path}: the {self.heads} artifact's outputs {artifact.outputs} lack {lacking}, "
                 f"which its controller {ctrl['controller']!r} reads; export it again"
             )
@@ -221,7 +222,7 @@ class Navigator:
         here = {k: v for k, v in pid_constants(self.policy.pid).items() if k != "turn_sign"}
         exported = {k: ctrl["pid"][k] for k in here}
         if exported != here:
-            raise ValueError(
+            raise InputError(
                 f"{self.artifact.path}: the artifact's PID constants {exported} differ from this runtime's "
                 f"seqdeepipc.navigation.control {here}; use the seqdeepipc version the artifact was exported with"
             )
