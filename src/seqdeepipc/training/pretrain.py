@@ -24,6 +24,7 @@ from torch import Tensor, nn
 from torch.utils.data import DataLoader
 
 from seqdeepipc.data.layout import N_CLASSES
+from seqdeepipc.errors import InputError
 from seqdeepipc.nets.blocks import UNetDecoder, up2
 from seqdeepipc.nets.encoders import EFFICIENTNETS, RESNETS, EfficientNetEncoder, ResNetEncoder
 from seqdeepipc.training.losses import depth_loss, seg_loss
@@ -56,7 +57,7 @@ def rgb_encoder_of(net: nn.Module) -> nn.Module:
     """The net's RGB encoder (``rgb_encoder``), refused by name for a net without one."""
     encoder = getattr(net, "rgb_encoder", None)
     if encoder is None or getattr(encoder, "in_channels", 3) != 3:
-        raise ValueError(
+        raise InputError(
             f"pretrain: {getattr(net, 'name', type(net).__name__)} has no 3-channel RGB encoder to pretrain "
             "(the authors start only the RGB encoders from ImageNet: seq_deepipc, deepipc, aim_mt)"
         )
@@ -160,11 +161,11 @@ def pretrain_encoder(
     """Train ``net``'s RGB encoder for ``steps`` batches of the datamodule's training frames and write
     it to ``out`` (a torchvision state dict) and ``out.json`` (the record)."""
     if steps < 1:
-        raise ValueError(f"pretrain.steps must be >= 1, got {steps}")
+        raise InputError(f"pretrain.steps must be >= 1, got {steps}")
     if not math.isfinite(lr) or lr <= 0:
-        raise ValueError(f"pretrain.lr must be a positive number, got {lr}")
+        raise InputError(f"pretrain.lr must be a positive number, got {lr}")
     if datamodule.params.seq_len != 1 or datamodule.clip_windows != 1:
-        raise ValueError("pretrain: the datamodule must give single frames (seq=1, data.clip_windows=1)")
+        raise InputError("pretrain: the datamodule must give single frames (seq=1, data.clip_windows=1)")
     torch.manual_seed(seed)
     start = time.perf_counter()
     encoder = rgb_encoder_of(net)
