@@ -4,7 +4,7 @@ The blind reference is the registry's model without a camera input (``ModelSpec.
 ``blind``) at the same K. The gain of a cell is the mean over the test frames both have of
 ``blind - model`` (each side averaged over its seeds first), so a positive gain is error the camera
 removes. Its interval resamples test routes, not frames (consecutive frames of a route are not
-independent): scipy's percentile bootstrap of the mean of the per-route mean differences. Without
+independent): the percentile bootstrap of the mean of the per-route mean differences (``study.stats``). Without
 per-frame values (results from MLflow only) the gain is the difference of the seed means, with no
 interval.
 """
@@ -21,6 +21,7 @@ import numpy as np
 from seqdeepipc.compare.analysis import seed_averaged
 from seqdeepipc.compare.collect import FrameTable
 from seqdeepipc.nets.registry import display_name, get_spec, list_models, table_order
+from seqdeepipc.study import stats
 
 GAIN_METRICS = ("wp_mae", "ctrl_mae")  # the driving errors the camera should lower
 
@@ -49,20 +50,15 @@ def _tables(frames, model: str, k: int, seeds, metric: str) -> list[FrameTable]:
 
 
 def route_interval(diffs: dict[tuple[str, str], float], level: float, n_boot: int, seed: int) -> Gain:
-    """Mean of the paired frame differences and the percentile bootstrap over routes of the route means."""
-    from scipy.stats import bootstrap
-
-    routes: dict[str, list[float]] = {}
-    for (route, _), d in diffs.items():
-        routes.setdefault(route, []).append(d)
-    means = np.array([np.mean(v) for v in routes.values()])
-    gain = float(np.mean(list(diffs.values())))
-    if len(means) < 2:
-        return Gain(gain, n_routes=len(means), n_frames=len(diffs))
-    ci = bootstrap(
-        (means,), np.mean, confidence_level=level, n_resamples=n_boot, method="percentile", random_state=seed
-    ).confidence_interval
-    return Gain(gain, float(ci.low), float(ci.high), len(means), len(diffs))
+    """Mean of the paired frame differences and the route bootstrap of the route means (``study.stats``)."""
+    routes = [route for route, _ in diffs]
+    values = list(diffs.values())
+    gain = float(np.mean(values))
+    n_routes = len(set(routes))
+    if n_routes < stats.MIN_ROUTES_TO_RESAMPLE:
+        return Gain(gain, n_routes=n_routes, n_frames=len(diffs))
+    ci = stats.route_bootstrap_ci([values], [routes], n_boot=n_boot, level=level, rng=seed)
+    return Gain(gain, ci.low, ci.high, n_routes, len(diffs))
 
 
 def camera_gains(
