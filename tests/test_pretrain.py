@@ -30,7 +30,9 @@ def test_the_stage_writes_weights_that_pretrained_loads(synthetic_root, tmp_path
     out = tmp_path / "weights" / "pretrained" / f"{synthetic_root.name}_efficientnet_b0_32x64.pt"
     assert result.weights == str(out) and out.is_file()
     record = json.loads(out.with_suffix(".pt.json").read_text())
-    assert record["builder"] == "efficientnet_b0" and record["steps"] == 3 and record["model"] == "seq_deepipc"
+    assert (
+        record["builder"] == "efficientnet_b0" and record["steps"] == 3 and record["model"] == "seq_deepipc"
+    )
     assert 0.0 <= record["val_seg_iou"] <= 1.0 and record["train_frames"] > 0
     # the file is a whole torchvision classifier: the same keys and shapes as efficientnet_b0's
     state = torch.load(out, weights_only=True)

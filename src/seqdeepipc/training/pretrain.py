@@ -184,7 +184,9 @@ def pretrain_encoder(
         losses = frame_losses(model, batch)
         total = losses["seg"] + losses["depth"]
         if not torch.isfinite(total):
-            raise ValueError(f"pretrain: step {step}: non-finite loss {({k: v.item() for k, v in losses.items()})}")
+            raise ValueError(
+                f"pretrain: step {step}: non-finite loss { ({k: v.item() for k, v in losses.items()}) }"
+            )
         optimizer.zero_grad(set_to_none=True)
         total.backward()
         optimizer.step()
