@@ -9,6 +9,7 @@ defaults:
   - trainer: default
   - callbacks: none
   - logger: mlflow
+  - speed: reference   # the profiles pick a training path; the test's own batch follows it
   - profile: paper
   - hydra: default
 
