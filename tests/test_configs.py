@@ -9,7 +9,7 @@ from hydra.utils import instantiate
 from omegaconf import OmegaConf
 
 from seqdeepipc import config
-from seqdeepipc.config import check_seq
+from seqdeepipc.config import check_seq, compose_app
 from seqdeepipc.nets import list_models
 
 MODELS = list_models()
@@ -87,6 +87,16 @@ def test_profiles_compose(profile):
     cfg = compose_train(f"profile={profile}")
     assert cfg.data.batch_size >= 1
     assert "max_epochs" in cfg.trainer
+
+
+@pytest.mark.parametrize(
+    "command", [["evaluate", "ckpt_path=x.ckpt"], ["pretrain"]], ids=["evaluate", "pretrain"]
+)
+@pytest.mark.parametrize("profile", ["paper", "quick", "demo", "smoke"])
+def test_every_profile_composes_for_the_commands_that_take_one(command, profile):
+    """The profiles override the speed group: a command that takes ``profile=`` must have it too."""
+    cfg = compose_app(command[0], [f"profile={profile}", "paths.root_dir=/tmp", *command[1:]])
+    assert cfg.data.batch_size >= 1
 
 
 def test_demo_profile_is_the_quick_profile_for_8_epochs():
