@@ -47,6 +47,7 @@ test-oldest: $(OLDEST_STAMP)  ## the fast test suite at the oldest supported ver
 lint: $(STAMP)  ## ruff
 	$(PY) -m ruff check src tests
 	$(PY) -m ruff format --check src tests
+	.venv/bin/lint-imports
 
 format: $(STAMP)  ## ruff format + autofix
 	$(PY) -m ruff format src tests

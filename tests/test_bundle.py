@@ -13,8 +13,8 @@ import torch
 
 import seqdeepipc
 from seqdeepipc.nets import build_net
+from seqdeepipc.nets.bundle import BUNDLE_KEY, net_state_dict, read_bundle
 from seqdeepipc.train import train
-from seqdeepipc.training.bundle import BUNDLE_KEY, net_state_dict, read_bundle
 from test_train import make_cfg
 
 

@@ -28,16 +28,16 @@ from seqdeepipc.config import CONF_DIR
 from seqdeepipc.data.view import setup
 from seqdeepipc.evaluate import evaluate
 from seqdeepipc.nets import build_net, load_net, save_net, to_authors_state_dict
-from seqdeepipc.nets.convert import convert
-from seqdeepipc.nets.convert import main as convert_main
-from seqdeepipc.nets.encoders import ResNetEncoder
-from seqdeepipc.train import RESUME_KEYS, train
-from seqdeepipc.training.checkpoint_io import (
+from seqdeepipc.nets.checkpoint_io import (
     CheckpointError,
     CheckpointNotFoundError,
     describe_bytes,
     load_checkpoint,
 )
+from seqdeepipc.nets.convert import convert
+from seqdeepipc.nets.convert import main as convert_main
+from seqdeepipc.nets.encoders import ResNetEncoder
+from seqdeepipc.train import RESUME_KEYS, train
 from test_train import make_cfg
 
 CUT = 100 * 1024

@@ -226,7 +226,7 @@ def test_the_speed_groups_set_the_fast_path_and_its_switches_apply():
     from omegaconf import OmegaConf
 
     from seqdeepipc.config import compose_train
-    from seqdeepipc.train import apply_backend_switches
+    from seqdeepipc.training.build import apply_backend_switches
 
     fast = compose_train(["profile=quick", "seq=3"])
     assert (fast.data.clip_windows, fast.adamw, fast.compile, fast.fill_uninitialized_memory) == (

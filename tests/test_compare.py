@@ -16,8 +16,8 @@ from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
 from seqdeepipc import compare
+from seqdeepipc.compare import stats
 from seqdeepipc.config import CONF_DIR
-from seqdeepipc.study import stats
 
 # 8 test routes: the paired test flips whole routes, and 8 routes allow p down to 2 / 2^8 (exact: 256 <= n_perm)
 ROUTES = tuple(f"r{i}" for i in range(1, 9))

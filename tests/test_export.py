@@ -35,6 +35,7 @@ from seqdeepipc.nets import (
 )
 from seqdeepipc.nets.registry import get_spec, list_models
 from seqdeepipc.runtime.artifact import MANIFEST_FILE, read_manifest, sha256_file
+from seqdeepipc.runtime.batch import parity_batch
 
 pytestmark = pytest.mark.usefixtures("one_thread")  # conftest: tiny nets run faster on one thread
 
@@ -183,7 +184,7 @@ def random_batch(k: int, b: int = 1, seed: int = 7) -> dict[str, torch.Tensor]:
             "speed": {"dim": 1},
         },
     }
-    return ex.parity_batch(manifest, b, seed)
+    return parity_batch(manifest, b, seed)
 
 
 # ------------------------------------------------------------------------------------- the artifact

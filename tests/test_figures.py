@@ -9,8 +9,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
+from seqdeepipc.data.figures import draw_plan
 from seqdeepipc.data.layout import PALETTE
-from seqdeepipc.training.figures import draw_plan
 
 
 def test_waypoint_lands_on_its_pixel(tmp_path):
@@ -34,8 +34,8 @@ def test_waypoint_lands_on_its_pixel(tmp_path):
 def test_a_test_figure_shows_only_the_perception_the_net_predicts():
     import torch
 
+    from seqdeepipc.data.figures import draw_frame
     from seqdeepipc.nets import build_net
-    from seqdeepipc.training.figures import draw_frame
 
     batch = {
         "meta": [{"route": "r0", "stem": "00003"}],

@@ -31,7 +31,7 @@ from seqdeepipc.config import CONF_DIR
 from seqdeepipc.navigation.control import ControlPolicy
 from seqdeepipc.nets import build_net
 from seqdeepipc.nets.registry import list_models
-from seqdeepipc.train import apply_backend_switches, build_module, build_trainer, config_flag
+from seqdeepipc.training.build import apply_backend_switches, build_module, build_trainer, config_flag
 from seqdeepipc.training.lit import IMAGE_KEYS, frames_channels_last, grad_scale_of
 from seqdeepipc.training.losses import LOSS_TASKS, task_losses
 from seqdeepipc.training.metrics import METRICS, MetricSet

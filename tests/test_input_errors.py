@@ -185,7 +185,7 @@ def raised(fn) -> BaseException:
 
 def test_the_project_s_input_errors_are_recognised(tmp_path):
     from seqdeepipc.compare.collect import collect_sweep_dir
-    from seqdeepipc.training.checkpoint_io import load_checkpoint
+    from seqdeepipc.nets.checkpoint_io import load_checkpoint
 
     for exc in (
         InputError("seq=4: no"),

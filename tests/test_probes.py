@@ -14,7 +14,7 @@ from seqdeepipc.benchmarks.models import net_options
 from seqdeepipc.config import CONF_DIR
 from seqdeepipc.nets import build_net
 from seqdeepipc.study.test_sets import parse_sets
-from seqdeepipc.train import build_module
+from seqdeepipc.training.build import build_module
 from seqdeepipc.training.lit import NavModule
 from seqdeepipc.training.probes import CAMERA_KEYS, blank_camera, blank_current, check_probe, make_probe
 from seqdeepipc.training.weighting import FixedWeights

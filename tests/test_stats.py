@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from seqdeepipc.study import stats
+from seqdeepipc.compare import stats
 
 Z975 = 1.959963984540054  # standard normal 97.5 % quantile
 

@@ -16,7 +16,8 @@ from omegaconf import open_dict
 from model_params import model_params
 from seqdeepipc.config import CONF_DIR
 from seqdeepipc.nets.registry import get_spec
-from seqdeepipc.train import best_checkpoint, build_trainer, train
+from seqdeepipc.train import best_checkpoint, train
+from seqdeepipc.training.build import build_trainer
 from seqdeepipc.training.metrics import METRICS
 
 

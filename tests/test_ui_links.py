@@ -1,5 +1,6 @@
-"""The MLflow UI links (seqdeepipc.study.ui_links) and what the runs table shows (dataset inputs), on a SQLite
-store in a temporary folder. The browser check of the same links is tests/test_ui_browser.py (slow)."""
+"""The MLflow UI links (seqdeepipc.training.ui_links; python -m seqdeepipc.study.ui_links prints them) and
+what the runs table shows (dataset inputs), on a SQLite store in a temporary folder. The browser check of
+the same links is tests/test_ui_browser.py (slow)."""
 
 from __future__ import annotations
 
@@ -13,8 +14,8 @@ from omegaconf import OmegaConf
 import fake_data
 from seqdeepipc.compare.publish import log_to_parent
 from seqdeepipc.data.datamodule import Go2DataModule
-from seqdeepipc.study import ui_links
-from seqdeepipc.training import tracking
+from seqdeepipc.study.ui_links import main as ui_links_main
+from seqdeepipc.training import tracking, ui_links
 
 BASE = "http://127.0.0.1:5000"
 
@@ -154,7 +155,7 @@ def test_print_run_links_prints_the_links_and_survives_a_bad_run(store, capsys, 
 
 
 def test_cli_prints_the_links(store, capsys):
-    assert ui_links.main(["--tracking-uri", store["uri"], "--port", "5002"]) == 0
+    assert ui_links_main(["--tracking-uri", store["uri"], "--port", "5002"]) == 0
     lines = capsys.readouterr().out.splitlines()
     assert lines[0] == "MLflow UI (http://127.0.0.1:5002):"
     assert lines[1].split() == [

@@ -30,7 +30,7 @@ from seqdeepipc.data.view import (
     view,
 )
 from seqdeepipc.nets import build_net
-from seqdeepipc.training.bundle import load
+from seqdeepipc.nets.bundle import load
 
 pytestmark = pytest.mark.usefixtures("one_thread")  # conftest: tiny nets run faster on one thread
 

@@ -8,7 +8,7 @@ __version__ = "0.1.0"
 
 
 def load(path):
-    """Rebuild a trained network from a checkpoint alone (see :func:`seqdeepipc.training.bundle.load`)."""
-    from seqdeepipc.training.bundle import load as _load
+    """Rebuild a trained network from a checkpoint alone (see :func:`seqdeepipc.nets.bundle.load`)."""
+    from seqdeepipc.nets.bundle import load as _load
 
     return _load(path)

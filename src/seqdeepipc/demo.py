@@ -21,8 +21,8 @@ import time
 from pathlib import Path
 
 from seqdeepipc.config import compose_train, with_defaults
-from seqdeepipc.study.ui_links import print_run_links
 from seqdeepipc.training.tracking import RUN_KIND_ENV
+from seqdeepipc.training.ui_links import print_run_links
 
 DEFAULTS = ["seq=3", "profile=demo"]  # the model: train.yaml's default
 FIX = "model.net.control_activation=sigmoid"  # for the models that have the switch, unless it is given

@@ -56,8 +56,8 @@ class InputError(ValueError):
 # A subclass of one of them counts too (CheckpointError's subclasses).
 PROJECT_INPUT_ERRORS = frozenset(
     {
-        "seqdeepipc.training.checkpoint_io.CheckpointError",  # a file that is no readable checkpoint
-        "seqdeepipc.training.checkpoint_io.CheckpointNotFoundError",  # no file at ckpt_path=
+        "seqdeepipc.nets.checkpoint_io.CheckpointError",  # a file that is no readable checkpoint
+        "seqdeepipc.nets.checkpoint_io.CheckpointNotFoundError",  # no file at ckpt_path=
         "seqdeepipc.data.route.DataError",  # a dataset's problems, all at once
         "seqdeepipc.data.packed.CacheError",  # a packed cache that is stale or truncated
         "seqdeepipc.data.pack.PackError",  # the cache side of packing failed (disk full, unwritable)

@@ -17,9 +17,9 @@ from omegaconf import DictConfig, open_dict
 
 from seqdeepipc.config import hydra_main
 from seqdeepipc.nets import build_net
-from seqdeepipc.train import build_module, build_trainer
+from seqdeepipc.nets.bundle import read_bundle, require_fields
 from seqdeepipc.training import tracking
-from seqdeepipc.training.bundle import read_bundle, require_fields
+from seqdeepipc.training.build import build_module, build_trainer
 
 
 def evaluate(cfg: DictConfig) -> dict[str, float]:

@@ -442,7 +442,8 @@ def compare_training(reference: dict[str, Any], run: dict[str, Any]) -> dict[str
 # ----------------------------------------------------------------------------------------- export
 def export_check(args: Args, ckpt: str | None) -> dict[str, Any]:
     """Export the device-trained checkpoint (CPU parity inside) and run the scripted file on the device."""
-    from seqdeepipc.export import compare_outputs, export, parity_batch, source_from_checkpoint
+    from seqdeepipc.export import compare_outputs, export, source_from_checkpoint
+    from seqdeepipc.runtime.batch import parity_batch
 
     if not ckpt:
         return {"ok": False, "reason": "no best.ckpt from the device training run"}

@@ -8,8 +8,6 @@ from __future__ import annotations
 
 import io
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import lightning as L
@@ -18,72 +16,12 @@ from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
 from seqdeepipc.config import hydra_main
-from seqdeepipc.errors import InputError
 from seqdeepipc.info import git_state
+from seqdeepipc.nets.bundle import read_bundle
 from seqdeepipc.training import tracking
-from seqdeepipc.training.bundle import read_bundle
-from seqdeepipc.training.lit import NavModule
-from seqdeepipc.training.probes import make_probe
+from seqdeepipc.training.build import build_module, build_trainer
 
-PROTOCOL_KEYS = (
-    "lr", "weight_decay", "lr_patience", "lr_factor", "min_lr", "blend_policy", "turn_sign", "pid_reset_per_route",
-)  # fmt: skip
 INPUT_SPEC_KEYS = ("seq_len", "seq_gap", "wp_gap", "n_waypoints", "bearing_gap", "input_size", "control_dim")
-
-
-MATMUL_PRECISIONS = ("highest", "high", "medium")
-
-
-def config_flag(cfg: DictConfig, key: str, default: bool = False) -> bool:
-    """A top-level true/false switch (set by e.g. trainer=gpu), refused by name when not a boolean."""
-    value = cfg.get(key, default)
-    if not isinstance(value, bool):
-        raise InputError(f"config {key}={value!r}: expected true or false")
-    return value
-
-
-def apply_backend_switches(cfg: DictConfig) -> None:
-    """Process-wide torch switches of the config: ``float32_matmul_precision`` (trainer=gpu sets it) and
-    ``fill_uninitialized_memory`` (the speed= group sets it).
-
-    ``cudnn.benchmark`` is the Trainer's own ``trainer.benchmark``.
-    """
-    # Under deterministic algorithms (trainer.deterministic) torch fills every new tensor with NaN so that
-    # a read of uninitialised memory shows; correct code never reads it, and the fills cost a Seq-DeepIPC
-    # CPU step about half its time (docs/performance.md). The results are the same either way.
-    torch.utils.deterministic.fill_uninitialized_memory = config_flag(cfg, "fill_uninitialized_memory", True)
-    precision = cfg.get("float32_matmul_precision")
-    if precision is None:
-        return
-    if precision not in MATMUL_PRECISIONS:
-        raise InputError(
-            f"config float32_matmul_precision={precision!r}: expected one of {MATMUL_PRECISIONS}"
-        )
-    torch.set_float32_matmul_precision(precision)
-
-
-def build_module(cfg: DictConfig, net: torch.nn.Module, out_dir: Path) -> NavModule:
-    protocol = {k: cfg.variant[k] for k in PROTOCOL_KEYS}
-    figures = int(cfg.logger.get("figures", 0) or 0)
-    return NavModule(
-        net,
-        weighting=instantiate(cfg.weighting),
-        protocol=protocol,
-        figures=figures,
-        out_dir=out_dir,
-        channels_last=config_flag(cfg, "channels_last"),
-        # the evaluation's probe= (training.probes); train.yaml has none
-        input_probe=make_probe(cfg.get("probe"), cfg.data.invalid_points, cfg.data.depth_range_m),
-        perception_frames=str(cfg.get("perception_frames", "distinct")),
-        compile=config_flag(cfg, "compile"),
-        adamw=str(cfg.get("adamw", "default")),
-    )
-
-
-def build_trainer(cfg: DictConfig, logger) -> L.Trainer:
-    apply_backend_switches(cfg)
-    callbacks = [instantiate(c) for c in cfg.callbacks.values() if c is not None and "_target_" in c]
-    return instantiate(cfg.trainer, callbacks=callbacks, logger=logger if logger is not None else False)
 
 
 def best_checkpoint(trainer: L.Trainer) -> str:
@@ -150,35 +88,6 @@ def write_result(out_dir: Path, cfg: DictConfig, net: torch.nn.Module, metrics: 
     return path
 
 
-CLOSED_LOOP_METRICS = {  # closed_loop.json metric -> the key this run's result and MLflow get
-    "score": "test/cl_score",
-    "route_completion_pct": "test/cl_completion",
-    "success_rate_pct": "test/cl_success",
-    "infractions_per_100m": "test/cl_infractions_per_100m",
-}
-
-
-def run_closed_loop(cfg: DictConfig, ckpt: str, out_dir: Path) -> dict[str, float]:
-    """Export the best checkpoint and walk it through the synthetic world (``closed_loop=true``).
-
-    Runs in a subprocess: the closed loop is a Hydra app of its own and this job already holds Hydra.
-    """
-    from seqdeepipc.export.artifact import export
-    from seqdeepipc.export.source import source_from_checkpoint
-
-    artifact_dir = out_dir / "export"
-    export(source_from_checkpoint(ckpt), artifact_dir, formats=("torchscript",), log_to_mlflow=False)
-    cl_dir = out_dir / "closed_loop"
-    cmd = [
-        sys.executable, "-m", "seqdeepipc.closed_loop", f"artifact={artifact_dir}", f"data.root={cfg.data.root}",
-        f"out_dir={cl_dir}", f"paths.root_dir={cfg.paths.root_dir}", "mlflow=false", "pictures.gif_episodes=0",
-        *[str(o) for o in cfg.get("closed_loop_overrides", [])],
-    ]  # fmt: skip
-    subprocess.run(cmd, check=True)
-    summary = json.loads((cl_dir / "closed_loop.json").read_text())["metrics"]
-    return {key: float(summary[name]) for name, key in CLOSED_LOOP_METRICS.items() if name in summary}
-
-
 def train(cfg: DictConfig) -> dict[str, float]:
     """Fit and test one configuration; returns the final metrics (also written to metrics.json)."""
     out_dir = Path(cfg.paths.output_dir)
@@ -219,6 +128,8 @@ def train(cfg: DictConfig) -> dict[str, float]:
             trainer.test(module, datamodule=datamodule, ckpt_path=best or None)
             metrics.update({k: float(v) for k, v in trainer.callback_metrics.items()})
             if cfg.get("closed_loop") and best:
+                from seqdeepipc.closed_loop.checkpoint import run_closed_loop  # the export and the world
+
                 closed = run_closed_loop(cfg, best, out_dir)
                 metrics.update(closed)
                 if logger is not None:

@@ -8,7 +8,7 @@
    whose tables ``seqdeepipc.compare`` builds and logs to the parent, and a ``kind=demo`` run. The runs
    are made with MLflow's client instead of by training (a smoke sweep takes many minutes on two cores);
    their metrics are made up and say so in the run names.
-2. Starts ``mlflow ui`` on a free loopback port and takes the links from :func:`seqdeepipc.study.ui_links.links`.
+2. Starts ``mlflow ui`` on a free loopback port and takes the links from :func:`seqdeepipc.training.ui_links.links`.
 3. In a new, empty browser profile (so nothing remembered selects the mode): the runs-table link must
    show the runs table (the sweep's parent run, its children once expanded, the Dataset column), not
    the GenAI start page; the sweep link must show the parent run's ``comparison/comparison.md``; the demo
@@ -37,8 +37,7 @@ from pathlib import Path
 import numpy as np
 
 from seqdeepipc.nets.registry import get_spec, list_models, proposed_model
-from seqdeepipc.study import ui_links
-from seqdeepipc.training import tracking
+from seqdeepipc.training import tracking, ui_links
 
 CHROMIUM = "/usr/bin/chromium"
 # Chromium in a closed network: no sandbox as root, no GPU, and none of the background connections

@@ -96,7 +96,7 @@ def _fit_once(cfg, device: str) -> tuple[list[float], list[float]]:
     import lightning as L
     from hydra.utils import instantiate
 
-    from seqdeepipc.train import apply_backend_switches, build_module
+    from seqdeepipc.training.build import apply_backend_switches, build_module
 
     L.seed_everything(0, workers=True)
     apply_backend_switches(cfg)  # the path's process-wide switches, as the train command sets them

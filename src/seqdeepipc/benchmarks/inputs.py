@@ -10,7 +10,7 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
-from seqdeepipc.data.layout import N_CLASSES
+from seqdeepipc.labels import N_CLASSES
 
 FORWARD_M, LATERAL_M = 16.0, 16.0
 INVALID_SHARE = 0.1

@@ -12,7 +12,7 @@ exist, ``stats.csv``, into the sweep folder (or ``out_dir``), and logs them to t
 ``comparison/`` so they show in the MLflow UI. A failed job leaves no ``result.json`` (or a FAILED run):
 its cell is named as missing; the tables are built from what finished.
 
-Statistics (:mod:`seqdeepipc.study.stats`), from the ``test_frames.csv`` beside each ``result.json`` (a sweep
+Statistics (:mod:`seqdeepipc.compare.stats`), from the ``test_frames.csv`` beside each ``result.json`` (a sweep
 folder) or logged as an artifact of each run (MLflow):
 
 - the unit resampled is the test route (the ``route`` column of ``test_frames.csv``), not the frame:

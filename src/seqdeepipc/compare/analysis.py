@@ -1,4 +1,4 @@
-"""The statistics of a comparison (:mod:`seqdeepipc.study.stats`): mean ± std per (model, K) over seeds,
+"""The statistics of a comparison (:mod:`seqdeepipc.compare.stats`): mean ± std per (model, K) over seeds,
 bootstrap intervals per cell, and paired sign-flip tests of every row against the reference row, Holm-
 corrected per metric. The unit resampled is the test route (each frame's route is the ``route`` column of
 ``test_frames.csv``, the first part of :attr:`FrameTable.keys`): frames of one route are correlated."""
@@ -12,11 +12,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from seqdeepipc.compare import stats
 from seqdeepipc.compare.cells import parse_reference
 from seqdeepipc.compare.collect import FRAME_CSV, FrameTable
 from seqdeepipc.compare.columns import EXTRA, FRAME_MEAN_METRICS, TABLE3
 from seqdeepipc.nets.registry import display_name, table_order
-from seqdeepipc.study import stats
 
 SIGNIFICANT = "†"
 

@@ -4,7 +4,7 @@ The blind reference is the registry's model without a camera input (``ModelSpec.
 ``blind``) at the same K. The gain of a cell is the mean over the test frames both have of
 ``blind - model`` (each side averaged over its seeds first), so a positive gain is error the camera
 removes. Its interval resamples test routes, not frames (consecutive frames of a route are not
-independent): the percentile bootstrap of the mean of the per-route mean differences (``study.stats``). Without
+independent): the percentile bootstrap of the mean of the per-route mean differences (``compare.stats``). Without
 per-frame values (results from MLflow only) the gain is the difference of the seed means, with no
 interval.
 """
@@ -18,10 +18,10 @@ from pathlib import Path
 
 import numpy as np
 
+from seqdeepipc.compare import stats
 from seqdeepipc.compare.analysis import seed_averaged
 from seqdeepipc.compare.collect import FrameTable
 from seqdeepipc.nets.registry import display_name, get_spec, list_models, table_order
-from seqdeepipc.study import stats
 
 GAIN_METRICS = ("wp_mae", "ctrl_mae")  # the driving errors the camera should lower
 
@@ -50,7 +50,7 @@ def _tables(frames, model: str, k: int, seeds, metric: str) -> list[FrameTable]:
 
 
 def route_interval(diffs: dict[tuple[str, str], float], level: float, n_boot: int, seed: int) -> Gain:
-    """Mean of the paired frame differences and the route bootstrap of the route means (``study.stats``)."""
+    """Mean of the paired frame differences and the route bootstrap of the route means (``compare.stats``)."""
     routes = [route for route, _ in diffs]
     values = list(diffs.values())
     gain = float(np.mean(values))

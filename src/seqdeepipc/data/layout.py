@@ -18,37 +18,16 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import numpy as np
 import yaml
 
 from seqdeepipc.errors import InputError
+from seqdeepipc.labels import CLASS_NAMES, IGNORE_ID, N_CLASSES, PALETTE, class_index  # noqa: F401
 
 FORMAT_VERSION = 1
 METADATA_FILE = "dataset.yml"
 SPLITS = ("train", "val", "test")
-N_CLASSES = 20  # 0 = none, then the 19 Cityscapes classes (trainId + 1)
-IGNORE_ID = 255
-
-CLASS_NAMES = (
-    "none", "road", "sidewalk", "building", "wall", "fence", "pole", "traffic light", "traffic sign",
-    "vegetation", "terrain", "sky", "person", "rider", "car", "truck", "bus", "train", "motorcycle",
-    "bicycle",
-)  # fmt: skip
-# RGB palette, index 0 black then the Cityscapes colours.
-PALETTE = (
-    (0, 0, 0), (128, 64, 128), (244, 35, 232), (70, 70, 70), (102, 102, 156), (190, 153, 153),
-    (153, 153, 153), (250, 170, 30), (220, 220, 0), (107, 142, 35), (152, 251, 152), (70, 130, 180),
-    (220, 20, 60), (255, 0, 0), (0, 0, 142), (0, 0, 70), (0, 60, 100), (0, 80, 100), (0, 0, 230),
-    (119, 11, 32),
-)  # fmt: skip
-
-
-def class_index(train_id):
-    """CLASS_NAMES / PALETTE index of a Cityscapes trainId (scalar or array): trainId + 1, and 0 ("none")
-    for ``IGNORE_ID`` (what the synthetic world labels a walkway bin, which Cityscapes has no class for)."""
-    t = np.asarray(train_id, dtype=np.int64)
-    return np.where(t == IGNORE_ID, 0, t + 1)
-
+# The ids a seg map holds (camera/seg/map) are the label vocabulary's (seqdeepipc.labels), imported above:
+# N_CLASSES, IGNORE_ID, CLASS_NAMES, PALETTE, class_index are part of the format.
 
 # Per-frame meta keys and their lengths.
 META_KEYS = {

@@ -12,7 +12,7 @@ builds (``Go2DataModule`` -> ``WindowDataset`` -> ``collate``); the BEV is splat
 the batch's ``points`` by the model's own grid (``BevProjector``); beside them the plan in the robot
 frame (x right, y forward: target waypoints, route points on the current BEV), the command, the speed
 and the control target. With ``ckpt=`` the network is rebuilt from the checkpoint alone
-(``seqdeepipc.training.bundle``) and the data module from its input spec and data options, so the windows are
+(``seqdeepipc.nets.bundle``) and the data module from its input spec and data options, so the windows are
 the ones it trained on; its predictions (segmentation, depth, BEV of the predicted labels, waypoints,
 control head) appear beside the targets. Each route also gets a GIF of its windows.
 
@@ -45,16 +45,10 @@ from torch import Tensor, nn  # noqa: E402
 from seqdeepipc.config import check_seq, compose_train, default_root_dir  # noqa: E402
 from seqdeepipc.data import layout  # noqa: E402
 from seqdeepipc.data.datamodule import Go2DataModule  # noqa: E402
+from seqdeepipc.data.figures import bev_labels, colorize, draw_control, draw_plan, projector_extent  # noqa: E402
 from seqdeepipc.data.windows import WindowDataset, collate  # noqa: E402
+from seqdeepipc.navigation.geo import COMMAND_NAMES  # noqa: E402
 from seqdeepipc.nets.bev import BevProjector  # noqa: E402
-from seqdeepipc.training.figures import (  # noqa: E402
-    COMMAND_NAMES,
-    bev_labels,
-    colorize,
-    draw_control,
-    draw_plan,
-    projector_extent,
-)
 
 PROG = "python -m seqdeepipc.data.view"
 DEFAULTS: dict[str, Any] = {
@@ -262,7 +256,7 @@ def setup(
         raise ValueError(f"split={split!r}: expected one of {', '.join(layout.SPLITS)}")
     net, bundle = None, {}
     if ckpt is not None:
-        from seqdeepipc.training.bundle import load, read_bundle
+        from seqdeepipc.nets.bundle import load, read_bundle
 
         bundle = read_bundle(ckpt)
         net = load(ckpt)

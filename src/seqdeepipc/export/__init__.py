@@ -12,7 +12,7 @@ are in the manifest. ``heads=drive`` writes ``<name>_drive.ts`` without the deco
 training loss (each kept output equal to the full artifact's) and ``optimize=`` freezes / folds / converts
 to channels_last (:mod:`.drive`); the manifest's ``heads`` section says which. The files are logged to the training run in MLflow when the checkpoint names one.
 
-Sources: a training checkpoint (``.ckpt`` with the ``seqdeepipc`` section, see :mod:`seqdeepipc.training.bundle`)
+Sources: a training checkpoint (``.ckpt`` with the ``seqdeepipc`` section, see :mod:`seqdeepipc.nets.bundle`)
 or a net file (``nets.checkpoints.save_net`` format, e.g. an authors' checkpoint converted with
 ``python -m seqdeepipc.nets.convert``), whose K, gaps and frame rate come from the ``net_file`` section
 of ``conf/export.yaml`` and whose variant is inferred from its switches.
@@ -47,7 +47,7 @@ from seqdeepipc.export.manifest import (
     output_shapes,
 )
 from seqdeepipc.export.onnx import ONNX_OPSET, OnnxForward, export_onnx, onnx_missing, onnx_part, run_onnx
-from seqdeepipc.export.parity import TOLERANCE, ParityError, check_parity, compare_outputs, parity_batch
+from seqdeepipc.export.parity import TOLERANCE, ParityError, check_parity, compare_outputs
 from seqdeepipc.export.publish import log_artifacts
 from seqdeepipc.export.source import (
     DATA_DEFAULTS,
@@ -66,7 +66,7 @@ __all__ = [
     "DriveNet", "ExportResult", "LeftOut", "OnnxForward", "ParityError", "Source",
     "build_manifest", "check_optimize", "check_parity", "compare_outputs", "control_policy", "control_section",
     "controller_of", "default_name", "drive_net", "export", "export_onnx", "git_commit", "is_training_checkpoint", "log_artifacts", "main",
-    "main_from_config", "onnx_missing", "onnx_part", "output_shapes", "parity_batch", "parse_formats",
+    "main_from_config", "onnx_missing", "onnx_part", "output_shapes", "parse_formats",
     "run_onnx", "script_for_export", "script_net", "source_from_checkpoint", "source_from_config",
     "source_from_net_file", "training_only",
 ]  # fmt: skip

@@ -19,11 +19,12 @@ from seqdeepipc.errors import InputError
 from seqdeepipc.export.drive import export_net, heads_section, outputs_of, restrict, script_for_export
 from seqdeepipc.export.manifest import build_manifest, write_json
 from seqdeepipc.export.onnx import onnx_part
-from seqdeepipc.export.parity import TOLERANCE, check_parity, parity_batch
+from seqdeepipc.export.parity import TOLERANCE, check_parity
 from seqdeepipc.export.publish import log_artifacts
 from seqdeepipc.export.source import Source
 from seqdeepipc.nets import count_parameters
 from seqdeepipc.runtime.artifact import MANIFEST_FILE, sha256_file
+from seqdeepipc.runtime.batch import parity_batch
 
 FORMATS = ("torchscript", "onnx")
 

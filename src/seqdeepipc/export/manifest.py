@@ -110,7 +110,7 @@ def output_shapes(net: nn.Module, spec: Mapping[str, Any]) -> Dict[str, List[Any
 
 def build_manifest(source: Source, name: str) -> Dict[str, Any]:
     """Everything the runtime (or a C++ user) needs besides the graph. ``files``/``parity`` come later."""
-    from seqdeepipc.data.layout import CLASS_NAMES, PALETTE
+    from seqdeepipc.labels import CLASS_NAMES, PALETTE
 
     net, spec = source.net, source.input_spec
     k = int(spec["seq_len"])

@@ -1,5 +1,5 @@
 """What an export starts from: a training checkpoint (``.ckpt`` with the ``seqdeepipc`` section, read by
-:mod:`seqdeepipc.training.bundle`) or a net file (``nets.checkpoints.save_net`` format), as a :class:`Source`."""
+:mod:`seqdeepipc.nets.bundle`) or a net file (``nets.checkpoints.save_net`` format), as a :class:`Source`."""
 
 from __future__ import annotations
 
@@ -11,8 +11,8 @@ from torch import nn
 
 from seqdeepipc.errors import InputError
 from seqdeepipc.nets import load_net, variant_options
-from seqdeepipc.training.bundle import BUNDLE_KEY, read_checkpoint
-from seqdeepipc.training.checkpoint_io import load_checkpoint
+from seqdeepipc.nets.bundle import BUNDLE_KEY, read_checkpoint
+from seqdeepipc.nets.checkpoint_io import load_checkpoint
 
 # Data settings the runtime needs, with the data module's defaults (Go2DataModule).
 DATA_DEFAULTS: Dict[str, Any] = {
@@ -69,7 +69,7 @@ def _frame_rate_from_data(data: Mapping[str, Any], where: str) -> float:
 
 def source_from_checkpoint(path: str | Path, frame_rate_hz: float | None = None) -> Source:
     """A training checkpoint (Lightning ``.ckpt`` with the ``seqdeepipc`` bundle)."""
-    from seqdeepipc.training.bundle import load
+    from seqdeepipc.nets.bundle import load
 
     path = Path(path)
     info = read_checkpoint(path)[BUNDLE_KEY]

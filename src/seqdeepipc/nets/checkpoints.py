@@ -23,8 +23,8 @@ import torch
 from torch import Tensor
 
 from seqdeepipc.nets.base import DrivingNet
+from seqdeepipc.nets.checkpoint_io import load_checkpoint
 from seqdeepipc.nets.registry import build_net, list_models, variant_options
-from seqdeepipc.training.checkpoint_io import load_checkpoint
 
 NET_FILE_FORMAT = "seqdeepipc-net"
 NET_FILE_VERSION = 1

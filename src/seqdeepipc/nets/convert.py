@@ -18,6 +18,7 @@ from typing import List, Optional
 import torch
 
 from seqdeepipc.nets.base import count_parameters
+from seqdeepipc.nets.checkpoint_io import load_checkpoint
 from seqdeepipc.nets.checkpoints import (
     LAYOUTS,
     authors_key_to_ours,
@@ -26,7 +27,6 @@ from seqdeepipc.nets.checkpoints import (
     save_net,
     to_authors_state_dict,
 )
-from seqdeepipc.training.checkpoint_io import load_checkpoint
 
 AUTHORS_FILE = "a state dict (str -> Tensor, what the authors' torch.save(model.state_dict()) writes)"
 

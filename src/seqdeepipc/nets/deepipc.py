@@ -22,7 +22,7 @@ from typing import Dict, List, Mapping, Optional, Sequence
 import torch
 from torch import Tensor, nn
 
-from seqdeepipc.data.layout import N_CLASSES
+from seqdeepipc.labels import N_CLASSES
 from seqdeepipc.nets.base import DrivingNet
 from seqdeepipc.nets.bev import BevProjector, ema_fuse
 from seqdeepipc.nets.blocks import (

@@ -20,7 +20,7 @@ from torch import Tensor, nn
 from torchvision import models
 
 from seqdeepipc.nets.blocks import kaiming_init_
-from seqdeepipc.training.checkpoint_io import load_checkpoint
+from seqdeepipc.nets.checkpoint_io import load_checkpoint
 
 Pretrained = Union[bool, str, None]
 

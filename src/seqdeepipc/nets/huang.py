@@ -17,7 +17,7 @@ from typing import Dict, List
 import torch
 from torch import Tensor, nn
 
-from seqdeepipc.data.layout import N_CLASSES
+from seqdeepipc.labels import N_CLASSES
 from seqdeepipc.nets.base import DrivingNet
 from seqdeepipc.nets.blocks import (
     RGB_ORDERS,

@@ -65,7 +65,8 @@ def sha256_file(path: Path) -> str:
     return h.hexdigest()
 
 
-def _version_tuple(version: str) -> tuple[int, ...]:
+def version_tuple(version: str) -> tuple[int, ...]:
+    """``"2.5.1+cu121"`` -> ``(2, 5, 1)``: the release numbers of a version string, for ordering."""
     parts = []
     for piece in version.split("+")[0].split("."):
         digits = "".join(ch for ch in piece if ch.isdigit())
@@ -138,7 +139,7 @@ def load_artifact(
     if verify:
         check_file(ts_file, entry, "files.torchscript", folder / MANIFEST_FILE)
     exported = str(manifest.get("torch_version", ""))
-    newer = bool(exported) and _version_tuple(exported)[:2] > _version_tuple(torch.__version__)[:2]
+    newer = bool(exported) and version_tuple(exported)[:2] > version_tuple(torch.__version__)[:2]
     if newer:
         warnings.warn(
             f"{ts_file}: exported with torch {exported}, newer than this torch {torch.__version__}; "
@@ -214,7 +215,7 @@ def describe_load_failure(path: Path, manifest: Dict[str, Any], error: Exception
     if not any(n.endswith("/data.pkl") for n in names) or not any("/code/" in n for n in names):
         return f"{path}: a zip archive but not a TorchScript module (no data.pkl / code/ records)"
     reason = _first_line(error)
-    if exported != "unknown" and _version_tuple(exported)[:2] > _version_tuple(running)[:2]:
+    if exported != "unknown" and version_tuple(exported)[:2] > version_tuple(running)[:2]:
         return (
             f"{path}: torch {running} cannot load this TorchScript file, exported with torch {exported} "
             f"(manifest torch_version); TorchScript is not forward compatible. Export it under this torch: "

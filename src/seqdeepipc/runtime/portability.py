@@ -23,7 +23,8 @@ from typing import Any, Dict, List, Sequence
 import numpy as np
 import torch
 
-from seqdeepipc.runtime.artifact import MANIFEST_FILE, _version_tuple, read_manifest
+from seqdeepipc.runtime.artifact import MANIFEST_FILE, read_manifest, version_tuple
+from seqdeepipc.runtime.batch import parity_batch
 
 TOLERANCE = 1e-4
 # Run in the other interpreter: torch and numpy only; prints one JSON line.
@@ -56,9 +57,7 @@ def default_pythons(root: str | Path = ".") -> List[Path]:
 
 
 def _batch(manifest: Dict[str, Any]) -> Dict[str, torch.Tensor]:
-    from seqdeepipc.export import parity_batch  # the export's realistic batch (this side has the stack)
-
-    return parity_batch(manifest, batch_size=1)
+    return parity_batch(manifest, batch_size=1)  # the batch the export checked the artifact on
 
 
 def measure(artifact_dir: str | Path, pythons: Sequence[str | Path], timeout_s: float = 900) -> List[Dict]:
@@ -112,7 +111,7 @@ def record(artifact_dir: str | Path, entries: Sequence[Dict[str, Any]]) -> Dict[
     checked = {e["torch"]: e for e in section.get("checked", []) if e.get("torch")}
     for e in entries:
         checked[str(e.get("torch") or e["python"])] = dict(e)
-    ordered = sorted(checked.values(), key=lambda e: _version_tuple(str(e.get("torch") or "0")))
+    ordered = sorted(checked.values(), key=lambda e: version_tuple(str(e.get("torch") or "0")))
     good = [e["torch"] for e in ordered if e.get("ran") and e.get("reproduced")]
     refused = [e["torch"] for e in ordered if e.get("torch") and not e.get("loaded")]
     section = {

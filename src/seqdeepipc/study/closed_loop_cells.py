@@ -2,8 +2,8 @@
 
 A sweep run without ``closed_loop=true`` has no closed-loop columns. This exports each finished cell's
 best checkpoint and walks it through the test routes of the data it was trained on, exactly as
-``closed_loop=true`` would have at the end of the job (``train.run_closed_loop``). It then adds the
-``test/cl_*`` metrics to the cell's ``result.json``, so ``python -m seqdeepipc.compare`` shows them.
+``closed_loop=true`` would have at the end of the job (:mod:`seqdeepipc.closed_loop.checkpoint`). It then
+adds the ``test/cl_*`` metrics to the cell's ``result.json``, so ``python -m seqdeepipc.compare`` shows them.
 Cells that already have them are skipped, so it can run while a sweep is still going and again after.
 """
 
@@ -21,7 +21,7 @@ RESULT = "result.json"
 
 def pending_cells(sweep_dir: Path, redo: bool = False) -> list[Path]:
     """Cells of ``sweep_dir`` with a result and a best checkpoint but no closed-loop score yet."""
-    from seqdeepipc.train import CLOSED_LOOP_METRICS
+    from seqdeepipc.closed_loop.checkpoint import CLOSED_LOOP_METRICS
 
     key = CLOSED_LOOP_METRICS["score"]
     out = []
@@ -37,7 +37,7 @@ def pending_cells(sweep_dir: Path, redo: bool = False) -> list[Path]:
 
 def score_cell(cell: Path, overrides: list[str]) -> dict[str, float]:
     """Export, walk and record one cell; returns the ``test/cl_*`` metrics it added."""
-    from seqdeepipc.train import run_closed_loop
+    from seqdeepipc.closed_loop.checkpoint import run_closed_loop
 
     cfg = OmegaConf.load(cell / "config.yaml")
     cfg.closed_loop_overrides = list(overrides)

@@ -29,8 +29,8 @@ from typing import NamedTuple
 
 import numpy as np
 
+from seqdeepipc.compare import stats
 from seqdeepipc.compare.collect import FRAME_CSV, read_frame_csv
-from seqdeepipc.study import stats
 from seqdeepipc.training.probes import PROBES
 
 RESULT = "result.json"

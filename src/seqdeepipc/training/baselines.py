@@ -21,7 +21,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from seqdeepipc.data.layout import N_CLASSES
+from seqdeepipc.labels import N_CLASSES
 from seqdeepipc.navigation.control import ControlPolicy
 from seqdeepipc.navigation.geo import COMMAND_NAMES
 from seqdeepipc.training.losses import LOSS_TASKS

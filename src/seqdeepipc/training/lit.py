@@ -17,10 +17,10 @@ import lightning as L
 import torch
 from torch import Tensor, nn
 
-from seqdeepipc.data.layout import CLASS_NAMES
+from seqdeepipc.labels import CLASS_NAMES
 from seqdeepipc.navigation.control import ControlPolicy
 from seqdeepipc.nets.blocks import IMAGENET_MEAN, IMAGENET_STD
-from seqdeepipc.training.bundle import BUNDLE_KEY, BUNDLE_VERSION
+from seqdeepipc.nets.bundle import BUNDLE_KEY, BUNDLE_VERSION
 from seqdeepipc.training.clips import check_perception_frames, clip_forward, clip_targets, is_clip_batch
 from seqdeepipc.training.losses import LOSS_TASKS, task_losses
 from seqdeepipc.training.metrics import METRIC_NAMES, MetricSet
@@ -269,7 +269,7 @@ class NavModule(L.LightningModule):
         if self.out_dir is not None:
             self.write_frame_csv(self.out_dir / "test_frames.csv")
             if self._figure_samples:
-                from seqdeepipc.training.figures import save_test_figures
+                from seqdeepipc.data.figures import save_test_figures
 
                 save_test_figures(self._figure_samples, self.out_dir / "figures", self.net)
 
@@ -304,7 +304,7 @@ class NavModule(L.LightningModule):
     # ------------------------------------------------------------------------------------ checkpointing
     def on_save_checkpoint(self, checkpoint: dict) -> None:
         # Self-describing: the network can be rebuilt from the checkpoint alone; RNG state makes resume exact.
-        checkpoint[BUNDLE_KEY] = {  # read back by seqdeepipc.training.bundle
+        checkpoint[BUNDLE_KEY] = {  # read back by seqdeepipc.nets.bundle
             "version": BUNDLE_VERSION,
             "net_name": self.net.name,
             "net_config": dict(self.net.config),

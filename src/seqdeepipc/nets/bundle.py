@@ -3,7 +3,7 @@
 A training checkpoint (``best.ckpt``, ``last.ckpt``) carries a ``seqdeepipc`` section written by
 ``NavModule.on_save_checkpoint``: the model name and its full build options, the input spec (K, frame
 gaps, input size, channel order), the training protocol, the dataset fingerprint and the MLflow run.
-Everything is read with ``torch.load(weights_only=True)`` (through :mod:`seqdeepipc.training.checkpoint_io`, whose
+Everything is read with ``torch.load(weights_only=True)`` (through :mod:`seqdeepipc.nets.checkpoint_io`, whose
 errors name the file and what is wrong with it): no pickle.
 """
 
@@ -14,7 +14,7 @@ from pathlib import Path
 import torch
 from torch import nn
 
-from seqdeepipc.training.checkpoint_io import check_keys, load_checkpoint
+from seqdeepipc.nets.checkpoint_io import check_keys, load_checkpoint
 
 BUNDLE_KEY = "seqdeepipc"  # the section NavModule.on_save_checkpoint (lit.py) writes with these two
 BUNDLE_VERSION = 1
