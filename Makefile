@@ -65,7 +65,7 @@ data-study: $(STAMP)  ## the study's synthetic dataset: ROUTES=48,5,5 to data/st
 
 # The pretraining stage (docs/learning_check.md): each RGB encoder the authors start from ImageNet, trained on
 # the study's training frames for segmentation and depth, to weights/pretrained/ (model.net.pretrained=<file>).
-PRETRAIN_MODELS ?= seq_deepipc deepipc aim_mt
+PRETRAIN_MODELS ?= $(subst $(comma), ,$(shell $(PY) -m seqdeepipc.nets --names --study --rgb-encoder))
 pretrain: $(STAMP)  ## pretrain the RGB encoders on $(STUDY_DATA)'s training frames (PRETRAIN_MODELS=..., ARGS=pretrain.steps=...)
 	@test -f $(STUDY_DATA)/dataset.yml || $(MAKE) --no-print-directory data-study
 	for m in $(PRETRAIN_MODELS); do $(PY) -m seqdeepipc.pretrain model=$$m data.root=$(abspath $(STUDY_DATA)) $(ARGS) || exit 1; done

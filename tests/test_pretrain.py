@@ -82,3 +82,10 @@ def test_bad_options_are_refused(synthetic_root, tmp_path):
         pretrain(cfg_for(synthetic_root, tmp_path, "pretrain.steps=0"))
     with pytest.raises(ValueError, match="pretrain.lr must be a positive number, got -0.1"):
         pretrain(cfg_for(synthetic_root, tmp_path, "pretrain.lr=-0.1"))
+
+
+def test_the_registry_lists_the_models_make_pretrain_trains(capsys):
+    from seqdeepipc.nets.__main__ import main
+
+    main(["--names", "--study", "--rgb-encoder"])
+    assert capsys.readouterr().out.strip().split(",") == ["aim_mt", "deepipc", "seq_deepipc"]

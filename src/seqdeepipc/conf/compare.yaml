@@ -18,7 +18,7 @@ filter: null               # MLflow search filter (AND only), quoted for Hydra: 
 tracking_uri: ${logger.tracking_uri}   # or http://host:5000 (a tracking server)
 out_dir: null              # default: the sweep folder, else ${paths.log_dir}/comparisons/<parent run or experiment>
 finish_parent: true        # mark the parent run FINISHED after logging the tables to it
-# Statistics (from each job's test_frames.csv; see seqdeepipc/compare/analysis.py and seqdeepipc/study/stats.py)
+# Statistics (from each job's test_frames.csv; see seqdeepipc/compare/analysis.py and seqdeepipc/compare/stats.py)
 reference: null   # model:K every row is tested against (paired sign-flip test, Holm per metric); null = the proposed model at K=3
 n_boot: 10000              # bootstrap resamples per cell interval
 n_perm: 10000              # sign flips per paired test

@@ -180,3 +180,12 @@ class ResNetEncoder(nn.Module):
         f3 = self.layer3(f2)
         f4 = self.layer4(f3)
         return [f0, f1, f2, f3, f4]
+
+
+def rgb_encoder(net: nn.Module) -> nn.Module | None:
+    """A net's 3-channel RGB encoder (its ``rgb_encoder``: what ImageNet weights, or the pretraining
+    stage's, start), or None for a net without one (a blind net, an RGB-D encoder)."""
+    encoder = getattr(net, "rgb_encoder", None)
+    if isinstance(encoder, (EfficientNetEncoder, ResNetEncoder)) and encoder.in_channels == 3:
+        return encoder
+    return None

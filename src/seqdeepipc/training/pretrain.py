@@ -23,10 +23,10 @@ import torch
 from torch import Tensor, nn
 from torch.utils.data import DataLoader
 
-from seqdeepipc.data.layout import N_CLASSES
 from seqdeepipc.errors import InputError
+from seqdeepipc.labels import N_CLASSES
 from seqdeepipc.nets.blocks import UNetDecoder, up2
-from seqdeepipc.nets.encoders import EFFICIENTNETS, RESNETS, EfficientNetEncoder, ResNetEncoder
+from seqdeepipc.nets.encoders import EFFICIENTNETS, RESNETS, EfficientNetEncoder, ResNetEncoder, rgb_encoder
 from seqdeepipc.training.losses import depth_loss, seg_loss
 from seqdeepipc.training.metrics import global_iou, masked_mae
 
@@ -54,12 +54,12 @@ def weights_name(encoder: nn.Module) -> str:
 
 
 def rgb_encoder_of(net: nn.Module) -> nn.Module:
-    """The net's RGB encoder (``rgb_encoder``), refused by name for a net without one."""
-    encoder = getattr(net, "rgb_encoder", None)
-    if encoder is None or getattr(encoder, "in_channels", 3) != 3:
+    """The net's RGB encoder (``nets.encoders.rgb_encoder``), refused by name for a net without one."""
+    encoder = rgb_encoder(net)
+    if encoder is None:
         raise InputError(
             f"pretrain: {getattr(net, 'name', type(net).__name__)} has no 3-channel RGB encoder to pretrain "
-            "(the authors start only the RGB encoders from ImageNet: seq_deepipc, deepipc, aim_mt)"
+            "(python -m seqdeepipc.nets --names --rgb-encoder lists the models that have one)"
         )
     return encoder
 
@@ -203,7 +203,7 @@ def pretrain_encoder(
         weights=str(out),
         builder=weights_name(encoder),
         model=str(getattr(net, "name", type(net).__name__)),
-        data_root=str(datamodule.root),
+        data_root=str(Path(datamodule.root).resolve()),
         input_size=list(datamodule.input_size),
         steps=int(steps),
         batch_size=int(datamodule.batch_size),
