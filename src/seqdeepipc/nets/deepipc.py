@@ -17,6 +17,7 @@ read the final hidden state.
 
 from __future__ import annotations
 
+import math
 from typing import Dict, List, Mapping, Optional, Sequence
 
 import torch
@@ -65,6 +66,8 @@ class DeepIPC(DrivingNet):
         bev_grid: ``BevProjector`` grid; bev_rows, bev_cols: its size (None = the grid's preset; the BEV
             must have the input image's H x W so both encoders end at the same feature size);
             temporal_fusion: ``"ema"`` or ``"sum"``; ema_alpha: EMA factor.
+        route_point_scale: the route points (metres) are divided by it before the GRU; 1 = the authors.
+            Map route points lie tens of metres away, far outside the GRU's input range (docs/variants.md).
     """
 
     # The modules that feed only a training loss -> the output each makes: ``export heads=drive`` leaves
@@ -97,12 +100,15 @@ class DeepIPC(DrivingNet):
         bev_cols: Optional[int],
         temporal_fusion: str,
         ema_alpha: float,
+        route_point_scale: float = 1.0,
     ) -> None:
         super().__init__(name, tasks, input_keys, mgn_params, speed_dim)
         check_choice(name, "bev_grid", bev_grid, BEV_GRIDS)
         check_choice(name, "temporal_fusion", temporal_fusion, TEMPORAL_FUSIONS)
         if not 0.0 < float(ema_alpha) <= 1.0:
             raise ValueError(f"{name}: ema_alpha must be in (0, 1], got {ema_alpha}")
+        if not math.isfinite(float(route_point_scale)) or float(route_point_scale) <= 0.0:
+            raise ValueError(f"{name}: route_point_scale must be a positive number, got {route_point_scale}")
         self.preprocess = RgbPreprocess(rgb_order, rgb_scale)
         self.rgb_encoder = EfficientNetEncoder(rgb_variant, in_channels=3, pretrained=pretrained)
         c = self.rgb_encoder.channels
@@ -127,6 +133,7 @@ class DeepIPC(DrivingNet):
         self.control_denorm = control_denorm
         self.sum_bev_features = temporal_fusion == "sum"
         self.ema_alpha = float(ema_alpha)
+        self.route_point_scale = float(route_point_scale)
 
     @torch.jit.export
     def encode_frame(self, rgb: Tensor, points: Tensor, depth: Tensor) -> Dict[str, Tensor]:
@@ -180,7 +187,8 @@ class DeepIPC(DrivingNet):
             raise ValueError(
                 self.name + ": speed must be B x " + str(self.speed_dim) + ", got " + str(list(speed.shape))
             )
-        context = torch.cat([route_points[:, 0], route_points[:, 1], speed.to(hidden.dtype)], dim=1)
+        rp = route_points / self.route_point_scale
+        context = torch.cat([rp[:, 0], rp[:, 1], speed.to(hidden.dtype)], dim=1)
         waypoints, hidden = self.planner(hidden, context)
         control = self.control_denorm(self.control_heads(hidden, command))
         out: Dict[str, Tensor] = {"seg": stack_frames(frames, "seg")}
@@ -234,6 +242,7 @@ def deepipc(
     ema_alpha: float = 0.5,
     max_throttle: float = 1.0,
     control_activation: str = "relu",
+    route_point_scale: float = 1.0,
 ) -> DeepIPC:
     """Build DeepIPC: EfficientNet-B3 RGB encoder, B1 BEV encoder, fusion 2816 -> 384 -> 232.
 
@@ -248,6 +257,7 @@ def deepipc(
         max_throttle: xr14's throttle scale (unused by "legged").
         control_activation: the control head's output activation, "relu" (as coded) or "sigmoid"
             (never dead; see ``CONTROL_ACTIVATIONS``).
+        route_point_scale: metres per GRU input unit of the route points (1 = as coded).
         Others: see ``DeepIPC``.
     """
     check_choice("deepipc", "preset", preset, PRESETS)
@@ -311,6 +321,7 @@ def deepipc(
         bev_cols=bev_cols,
         temporal_fusion=temporal_fusion,
         ema_alpha=ema_alpha,
+        route_point_scale=route_point_scale,
     )
     # the preset's resolved values, so that the config rebuilds the same net whatever the preset
     net.config.update(

@@ -40,6 +40,7 @@ def seq_deepipc(
     ema_alpha: float = 0.5,
     mgn_bottleneck: str = "conv",
     control_activation: str = "relu",
+    route_point_scale: float = 1.0,
 ) -> SeqDeepIPC:
     """Build Seq-DeepIPC (12,290,648 parameters with control_dim 3; 12,291,227 with 4 = Table 2).
 
@@ -60,6 +61,7 @@ def seq_deepipc(
             Linear ``fusion.3``).
         control_activation: the command heads' output activation, "relu" (as coded: a unit that is off
             gives -1 and no gradient) or "sigmoid" (never dead; same state dict).
+        route_point_scale: metres per GRU input unit of the route points (1 = as coded; see ``DeepIPC``).
     """
     check_choice("seq_deepipc", "rgb_order", rgb_order, RGB_ORDERS)
     check_choice("seq_deepipc", "rgb_scale", rgb_scale, RGB_SCALES)
@@ -97,4 +99,5 @@ def seq_deepipc(
         bev_cols=bev_cols,
         temporal_fusion=temporal_fusion,
         ema_alpha=ema_alpha,
+        route_point_scale=route_point_scale,
     )
