@@ -59,8 +59,9 @@ data: $(STAMP)  ## write the synthetic dataset (ROUTES=train,val,test; the paper
 
 # The study's data: 48 training routes (the learning check found 16 too few for K > 1), 5 + 5 held out.
 STUDY_DATA   ?= data/study
-STUDY_ROUTES ?= 48,5,5
-data-study: $(STAMP)  ## the study's synthetic dataset: ROUTES=48,5,5 to data/study (STUDY_DATA=...), sensor realism on
+# 16 test routes, not the paper's 5: a paired test over R routes cannot reach p < 2/2^R (0.0625 for 5)
+STUDY_ROUTES ?= 48,8,16
+data-study: $(STAMP)  ## the study's synthetic dataset: ROUTES=48,8,16 to data/study (STUDY_DATA=...), sensor realism on
 	$(MAKE) --no-print-directory data DATA=$(STUDY_DATA) ROUTES=$(STUDY_ROUTES)
 
 # The pretraining stage (docs/learning_check.md): each RGB encoder the authors start from ImageNet, trained on
