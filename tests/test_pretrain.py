@@ -46,6 +46,7 @@ def test_the_stage_writes_weights_that_pretrained_loads(synthetic_root, tmp_path
     assert not all(torch.equal(v, state[k]) for k, v in fresh.state_dict().items() if v.is_floating_point())
 
 
+@pytest.mark.slow
 def test_the_stage_learns(synthetic_root, tmp_path):
     """A few dozen steps on the tiny world already beat the untrained encoder on the validation frames."""
     result = pretrain(cfg_for(synthetic_root, tmp_path, "pretrain.steps=40", "pretrain.batch_size=4"))

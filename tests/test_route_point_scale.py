@@ -40,6 +40,7 @@ def test_a_scaled_net_on_scaled_points_is_the_authors_net(model):
     assert scaled.config["route_point_scale"] == 10.0
 
 
+@pytest.mark.slow  # the export tests script the nets in the fast suite
 def test_the_switch_survives_torchscript():
     net = build_net("seq_deepipc", bev_rows=32, bev_cols=64, route_point_scale=10.0).eval()
     scripted = torch.jit.script(net)
