@@ -27,7 +27,7 @@ from seqdeepipc.errors import InputError
 from seqdeepipc.labels import N_CLASSES
 from seqdeepipc.nets.blocks import UNetDecoder, up2
 from seqdeepipc.nets.encoders import EFFICIENTNETS, RESNETS, EfficientNetEncoder, ResNetEncoder, rgb_encoder
-from seqdeepipc.training.losses import depth_loss, seg_loss
+from seqdeepipc.training.losses import check_finite, depth_loss, seg_loss
 from seqdeepipc.training.metrics import global_iou, masked_mae
 
 # the decoders' block widths (block3..block0): thrown away after the stage, so one size for all encoders
@@ -44,13 +44,18 @@ def encoder_stages(encoder: nn.Module) -> tuple[int, tuple[int, int, int, int]]:
     raise ValueError(f"pretrain: no U-Net heads for an encoder of type {type(encoder).__name__}")
 
 
-def weights_name(encoder: nn.Module) -> str:
-    """The torchvision builder's name, e.g. ``efficientnet_b0``: the file holds that classifier's weights."""
+def torchvision_builder(encoder: nn.Module):
+    """The torchvision classifier builder whose weights ``encoder`` holds (e.g. ``efficientnet_b0``)."""
     if isinstance(encoder, EfficientNetEncoder):
-        return EFFICIENTNETS[encoder.variant][0].__name__
+        return EFFICIENTNETS[encoder.variant][0]
     if isinstance(encoder, ResNetEncoder):
-        return RESNETS[encoder.variant][0].__name__
+        return RESNETS[encoder.variant][0]
     raise ValueError(f"pretrain: unknown encoder type {type(encoder).__name__}")
+
+
+def weights_name(encoder: nn.Module) -> str:
+    """The torchvision builder's name: the file holds that classifier's weights."""
+    return torchvision_builder(encoder).__name__
 
 
 def rgb_encoder_of(net: nn.Module) -> nn.Module:
@@ -137,7 +142,7 @@ def evaluate(net: PerceptionNet, loader: DataLoader, device: torch.device) -> tu
 def torchvision_state(encoder: nn.Module) -> dict[str, Tensor]:
     """The encoder's weights as a full torchvision classifier state dict (a fresh classifier head), so
     ``pretrained=<file>`` loads it as it loads an ImageNet file."""
-    builder = (EFFICIENTNETS if isinstance(encoder, EfficientNetEncoder) else RESNETS)[encoder.variant][0]
+    builder = torchvision_builder(encoder)
     state = builder(weights=None).state_dict()
     own = encoder.state_dict()
     foreign = sorted(set(own) - set(state))
@@ -182,11 +187,8 @@ def pretrain_encoder(
     for step, batch in zip(range(steps), _endless(train)):
         batch = {k: v.to(device) if isinstance(v, Tensor) else v for k, v in batch.items()}
         losses = frame_losses(model, batch)
+        check_finite(losses, batch.get("meta"))  # names the batch's frames, as a training step does
         total = losses["seg"] + losses["depth"]
-        if not torch.isfinite(total):
-            raise ValueError(
-                f"pretrain: step {step}: non-finite loss { ({k: v.item() for k, v in losses.items()}) }"
-            )
         optimizer.zero_grad(set_to_none=True)
         total.backward()
         optimizer.step()
