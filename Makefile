@@ -9,7 +9,7 @@ STAMP   := .venv/.install-stamp
 PROFILE ?= paper
 ARGS    ?=
 # the registry's study models (python -m seqdeepipc.nets lists them all; the same-input baselines are opt-in)
-MODELS  ?= $(shell $(PY) -m seqdeepipc.nets --names --study)
+MODELS  ?= $(shell $(PY) -m seqdeepipc.nets names=true study=true)
 SEQS    ?= 1,2,3
 SEEDS   ?= 0,1,2
 PORT    ?= 5000
@@ -66,7 +66,7 @@ data-study: $(STAMP)  ## the study's synthetic dataset: ROUTES=48,8,16 to data/s
 
 # The pretraining stage (docs/learning_check.md): each RGB encoder the authors start from ImageNet, trained on
 # the study's training frames for segmentation and depth, to weights/pretrained/ (model.net.pretrained=<file>).
-PRETRAIN_MODELS ?= $(subst $(comma), ,$(shell $(PY) -m seqdeepipc.nets --names --study --rgb-encoder))
+PRETRAIN_MODELS ?= $(subst $(comma), ,$(shell $(PY) -m seqdeepipc.nets names=true study=true rgb_encoder=true))
 pretrain: $(STAMP)  ## pretrain the RGB encoders on $(STUDY_DATA)'s training frames (PRETRAIN_MODELS=..., ARGS=pretrain.steps=...)
 	@test -f $(STUDY_DATA)/dataset.yml || $(MAKE) --no-print-directory data-study
 	for m in $(PRETRAIN_MODELS); do $(PY) -m seqdeepipc.pretrain model=$$m data.root=$(abspath $(STUDY_DATA)) $(ARGS) || exit 1; done
@@ -92,7 +92,7 @@ sweep: $(STAMP)  ## MODELS x K=SEQS x SEEDS (PROFILE=paper|quick, LAUNCHER=gpus,
 # 36 jobs (quick profile, GPUs).
 STUDY ?= cpu
 # a resume (RESUME=) takes the grid and overrides its sweep recorded; only the launcher is passed again
-STUDY_cpu = MODELS=$(or $(MODELS),$(shell $(PY) -m seqdeepipc.nets --names --study --option control_activation)) SEQS=1,3 SEEDS=0,1 PROFILE=quick ARGS="model.net.control_activation=sigmoid $(ARGS)"
+STUDY_cpu = MODELS=$(or $(MODELS),$(shell $(PY) -m seqdeepipc.nets names=true study=true option=control_activation)) SEQS=1,3 SEEDS=0,1 PROFILE=quick ARGS="model.net.control_activation=sigmoid $(ARGS)"
 STUDY_gpu = PROFILE=quick LAUNCHER=gpus ARGS="$(ARGS)"
 study: $(STAMP)  ## the K study on data/study (make data-study first): STUDY=cpu (8 jobs, ~2.5 h on 2 cores) | STUDY=gpu (36 jobs); RESUME=<sweep dir>
 	@test -f $(STUDY_DATA)/dataset.yml || $(MAKE) --no-print-directory data-study

@@ -23,6 +23,7 @@ from hydra import compose, initialize_config_dir
 from PIL import Image
 
 import seqdeepipc
+from seqdeepipc import cli
 from seqdeepipc import export as ex
 from seqdeepipc.config import CONF_DIR
 from seqdeepipc.data.view import setup
@@ -35,7 +36,6 @@ from seqdeepipc.nets.checkpoint_io import (
     load_checkpoint,
 )
 from seqdeepipc.nets.convert import convert
-from seqdeepipc.nets.convert import main as convert_main
 from seqdeepipc.nets.encoders import ResNetEncoder
 from seqdeepipc.train import RESUME_KEYS, train
 from test_train import make_cfg
@@ -176,9 +176,12 @@ def test_the_real_files_load(files):
 
 
 def test_convert_cli_reports_a_cut_file(files, tmp_path, capsys):
-    assert convert_main([str(files["cut_authors"]), str(tmp_path / "o.pt"), "--layout", "aim_mt"]) == 2
+    argv = [f"src={files['cut_authors']}", f"dst={tmp_path / 'o.pt'}", "layout=aim_mt"]
+    assert cli.run("nets.convert", argv) == 2
     err = capsys.readouterr().err
-    assert err.startswith(f"error: {files['cut_authors']}: truncated: 102,400 bytes of at least")
+    assert err.startswith(
+        f"seqdeepipc.nets.convert: error: {files['cut_authors']}: truncated: 102,400 bytes of"
+    )
 
 
 def test_convert_with_the_wrong_layout_names_the_file_and_the_right_layout(files, tmp_path):
@@ -187,7 +190,7 @@ def test_convert_with_the_wrong_layout_names_the_file_and_the_right_layout(files
     message = str(info.value)
     assert message.startswith(f"{files['authors']}: authors' layout 'aim_mt': the state dict does not fit")
     assert message.endswith(
-        "its key names are those of --layout seq_deepipc_rb15 or seq_deepipc_rb15__paper_cmd4"
+        "its key names are those of layout=seq_deepipc_rb15 or seq_deepipc_rb15__paper_cmd4"
     )
     with pytest.raises(ValueError, match=r"best.ckpt: a seqdeepipc training checkpoint, not an authors'"):
         convert(files["ckpt"], tmp_path / "o.pt", "seq_deepipc_rb15")

@@ -15,6 +15,7 @@ from pathlib import Path
 import pytest
 import torch
 
+from seqdeepipc import cli
 from seqdeepipc.nets import (
     LAYOUTS,
     build_net,
@@ -25,7 +26,6 @@ from seqdeepipc.nets import (
     save_net,
 )
 from seqdeepipc.nets.checkpoints import authors_key_to_ours, our_key_to_authors, to_authors_state_dict
-from seqdeepipc.nets.convert import main as convert_main
 from test_nets import SMALL, make_batch
 
 LAYOUT_DIR = Path(__file__).parent / "data" / "authors_state_dicts"
@@ -160,7 +160,7 @@ def test_converted_net_matches_an_independent_load(tmp_path, rb15_state):
     src = tmp_path / "best_model.pth"
     torch.save(rb15_state, src)
     dst = tmp_path / "rb15.pt"
-    assert convert_main([str(src), str(dst), "--layout", "seq_deepipc_rb15"]) == 0
+    assert cli.run("nets.convert", [f"src={src}", f"dst={dst}", "layout=seq_deepipc_rb15"]) == 0
     payload = torch.load(dst, weights_only=True)
     assert {k: payload[k] for k in ("format", "version", "name")} == {
         "format": "seqdeepipc-net", "version": 1, "name": "seq_deepipc",
@@ -179,7 +179,10 @@ def test_converted_net_matches_an_independent_load(tmp_path, rb15_state):
         build_net("seq_deepipc", **loaded.config).state_dict()[key], loaded.state_dict()[key]
     )
     back = tmp_path / "back.pth"
-    assert convert_main([str(dst), str(back), "--layout", "seq_deepipc_rb15", "--to-authors"]) == 0
+    assert (
+        cli.run("nets.convert", [f"src={dst}", f"dst={back}", "layout=seq_deepipc_rb15", "to_authors=true"])
+        == 0
+    )
     exported = torch.load(back, weights_only=True)
     assert list(exported) == list(rb15_state) and all(
         torch.equal(exported[k], rb15_state[k]) for k in rb15_state
@@ -187,11 +190,12 @@ def test_converted_net_matches_an_independent_load(tmp_path, rb15_state):
 
 
 def test_cli_reports_errors(tmp_path, capsys):
-    assert convert_main([str(tmp_path / "none.pth"), str(tmp_path / "out.pt"), "--layout", "aim_mt"]) == 2
+    out = f"dst={tmp_path / 'out.pt'}"
+    assert cli.run("nets.convert", [f"src={tmp_path / 'none.pth'}", out, "layout=aim_mt"]) == 2
     assert "none.pth: no such file" in capsys.readouterr().err
     bad = tmp_path / "list.pth"
     torch.save([1, 2], bad)
-    assert convert_main([str(bad), str(tmp_path / "out.pt"), "--layout", "aim_mt"]) == 2
+    assert cli.run("nets.convert", [f"src={bad}", out, "layout=aim_mt"]) == 2
     assert "list.pth: expected a state dict" in capsys.readouterr().err
 
 
@@ -205,10 +209,9 @@ def test_cli_runs_as_a_module(tmp_path, rb15_state):
             sys.executable,
             "-m",
             "seqdeepipc.nets.convert",
-            str(src),
-            str(tmp_path / "rb15.pt"),
-            "--layout",
-            layout,
+            f"src={src}",
+            f"dst={tmp_path / 'rb15.pt'}",
+            f"layout={layout}",
         ],
         capture_output=True,
         text=True,

@@ -30,7 +30,10 @@ MAIN_OPTIONS = {
     "seqdeepipc.compare": ["sweep_dir"],
     "seqdeepipc.export": ["ckpt_path", "format"],
     "seqdeepipc.sweep": ["model", "seq"],  # the training config's help (a sweep is train -m)
-    "seqdeepipc.info": ["--"],
+    "seqdeepipc.info": ["json"],
+    "seqdeepipc.data.check": ["root", "stats", "quick", "full", "workers"],
+    "seqdeepipc.nets": ["names", "study", "option", "rgb_encoder"],
+    "seqdeepipc.nets.convert": ["src", "dst", "layout", "to_authors"],
     "seqdeepipc.runtime.replay": ["ARTIFACT", "ROUTE_DIR", "out="],
     "seqdeepipc.runtime.selfcheck": ["prepare", "record", "check"],
     "seqdeepipc.runtime.portability": ["ARTIFACT_DIR", "PYTHON"],

@@ -265,11 +265,12 @@ def test_the_name_check_finds_what_it_looks_for():
 
 
 def test_the_model_list_filters_by_builder_option(capsys):
+    from seqdeepipc.nets.__main__ import NetsConfig
     from seqdeepipc.nets.__main__ import main as nets_main
 
-    nets_main(["--names", "--study", "--option", "control_activation"])
+    nets_main(NetsConfig(names=True, study=True, option="control_activation"))
     picked = capsys.readouterr().out.strip().split(",")
     expected = [n for n in list_models(study_only=True) if "control_activation" in get_spec(n).options]
     assert picked == expected and 0 < len(picked) < len(list_models(study_only=True))
-    nets_main(["--names", "--option", "no_such_option"])
+    nets_main(NetsConfig(names=True, option="no_such_option"))
     assert capsys.readouterr().out.strip() == ""

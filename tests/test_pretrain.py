@@ -86,7 +86,7 @@ def test_bad_options_are_refused(synthetic_root, tmp_path):
 
 
 def test_the_registry_lists_the_models_make_pretrain_trains(capsys):
-    from seqdeepipc.nets.__main__ import main
+    from seqdeepipc.nets.__main__ import NetsConfig, main
 
-    main(["--names", "--study", "--rgb-encoder"])
+    main(NetsConfig(names=True, study=True, rgb_encoder=True))
     assert capsys.readouterr().out.strip().split(",") == ["aim_mt", "deepipc", "seq_deepipc"]

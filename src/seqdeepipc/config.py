@@ -8,9 +8,12 @@ entry points, the tests and a notebook.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import functools
 import os
+import re
 import sys
+import typing
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
@@ -113,19 +116,141 @@ def bracket_lists(argv: Sequence[str], keys: Sequence[str]) -> list[str]:
     return out
 
 
+def parse_size(value, key: str = "size") -> tuple[int, int]:
+    """An image size as (H, W), the one reading of every command's size key: ``"HxW"`` (``128x256`` is 128
+    rows by 256 columns; ``×`` also) or a two-element list ``[H, W]``. Anything else, or a side below 1, is
+    refused naming ``key``."""
+    if isinstance(value, str):
+        parts = value.lower().replace("×", "x").split("x")
+    elif isinstance(value, (list, tuple)) or OmegaConf.is_list(value):
+        parts = list(value)
+    else:
+        parts = []
+    try:
+        h, w = (int(str(p).strip()) for p in parts)
+    except ValueError:
+        h = w = 0
+    if h < 1 or w < 1:
+        raise InputError(f"{key}={value!r}: expected a size H x W (rows x columns), e.g. {key}=128x256")
+    return h, w
+
+
+# The typed configs of the commands that have one (hydra_main's schema=), by config name: their fields'
+# types and defaults, written once, are the base of the command's YAML (conf/tools/<name>.yaml).
+SCHEMAS: dict[str, type] = {}
+
+
+def schema_name(config_name: str) -> str:
+    """The ConfigStore name of ``config_name``'s schema, the first entry of its YAML's defaults list."""
+    return f"{config_name}_schema"
+
+
+def store_schema(config_name: str, schema: type) -> None:
+    """Put ``schema`` (a dataclass) in Hydra's ConfigStore as :func:`schema_name`. A dict field takes new
+    keys (``sets.clean=DIR``, ``sets={a:X,b:Y}``): its values keep their type, its keys are the user's."""
+    from hydra.core.config_store import ConfigStore
+
+    node = OmegaConf.structured(schema)
+    for field in dataclasses.fields(schema):
+        if _is_dict(_field_types(schema)[field.name]) and OmegaConf.is_dict(node[field.name]):
+            OmegaConf.set_struct(node[field.name], False)
+    ConfigStore.instance().store(name=schema_name(config_name), node=node)
+    SCHEMAS[config_name] = schema
+
+
+def _field_types(schema: type) -> dict[str, typing.Any]:
+    return typing.get_type_hints(schema)
+
+
+def _unwrap_optional(tp):
+    args = [a for a in typing.get_args(tp) if a is not type(None)]
+    return args[0] if typing.get_origin(tp) is typing.Union and len(args) == 1 else tp
+
+
+def _is_list(tp) -> bool:
+    return typing.get_origin(_unwrap_optional(tp)) in (list, typing.List)  # noqa: UP006
+
+
+def _is_dict(tp) -> bool:
+    return typing.get_origin(_unwrap_optional(tp)) in (dict, typing.Dict)  # noqa: UP006
+
+
+def schema_lists(schema: type) -> list[str]:
+    """The list fields of ``schema``: on the command line ``key=a,b`` and ``key=a`` are lists of them."""
+    return [name for name, tp in _field_types(schema).items() if _is_list(tp)]
+
+
+def schema_dicts(schema: type) -> list[str]:
+    """The dict fields of ``schema``: their dotted keys are the user's (``world.route.map_error_m=[1,2]``)."""
+    return [name for name, tp in _field_types(schema).items() if _is_dict(tp)]
+
+
+def bracket_values(argv: Sequence[str], keys: Sequence[str], dicts: Sequence[str] = ()) -> list[str]:
+    """``key=a,b`` -> ``key=[a,b]``, ``key=a`` -> ``key=[a]`` and ``key=`` -> ``key=[]`` for the list fields
+    ``keys`` of a typed config, which takes no scalar; and ``d.x.y=a,b`` -> ``d.x.y=[a,b]`` under its dict
+    fields ``dicts`` (a typed command runs once: a bare comma is never a sweep). ``null``, bracketed and
+    quoted values are left."""
+    out = []
+    for arg in argv:
+        key, sep, value = arg.partition("=")
+        key = key.lstrip("+~")
+        plain = (not value or value[0] not in "[('\"") and value != "null"
+        if sep and plain and (key in keys or ("," in value and key.split(".", 1)[0] in dicts and "." in key)):
+            arg = f"{arg.partition('=')[0]}=[{value}]"
+        out.append(arg)
+    return out
+
+
+def _quote(value: str) -> str:
+    """``value`` as one quoted string of Hydra's override grammar (quotes and interpolations escaped)."""
+    value = re.sub(r"(\\*)'", lambda m: m.group(1) * 2 + "\\'", value)
+    value = re.sub(r"(\\+)$", lambda m: m.group(1) * 2, value)
+    return "'" + value.replace("${", "\\${") + "'"
+
+
+def pass_through(argv: Sequence[str], own: Sequence[str], key: str) -> list[str]:
+    """The ``key=value`` arguments whose key is none of ``own`` (nor Hydra's) gathered into one list
+    ``key=[...]`` of strings, after the others: the training overrides of a command that runs training
+    (``python -m seqdeepipc.learning_check jobs=2 seq=3``: ``seq=3`` goes to every training run)."""
+    kept, passed = [], []
+    for arg in argv:
+        name, sep, _ = arg.partition("=")
+        top = re.split(r"[./]", name.lstrip("+~"), maxsplit=1)[0]
+        if not sep or arg.startswith("-") or top in own or top == "hydra":
+            kept.append(arg)
+        else:
+            passed.append(arg)
+    return kept + ([f"{key}=[{','.join(map(_quote, passed))}]"] if passed else [])
+
+
+def command_argv(config_name: str, argv: Sequence[str], lists: Sequence[str] = ()) -> list[str]:
+    """The command line as Hydra gets it: list keys bracketed (:func:`bracket_lists` for ``lists``, and
+    :func:`bracket_values` for a typed config's list fields) and, for a typed config with a
+    ``passthrough`` key, the other ``key=value`` arguments gathered into it (:func:`pass_through`)."""
+    argv = bracket_lists(argv, lists)
+    schema = SCHEMAS.get(config_name)
+    if schema is None:
+        return argv
+    passthrough = getattr(schema, "PASSTHROUGH", None)
+    if passthrough:
+        argv = pass_through(argv, [f.name for f in dataclasses.fields(schema)], passthrough)
+    return bracket_values(argv, [k for k in schema_lists(schema) if k != passthrough], schema_dicts(schema))
+
+
 def config_dir(config_name: str) -> Path:
     """The folder of ``config_name``: :data:`TOOLS_CONF_DIR` for a stand-alone command, else :data:`CONF_DIR`."""
     return TOOLS_CONF_DIR if (TOOLS_CONF_DIR / f"{config_name}.yaml").is_file() else CONF_DIR
 
 
 def compose_app(config_name: str, argv: Sequence[str] = (), lists: Sequence[str] = ()) -> DictConfig:
-    """<config folder>/<config_name>.yaml with the command-line ``argv`` (``key=a,b`` lists as
-    :func:`bracket_lists`), outside a Hydra run: what that command's Hydra entry point receives."""
+    """<config folder>/<config_name>.yaml with the command-line ``argv`` (as :func:`command_argv`
+    rewrites it), outside a Hydra run: what that command's Hydra entry point receives. A typed config's
+    schema is in the ConfigStore once its command module is imported."""
     from hydra import compose, initialize_config_dir
 
     _store_help()
     with initialize_config_dir(config_dir=str(config_dir(config_name)), version_base="1.3"):
-        return compose(config_name, overrides=bracket_lists(argv, lists))
+        return compose(config_name, overrides=command_argv(config_name, argv, lists))
 
 
 def config_keys(config_name: str) -> list[str]:
@@ -175,10 +300,20 @@ def check_user_config_dirs(argv: Sequence[str]) -> None:
         )
 
 
-def hydra_main(config_name: str, lists: Sequence[str] = ()) -> Callable:
+def hydra_main(config_name: str, lists: Sequence[str] = (), schema: type | None = None) -> Callable:
     """``hydra.main`` on the package's config folder, after :func:`check_user_config_dirs` on the command
     line: the one decorator of every entry point. ``lists``: keys whose bare ``key=a,b`` is a list, not a
     sweep (:func:`bracket_lists`).
+
+    ``schema``: the command's typed config, a dataclass whose fields give each key's type and default
+    (written once; a comment beside each says what it does). It goes into Hydra's ConfigStore as
+    :func:`schema_name`, the first entry of the defaults list of conf/tools/<config_name>.yaml, which
+    holds the help text and the Hydra settings only (``plain``: no run folder, no log file). A value of
+    the wrong type, an unknown key or a bad override is refused at compose as one line (exit status 2);
+    every list field takes ``key=a,b``, ``key=a`` and ``key=[a,b]`` (:func:`bracket_values`); a schema
+    with ``PASSTHROUGH = "<field>"`` gathers every ``key=value`` argument that is not its own into that
+    list field (:func:`pass_through`). The task gets the dataclass (``OmegaConf.to_object``); an int it
+    returns is the command's exit status.
 
     Bad input reads as one message. Started from the command line (called with no arguments), a single
     run whose task raises *our input error* prints ``seqdeepipc.<command>: error: <message>`` on stderr
@@ -203,15 +338,22 @@ def hydra_main(config_name: str, lists: Sequence[str] = ()) -> Callable:
 
     _store_help()
     command = f"seqdeepipc.{config_name}"
+    if schema is not None:
+        store_schema(config_name, schema)
 
     def decorate(fn: Callable) -> Callable:
         folder = str(config_dir(config_name))
         from_command_line = False
+        outcome = None
 
         @functools.wraps(fn)
         def task(cfg):
+            nonlocal outcome
             try:
-                return fn(cfg)
+                if schema is not None and not isinstance(cfg, schema):
+                    cfg = OmegaConf.to_object(cfg)
+                outcome = fn(cfg)
+                return outcome
             except Exception as exc:
                 found = input_error(exc)
                 if found is None or not from_command_line or traceback_wanted() or not _single_run():
@@ -222,25 +364,69 @@ def hydra_main(config_name: str, lists: Sequence[str] = ()) -> Callable:
 
         @functools.wraps(fn)
         def main(*args, **kwargs):
-            nonlocal from_command_line
+            nonlocal from_command_line, outcome
             if args or kwargs:  # a call with a config, not a command line
-                return run(*args, **kwargs)
+                return task(*args, **kwargs) if schema is not None else run(*args, **kwargs)
             try:
                 check_user_config_dirs(sys.argv[1:])
+                if schema is not None:
+                    _check_composes(config_name, sys.argv[1:], lists)
             except InputError as exc:
                 if traceback_wanted():
                     raise
                 _exit_input_error(command, exc)
-            sys.argv[1:] = bracket_lists(sys.argv[1:], lists)
-            from_command_line = True
+            sys.argv[1:] = command_argv(config_name, sys.argv[1:], lists)
+            from_command_line, outcome = True, None
             try:
-                return run()
+                run()
             finally:
                 from_command_line = False
+            if schema is not None and isinstance(outcome, int) and not isinstance(outcome, bool) and outcome:
+                raise SystemExit(outcome)
+            return outcome
 
         return main
 
     return decorate
+
+
+def _check_composes(config_name: str, argv: Sequence[str], lists: Sequence[str]) -> None:
+    """Compose a typed command's config from ``argv`` once: an override Hydra cannot parse, an unknown
+    key or a value of the wrong type becomes an InputError of one line (Hydra would print four and exit
+    with 1). Left to Hydra: a command line with a flag (``--help``, ``--cfg job``, ``-m``)."""
+    from hydra.errors import HydraException
+    from omegaconf.errors import OmegaConfBaseException
+
+    if any(a.startswith("-") for a in argv):
+        return
+    schema = SCHEMAS[config_name]
+    keys = [f.name for f in dataclasses.fields(schema)]
+    if not getattr(schema, "PASSTHROUGH", None):
+        for arg in argv:
+            name = arg.partition("=")[0].lstrip("+~")
+            if re.split(r"[./]", name, maxsplit=1)[0] not in (*keys, "hydra"):
+                raise InputError(f"{arg}: no such key; the keys are {', '.join(keys)} (--help lists them)")
+    try:
+        with own_hydra():
+            compose_app(config_name, argv, lists)
+    except (HydraException, OmegaConfBaseException) as exc:
+        raise InputError(_one_line(exc)) from exc
+
+
+def _one_line(exc: BaseException) -> str:
+    """Hydra's and OmegaConf's multi-line compose errors as one line, without their key/type trailer."""
+    parts: list[str] = []
+    while exc is not None:
+        for line in str(exc).splitlines():
+            line = line.strip().rstrip(".")
+            if (
+                line
+                and not line.startswith(("full_key:", "object_type=", "reference_type="))
+                and line not in parts
+            ):
+                parts.append(line)
+        exc = exc.__cause__
+    return ": ".join(parts)
 
 
 def _single_run() -> bool:

@@ -1,18 +1,28 @@
 """``python -m seqdeepipc.nets``: the registered models.
 
-python -m seqdeepipc.nets            # a table: name, display name, parameters, inputs, tasks, study
-python -m seqdeepipc.nets --names    # comma-separated names (the Makefile's default MODELS uses --study)
-python -m seqdeepipc.nets --names --option control_activation   # the models whose builder has that option
-python -m seqdeepipc.nets --names --study --rgb-encoder          # the study models with an RGB encoder (make pretrain)
+python -m seqdeepipc.nets                          # a table: name, display name, parameters, inputs, tasks, study
+python -m seqdeepipc.nets names=true study=true    # comma-separated names (the Makefile's default MODELS)
+python -m seqdeepipc.nets names=true option=control_activation      # the models whose builder has that option
+python -m seqdeepipc.nets names=true study=true rgb_encoder=true    # the study models with an RGB encoder (make pretrain)
 """
 
 from __future__ import annotations
 
-import argparse
+from dataclasses import dataclass
+from typing import Optional
 
+from seqdeepipc.config import hydra_main
 from seqdeepipc.nets import build_net
 from seqdeepipc.nets.encoders import rgb_encoder
 from seqdeepipc.nets.registry import get_spec, list_models
+
+
+@dataclass
+class NetsConfig:
+    names: bool = False  # print the names, comma-separated, instead of the table
+    study: bool = False  # only the default study's models (make sweep)
+    option: Optional[str] = None  # only the models whose builder takes this option (e.g. control_activation)
+    rgb_encoder: bool = False  # only the models with a 3-channel RGB encoder, the ones ImageNet weights start
 
 
 def table(names: list[str]) -> str:
@@ -29,30 +39,20 @@ def table(names: list[str]) -> str:
     return "\n".join(lines)
 
 
-def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(
-        prog="python -m seqdeepipc.nets", description="List the registered models."
-    )
-    parser.add_argument("--names", action="store_true", help="print the names, comma-separated")
-    parser.add_argument("--study", action="store_true", help="only the default study's models (make sweep)")
-    parser.add_argument(
-        "--option",
-        metavar="NAME",
-        help="only the models whose builder takes option NAME (e.g. control_activation)",
-    )
-    parser.add_argument(
-        "--rgb-encoder",
-        action="store_true",
-        help="only the models with a 3-channel RGB encoder, the ones ImageNet weights start (make pretrain)",
-    )
-    args = parser.parse_args(argv)
-    names = [
+def chosen(cfg: NetsConfig) -> list[str]:
+    """The registered models ``cfg`` picks, in the registry's order."""
+    return [
         n
-        for n in list_models(study_only=args.study)
-        if (args.option is None or args.option in get_spec(n).options)
-        and (not args.rgb_encoder or rgb_encoder(build_net(n)) is not None)
+        for n in list_models(study_only=cfg.study)
+        if (cfg.option is None or cfg.option in get_spec(n).options)
+        and (not cfg.rgb_encoder or rgb_encoder(build_net(n)) is not None)
     ]
-    print(",".join(names) if args.names else table(names))
+
+
+@hydra_main("nets", schema=NetsConfig)
+def main(cfg: NetsConfig) -> None:
+    names = chosen(cfg)
+    print(",".join(names) if cfg.names else table(names))
 
 
 if __name__ == "__main__":

@@ -1,22 +1,23 @@
 """Convert an authors' state dict into a seqdeepipc net file, or back.
 
-    python -m seqdeepipc.nets.convert IN.pth OUT.pt --layout seq_deepipc_rb15
-    python -m seqdeepipc.nets.convert OURS.pt AUTHORS.pth --layout seq_deepipc_rb15 --to-authors
+    python -m seqdeepipc.nets.convert src=IN.pth dst=OUT.pt layout=seq_deepipc_rb15
+    python -m seqdeepipc.nets.convert src=OURS.pt dst=AUTHORS.pth layout=seq_deepipc_rb15 to_authors=true
 
-IN is read with ``torch.load(weights_only=True)``; the authors' file must be a plain state dict (what
+``src`` is read with ``torch.load(weights_only=True)``; the authors' file must be a plain state dict (what
 their ``torch.save(model.state_dict())`` wrote). Loading is strict: a key that does not fit is an error,
-named with the file (and the layouts the keys do fit, when --layout is the wrong one).
+named with the file (and the layouts the keys do fit, when ``layout=`` is the wrong one).
 """
 
 from __future__ import annotations
 
-import argparse
-import sys
+from dataclasses import dataclass
 from pathlib import Path
-from typing import List, Optional
 
 import torch
+from omegaconf import MISSING
 
+from seqdeepipc.config import hydra_main
+from seqdeepipc.errors import InputError
 from seqdeepipc.nets.base import count_parameters
 from seqdeepipc.nets.checkpoint_io import load_checkpoint
 from seqdeepipc.nets.checkpoints import (
@@ -40,13 +41,13 @@ def read_authors_state_dict(path: Path) -> dict:
             "(python -m seqdeepipc.export ckpt_path=...) or load it with seqdeepipc.load"
         )
     if state.get("format") == "seqdeepipc-net":
-        raise ValueError(f"{path}: already a seqdeepipc net file; --to-authors converts it back")
+        raise ValueError(f"{path}: already a seqdeepipc net file; to_authors=true converts it back")
     return state
 
 
 def fitting_layouts(state: dict) -> list[str]:
     """The authors' layouts whose key names ``state`` has: every key under one of the layout's prefixes,
-    every prefix used (the hint for a wrong --layout; names only, so it is instant)."""
+    every prefix used (the hint for a wrong layout=; names only, so it is instant)."""
     keys = [k for k in state if isinstance(k, str)]
     return [
         name
@@ -67,34 +68,33 @@ def convert(src: Path, dst: Path, layout: str, to_authors: bool = False) -> str:
     state = read_authors_state_dict(src)
     try:
         net = load_authors_state_dict(layout, state)
-    except ValueError as err:  # name the file, and the layout it is when --layout is wrong
+    except ValueError as err:  # name the file, and the layout it is when layout= is wrong
         fits = [name for name in fitting_layouts(state) if name != layout]
-        hint = f"\nits key names are those of --layout {' or '.join(fits)}" if fits else ""
+        hint = f"\nits key names are those of layout={' or '.join(fits)}" if fits else ""
         raise ValueError(f"{src}: {err}{hint}") from err
     save_net(net, dst)
     return f"wrote {dst}: {net.name} ({count_parameters(net):,} parameters) from authors' layout {layout}"
 
 
-def main(argv: Optional[List[str]] = None) -> int:
-    parser = argparse.ArgumentParser(
-        prog="python -m seqdeepipc.nets.convert", description=__doc__.split("\n")[0]
-    )
-    parser.add_argument("src", type=Path, help="input file (authors' .pth, or ours with --to-authors)")
-    parser.add_argument("dst", type=Path, help="output file")
-    parser.add_argument(
-        "--layout", required=True, choices=sorted(LAYOUTS), help="the authors' state-dict layout"
-    )
-    parser.add_argument(
-        "--to-authors", action="store_true", help="export our net file to the authors' layout"
-    )
-    args = parser.parse_args(argv)
+@dataclass
+class ConvertConfig:
+    src: str = MISSING  # the input file: an authors' .pth, or one of our net files with to_authors=true
+    dst: str = MISSING  # the output file
+    layout: str = MISSING  # the authors' state-dict layout (nets.checkpoints.LAYOUTS, e.g. seq_deepipc_rb15)
+    to_authors: bool = False  # write our net file src in the authors' layout instead
+
+
+@hydra_main("nets.convert", schema=ConvertConfig)
+def main(cfg: ConvertConfig) -> None:
+    if cfg.layout not in LAYOUTS:
+        raise InputError(
+            f"layout={cfg.layout!r}: not an authors' layout; expected one of {', '.join(sorted(LAYOUTS))}"
+        )
     try:
-        print(convert(args.src, args.dst, args.layout, args.to_authors))
-    except ValueError as err:
-        print(f"error: {err}", file=sys.stderr)
-        return 2
-    return 0
+        print(convert(Path(cfg.src), Path(cfg.dst), cfg.layout, cfg.to_authors))
+    except ValueError as err:  # the files' contents (checked by the loaders): the user's input, by name
+        raise InputError(str(err)) from err
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    main()

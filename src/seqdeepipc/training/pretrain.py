@@ -64,7 +64,7 @@ def rgb_encoder_of(net: nn.Module) -> nn.Module:
     if encoder is None:
         raise InputError(
             f"pretrain: {getattr(net, 'name', type(net).__name__)} has no 3-channel RGB encoder to pretrain "
-            "(python -m seqdeepipc.nets --names --rgb-encoder lists the models that have one)"
+            "(python -m seqdeepipc.nets names=true rgb_encoder=true lists the models that have one)"
         )
     return encoder
 
