@@ -28,9 +28,9 @@ def run_info(*args: str, cwd, **env: str) -> subprocess.CompletedProcess:
 
 @pytest.fixture(scope="module")
 def as_json(tmp_path_factory):
-    """One --json run from a folder outside the checkout with SEQDEEPIPC_ROOT unset."""
+    """One json=true run from a folder outside the checkout with SEQDEEPIPC_ROOT unset."""
     cwd = tmp_path_factory.mktemp("cwd")
-    done = run_info("--json", cwd=cwd)
+    done = run_info("json=true", cwd=cwd)
     assert done.returncode == 0, done.stderr
     return json.loads(done.stdout), cwd
 
@@ -83,10 +83,11 @@ def test_readable_output_and_root_from_the_environment(tmp_path):
 
 
 def test_heavy_frameworks_are_not_imported(tmp_path):
+    """Lightning and MLflow stay out (hydra reads the command line, as in every command)."""
     code = (
         "import sys, io, contextlib; from seqdeepipc import info\n"
-        "with contextlib.redirect_stdout(io.StringIO()): info.main(['--json'])\n"
-        "print(sorted(m for m in ('lightning', 'hydra', 'mlflow', 'pytorch_lightning') if m in sys.modules))"
+        "with contextlib.redirect_stdout(io.StringIO()): info.main(info.InfoConfig(json=True))\n"
+        "print(sorted(m for m in ('lightning', 'mlflow', 'pytorch_lightning') if m in sys.modules))"
     )
     done = subprocess.run(
         [sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True, timeout=120

@@ -1,17 +1,16 @@
 """What a bug report needs: versions, CUDA, threads, the git commit, where configs, runs and data live.
 
-    python -m seqdeepipc.info            # readable
-    python -m seqdeepipc.info --json     # the same, as JSON
+    python -m seqdeepipc.info              # readable
+    python -m seqdeepipc.info json=true    # the same, as JSON
 
-Package versions come from installed metadata, so lightning, hydra and mlflow are never imported (the
-command stays fast); torch is imported for the CUDA facts. The MLflow store and data root are the
+Package versions come from installed metadata, so lightning and mlflow are never imported (the command
+stays fast; hydra reads the command line); torch is imported for the CUDA facts. The MLflow store and data root are the
 defaults the configs resolve to (conf/paths/default.yaml, conf/logger/mlflow.yaml,
 conf/data/synthetic.yaml): root = $SEQDEEPIPC_ROOT, else the current working directory.
 """
 
 from __future__ import annotations
 
-import argparse
 import importlib.metadata
 import importlib.util
 import json
@@ -19,7 +18,10 @@ import os
 import platform
 import subprocess
 import sys
+from dataclasses import dataclass
 from pathlib import Path
+
+from seqdeepipc.config import CONF_DIR, default_root_dir, hydra_main
 
 # (label, importable module, distribution names that provide it, first match wins)
 PACKAGES = (
@@ -117,8 +119,6 @@ def git_state(path: Path) -> dict[str, str | bool]:
 
 
 def locations() -> dict[str, str | bool]:
-    from seqdeepipc.config import CONF_DIR, default_root_dir
-
     root = default_root_dir()
     log_dir = root / "logs"
     return {
@@ -134,7 +134,6 @@ def locations() -> dict[str, str | bool]:
 def collect() -> dict:
     """Everything the command prints, as one JSON-ready dict."""
     from seqdeepipc import __version__
-    from seqdeepipc.config import CONF_DIR
 
     return {
         "seqdeepipc": __version__,
@@ -170,17 +169,19 @@ def render(info: dict) -> str:
     return "\n".join(lines)
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m seqdeepipc.info", description=__doc__.splitlines()[0])
-    parser.add_argument("--json", action="store_true", help="print the same facts as JSON")
-    args = parser.parse_args(argv)
+@dataclass
+class InfoConfig:
+    json: bool = False  # print the same facts as JSON
+
+
+@hydra_main("info", schema=InfoConfig)
+def main(cfg: InfoConfig) -> None:
     info = collect()
     try:
-        print(json.dumps(info, indent=2) if args.json else render(info))
+        print(json.dumps(info, indent=2) if cfg.json else render(info))
     except BrokenPipeError:  # `... | head` closed the pipe: not an error of ours
         sys.stderr.close()
-    return 0
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    main()
