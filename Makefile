@@ -53,9 +53,12 @@ format: $(STAMP)  ## ruff format + autofix
 	$(PY) -m ruff format src tests
 	$(PY) -m ruff check --fix src tests
 
+# REALISM="none depth_holes=on": none / all for every sensor effect, EFFECT=on|off and EFFECT.FIELD=VALUE for one
+# (as realism=none effects.depth_holes.enabled=on: an effect switched and given fields both takes .enabled)
+REALISM_OPTIONS = $(foreach o,$(REALISM),$(if $(filter none all,$(o)),realism=$(o),effects.$(if $(findstring .,$(firstword $(subst =, ,$(o)))),$(o),$(subst =,.enabled=,$(o)))))
 data: $(STAMP)  ## write the synthetic dataset (ROUTES=train,val,test; the paper's 16,5,5; REALISM="none"|"EFFECT=off ...") to $(DATA) and check it
-	$(PY) -m seqdeepipc.data.synthetic --out $(DATA) --routes $(ROUTES) $(if $(REALISM),--realism "$(REALISM)")
-	$(PY) -m seqdeepipc.data.check $(DATA)
+	$(PY) -m seqdeepipc.data.synthetic out=$(DATA) routes=$(ROUTES) $(REALISM_OPTIONS)
+	$(PY) -m seqdeepipc.data.check root=$(DATA)
 
 # The study's data: 48 training routes (the learning check found 16 too few for K > 1), 5 + 5 held out.
 STUDY_DATA   ?= data/study

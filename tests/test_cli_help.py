@@ -32,6 +32,11 @@ MAIN_OPTIONS = {
     "seqdeepipc.sweep": ["model", "seq"],  # the training config's help (a sweep is train -m)
     "seqdeepipc.info": ["json"],
     "seqdeepipc.data.check": ["root", "stats", "quick", "full", "workers"],
+    "seqdeepipc.data.pack": ["root", "size", "workers", "float16", "seq", "check", "training config"],
+    "seqdeepipc.data.synthetic": ["out", "routes", "frames", "size", "realism", "effects", "world"],
+    "seqdeepipc.data.synthetic.preview": ["out", "seed", "frames", "width"],
+    "seqdeepipc.data.synthetic.map_figure": ["out", "seed", "split", "index", "width"],
+    "seqdeepipc.data.view": ["root", "route", "split", "seq", "windows", "indices", "ckpt", "size"],
     "seqdeepipc.nets": ["names", "study", "option", "rgb_encoder"],
     "seqdeepipc.nets.convert": ["src", "dst", "layout", "to_authors"],
     "seqdeepipc.runtime.replay": ["ARTIFACT", "ROUTE_DIR", "out="],

@@ -10,7 +10,13 @@ import numpy as np
 import pytest
 
 from seqdeepipc.data import layout
-from seqdeepipc.data.check import check_root, main
+from seqdeepipc.data.check import CheckConfig, check_root, main
+from seqdeepipc.errors import InputError
+
+
+def check(root, **options) -> int:
+    """The command's exit status on ``root`` (``python -m seqdeepipc.data.check root=ROOT key=value ...``)."""
+    return main(CheckConfig(root=str(root), **options))
 
 
 @pytest.fixture
@@ -23,7 +29,7 @@ def clean_root(root, write_route):
 
 
 def test_clean_root_exits_zero(clean_root, capsys):
-    assert main([str(clean_root)]) == 0
+    assert check(clean_root) == 0
     out = capsys.readouterr().out
     assert out.strip().endswith("OK, usable")
     assert "note: train/t1: 20 frames, fewer than the 37 a K=3 window needs; skipped" in out
@@ -46,7 +52,7 @@ def test_stats_counts_per_split_and_k(clean_root, capsys):
     assert s["train"]["class_frequency"]["none"] == 0.0
     assert s["train"]["invalid_cloud_fraction"] == 0.0
     assert s["train"]["image_sizes"] == [[4, 8]]
-    assert main([str(clean_root), "--stats"]) == 0
+    assert check(clean_root, stats=True) == 0
     out = capsys.readouterr().out
     assert "[train] routes 2, frames 60" in out
     assert "windows: K=1 10, K=2 7, K=3 4" in out
@@ -67,7 +73,7 @@ def test_reports_several_problems_at_once(clean_root, capsys):
     np.save(layout.cloud_file(v0, "00007"), np.zeros((4, 7, 3), np.float32))  # wrong shape
     layout.cloud_file(t0, "00011").write_bytes(layout.cloud_file(t0, "00011").read_bytes()[:100])  # truncated
 
-    assert main([str(clean_root)]) == 1
+    assert check(clean_root) == 1
     out = capsys.readouterr().out
     assert "5 problem(s):" in out
     assert "t0/camera/rgb/00003.png: rgb: cannot decode; expected an 8-bit colour PNG" in out
@@ -81,10 +87,10 @@ def test_reports_several_problems_at_once(clean_root, capsys):
 def test_quick_skips_decoding(clean_root):
     t0 = layout.split_dir(clean_root, "train") / "t0"
     layout.rgb_file(t0, "00003").write_bytes(b"not a png")
-    assert main([str(clean_root), "--quick"]) == 0  # presence only
-    assert main([str(clean_root)]) == 1
+    assert check(clean_root, quick=True) == 0  # presence only
+    assert check(clean_root) == 1
     layout.rgb_file(t0, "00004").unlink()
-    assert main([str(clean_root), "--quick"]) == 1
+    assert check(clean_root, quick=True) == 1
 
 
 def test_missing_file_reported_once(clean_root):
@@ -97,37 +103,56 @@ def test_missing_file_reported_once(clean_root):
 
 
 def test_full_loads_every_window(clean_root):
-    assert main([str(clean_root), "--full"]) == 0
+    assert check(clean_root, full=True) == 0
     assert not (clean_root / ".seqdeepipc_cache").exists()  # the check writes nothing into the root
 
 
 def test_empty_or_missing_root(tmp_path, capsys):
-    assert main([str(tmp_path / "nope")]) == 1
+    assert check(tmp_path / "nope") == 1
     assert "expected a dataset folder" in capsys.readouterr().out
     (tmp_path / "empty").mkdir()
-    assert main([str(tmp_path / "empty")]) == 1
+    assert check(tmp_path / "empty") == 1
     assert "splits: expected route folders under train_routes/" in capsys.readouterr().out
 
 
 def test_no_training_window_is_not_usable(root, write_route, capsys):
     write_route("train", "t0", 20)
-    assert main([str(root)]) == 1
+    assert check(root) == 1
     assert "windows: expected at least one K=3 training window" in capsys.readouterr().out
 
 
 def test_bad_metadata_file(clean_root, capsys):
     layout.write_yaml(clean_root / layout.METADATA_FILE, {"format_version": 99})
-    assert main([str(clean_root)]) == 1
+    assert check(clean_root) == 1
     assert "format_version 99 is newer than this seqdeepipc reads" in capsys.readouterr().out
 
 
 def test_module_entry_point_exit_code(clean_root):
     layout.routepoint_file(layout.split_dir(clean_root, "val") / "v0").unlink()
     proc = subprocess.run(
-        [sys.executable, "-m", "seqdeepipc.data.check", str(clean_root), "--quick"],
+        [sys.executable, "-m", "seqdeepipc.data.check", f"root={clean_root}", "quick=true"],
         capture_output=True,
         text=True,
         timeout=120,
     )
     assert proc.returncode == 1, proc.stdout + proc.stderr
     assert "v0_routepoint_list.yml: route points: missing" in proc.stdout
+
+
+def test_bad_options_are_refused(clean_root):
+    with pytest.raises(InputError, match="quick=true and full=true: choose one"):
+        check(clean_root, quick=True, full=True)
+    with pytest.raises(InputError, match="workers=0: expected at least 1"):
+        check(clean_root, workers=0)
+
+
+def test_a_missing_root_option_is_one_line_and_status_2(tmp_path):
+    proc = subprocess.run(
+        [sys.executable, "-m", "seqdeepipc.data.check", "quick=true"],
+        capture_output=True, text=True, timeout=120, cwd=tmp_path,
+    )  # fmt: skip
+    assert proc.returncode == 2, proc.stdout + proc.stderr
+    assert (
+        proc.stderr
+        == "seqdeepipc.data.check: error: root: required, and not given; set it on the command line: root=...\n"
+    )

@@ -17,6 +17,7 @@ import pytest
 import torch
 import yaml
 
+from seqdeepipc import cli
 from seqdeepipc.config import CONF_DIR
 from seqdeepipc.data import layout, pack
 from seqdeepipc.data.datamodule import Go2DataModule
@@ -161,9 +162,9 @@ def test_float16_cache_error_is_within_half_precision(noisy_root):
 
 
 def test_pack_cli_packs_everything_once_then_only_new_routes(noisy_root, write_route, capsys):
-    argv = [str(noisy_root), "--size", "8x12", "--workers", "0", "--seq", "1,3", "--no-progress"]
+    argv = [f"root={noisy_root}", "size=8x12", "workers=0", "seq=1,3", "progress=false"]
     argv += [f"data.{k}={v}" for k, v in SMALL.items()]
-    assert pack.main(argv) == 0
+    assert cli.run("data.pack", argv) == 0
     out = capsys.readouterr()
     folder = pack_dir(noisy_root, Preprocessing(SIZE))
     assert "missing; packing 4 route(s), 40 frames at 8x12" in out.err
@@ -174,12 +175,12 @@ def test_pack_cli_packs_everything_once_then_only_new_routes(noisy_root, write_r
     assert why is None and sorted(manifest["routes"]) == ["test/d", "train/a", "train/b", "val/c"]
     assert manifest["routes"]["train/b"]["shards"]["rgb"]["shape"] == [12, 3, 8, 12]
     before = shard_files(folder)
-    assert pack.main([*argv, "--check"]) == 0 and "fresh" in capsys.readouterr().out
+    assert cli.run("data.pack", [*argv, "check=true"]) == 0 and "fresh" in capsys.readouterr().out
 
     write_route("train", "e", 9, hw=HW, **random_frames(9))
-    assert pack.main([*argv, "--check"]) == 1
+    assert cli.run("data.pack", [*argv, "check=true"]) == 1
     assert "train/e: not packed yet" in capsys.readouterr().out
-    assert pack.main(argv) == 0
+    assert cli.run("data.pack", argv) == 0
     assert "1 new route(s); packing 1 route(s), 9 frames" in capsys.readouterr().err
     after = shard_files(folder)
     assert {k: after[k] for k in before} == before  # the packed routes were not touched
@@ -192,14 +193,37 @@ def test_pack_cli_packs_everything_once_then_only_new_routes(noisy_root, write_r
 
 def test_pack_cli_reports_bad_routes_before_packing(noisy_root, capsys):
     layout.cloud_file(layout.split_dir(noisy_root, "val") / "c", "00004").unlink()
-    argv = [str(noisy_root), "--size", "8x12", "--workers", "0", "--no-progress", "data.seq_gap=1"]
-    assert pack.main(argv) == 1
+    argv = [f"root={noisy_root}", "size=8x12", "workers=0", "progress=false", "data.seq_gap=1"]
+    assert cli.run("data.pack", argv) == 2
     err = capsys.readouterr().err
+    assert err.startswith("seqdeepipc.data.pack: error: ")
     assert "val_routes/c/camera/depth/cld_interp: cloud: missing for frames 00004" in err
     assert not (noisy_root / ".seqdeepipc_cache" / "packed").exists()
-    assert pack.main([str(noisy_root / "nope")]) == 2
-    with pytest.raises(SystemExit):
-        pack.parse_args([str(noisy_root), "--size", "8by12"])
+    for bad, message in (
+        ([f"root={noisy_root / 'nope'}"], f"root={noisy_root / 'nope'}: dataset root not found"),
+        ([f"root={noisy_root}", "size=8by12"], "size='8by12': expected a size H x W (rows x columns)"),
+        ([f"root={noisy_root}", "seq=4"], "seq=[4]: each K must be one of 1, 2, 3"),
+        (
+            [f"root={noisy_root}", "workers=many"],
+            "workers=many: Value 'many' of type 'str' could not be converted",
+        ),
+    ):
+        assert cli.run("data.pack", bad) == 2
+        (line,) = capsys.readouterr().err.splitlines()
+        assert line.startswith("seqdeepipc.data.pack: error: ") and message in line, line
+
+
+def test_pack_passes_the_other_arguments_to_the_training_config(noisy_root):
+    cfg = pack.PackConfig(root=str(noisy_root), train=["variant=authors", "data.input_size=[16,24]"])
+    options = pack.data_options(cfg)
+    assert (
+        options["input_size"] == [16, 24]
+        and options["invalid_points"] == variant_options("authors")["invalid_points"]
+    )
+    options = pack.data_options(pack.PackConfig(root=str(noisy_root), size="8x12", float16=True, workers=3))
+    assert {k: options[k] for k in ("input_size", "cache_dtype", "cache", "num_workers", "root")} == {
+        "input_size": [8, 12], "cache_dtype": "float16", "cache": "packed", "num_workers": 3, "root": str(noisy_root),
+    }  # fmt: skip
 
 
 # ---------------------------------------------------------------------------------------------

@@ -9,9 +9,9 @@ import math
 import numpy as np
 import pytest
 
+from seqdeepipc import cli
 from seqdeepipc.data import layout
 from seqdeepipc.data.synthetic import CameraConfig, CameraPose, SyntheticConfig, generate, make_route_scene
-from seqdeepipc.data.synthetic.__main__ import main as cli_main
 from seqdeepipc.data.synthetic.realism import (
     LOW_TEXTURE_CLASSES,
     AutoExposure,
@@ -251,17 +251,14 @@ def test_options_that_make_no_sense_are_refused_naming_the_option(tmp_path, item
 
 
 def test_the_cli_reads_realism_options_and_refuses_unknown_ones(tmp_path, capsys):
-    with pytest.raises(SystemExit):
-        cli_main(["--out", str(tmp_path / "x"), "--realism", "motion_blur.exposure_s=0.5"])
+    assert cli.run("data.synthetic", [f"out={tmp_path / 'x'}", "effects.motion_blur.exposure_s=0.5"]) == 2
     assert (
-        "--realism: realism option realism.motion_blur.exposure_s must be in [0, 0.25) s"
+        "effects: realism option realism.motion_blur.exposure_s must be in [0, 0.25) s"
         in capsys.readouterr().err
     )
-    with pytest.raises(SystemExit):
-        cli_main(["--out", str(tmp_path / "x"), "--realism", "lens_flare=off"])
+    assert cli.run("data.synthetic", [f"out={tmp_path / 'x'}", "effects.lens_flare=off"]) == 2
     assert "EFFECT one of ['depth_holes'" in capsys.readouterr().err
-    with pytest.raises(SystemExit):
-        cli_main(["--out", str(tmp_path / "x"), "--realism", "depth_holes.size=3"])
+    assert cli.run("data.synthetic", [f"out={tmp_path / 'x'}", "effects.depth_holes.size=3"]) == 2
     assert (
         "realism option depth_holes.size: unknown field; depth_holes has ['enabled'"
         in capsys.readouterr().err

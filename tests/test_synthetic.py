@@ -9,6 +9,7 @@ import cv2
 import numpy as np
 import pytest
 
+from seqdeepipc import cli
 from seqdeepipc.data import layout
 from seqdeepipc.data.synthetic import (
     Camera,
@@ -29,7 +30,6 @@ from seqdeepipc.data.synthetic import (
     make_route_scene,
     simulate,
 )
-from seqdeepipc.data.synthetic.__main__ import main as cli_main
 from seqdeepipc.data.synthetic.robot import start_state
 from seqdeepipc.data.synthetic.scene import BUILDING, CAR, SIDEWALK, SKY, TERRAIN, PrimitiveBuilder
 from seqdeepipc.data.synthetic.sensors import (
@@ -118,13 +118,12 @@ def test_generate_refuses_bad_input_and_existing_data(tiny, tmp_path):
         generate(tmp_path / "x", routes=(1, 0, 0), frames=0, progress=False)
     with pytest.raises(FileExistsError, match="overwrite"):
         generate(tiny, **TINY)
-    with pytest.raises(SystemExit):
-        cli_main(["--out", str(tmp_path / "y"), "--size", "64by36"])
+    assert cli.run("data.synthetic", [f"out={tmp_path / 'y'}", "size=64by36"]) == 2
 
 
 def test_cli_writes_a_dataset(tmp_path, capsys):
-    assert cli_main(["--out", str(tmp_path / "d"), "--routes", "1,0,0", "--frames", "3", "--size", "32x18",
-                     "--workers", "1", "--no-progress"]) == 0  # fmt: skip
+    argv = [f"out={tmp_path / 'd'}", "routes=1,0,0", "frames=3", "size=18x32", "workers=1", "progress=false"]
+    assert cli.run("data.synthetic", argv) == 0
     assert '"frames": 3' in capsys.readouterr().out
     assert layout.frame_stems(layout.split_dir(tmp_path / "d", "train") / "r00_sunny") == [
         "000000",

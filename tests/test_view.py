@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import os
-import runpy
-import sys
 import warnings
 from pathlib import Path
 
@@ -14,14 +12,14 @@ import pytest
 import torch
 from PIL import Image
 
+from seqdeepipc import cli
+from seqdeepipc.config import compose_app
 from seqdeepipc.data import layout
 from seqdeepipc.data.view import (
     COLUMNS,
     draw_window,
     labels_bev,
-    main,
     panel_arrays,
-    parse_args,
     parse_windows,
     pick_windows,
     predict,
@@ -150,14 +148,16 @@ def test_window_selection():
         parse_windows("0")
 
 
-def test_arguments_are_key_value():
-    opts = parse_args(["data/x", "route=a,b", "windows=2,", "input_size=32,64", "progress=false", "seq=2"])
-    assert opts["root"] == "data/x" and opts["route"] == ["a", "b"] and opts["windows"] == "2,"
-    assert opts["input_size"] == (32, 64) and opts["progress"] is False and opts["seq"] == 2
-    with pytest.raises(ValueError, match=r"unknown option 'rout'; the options are route, split, seq"):
-        parse_args(["data/x", "rout=a"])
-    with pytest.raises(ValueError, match=r"input_size='32': expected H,W"):
-        parse_args(["data/x", "input_size=32"])
+def test_arguments_are_key_value(capsys):
+    cfg = compose_app(
+        "data.view", ["root=data/x", "route=a,b", "indices=2", "size=32x64", "progress=false", "seq=2"]
+    )
+    assert cfg.root == "data/x" and list(cfg.route) == ["a", "b"] and list(cfg.indices) == [2]
+    assert cfg.size == "32x64" and cfg.progress is False and cfg.seq == 2 and cfg.windows == 8
+    assert cli.run("data.view", ["root=data/x", "rout=a"]) == 2
+    assert "rout=a: no such key; the keys are root, route, split, seq" in capsys.readouterr().err
+    assert cli.run("data.view", ["root=data/x", "size=32"]) == 2
+    assert "size='32': expected a size H x W" in capsys.readouterr().err
 
 
 # ------------------------------------------------------------------------------------------ files
@@ -265,15 +265,13 @@ def test_bad_root(tmp_path, capsys):
     (tmp_path / "val_routes").mkdir()
     with pytest.raises(FileNotFoundError, match=r"test_routes: no such folder; .*\(found: val\)"):
         setup(tmp_path, "test")
-    assert main([str(tmp_path), "split=train"]) == 2
-    assert "error: " in capsys.readouterr().err
+    assert cli.run("data.view", [f"root={tmp_path}", "split=train"]) == 2
+    (line,) = capsys.readouterr().err.splitlines()
+    assert line.startswith("seqdeepipc.data.view: error: ") and "train_routes: no such folder" in line
 
 
-def test_runs_as_a_module(synthetic_root, capsys, monkeypatch):
-    monkeypatch.setattr(sys, "argv", [__file__, str(synthetic_root), "route=nope"])
+def test_runs_as_a_module(synthetic_root, capsys):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        with pytest.raises(SystemExit) as done:
-            runpy.run_module("seqdeepipc.data.view", run_name="__main__")
-    assert done.value.code == 2
+        assert cli.run("data.view", [f"root={synthetic_root}", "route=nope"]) == 2
     assert "route=nope: not in" in capsys.readouterr().err

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 import torch
 
+from seqdeepipc import cli
 from seqdeepipc.data import layout
 from seqdeepipc.data.check import route_geometry
 from seqdeepipc.data.route import Route as DataRoute
@@ -25,7 +26,6 @@ from seqdeepipc.data.synthetic import (
     make_route_scene,
     simulate,
 )
-from seqdeepipc.data.synthetic.__main__ import main as cli_main
 from seqdeepipc.data.synthetic.campus import CampusConfig
 from seqdeepipc.data.synthetic.realism import CloseOccluders, CloseOcclusion, RealismConfig, parse_overrides
 from seqdeepipc.data.synthetic.robot import start_state
@@ -323,18 +323,19 @@ def test_options_that_make_no_sense_are_refused_with_the_option_named(part, chan
 
 def test_cli_set_applies_and_refuses_world_options(tmp_path, capsys):
     out = tmp_path / "d"
-    assert cli_main(["--out", str(out), "--routes", "1,0,0", "--frames", "5", "--size", "16x9", "--no-progress",
-                     "--set", "route.rp_max_spacing_m=50 campus.obstacles_per_100m=2"]) == 0  # fmt: skip
+    assert cli.run("data.synthetic", [f"out={out}", "routes=1,0,0", "frames=5", "size=9x16", "progress=false",
+                   "world.route.rp_max_spacing_m=50", "world.campus.obstacles_per_100m=2"]) == 0  # fmt: skip
     cfg = layout.read_metadata(out)["config"]
     assert cfg["route"]["rp_max_spacing_m"] == 50.0 and cfg["campus"]["obstacles_per_100m"] == 2.0
-    with pytest.raises(SystemExit):
-        cli_main(["--out", str(tmp_path / "e"), "--routes", "1,0,0", "--frames", "5", "--size", "16x9",
-                  "--set", "route.map_error_m=1,25"])  # fmt: skip
+    assert cli.run("data.synthetic", [f"out={tmp_path / 'e'}", "routes=1,0,0", "frames=5", "size=9x16",
+                   "world.route.map_error_m=1,25"]) == 2  # fmt: skip
     assert "route.map_error_m" in capsys.readouterr().err
-    with pytest.raises(SystemExit):
-        cli_main(
-            ["--out", str(tmp_path / "e"), "--routes", "1,0,0", "--frames", "5", "--set", "campus.nope=1"]
+    assert (
+        cli.run(
+            "data.synthetic", [f"out={tmp_path / 'e'}", "routes=1,0,0", "frames=5", "world.campus.nope=1"]
         )
+        == 2
+    )
     assert "unknown field" in capsys.readouterr().err
 
 

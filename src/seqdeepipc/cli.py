@@ -11,9 +11,9 @@ parser. The list below is checked against the package's entry points by tests/te
 
 from __future__ import annotations
 
+import importlib.util
 import runpy
 import sys
-import warnings
 from collections.abc import Sequence
 
 # command (python -m seqdeepipc.<command>) -> what it does, in the order a study uses them
@@ -73,9 +73,9 @@ def run(command: str, argv: Sequence[str] = ()) -> int:
     sys.argv = [module, *argv]
     GlobalHydra.instance().clear()
     try:
-        with warnings.catch_warnings():  # a module imported before (by a test) is run afresh: as intended
-            warnings.filterwarnings("ignore", "'.*' found in sys.modules", RuntimeWarning)
-            runpy.run_module(module, run_name="__main__", alter_sys=True)
+        # the file, run as __main__ (as python -m does): by path, so that no import hook (pytest's takes
+        # modules named test_*) stands between
+        runpy.run_path(_source(module), run_name="__main__")
         return 0
     except SystemExit as done:
         code = done.code
@@ -86,6 +86,16 @@ def run(command: str, argv: Sequence[str] = ()) -> int:
     finally:
         sys.argv = saved
         GlobalHydra.instance().clear()
+
+
+def _source(module: str) -> str:
+    """The file ``python -m <module>`` runs: the module's, or its package's ``__main__.py``."""
+    spec = importlib.util.find_spec(module)
+    if spec is not None and spec.submodule_search_locations:
+        spec = importlib.util.find_spec(f"{module}.__main__")
+    if spec is None or not spec.origin:
+        raise ModuleNotFoundError(f"no module {module}")
+    return spec.origin
 
 
 def main(argv: Sequence[str] | None = None) -> int:

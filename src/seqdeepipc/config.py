@@ -390,7 +390,14 @@ def hydra_main(config_name: str, lists: Sequence[str] = (), schema: type | None 
     return decorate
 
 
-def _check_composes(config_name: str, argv: Sequence[str], lists: Sequence[str]) -> None:
+def typed_config(config_name: str, argv: Sequence[str] = ()):
+    """A typed command's config from the command-line ``argv``, as its dataclass (what its task gets),
+    outside a Hydra run; a bad argument is an :class:`InputError` of one line (:func:`_check_composes`)."""
+    _check_composes(config_name, argv)
+    return OmegaConf.to_object(compose_app(config_name, argv))
+
+
+def _check_composes(config_name: str, argv: Sequence[str], lists: Sequence[str] = ()) -> None:
     """Compose a typed command's config from ``argv`` once: an override Hydra cannot parse, an unknown
     key or a value of the wrong type becomes an InputError of one line (Hydra would print four and exit
     with 1). Left to Hydra: a command line with a flag (``--help``, ``--cfg job``, ``-m``)."""

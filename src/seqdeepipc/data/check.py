@@ -1,27 +1,28 @@
 """Validate a dataset root and report every problem at once.
 
-    python -m seqdeepipc.data.check ROOT [--stats] [--quick] [--full] [--workers N]
+    python -m seqdeepipc.data.check root=ROOT [stats=true] [quick=true | full=true] [workers=N]
 
 Default: the metadata file, every route-point list and meta file, and every rgb / cloud / seg file is
-decoded (shape, dtype, class ids). ``--quick`` checks meta and file presence only; ``--full`` also
-loads every window (K = 3) through the Dataset exactly as training does. ``--stats`` prints routes,
+decoded (shape, dtype, class ids). ``quick=true`` checks meta and file presence only; ``full=true`` also
+loads every window (K = 3) through the Dataset exactly as training does. ``stats=true`` prints routes,
 frames and windows per split for K = 1, 2, 3, class frequencies, control and speed ranges and the
 command distribution. Exit status 0 when the root is usable for training, 1 with the report otherwise.
 """
 
 from __future__ import annotations
 
-import argparse
 import os
 import sys
 import warnings
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Optional
 
 import numpy as np
+from omegaconf import MISSING
 
+from seqdeepipc.config import hydra_main
 from seqdeepipc.data import layout
 from seqdeepipc.data.route import Problem, Route, inspect_route, read_cloud, read_rgb, read_seg
 from seqdeepipc.data.synthetic.routes import distance_to_polyline
@@ -32,6 +33,7 @@ from seqdeepipc.data.windows import (
     build_index,
     resolve_frame_rate,
 )
+from seqdeepipc.errors import InputError
 from seqdeepipc.navigation import geo
 from seqdeepipc.navigation.geo import COMMAND_NAMES
 
@@ -345,25 +347,32 @@ def _format_stats(stats: dict[str, Any]) -> str:
     return "\n".join(out)
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(
-        prog="python -m seqdeepipc.data.check", description=__doc__.split("\n")[0]
-    )
-    parser.add_argument("root", type=Path)
-    parser.add_argument("--stats", action="store_true", help="print dataset statistics")
-    mode = parser.add_mutually_exclusive_group()
-    mode.add_argument("--quick", action="store_true", help="meta and file presence only; decode no image")
-    mode.add_argument("--full", action="store_true", help="also load every K=3 window through the Dataset")
-    parser.add_argument("--workers", type=int, default=None, help="decoding threads (default min(4, cores))")
-    parser.add_argument("--frame-rate-hz", type=float, default=None, help="when the root has no dataset.yml")
-    args = parser.parse_args(argv)
+@dataclass
+class CheckConfig:
+    root: str = MISSING  # the dataset root: the folder holding train_routes/, val_routes/, test_routes/
+    stats: bool = False  # also print the dataset's statistics
+    quick: bool = False  # meta and file presence only; decode no image
+    full: bool = False  # also load every K=3 window through the Dataset
+    workers: Optional[int] = None  # decoding threads; null = min(4, cores)
+    frame_rate_hz: Optional[float] = None  # the recordings' frame rate, when the root has no dataset.yml
+
+
+@hydra_main("data.check", schema=CheckConfig)
+def main(cfg: CheckConfig) -> int:
+    """The report on stdout; the exit status 0 when the root is usable for training, else 1."""
+    if cfg.quick and cfg.full:
+        raise InputError(
+            "quick=true and full=true: choose one (quick checks less than the default, full more)"
+        )
+    if cfg.workers is not None and cfg.workers < 1:
+        raise InputError(f"workers={cfg.workers}: expected at least 1 decoding thread")
     report = check_root(
-        args.root, quick=args.quick, full=args.full, workers=args.workers, progress=sys.stderr.isatty(),
-        frame_rate_hz=args.frame_rate_hz,
+        cfg.root, quick=cfg.quick, full=cfg.full, workers=cfg.workers, progress=sys.stderr.isatty(),
+        frame_rate_hz=cfg.frame_rate_hz,
     )  # fmt: skip
-    print(format_report(report, args.stats))
+    print(format_report(report, cfg.stats))
     return 0 if report.usable else 1
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    main()

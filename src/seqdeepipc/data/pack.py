@@ -1,12 +1,12 @@
 """Pack a dataset into the training cache: every frame read and preprocessed once (format: data.packed).
 
-    python -m seqdeepipc.data.pack ROOT [--size HxW] [--workers N] [--variant paper|authors]
-                                   [--float16] [--cache-dir DIR] [--seq 1,2,3] [--check] [key=value ...]
+    python -m seqdeepipc.data.pack root=ROOT [size=HxW] [workers=N] [float16=true] [cache_dir=DIR]
+                                   [seq=1,2,3] [check=true] [progress=false] [TRAINING OVERRIDE ...]
 
-The preprocessing options come from the training config (``variant=``, ``data.*``; extra ``key=value``
-arguments are Hydra overrides), so the cache holds exactly what ``seqdeepipc.train`` with the same
-options reads. Routes already packed with unchanged raw files are kept; new or changed ones are packed.
-The window index for each K in ``--seq`` is written beside it. The data module calls
+The preprocessing options come from the training config (every other ``key=value`` argument is one of
+its overrides: ``variant=authors``, ``data.depth_range_m=30``, ``profile=quick``), so the cache holds
+exactly what ``seqdeepipc.train`` with the same options reads. Routes already packed with unchanged raw
+files are kept; new or changed ones are packed. The window index for each K in ``seq`` is written beside it. The data module calls
 :func:`ensure_packed` itself on first use (``data.cache=packed``).
 
 Writes are crash-safe: a shard is written under a temporary name, fsynced and renamed, and the
@@ -16,7 +16,6 @@ jobs) take turns on a file lock and the later ones find the work done.
 
 from __future__ import annotations
 
-import argparse
 import contextlib
 import errno
 import fcntl
@@ -25,11 +24,14 @@ import os
 import shutil
 import sys
 from collections.abc import Iterator
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar, Optional
 
 import numpy as np
+from omegaconf import MISSING
 
+from seqdeepipc.config import ALLOWED_SEQ, hydra_main, parse_size
 from seqdeepipc.data import layout
 from seqdeepipc.data.packed import (
     FIELDS,
@@ -47,6 +49,7 @@ from seqdeepipc.data.packed import (
     shard_bytes,
 )
 from seqdeepipc.data.windows import read_frame
+from seqdeepipc.errors import InputError
 
 NO_SPACE = (errno.ENOSPC, errno.EDQUOT)
 
@@ -346,111 +349,83 @@ def _pack(
 # ---------------------------------------------------------------------------------------------
 
 
-def _size(value: str) -> tuple[int, int]:
-    try:
-        h, w = (int(v) for v in value.lower().split("x"))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"--size {value!r}: expected HxW, e.g. 128x256") from None
-    if h < 1 or w < 1:
-        raise argparse.ArgumentTypeError(f"--size {value!r}: H and W must be positive")
-    return h, w
+@dataclass
+class PackConfig:
+    PASSTHROUGH: ClassVar[str] = "train"  # every other key=value argument: an override of the training config
+    root: str = MISSING  # the dataset root, holding {train,val,test}_routes/
+    size: Optional[str] = None  # the training input size HxW; null = the training config's data.input_size
+    workers: Optional[int] = None  # reader processes; null = min(8, cores)
+    float16: bool = False  # store points / depth as float16 (half the size)
+    cache_dir: Optional[str] = None  # the cache folder; null = <root>/.seqdeepipc_cache
+    seq: list[int] = field(default_factory=lambda: [1, 2, 3])  # the K whose window index to write
+    check: bool = False  # only report whether the cache is fresh (exit status 1 if not)
+    progress: bool = True  # the progress bar
+    train: list[str] = field(default_factory=list)  # overrides of the training config (variant=, data.*)
 
 
-def _seqs(value: str) -> list[int]:
-    try:
-        ks = [int(v) for v in value.split(",") if v]
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"--seq {value!r}: expected K values like 1,2,3") from None
-    if not ks or any(k not in (1, 2, 3) for k in ks):
-        raise argparse.ArgumentTypeError(f"--seq {value!r}: each K must be 1, 2 or 3")
-    return ks
-
-
-def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
-    p = argparse.ArgumentParser(
-        prog="python -m seqdeepipc.data.pack",
-        description="Pack a Go2 dataset root into the memory-mapped training cache (data.cache=packed).",
-    )
-    p.add_argument("root", type=Path, help="dataset root holding {train,val,test}_routes/")
-    p.add_argument("--size", type=_size, default=None, help="training input size HxW (default: the config's)")
-    p.add_argument("--workers", type=int, default=min(8, os.cpu_count() or 1), help="reader processes")
-    p.add_argument("--variant", default="paper", help="variant whose preprocessing to pack (paper | authors)")
-    p.add_argument("--float16", action="store_true", help="store points / depth as float16 (half the size)")
-    p.add_argument(
-        "--cache-dir", type=Path, default=None, help="cache folder (default ROOT/.seqdeepipc_cache)"
-    )
-    p.add_argument("--seq", type=_seqs, default=[1, 2, 3], help="K values whose window index to write")
-    p.add_argument(
-        "--check", action="store_true", help="only report whether the cache is fresh (exit 1 if not)"
-    )
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    p.add_argument(
-        "overrides", nargs="*", help="Hydra overrides of the train config, e.g. data.depth_range_m=30"
-    )
-    args = p.parse_intermixed_args(argv)
-    if args.workers < 0:
-        p.error(f"--workers {args.workers}: must be >= 0")
-    bad = [o for o in args.overrides if "=" not in o]
-    if bad:
-        p.error(f"expected key=value overrides, got {bad}")
-    return args
-
-
-def data_options(args: argparse.Namespace) -> dict[str, Any]:
+def data_options(cfg: PackConfig) -> dict[str, Any]:
     """The data module's options as the train config composes them with these arguments."""
     from omegaconf import OmegaConf
 
     from seqdeepipc.config import compose_train
 
-    overrides = [f"variant={args.variant}", *args.overrides]
-    cfg = compose_train(overrides)
-    data = OmegaConf.to_container(cfg.data, resolve=True)
+    composed = compose_train(list(cfg.train))
+    data = OmegaConf.to_container(composed.data, resolve=True)
     data.pop("_target_", None)
     data.pop("_convert_", None)
-    data["root"] = str(args.root)
-    if args.size is not None:
-        data["input_size"] = list(args.size)
-    if args.cache_dir is not None:
-        data["cache_dir"] = str(args.cache_dir)
-    data.update(cache="packed", cache_build=True, num_workers=args.workers)
-    if args.float16:
+    data["root"] = str(cfg.root)
+    if cfg.size is not None:
+        data["input_size"] = list(parse_size(cfg.size))
+    if cfg.cache_dir is not None:
+        data["cache_dir"] = str(cfg.cache_dir)
+    data.update(cache="packed", cache_build=True, num_workers=workers_of(cfg))
+    if cfg.float16:
         data["cache_dtype"] = "float16"
     return data
 
 
-def main(argv: list[str] | None = None) -> int:
+def workers_of(cfg: PackConfig) -> int:
+    return min(8, os.cpu_count() or 1) if cfg.workers is None else cfg.workers
+
+
+def check_options(cfg: PackConfig) -> None:
+    """Refuse what the command cannot take, naming the key, before anything is read."""
+    if not Path(cfg.root).is_dir():
+        raise InputError(f"root={cfg.root}: dataset root not found (expected {{train,val,test}}_routes/)")
+    if cfg.size is not None:
+        parse_size(cfg.size)
+    if cfg.workers is not None and cfg.workers < 0:
+        raise InputError(f"workers={cfg.workers}: must be >= 0")
+    if not cfg.seq or any(k not in ALLOWED_SEQ for k in cfg.seq):
+        raise InputError(f"seq={list(cfg.seq)}: each K must be one of {', '.join(map(str, ALLOWED_SEQ))}")
+
+
+@hydra_main("data.pack", schema=PackConfig)
+def main(cfg: PackConfig) -> int:
     import warnings
 
     from seqdeepipc.data.datamodule import Go2DataModule
-    from seqdeepipc.data.route import DataError
 
-    args = parse_args(argv)
-    if not args.root.is_dir():
-        _say(f"error: {args.root}: dataset root not found (expected {{train,val,test}}_routes/)")
-        return 2
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")  # routes too short for a K: the summary counts them
-            options = data_options(args)
-            raw = Go2DataModule(**{**options, "cache": "none"})
-            if args.check:
-                status = raw.cache_status()
-                print(f"{status.folder}: {'fresh' if status.fresh else 'not fresh: ' + status.describe()}")
-                return 0 if status.fresh else 1
-            # every route validated (all problems at once) before the first frame is read
-            names = {s: raw.dataset(s).index.routes for s in layout.SPLITS}
-            status = ensure_packed(
-                args.root, names, raw.preprocessing(), args.cache_dir, args.workers,
-                progress=False if args.no_progress else None,
-            )  # fmt: skip
-            summary = []
-            for k in args.seq:
-                dm = Go2DataModule(**{**options, "seq_len": k})
-                windows = ", ".join(f"{s} {len(dm.dataset(s))}" for s in layout.SPLITS)
-                summary.append(f"K={k}: {windows} windows (index written)")
-    except (DataError, CacheError, PackError, FileNotFoundError, ValueError) as e:
-        _say(f"error: {e}")
-        return 1
+    check_options(cfg)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # routes too short for a K: the summary counts them
+        options = data_options(cfg)
+        raw = Go2DataModule(**{**options, "cache": "none"})
+        if cfg.check:
+            status = raw.cache_status()
+            print(f"{status.folder}: {'fresh' if status.fresh else 'not fresh: ' + status.describe()}")
+            return 0 if status.fresh else 1
+        # every route validated (all problems at once) before the first frame is read
+        names = {s: raw.dataset(s).index.routes for s in layout.SPLITS}
+        status = ensure_packed(
+            Path(cfg.root), names, raw.preprocessing(), cfg.cache_dir, workers_of(cfg),
+            progress=None if cfg.progress else False,
+        )  # fmt: skip
+        summary = []
+        for k in cfg.seq:
+            dm = Go2DataModule(**{**options, "seq_len": k})
+            windows = ", ".join(f"{s} {len(dm.dataset(s))}" for s in layout.SPLITS)
+            summary.append(f"K={k}: {windows} windows (index written)")
     routes = (status.manifest or {}).get("routes", {})
     frames = sum(len(e["stems"]) for e in routes.values())
     size = sum(p.stat().st_size for p in status.folder.rglob("*.npy"))
@@ -464,4 +439,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    main()

@@ -2,9 +2,9 @@
 
 ::
 
-    python -m seqdeepipc.data.view ROOT [route=NAME[,NAME..]] [split=test] [seq=3] [windows=8]
-                                        [ckpt=PATH] [out=DIR] [max_routes=3] [variant=paper]
-                                        [input_size=H,W] [fps=2] [dpi=80] [progress=true]
+    python -m seqdeepipc.data.view root=ROOT [route=NAME[,NAME..]] [split=test] [seq=3] [windows=8]
+                                        [indices=I[,I..]] [ckpt=PATH] [out=DIR] [max_routes=3]
+                                        [variant=paper] [size=HxW] [fps=2] [dpi=80] [progress=true]
 
 For each chosen window one PNG: per input frame (oldest first, the last is the current one) the RGB
 frame, the class labels, the depth target and the BEV, all taken from the batch the data module
@@ -16,8 +16,8 @@ and the control target. With ``ckpt=`` the network is rebuilt from the checkpoin
 the ones it trained on; its predictions (segmentation, depth, BEV of the predicted labels, waypoints,
 control head) appear beside the targets. Each route also gets a GIF of its windows.
 
-Arguments: ``windows=N`` is a count, spread evenly over each route; ``windows=3,17`` (any comma, also
-``7,``) lists window indices within the route; ``windows=all``. Without ``route=`` the first
+Arguments: ``windows=N`` is a count, spread evenly over each route (``windows=0``: every window);
+``indices=3,17`` lists window indices within the route instead. Without ``route=`` the first
 ``max_routes`` routes of the split are shown. ``out`` defaults to ``<paths.log_dir>/view/<dataset>``
 (``./logs/view/<dataset>``, or under ``$SEQDEEPIPC_ROOT``). Files: ``<out>/<split>/<route>/
 w<index>_<stem>.png`` and ``<out>/<split>/<route>.gif``.
@@ -26,11 +26,9 @@ w<index>_<stem>.png`` and ``<out>/<split>/<route>.gif``.
 from __future__ import annotations
 
 import inspect
-import sys
-import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Optional
 
 import matplotlib
 
@@ -40,31 +38,37 @@ import numpy as np  # noqa: E402
 import torch  # noqa: E402
 from matplotlib.animation import PillowWriter  # noqa: E402
 from matplotlib.patches import Patch  # noqa: E402
+from omegaconf import MISSING  # noqa: E402
 from torch import Tensor, nn  # noqa: E402
 
-from seqdeepipc.config import check_seq, compose_train, default_root_dir  # noqa: E402
+from seqdeepipc.config import check_seq, compose_train, default_root_dir, hydra_main, parse_size  # noqa: E402
 from seqdeepipc.data import layout  # noqa: E402
 from seqdeepipc.data.datamodule import Go2DataModule  # noqa: E402
 from seqdeepipc.data.figures import bev_labels, colorize, draw_control, draw_plan, projector_extent  # noqa: E402
 from seqdeepipc.data.windows import WindowDataset, collate  # noqa: E402
+from seqdeepipc.errors import InputError  # noqa: E402
 from seqdeepipc.navigation.geo import COMMAND_NAMES  # noqa: E402
 from seqdeepipc.nets.bev import BevProjector  # noqa: E402
 
-PROG = "python -m seqdeepipc.data.view"
-DEFAULTS: dict[str, Any] = {
-    "route": None,
-    "split": "test",
-    "seq": None,  # 3 (the training default) unless a checkpoint says otherwise
-    "windows": "8",
-    "ckpt": None,
-    "out": None,
-    "max_routes": 3,
-    "variant": None,  # paper unless a checkpoint says otherwise
-    "input_size": None,
-    "fps": 2.0,
-    "dpi": 80,
-    "progress": True,
-}
+
+@dataclass
+class ViewConfig:
+    root: str = MISSING  # the dataset root: train_routes/, val_routes/, test_routes/
+    route: Optional[list[str]] = None  # the routes to show; null = the first max_routes of the split
+    split: str = "test"  # train | val | test
+    seq: Optional[int] = None  # K; null = 3 (the training default) unless the checkpoint says otherwise
+    windows: int = 8  # windows per route, spread evenly over it; 0 = every window
+    indices: Optional[list[int]] = None  # these window indices of each route instead
+    ckpt: Optional[str] = None  # a training checkpoint: its windows, and its predictions beside the targets
+    out: Optional[str] = None  # null = <paths.log_dir>/view/<dataset>
+    max_routes: int = 3  # routes shown without route=
+    variant: Optional[str] = None  # paper | authors; null = paper unless the checkpoint says otherwise
+    size: Optional[str] = None  # the input H x W; null = the training config's (or the checkpoint's)
+    fps: float = 2.0  # the GIFs' frame rate
+    dpi: int = 80  # the figures' resolution
+    progress: bool = True  # the progress bar
+
+
 # Data-module options that only steer loading, not what a window holds: the viewer sets its own.
 LOADER_ONLY = (
     "root", "batch_size", "num_workers", "pin_memory", "persistent_workers", "drop_last", "seed", "limit_routes",
@@ -76,76 +80,6 @@ DEPTH_CMAP = plt.get_cmap("magma").with_extremes(bad="#4aa3ff")  # invalid (NaN)
 # ---------------------------------------------------------------------------------------------
 # arguments
 # ---------------------------------------------------------------------------------------------
-
-
-def parse_args(argv: list[str]) -> dict[str, Any]:
-    """``ROOT key=value ...`` -> the options of :func:`view` (values still text where free-form)."""
-    opts: dict[str, Any] = dict(DEFAULTS)
-    root = None
-    for arg in argv:
-        if "=" not in arg:
-            if root is not None:
-                raise ValueError(
-                    f"{PROG}: one ROOT expected, got {root!r} and {arg!r} (options are key=value)"
-                )
-            root = arg
-            continue
-        key, value = arg.split("=", 1)
-        if key not in DEFAULTS:
-            raise ValueError(f"{PROG}: unknown option {key!r}; the options are {', '.join(DEFAULTS)}")
-        opts[key] = value
-    if root is None:
-        raise ValueError(
-            f"usage: {PROG} ROOT [key=value ...] (ROOT holds train_routes/, val_routes/, test_routes/)"
-        )
-    opts["root"] = root
-    for key in ("seq", "max_routes", "dpi"):
-        if opts[key] is not None:
-            opts[key] = _to_int(key, opts[key])
-    opts["fps"] = _to_float("fps", opts["fps"])
-    opts["progress"] = _to_bool("progress", opts["progress"])
-    if opts["input_size"] is not None:
-        opts["input_size"] = parse_input_size(opts["input_size"])
-    if opts["route"] is not None:
-        opts["route"] = [r for r in str(opts["route"]).split(",") if r]
-    return opts
-
-
-def _to_int(key: str, value: Any) -> int:
-    try:
-        return int(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{key}={value!r}: expected an integer") from None
-
-
-def _to_float(key: str, value: Any) -> float:
-    try:
-        return float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{key}={value!r}: expected a number") from None
-
-
-def _to_bool(key: str, value: Any) -> bool:
-    if isinstance(value, bool):
-        return value
-    text = str(value).strip().lower()
-    if text in ("1", "true", "yes", "on"):
-        return True
-    if text in ("0", "false", "no", "off"):
-        return False
-    raise ValueError(f"{key}={value!r}: expected true or false")
-
-
-def parse_input_size(value: Any) -> tuple[int, int]:
-    """``"32,64"`` or ``(32, 64)`` -> (H, W)."""
-    parts = value.split(",") if isinstance(value, str) else list(value)
-    try:
-        h, w = (int(v) for v in parts)
-    except (TypeError, ValueError):
-        raise ValueError(f"input_size={value!r}: expected H,W (two integers, e.g. 128,256)") from None
-    if h < 1 or w < 1:
-        raise ValueError(f"input_size={value!r}: H and W must be positive")
-    return h, w
 
 
 def parse_windows(spec: Any) -> int | list[int] | None:
@@ -161,13 +95,13 @@ def parse_windows(spec: Any) -> int | list[int] | None:
         try:
             count = [int(v) for v in text.split(",") if v.strip()] if "," in text else int(text)
         except ValueError:
-            raise ValueError(
+            raise InputError(
                 f"windows={spec!r}: expected a count (8), window indices (3,17 or 7,) or all"
             ) from None
     if isinstance(count, int) and count < 1:
-        raise ValueError(f"windows={spec!r}: the count must be >= 1")
+        raise InputError(f"windows={spec!r}: the count must be >= 1")
     if isinstance(count, list) and (not count or min(count) < 0):
-        raise ValueError(f"windows={spec!r}: window indices must be >= 0")
+        raise InputError(f"windows={spec!r}: window indices must be >= 0")
     return count
 
 
@@ -179,7 +113,7 @@ def pick_windows(n_windows: int, spec: int | list[int] | None, route: str) -> li
         return sorted({int(round(v)) for v in np.linspace(0, n_windows - 1, spec)})
     bad = [i for i in spec if i >= n_windows]
     if bad:
-        raise ValueError(
+        raise InputError(
             f"windows={','.join(map(str, spec))}: route {route} has {n_windows} windows "
             f"(0..{n_windows - 1}); {bad} out of range"
         )
@@ -199,7 +133,7 @@ def default_options(seq: int = 3, variant: str = "paper") -> tuple[dict[str, Any
     from omegaconf import OmegaConf
 
     if variant not in ("paper", "authors"):
-        raise ValueError(f"variant={variant!r}: expected paper or authors")
+        raise InputError(f"variant={variant!r}: expected paper or authors")
     cfg = compose_train([f"seq={seq}", f"variant={variant}"])
     data = OmegaConf.to_container(cfg.data, resolve=True)
     return data, OmegaConf.to_container(cfg.variant, resolve=True), Path(cfg.paths.log_dir)
@@ -253,7 +187,7 @@ def setup(
 ) -> Setup:
     """Build the data module (from the checkpoint's spec and data options when given) and the net."""
     if split not in layout.SPLITS:
-        raise ValueError(f"split={split!r}: expected one of {', '.join(layout.SPLITS)}")
+        raise InputError(f"split={split!r}: expected one of {', '.join(layout.SPLITS)}")
     net, bundle = None, {}
     if ckpt is not None:
         from seqdeepipc.nets.bundle import load, read_bundle
@@ -263,16 +197,16 @@ def setup(
     spec = dict(bundle.get("input_spec", {}))
     trained = bundle.get("config") or {}
     if spec and seq is not None and int(seq) != int(spec["seq_len"]):
-        raise ValueError(
+        raise InputError(
             f"seq={seq} conflicts with {ckpt}: input_spec.seq_len = {spec['seq_len']} (leave seq out)"
         )
     if spec and input_size is not None and tuple(input_size) != tuple(spec["input_size"]):
-        raise ValueError(
+        raise InputError(
             f"input_size={input_size} conflicts with {ckpt}: input_spec.input_size = {spec['input_size']}"
         )
     trained_variant = (trained.get("variant") or {}).get("name")
     if variant is not None and trained_variant is not None and variant != trained_variant:
-        raise ValueError(f"variant={variant} conflicts with {ckpt}: trained with variant={trained_variant}")
+        raise InputError(f"variant={variant} conflicts with {ckpt}: trained with variant={trained_variant}")
     k = int(spec["seq_len"]) if spec else check_seq(seq if seq is not None else 3)
     data, switches, log_dir = default_options(k, variant or trained_variant or "paper")
     # the checkpoint's resolved training config wins over the defaults, key by key
@@ -485,9 +419,9 @@ def select_routes(dataset: WindowDataset, routes: list[str] | None, max_routes: 
         raise FileNotFoundError(f"{split_dir}: no routes (expected one folder per route)")
     if routes is None:
         if max_routes < 1:
-            raise ValueError(f"max_routes={max_routes}: expected >= 1")
+            raise InputError(f"max_routes={max_routes}: expected >= 1")
         if not with_windows:
-            raise ValueError(
+            raise InputError(
                 f"{split_dir}: no route has a window (every route is too short; see the warnings)"
             )
         return list(with_windows)[:max_routes]
@@ -500,13 +434,13 @@ def select_routes(dataset: WindowDataset, routes: list[str] | None, max_routes: 
             if s != dataset.split and r in layout.route_names(dataset.root, s)
         }
         hint = "".join(f"; {r} is in split={s}" for r, s in elsewhere.items())
-        raise ValueError(
+        raise InputError(
             f"route={','.join(unknown)}: not in {split_dir}; available: {', '.join(available)}{hint}"
         )
     short = {name: n for name, n in dataset.skipped if name in routes}
     if short:
         need = dataset.params.min_frames
-        raise ValueError(
+        raise InputError(
             "; ".join(
                 f"route {r} has no window ({n} frames, one window needs {need})" for r, n in short.items()
             )
@@ -524,24 +458,26 @@ def default_out_dir(root: str | Path, log_dir: Path | None = None) -> Path:
 def view(
     root: str | Path,
     route: list[str] | str | None = None,
-    split: str = "test",
+    split: str = ViewConfig.split,
     seq: int | None = None,
-    windows: Any = 8,
+    windows: Any = ViewConfig.windows,
     ckpt: str | Path | None = None,
     out: str | Path | None = None,
-    max_routes: int = 3,
+    max_routes: int = ViewConfig.max_routes,
     variant: str | None = None,
     input_size: tuple[int, int] | None = None,
-    fps: float = 2.0,
-    dpi: int = 80,
-    progress: bool = True,
+    fps: float = ViewConfig.fps,
+    dpi: int = ViewConfig.dpi,
+    progress: bool = ViewConfig.progress,
 ) -> ViewResult:
-    """Write a PNG per chosen window and a GIF per route; see the module docstring."""
+    """Write a PNG per chosen window and a GIF per route; see the module docstring. ``windows``: a count,
+    window indices (a list, or ``"3,17"``) or ``"all"`` (:func:`parse_windows`); the defaults are the
+    command's (:class:`ViewConfig`)."""
     from tqdm import tqdm
 
     spec = parse_windows(windows)
     if fps <= 0 or dpi < 10:
-        raise ValueError(f"fps={fps}, dpi={dpi}: expected fps > 0 and dpi >= 10")
+        raise InputError(f"fps={fps}, dpi={dpi}: expected fps > 0 and dpi >= 10")
     routes = [route] if isinstance(route, str) else route
     s = setup(root, split, seq, ckpt, variant, input_size)
     chosen = select_routes(s.dataset, routes, max_routes)
@@ -579,23 +515,19 @@ def view(
     return result
 
 
-def main(argv: list[str] | None = None) -> int:
-    """The command line; returns the exit status (2 on bad input, with the reason on stderr)."""
-    argv = sys.argv[1:] if argv is None else argv
-    if any(a in ("-h", "--help") for a in argv):
-        print(__doc__)
-        return 0
-    try:
-        opts = parse_args(argv)
-        with warnings.catch_warnings():
-            warnings.simplefilter("default")
-            result = view(**opts)
-    except (ValueError, FileNotFoundError) as e:
-        print(f"{PROG}: error: {e}", file=sys.stderr)
-        return 2
+@hydra_main("data.view", schema=ViewConfig)
+def main(cfg: ViewConfig) -> None:
+    if cfg.indices is not None:
+        windows: Any = list(cfg.indices)
+    else:
+        windows = "all" if cfg.windows == 0 else cfg.windows
+    result = view(
+        cfg.root, route=cfg.route, split=cfg.split, seq=cfg.seq, windows=windows, ckpt=cfg.ckpt, out=cfg.out,
+        max_routes=cfg.max_routes, variant=cfg.variant, input_size=parse_size(cfg.size) if cfg.size else None,
+        fps=cfg.fps, dpi=cfg.dpi, progress=cfg.progress,
+    )  # fmt: skip
     print(f"{len(result.pngs)} window figures and {len(result.gifs)} animations in {result.out_dir}")
-    return 0
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    main()

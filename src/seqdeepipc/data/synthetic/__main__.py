@@ -1,98 +1,98 @@
-"""``python -m seqdeepipc.data.synthetic --out DIR``: write a synthetic Go2 dataset root."""
+"""``python -m seqdeepipc.data.synthetic out=DIR``: write a synthetic Go2 dataset root.
+
+    python -m seqdeepipc.data.synthetic out=DIR [routes=16,5,5] [frames=200] [size=144x256] [seed=S]
+        [workers=N] [realism=none] [effects.EFFECT=on|off] [effects.EFFECT.FIELD=VALUE]
+        [world.PART.FIELD=VALUE] [overwrite=true] [progress=false]
+
+``size`` is the raw image's H x W (rows x columns). ``realism=all`` (the default) or ``none`` switches every
+sensor effect on or off; ``effects.*`` then sets single effects (``effects.close_occlusion=off``,
+``effects.motion_blur.exposure_s=0.016``; with fields of its own, switch an effect with
+``effects.depth_holes.enabled=on``). ``world.*`` sets any field of the world (``world.route.rp_max_spacing_m=30``,
+a pair as ``world.route.map_error_m=[0.5,1.5]``). docs/synthetic.md lists the parts, effects and fields.
+"""
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import json
 import os
-import sys
+from dataclasses import dataclass, field
+from typing import Any, Optional
+
+from omegaconf import MISSING
+
+from seqdeepipc.config import hydra_main, parse_size
+from seqdeepipc.data.synthetic.writer import FRAMES_PER_ROUTE
+from seqdeepipc.errors import InputError
 
 
-def _routes(text: str) -> tuple[int, int, int]:
+@dataclass
+class SyntheticCommand:
+    out: str = MISSING  # the dataset root to write
+    routes: list[int] = field(default_factory=lambda: [16, 5, 5])  # TRAIN,VAL,TEST route counts
+    frames: int = FRAMES_PER_ROUTE  # frames per route (200 = 50 s at 4 Hz)
+    size: str = "144x256"  # the raw images' H x W
+    seed: int = 0  # the worlds' seed
+    workers: Optional[int] = None  # processes; null = every core
+    realism: str = "all"  # all | none: every sensor effect on or off, before effects.* sets single ones
+    effects: dict[str, Any] = field(default_factory=dict)  # EFFECT=on|off, EFFECT.FIELD=VALUE
+    world: dict[str, Any] = field(
+        default_factory=dict
+    )  # PART.FIELD=VALUE (route, campus, teleop, crowd, ...)
+    overwrite: bool = False  # replace an existing dataset at out
+    progress: bool = True  # the progress bar
+
+
+def dotted(options: dict, prefix: str = "") -> list[str]:
+    """``{"route": {"map_error_m": [0.5, 1.5]}}`` -> ``["route.map_error_m=0.5,1.5"]``: the nested keys Hydra
+    made of ``world.route.map_error_m=[0.5,1.5]`` as the world's and the realism's ``KEY=VALUE`` items."""
+    items = []
+    for key, value in options.items():
+        if isinstance(value, dict):
+            items += dotted(value, f"{prefix}{key}.")
+        else:
+            text = ",".join(map(str, value)) if isinstance(value, (list, tuple)) else str(value)
+            items.append(f"{prefix}{key}={'on' if value is True else 'off' if value is False else text}")
+    return items
+
+
+@hydra_main("data.synthetic", schema=SyntheticCommand)
+def main(cfg: SyntheticCommand) -> None:
+    from seqdeepipc.data.synthetic.realism import parse_overrides
+    from seqdeepipc.data.synthetic.writer import SyntheticConfig, generate
+
+    if len(cfg.routes) != 3 or min(cfg.routes) < 0:
+        raise InputError(f"routes={list(cfg.routes)}: expected TRAIN,VAL,TEST non-negative route counts")
+    if cfg.frames < 1:
+        raise InputError(f"frames={cfg.frames}: must be at least 1")
+    h, w = parse_size(cfg.size)
+    if h < 2 or w < 2:
+        raise InputError(f"size={cfg.size!r}: must be at least 2x2")
+    if cfg.realism not in ("all", "none"):
+        raise InputError(f"realism={cfg.realism!r}: expected all or none (effects.EFFECT=on|off sets one)")
     try:
-        parts = tuple(int(v) for v in text.split(","))
-    except ValueError:
-        parts = ()
-    if len(parts) != 3 or min(parts) < 0:
-        raise argparse.ArgumentTypeError(
-            f"--routes expects TRAIN,VAL,TEST non-negative integers, got {text!r}"
-        )
-    return parts  # type: ignore[return-value]
-
-
-def _size(text: str) -> tuple[int, int]:
-    try:
-        w, h = (int(v) for v in text.lower().split("x"))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"--size expects WIDTHxHEIGHT, e.g. 256x144, got {text!r}") from None
-    if w < 2 or h < 2:
-        raise argparse.ArgumentTypeError(f"--size must be at least 2x2, got {text!r}")
-    return w, h
-
-
-def main(argv: list[str] | None = None) -> int:
-    from seqdeepipc.data.synthetic.realism import RealismConfig, parse_overrides
-    from seqdeepipc.data.synthetic.writer import FRAMES_PER_ROUTE, SyntheticConfig, generate
-
-    ap = argparse.ArgumentParser(prog="python -m seqdeepipc.data.synthetic", description=__doc__)
-    ap.add_argument("--out", required=True, help="dataset root to write")
-    ap.add_argument("--routes", type=_routes, default=(16, 5, 5), help="TRAIN,VAL,TEST route counts (16,5,5)")
-    ap.add_argument(
-        "--frames",
-        type=int,
-        default=FRAMES_PER_ROUTE,
-        help=f"frames per route ({FRAMES_PER_ROUTE} = 50 s at 4 Hz)",
-    )
-    ap.add_argument("--size", type=_size, default=(256, 144), help="raw image WIDTHxHEIGHT (256x144)")
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="processes (default: all cores)")
-    ap.add_argument(
-        "--realism",
-        action="append",
-        default=[],
-        metavar="OPTION",
-        help="sensor realism (all on by default): none, all, EFFECT=on|off, EFFECT.FIELD=VALUE; repeatable, "
-        "space-separated; "
-        f"effects: {', '.join(RealismConfig.effects())} (docs/synthetic.md)",
-    )
-    ap.add_argument(
-        "--set",
-        action="append",
-        default=[],
-        metavar="PART.FIELD=VALUE",
-        help="a world option, repeatable, e.g. route.rp_max_spacing_m=40 campus.obstacles_per_100m=4 "
-        "(parts: route, campus, teleop, crowd, gait, kinematics, camera, ...; docs/synthetic.md)",
-    )
-    ap.add_argument("--overwrite", action="store_true", help="replace an existing dataset at --out")
-    ap.add_argument("--no-progress", action="store_true")
-    a = ap.parse_args(argv)
-    if a.frames < 1:
-        ap.error(f"--frames must be at least 1, got {a.frames}")
-    try:
-        config = SyntheticConfig().with_options([part for text in a.set for part in text.split()])
+        config = SyntheticConfig().with_options(dotted(cfg.world))
         config.check()
     except ValueError as e:
-        ap.error(f"--set: {e}")
+        raise InputError(f"world: {e}") from e
     try:
-        realism = parse_overrides([part for text in a.realism for part in text.split()])
+        realism = parse_overrides([cfg.realism, *dotted(cfg.effects)])
         realism.check(config.frame_rate_hz)
     except ValueError as e:
-        ap.error(f"--realism: {e}")
+        raise InputError(f"effects: {e}") from e
     stats = generate(
-        a.out,
-        a.routes,
-        a.frames,
-        a.size,
-        a.seed,
-        a.workers,
-        progress=not a.no_progress,
-        overwrite=a.overwrite,
+        cfg.out,
+        tuple(cfg.routes),
+        cfg.frames,
+        (w, h),
+        cfg.seed,
+        cfg.workers if cfg.workers is not None else os.cpu_count() or 1,
+        progress=cfg.progress,
+        overwrite=cfg.overwrite,
         config=dataclasses.replace(config, realism=realism),
     )
     print(json.dumps(stats))
-    return 0
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    main()

@@ -1,4 +1,5 @@
-"""``python -m seqdeepipc.data.synthetic.map_figure --out DIR``: what a route of the world is made of.
+"""``python -m seqdeepipc.data.synthetic.map_figure out=DIR [seed=S] [split=train] [index=I]``: what a route
+of the world is made of.
 
 Two pictures of one generated route (``make_route_scene`` + ``simulate``, as the generator makes it):
 
@@ -8,19 +9,21 @@ Two pictures of one generated route (``make_route_scene`` + ``simulate``, as the
 - ``sidestep.png``: the camera view (RGB and labels) at the frame where the walk is farthest from the
   lane, i.e. while the operator passes an obstacle on its free side, with the map of that moment beside.
 
-The route is the first of ``--split`` whose walk leaves the lane by the most (a sidestep is what the
-picture is for); ``--index`` picks one instead.
+The route is the first of ``split`` whose walk leaves the lane by the most (a sidestep is what the
+picture is for); ``index`` picks one instead.
 """
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
-import sys
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Optional
 
 import numpy as np
+from omegaconf import MISSING
 
+from seqdeepipc.config import hydra_main
 from seqdeepipc.data.layout import IGNORE_ID, PALETTE, class_index
 from seqdeepipc.data.synthetic.camera import mounted_camera_pose
 from seqdeepipc.data.synthetic.scene import BICYCLE, PERSON, POLE, ROAD
@@ -155,19 +158,21 @@ def draw(seed: int, split: str, index: int | None, frames: int, width: int, out:
     return paths
 
 
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m seqdeepipc.data.synthetic.map_figure", description=__doc__)
-    ap.add_argument("--out", required=True, help="folder for world_map.png and sidestep.png")
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--split", default="train")
-    ap.add_argument("--index", type=int, default=None, help="route index (default: the widest sidestep of 8)")
-    ap.add_argument("--frames", type=int, default=200)
-    ap.add_argument("--width", type=int, default=640, help="render width (height = 9/16 of it)")
-    a = ap.parse_args(argv)
-    for p in draw(a.seed, a.split, a.index, a.frames, a.width, Path(a.out)):
+@dataclass
+class MapFigureConfig:
+    out: str = MISSING  # the folder for world_map.png and sidestep.png
+    seed: int = 0  # the worlds' seed
+    split: str = "train"  # the split whose routes are searched
+    index: Optional[int] = None  # the route index; null = the widest sidestep of the first 8
+    frames: int = 200  # frames of the route
+    width: int = 640  # the render width (the height is 9/16 of it)
+
+
+@hydra_main("data.synthetic.map_figure", schema=MapFigureConfig)
+def main(cfg: MapFigureConfig) -> None:
+    for p in draw(cfg.seed, cfg.split, cfg.index, cfg.frames, cfg.width, Path(cfg.out)):
         print(p)
-    return 0
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    main()

@@ -1,4 +1,5 @@
-"""``python -m seqdeepipc.data.synthetic.preview --out realism.png``: one frame, clean and with each effect.
+"""``python -m seqdeepipc.data.synthetic.preview out=realism.png [seed=S] [frames=N] [width=W]``: one frame,
+clean and with each effect.
 
 The top row is the RGB, the bottom row the depth (range, NaN black; the flicker column shows the range
 error it adds). Each column switches on one realism effect at its configured numbers; the last has all.
@@ -9,13 +10,14 @@ the configured range, which otherwise come at random.
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
-import sys
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from omegaconf import MISSING
 
+from seqdeepipc.config import hydra_main
 from seqdeepipc.data.synthetic.camera import mounted_camera_pose
 from seqdeepipc.data.synthetic.realism import Occluder, SensorRealism, flicker_range
 from seqdeepipc.data.synthetic.writer import SyntheticConfig, make_route_scene, simulate
@@ -121,17 +123,19 @@ def draw(panels: dict, facts: dict, out: Path) -> Path:
     return out
 
 
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m seqdeepipc.data.synthetic.preview", description=__doc__)
-    ap.add_argument("--out", required=True, help="PNG to write")
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--frames", type=int, default=80, help="frames of route train/0 to search for a turn")
-    ap.add_argument("--width", type=int, default=640, help="render width (height = 9/16 of it)")
-    a = ap.parse_args(argv)
-    panels, facts = render_columns(a.seed, (a.width, a.width * 9 // 16), a.frames)
-    print(draw(panels, facts, Path(a.out)))
-    return 0
+@dataclass
+class PreviewConfig:
+    out: str = MISSING  # the PNG to write
+    seed: int = 0  # the world's seed
+    frames: int = 80  # frames of route train/0 to search for a turn
+    width: int = 640  # the render width (the height is 9/16 of it)
+
+
+@hydra_main("data.synthetic.preview", schema=PreviewConfig)
+def main(cfg: PreviewConfig) -> None:
+    panels, facts = render_columns(cfg.seed, (cfg.width, cfg.width * 9 // 16), cfg.frames)
+    print(draw(panels, facts, Path(cfg.out)))
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    main()
