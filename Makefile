@@ -104,17 +104,19 @@ study: $(STAMP)  ## the K study on data/study (make data-study first): STUDY=cpu
 # The evaluation ablation (docs/results.md): the study's test routes written again, clean and with one group
 # of sensor effects each (the same worlds and walks), and every finished cell of SWEEP tested on each, and on
 # the realistic set with the camera inputs blanked (what the heads owe to the camera).
-STUDY_TEST_SETS = "clean|none" "only_occlusion|none close_occlusion=on" "only_depth|none depth_holes=on depth_flicker=on" \
-	"only_photometric|none motion_blur=on auto_exposure=on" "only_gnss|none gnss_float=on gnss_outage=on"
+STUDY_TEST_SETS = "clean|realism=none" "only_occlusion|realism=none effects.close_occlusion=on" \
+	"only_depth|realism=none effects.depth_holes=on effects.depth_flicker=on" \
+	"only_photometric|realism=none effects.motion_blur=on effects.auto_exposure=on" \
+	"only_gnss|realism=none effects.gnss_float=on effects.gnss_outage=on"
 study-test-sets: $(STAMP)  ## test every finished cell of SWEEP=<sweep dir> (default: newest) on the study's test routes clean / one effect group each
-	@sets="real=$(STUDY_DATA) blank_camera=$(STUDY_DATA)@blank_camera"; for spec in $(STUDY_TEST_SETS); do name=$${spec%%|*}; opts=$${spec#*|}; \
-	  test -f $(STUDY_DATA)-$$name/dataset.yml || $(PY) -m seqdeepipc.data.synthetic --out $(STUDY_DATA)-$$name \
-	    --routes 0,0,$(lastword $(subst $(comma), ,$(STUDY_ROUTES))) --realism "$$opts" || exit 1; \
-	  sets="$$sets $$name=$(STUDY_DATA)-$$name"; done; \
-	$(PY) -m seqdeepipc.study.test_sets $(or $(SWEEP),$$(ls -1dt logs/sweeps/*/ | head -1)) $$sets $(ARGS)
+	@sets="sets.real=$(STUDY_DATA) sets.blank_camera=$(STUDY_DATA)@blank_camera"; for spec in $(STUDY_TEST_SETS); do name=$${spec%%|*}; opts=$${spec#*|}; \
+	  test -f $(STUDY_DATA)-$$name/dataset.yml || $(PY) -m seqdeepipc.data.synthetic out=$(STUDY_DATA)-$$name \
+	    routes=0,0,$(lastword $(subst $(comma), ,$(STUDY_ROUTES))) $$opts || exit 1; \
+	  sets="$$sets sets.$$name=$(STUDY_DATA)-$$name"; done; \
+	$(PY) -m seqdeepipc.study.test_sets sweep_dir=$(or $(SWEEP),$$(ls -1dt logs/sweeps/*/ | head -1)) $$sets $(ARGS)
 
 study-closed-loop: $(STAMP)  ## closed-loop score of every finished cell of SWEEP=logs/sweeps/<id> (default: newest), then the tables
-	$(PY) -m seqdeepipc.study.closed_loop_cells $(or $(SWEEP),$$(ls -1dt logs/sweeps/*/ | head -1)) $(ARGS)
+	$(PY) -m seqdeepipc.study.closed_loop_cells sweep_dir=$(or $(SWEEP),$$(ls -1dt logs/sweeps/*/ | head -1)) $(ARGS)
 	$(MAKE) --no-print-directory compare SWEEP=$(or $(SWEEP),$$(ls -1dt logs/sweeps/*/ | head -1))
 
 compare: $(STAMP)  ## the tables again: SWEEP=logs/sweeps/<id> | PARENT=<run id> | EXPERIMENT=<name> (default: newest sweep)
@@ -174,7 +176,7 @@ endif
 # comparison.md and the demo run. One worker: uvicorn's extra workers died while starting on a loaded 2-core box.
 ui: $(STAMP)  ## the MLflow UI on the project's store, bound to 127.0.0.1 (PORT=5000); prints the direct links first
 	@mkdir -p logs/mlflow
-	@$(PY) -m seqdeepipc.study.ui_links --tracking-uri sqlite:///$(CURDIR)/logs/mlflow/mlflow.db --port $(PORT)
+	@$(PY) -m seqdeepipc.study.ui_links tracking_uri=sqlite:///$(CURDIR)/logs/mlflow/mlflow.db port=$(PORT)
 	$(PY) -m mlflow ui --backend-store-uri sqlite:///$(CURDIR)/logs/mlflow/mlflow.db --host 127.0.0.1 --port $(PORT) --workers 1
 
 .PHONY: ui-check

@@ -9,8 +9,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from seqdeepipc import cli
 from seqdeepipc.compare.collect import SUMMARY_ROUTES
-from seqdeepipc.study.test_sets import DEFAULT_METRICS, main, parse_sets
+from seqdeepipc.study.test_sets import DEFAULT_METRICS, EvalSetsConfig, main, parse_sets
 
 # 8 routes of 5 frames: the paired test flips whole routes (8 allow p down to 2 / 2^8)
 FRAMES = [(f"r{k // 5:02d}", f"{k:06d}") for k in range(5, 45)]
@@ -51,7 +52,8 @@ def test_the_k_difference_per_test_set_is_the_seed_mean_difference_on_shared_fra
             }
             values[(k, seed)] = v
             _cell(sweep, "seq_deepipc", k, seed, v)
-    assert main([str(sweep), *(f"{n}={p}" for n, p in roots.items()), "--n-perm", "2000"]) == 0  # clean first
+    sets = {n: str(p) for n, p in roots.items()}  # clean first
+    assert main(EvalSetsConfig(sweep_dir=str(sweep), sets=sets, n_perm=2000)) == 0
     rows = list(csv.DictReader((sweep / "test_sets.csv").open()))
     real = next(r for r in rows if r["test_set"] == "real" and r["metric"] == "ctrl_mae")
     k3 = (values[(3, 0)]["real"][-38:] + values[(3, 1)]["real"][-38:]) / 2  # the 38 frames K=3 has
@@ -75,8 +77,21 @@ def test_the_k_difference_per_test_set_is_the_seed_mean_difference_on_shared_fra
     assert md.count("| seq_deepipc | 1 | real |") == len(DEFAULT_METRICS)
 
 
-def test_test_sets_are_named_roots_with_test_routes(tmp_path):
-    with pytest.raises(ValueError, match="expected NAME=DATASET_ROOT"):
-        parse_sets(["data/study-clean"])
+def test_test_sets_are_named_roots_with_test_routes(tmp_path, capsys):
+    with pytest.raises(ValueError, match="sets.data/study-clean: expected sets.NAME=DATASET_ROOT"):
+        parse_sets({"data/study-clean": "x"})
+    with pytest.raises(ValueError, match="no test set given: pass sets.NAME=DATASET_ROOT"):
+        parse_sets({})
     with pytest.raises(FileNotFoundError, match="test set clean: .* has no test_routes/ folder"):
-        parse_sets([f"clean={tmp_path}"])
+        parse_sets({"clean": str(tmp_path)})
+    (tmp_path / "test_routes").mkdir()
+    argv = [f"sweep_dir={tmp_path}", f"sets.clean={tmp_path}", f"sets.blank_camera={tmp_path}@blank_camera"]
+    for bad, message in (
+        (["seq=1,2,3"], "seq=[1, 2, 3]: expected the two K to compare"),
+        (["reference=real"], "reference=real: not one of the test sets ['clean', 'blank_camera']"),
+        ([f"sets.x={tmp_path}@nope"], "test set x: probe 'nope' is not one of"),
+        (["n_perm=many"], "n_perm=many: Value 'many' of type 'str' could not be converted to Integer"),
+    ):
+        assert cli.run("study.test_sets", [*argv, *bad]) == 2
+        (line,) = capsys.readouterr().err.splitlines()
+        assert line.startswith("seqdeepipc.study.test_sets: error: ") and message in line, line

@@ -231,12 +231,14 @@ def test_closed_loop_cells_finds_the_finished_cells_without_a_score(tmp_path):
 
 @pytest.mark.slow
 def test_closed_loop_cells_adds_the_scores_to_a_finished_cell(synthetic_root, tmp_path):
-    from seqdeepipc.study.closed_loop_cells import main as cells_main
+    from seqdeepipc import cli
 
     cell = tmp_path / "sweep" / "aim_mt-K1-s0"
     train(make_cfg(synthetic_root, cell, "model=aim_mt", "seq=1", "logger=none"))
     before = json.loads((cell / "result.json").read_text())["metrics"]
-    assert cells_main([str(cell.parent), "episodes=1", "torch_threads=1"]) == 0
+    assert (
+        cli.run("study.closed_loop_cells", [f"sweep_dir={cell.parent}", "episodes=1", "torch_threads=1"]) == 0
+    )
     after = json.loads((cell / "result.json").read_text())["metrics"]
     assert {k: v for k, v in after.items() if not k.startswith("test/cl_")} == before
     assert 0.0 <= after["test/cl_completion"] <= 100.0 and "test/cl_score" in after

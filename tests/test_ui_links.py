@@ -12,9 +12,9 @@ import pytest
 from omegaconf import OmegaConf
 
 import fake_data
+from seqdeepipc import cli
 from seqdeepipc.compare.publish import log_to_parent
 from seqdeepipc.data.datamodule import Go2DataModule
-from seqdeepipc.study.ui_links import main as ui_links_main
 from seqdeepipc.training import tracking, ui_links
 
 BASE = "http://127.0.0.1:5000"
@@ -155,7 +155,7 @@ def test_print_run_links_prints_the_links_and_survives_a_bad_run(store, capsys, 
 
 
 def test_cli_prints_the_links(store, capsys):
-    assert ui_links_main(["--tracking-uri", store["uri"], "--port", "5002"]) == 0
+    assert cli.run("study.ui_links", [f"tracking_uri={store['uri']}", "port=5002"]) == 0
     lines = capsys.readouterr().out.splitlines()
     assert lines[0] == "MLflow UI (http://127.0.0.1:5002):"
     assert lines[1].split() == [

@@ -1,20 +1,26 @@
-"""``python -m seqdeepipc.study.closed_loop_cells SWEEP_DIR``: the closed-loop score of every finished cell.
+"""``python -m seqdeepipc.study.closed_loop_cells sweep_dir=DIR [redo=true] [CLOSED-LOOP OVERRIDE ...]``: the
+closed-loop score of every finished cell.
 
 A sweep run without ``closed_loop=true`` has no closed-loop columns. This exports each finished cell's
 best checkpoint and walks it through the test routes of the data it was trained on, exactly as
 ``closed_loop=true`` would have at the end of the job (:mod:`seqdeepipc.closed_loop.checkpoint`). It then
 adds the ``test/cl_*`` metrics to the cell's ``result.json``, so ``python -m seqdeepipc.compare`` shows them.
-Cells that already have them are skipped, so it can run while a sweep is still going and again after.
+Cells that already have them are skipped (``redo=true`` scores them again), so it can run while a sweep is
+still going and again after. Every other ``key=value`` argument is a closed-loop override for every cell
+(``episodes=10``, docs/closed_loop.md).
 """
 
 from __future__ import annotations
 
-import argparse
 import json
-import sys
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import ClassVar
 
-from omegaconf import OmegaConf
+from omegaconf import MISSING, OmegaConf
+
+from seqdeepipc.config import hydra_main
+from seqdeepipc.errors import InputError
 
 RESULT = "result.json"
 
@@ -48,28 +54,26 @@ def score_cell(cell: Path, overrides: list[str]) -> dict[str, float]:
     return metrics
 
 
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m seqdeepipc.study.closed_loop_cells", description=__doc__)
-    ap.add_argument("sweep_dir", type=Path, help="a sweep folder (logs/sweeps/<id>)")
-    ap.add_argument(
-        "--redo", action="store_true", help="score cells that already have a closed-loop score again"
-    )
-    ap.add_argument(
-        "overrides",
-        nargs="*",
-        help="closed-loop overrides for every cell, e.g. episodes=10 (docs/closed_loop.md)",
-    )
-    a = ap.parse_args(argv)
-    if not a.sweep_dir.is_dir():
-        ap.error(f"{a.sweep_dir}: not a folder")
-    cells = pending_cells(a.sweep_dir, a.redo)
-    print(f"{a.sweep_dir}: {len(cells)} cell(s) to score")
+@dataclass
+class CellsConfig:
+    PASSTHROUGH: ClassVar[str] = "closed_loop"  # every other key=value argument: a closed-loop override
+    sweep_dir: str = MISSING  # a sweep folder (logs/sweeps/<id>)
+    redo: bool = False  # score cells that already have a closed-loop score again
+    closed_loop: list[str] = field(default_factory=list)  # overrides of python -m seqdeepipc.closed_loop
+
+
+@hydra_main("study.closed_loop_cells", schema=CellsConfig)
+def main(cfg: CellsConfig) -> None:
+    sweep_dir = Path(cfg.sweep_dir)
+    if not sweep_dir.is_dir():
+        raise InputError(f"sweep_dir={sweep_dir}: not a folder")
+    cells = pending_cells(sweep_dir, cfg.redo)
+    print(f"{sweep_dir}: {len(cells)} cell(s) to score")
     for n, cell in enumerate(cells, 1):
-        metrics = score_cell(cell, a.overrides)
+        metrics = score_cell(cell, list(cfg.closed_loop))
         scores = ", ".join(f"{k.removeprefix('test/')} {v:.1f}" for k, v in metrics.items())
         print(f"[{n}/{len(cells)}] {cell.name}: {scores}", flush=True)
-    return 0
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    main()

@@ -18,12 +18,14 @@ those of the training config (``profile=quick``, K = 1), the same as the learnin
 from __future__ import annotations
 
 import math
-import sys
+from dataclasses import dataclass, field
+from typing import ClassVar
 
 import numpy as np
 import torch
 from tqdm import tqdm
 
+from seqdeepipc.config import hydra_main
 from seqdeepipc.navigation import geo
 
 LANE_AHEAD_M = (1.0, 2.5, 5.0, 8.0)
@@ -107,11 +109,15 @@ def run(overrides: list[str]) -> dict[str, dict[str, float]]:
     return {"no-camera trees": route_only.compute(), "trees that see the scene": seeing.compute()}
 
 
-def main(argv: list[str]) -> int:
-    if any(a in ("-h", "--help") for a in argv):
-        print(__doc__.strip())
-        return 0
-    scores = run(argv)
+@dataclass
+class ProbeConfig:
+    PASSTHROUGH: ClassVar[str] = "train"  # every key=value argument: an override of the training config
+    train: list[str] = field(default_factory=list)  # overrides of seq=1 profile=quick (data.root=..., ...)
+
+
+@hydra_main("study.scene_probe", schema=ProbeConfig)
+def main(cfg: ProbeConfig) -> None:
+    scores = run(list(cfg.train))
     base = scores["no-camera trees"]
     print("| trees | wp_mae | ctrl_mae |\n|---|---:|---:|")
     for name, s in scores.items():
@@ -120,8 +126,7 @@ def main(argv: list[str]) -> int:
             for m in ("wp_mae", "ctrl_mae")
         ]
         print(f"| {name} | " + " | ".join(cells) + " |")
-    return 0
 
 
 if __name__ == "__main__":
-    raise SystemExit(main(sys.argv[1:]))
+    main()

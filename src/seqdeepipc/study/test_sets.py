@@ -1,36 +1,41 @@
-"""``python -m seqdeepipc.study.test_sets SWEEP_DIR NAME=ROOT [NAME=ROOT ...]``: a sweep's cells on other test sets.
+"""``python -m seqdeepipc.study.test_sets sweep_dir=DIR sets.NAME=ROOT [sets.NAME=ROOT ...]``: a sweep's cells
+on other test sets.
 
 Each finished cell's best checkpoint is tested (``python -m seqdeepipc.evaluate``) on the test routes of
 every dataset ``ROOT``, into ``<cell>/test_sets/<NAME>/`` (skipped when already there). The point is an
 evaluation ablation: the same worlds and walks written with different sensor-realism options
 (``make data DATA=data/study-clean ROUTES=0,0,5 REALISM=none``) show which imperfection a longer
-sequence copes with. Then, per model and test set, the K = ``k_hi`` cells are compared with the K =
-``k_lo`` cells: the mean difference over the test frames both have (each K's per-frame values averaged
+sequence copes with. Then, per model and test set, the cells of the second K of ``seq=LOW,HIGH`` (1,3)
+are compared with those of the first: the mean difference over the test frames both have (each K's per-frame values averaged
 over its seeds first) and a paired sign-flip test over the test routes (per-route mean differences:
 frames of a route are correlated in time, so whole routes are flipped; with R routes the smallest p is
-2 / 2^R). Each set is also compared with the reference set (``--reference``, the first one by default),
+2 / 2^R). Each set is also compared with the reference set (``reference=``, the first one by default),
 per model and K, in the same way. The results go to ``<SWEEP_DIR>/test_sets.md``, ``test_sets.csv``
 and ``test_sets.png`` (K) and ``test_sets_vs_<reference>.csv``.
 
-``NAME=ROOT@blank_camera`` tests on ROOT with the camera inputs blanked (``seqdeepipc.training.probes``):
+``sets.NAME=ROOT@blank_camera`` tests on ROOT with the camera inputs blanked (``seqdeepipc.training.probes``):
 against the set as written, it shows what each head owes to the camera.
 """
 
 from __future__ import annotations
 
-import argparse
 import csv
 import json
 import subprocess
 import sys
 from collections import defaultdict
+from collections.abc import Mapping
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import NamedTuple
+from typing import NamedTuple, Optional
 
 import numpy as np
+from omegaconf import MISSING
 
 from seqdeepipc.compare import stats
 from seqdeepipc.compare.collect import FRAME_CSV, read_frame_csv
+from seqdeepipc.config import hydra_main
+from seqdeepipc.errors import InputError
 from seqdeepipc.training.probes import PROBES
 
 RESULT = "result.json"
@@ -42,21 +47,34 @@ class EvalSet(NamedTuple):
     probe: str | None  # an evaluation probe (``training.probes``), None for the frames as written
 
 
-def parse_sets(items: list[str]) -> dict[str, EvalSet]:
-    """``NAME=ROOT`` or ``NAME=ROOT@PROBE`` (e.g. ``blank_camera=data/study@blank_camera``)."""
+@dataclass
+class EvalSetsConfig:
+    sweep_dir: str = MISSING  # a sweep folder (logs/sweeps/<id>)
+    sets: dict[str, str] = field(
+        default_factory=dict
+    )  # NAME: ROOT or ROOT@PROBE, in order (the first: the reference)
+    metrics: list[str] = field(
+        default_factory=lambda: list(DEFAULT_METRICS)
+    )  # the per-frame columns compared
+    seq: list[int] = field(default_factory=lambda: [1, 3])  # the two K compared, LOW,HIGH
+    reference: Optional[str] = None  # the test set the others are compared with; null = the first
+    n_perm: int = 10_000  # sign flips per paired test
+
+
+def parse_sets(specs: Mapping[str, str]) -> dict[str, EvalSet]:
+    """``{NAME: ROOT}`` or ``{NAME: ROOT@PROBE}`` (e.g. ``sets.blank_camera=data/study@blank_camera``)."""
     sets = {}
-    for item in items:
-        name, sep, spec = item.partition("=")
-        if not sep or not name.isidentifier():
-            raise ValueError(f"test set {item!r}: expected NAME=DATASET_ROOT with NAME a plain word")
-        root, _, probe = spec.partition("@")
+    for name, spec in specs.items():
+        if not name.isidentifier():
+            raise InputError(f"sets.{name}: expected sets.NAME=DATASET_ROOT with NAME a plain word")
+        root, _, probe = str(spec).partition("@")
         if probe and probe not in PROBES:
-            raise ValueError(f"test set {name}: probe {probe!r} is not one of {list(PROBES)}")
+            raise InputError(f"test set {name}: probe {probe!r} is not one of {list(PROBES)}")
         if not (Path(root) / "test_routes").is_dir():
             raise FileNotFoundError(f"test set {name}: {root} has no test_routes/ folder")
         sets[name] = EvalSet(Path(root).resolve(), probe or None)
     if not sets:
-        raise ValueError("no test set given: pass NAME=DATASET_ROOT")
+        raise InputError("no test set given: pass sets.NAME=DATASET_ROOT")
     return sets
 
 
@@ -233,41 +251,36 @@ def draw(rows: list[dict], k_lo: int, k_hi: int, out: Path) -> None:
     plt.close(fig)
 
 
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m seqdeepipc.study.test_sets", description=__doc__)
-    ap.add_argument("sweep_dir", type=Path, help="a sweep folder (logs/sweeps/<id>)")
-    ap.add_argument("sets", nargs="+", metavar="NAME=ROOT", help="a name and a dataset root, [@PROBE]")
-    ap.add_argument("--metrics", default=",".join(DEFAULT_METRICS), help="per-frame columns to compare")
-    ap.add_argument("--k", default="1,3", help="the two sequence lengths to compare, LOW,HIGH (1,3)")
-    ap.add_argument("--reference", help="the test set the others are compared with (default: the first)")
-    ap.add_argument("--n-perm", type=int, default=10_000)
-    a = ap.parse_args(argv)
-    try:
-        sets = parse_sets(a.sets)
-        k_lo, k_hi = (int(v) for v in a.k.split(","))
-        reference = a.reference or next(iter(sets))
-        if reference not in sets:
-            raise ValueError(f"--reference {reference}: not one of the test sets {list(sets)}")
-    except (ValueError, FileNotFoundError) as e:
-        ap.error(str(e))
-    cells = finished_cells(a.sweep_dir)
+@hydra_main("study.test_sets", schema=EvalSetsConfig)
+def main(cfg: EvalSetsConfig) -> int:
+    sweep_dir = Path(cfg.sweep_dir)
+    sets = parse_sets(cfg.sets)
+    if len(cfg.seq) != 2:
+        raise InputError(f"seq={list(cfg.seq)}: expected the two K to compare, LOW,HIGH (e.g. seq=1,3)")
+    k_lo, k_hi = cfg.seq
+    reference = cfg.reference or next(iter(sets))
+    if reference not in sets:
+        raise InputError(f"reference={reference}: not one of the test sets {list(sets)}")
+    if not sweep_dir.is_dir():
+        raise InputError(f"sweep_dir={sweep_dir}: no such folder")
+    cells = finished_cells(sweep_dir)
     from tqdm import tqdm
 
     for cell in tqdm(cells, desc="cells", unit="cell"):
         for name, test_set in sets.items():
             evaluate_cell(cell, name, test_set)
-    metrics, names = tuple(a.metrics.split(",")), list(sets)
-    found = collect(a.sweep_dir, names, metrics)
-    k_rows = compare_k(found, names, metrics, k_lo, k_hi, a.n_perm)
-    set_rows = compare_sets(found, names, metrics, reference, a.n_perm)
+    metrics, names = tuple(cfg.metrics), list(sets)
+    found = collect(sweep_dir, names, metrics)
+    k_rows = compare_k(found, names, metrics, k_lo, k_hi, cfg.n_perm)
+    set_rows = compare_sets(found, names, metrics, reference, cfg.n_perm)
     if not k_rows:
-        print(f"{a.sweep_dir}: no model has finished cells at both K={k_lo} and K={k_hi}")
+        print(f"{sweep_dir}: no model has finished cells at both K={k_lo} and K={k_hi}")
     if not k_rows and not set_rows:
         return 1
-    for path in write_outputs(a.sweep_dir, k_rows, set_rows, k_lo, k_hi, reference):
+    for path in write_outputs(sweep_dir, k_rows, set_rows, k_lo, k_hi, reference):
         print(f"wrote {path}")
     return 0
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    main()

@@ -1,6 +1,6 @@
 """Print direct links into the MLflow UI that open on the runs, not on MLflow 3's GenAI pages.
 
-    python -m seqdeepipc.study.ui_links [--tracking-uri URI] [--ui http://127.0.0.1:5000] [--experiment NAME]
+    python -m seqdeepipc.study.ui_links [tracking_uri=URI] [ui=http://127.0.0.1:5000] [port=5000] [experiment=NAME]
 
 prints the runs table of the experiment, the newest sweep's parent run and the newest demo run;
 ``make ui`` prints them before it starts the server. The links themselves: :mod:`seqdeepipc.training.ui_links`.
@@ -8,9 +8,10 @@ prints the runs table of the experiment, the newest sweep's parent run and the n
 
 from __future__ import annotations
 
-import argparse
-import sys
+from dataclasses import dataclass
+from typing import Optional
 
+from seqdeepipc.config import hydra_main
 from seqdeepipc.training.ui_links import (
     DEFAULT_EXPERIMENT,
     DEFAULT_PORT,
@@ -21,20 +22,20 @@ from seqdeepipc.training.ui_links import (
 )
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(
-        prog="python -m seqdeepipc.study.ui_links", description=__doc__.split("\n")[0]
-    )
-    parser.add_argument("--tracking-uri", default=None, help="default: <cwd or $SEQDEEPIPC_ROOT>/logs/mlflow")
-    parser.add_argument("--ui", default=None, help="the UI's base URL (default: http://127.0.0.1:PORT)")
-    parser.add_argument("--port", type=int, default=DEFAULT_PORT, help="the port of a local UI")
-    parser.add_argument("--experiment", default=DEFAULT_EXPERIMENT)
-    args = parser.parse_args(argv)
-    uri = args.tracking_uri or default_tracking_uri()
-    base = args.ui or ui_base(uri, args.port)
-    print(format_links(links(uri, base, args.experiment), f"MLflow UI ({base})"), flush=True)
-    return 0
+@dataclass
+class LinksConfig:
+    tracking_uri: Optional[str] = None  # the MLflow store; null = <cwd or $SEQDEEPIPC_ROOT>/logs/mlflow
+    ui: Optional[str] = None  # the UI's base URL; null = http://127.0.0.1:<port>
+    port: int = DEFAULT_PORT  # the port of a local UI
+    experiment: str = DEFAULT_EXPERIMENT  # the experiment whose runs table opens
+
+
+@hydra_main("study.ui_links", schema=LinksConfig)
+def main(cfg: LinksConfig) -> None:
+    uri = cfg.tracking_uri or default_tracking_uri()
+    base = cfg.ui or ui_base(uri, cfg.port)
+    print(format_links(links(uri, base, cfg.experiment), f"MLflow UI ({base})"), flush=True)
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    main()
