@@ -183,7 +183,7 @@ ui: $(STAMP)  ## the MLflow UI on the project's store, bound to 127.0.0.1 (PORT=
 ui-check: $(STAMP)  ## headless Chromium opens the printed UI links on a tiny store; screenshots into docs/figures/
 	@test -x /usr/bin/chromium || { echo "ui-check needs Chromium: apt-get install -y chromium chromium-driver"; exit 1; }
 	$(PIP) install --disable-pip-version-check -q -c constraints/tested.txt -e '.[ui]'
-	$(PY) -m seqdeepipc.ui_check --out docs/figures $(ARGS)
+	$(PY) -m seqdeepipc.ui_check out=docs/figures $(ARGS)
 
 bench: $(STAMP)  ## speed benchmarks (results in bench/)
 	$(PY) -m seqdeepipc.bench out=bench $(ARGS)

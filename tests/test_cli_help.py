@@ -31,6 +31,7 @@ MAIN_OPTIONS = {
     "seqdeepipc.export": ["ckpt_path", "format"],
     "seqdeepipc.sweep": ["model", "seq"],  # the training config's help (a sweep is train -m)
     "seqdeepipc.info": ["json"],
+    "seqdeepipc.ui_check": ["out", "chromium", "keep", "timeout"],
     "seqdeepipc.data.check": ["root", "stats", "quick", "full", "workers"],
     "seqdeepipc.data.pack": ["root", "size", "workers", "float16", "seq", "check", "training config"],
     "seqdeepipc.data.synthetic": ["out", "routes", "frames", "size", "realism", "effects", "world"],

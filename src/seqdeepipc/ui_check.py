@@ -1,6 +1,6 @@
 """``make ui-check``: open the printed MLflow UI links in a real headless Chromium and screenshot them.
 
-    python -m seqdeepipc.ui_check [--out docs/figures] [--chromium /usr/bin/chromium] [--keep DIR]
+    python -m seqdeepipc.ui_check [out=docs/figures] [chromium=/usr/bin/chromium] [keep=DIR] [timeout=240]
 
 1. Builds a tiny store in a temporary folder the way a sweep and a demo leave one: a parent run
    ``kind=sweep`` with eight child runs (two models x K = 1, 3 x two seeds; params, tags, test metrics,
@@ -12,7 +12,7 @@
 3. In a new, empty browser profile (so nothing remembered selects the mode): the runs-table link must
    show the runs table (the sweep's parent run, its children once expanded, the Dataset column), not
    the GenAI start page; the sweep link must show the parent run's ``comparison/comparison.md``; the demo
-   link the demo run. Screenshots: ``mlflow_runs_table.png`` and ``mlflow_parent_run.png`` in ``--out``.
+   link the demo run. Screenshots: ``mlflow_runs_table.png`` and ``mlflow_parent_run.png`` in ``out``.
 
 Playwright drives Debian's Chromium (``executable_path``; Playwright downloads no browser here). It needs
 the ``ui`` extra (``pip install -e '.[ui]'``) and ``apt-get install chromium``.
@@ -20,7 +20,6 @@ the ``ui`` extra (``pip install -e '.[ui]'``) and ``apt-get install chromium``.
 
 from __future__ import annotations
 
-import argparse
 import contextlib
 import json
 import os
@@ -33,13 +32,16 @@ import time
 import urllib.request
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Optional
 
 import numpy as np
 
+from seqdeepipc.config import hydra_main
 from seqdeepipc.nets.registry import get_spec, list_models, proposed_model
 from seqdeepipc.training import tracking, ui_links
 
 CHROMIUM = "/usr/bin/chromium"
+TIMEOUT_S = 240.0  # seconds each page may take
 # Chromium in a closed network: no sandbox as root, no GPU, and none of the background connections
 # (updates, sync, QUIC probes) that would be refused many at a time.
 CHROMIUM_FLAGS = (
@@ -297,7 +299,7 @@ def _expand_children(page, url: str, timeout_ms: float, shots: Path) -> None:
 
 
 def run_check(
-    out: Path, chromium: str = CHROMIUM, keep: Path | None = None, timeout_s: float = 240.0
+    out: Path, chromium: str = CHROMIUM, keep: Path | None = None, timeout_s: float = TIMEOUT_S
 ) -> dict:
     """The whole check; returns the links, the server's start-up time and the seconds per page."""
     if not (Path(chromium).is_file() and os.access(chromium, os.X_OK)):
@@ -325,15 +327,18 @@ def run_check(
             str(out / "mlflow_parent_run.png")]}  # fmt: skip
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m seqdeepipc.ui_check", description=__doc__.split("\n")[0])
-    parser.add_argument("--out", type=Path, default=Path("docs/figures"), help="where the screenshots go")
-    parser.add_argument("--chromium", default=CHROMIUM)
-    parser.add_argument("--keep", type=Path, default=None, help="build the store here and keep it")
-    parser.add_argument("--timeout", type=float, default=240.0, help="seconds each page may take")
-    args = parser.parse_args(argv)
+@dataclass
+class UICheckConfig:
+    out: str = "docs/figures"  # where the screenshots go
+    chromium: str = CHROMIUM  # the browser Playwright drives
+    keep: Optional[str] = None  # build the store in this folder and keep it; null = a temporary one
+    timeout: float = TIMEOUT_S  # seconds each page may take
+
+
+@hydra_main("ui_check", schema=UICheckConfig)
+def main(cfg: UICheckConfig) -> int:
     try:
-        report = run_check(args.out, args.chromium, args.keep, args.timeout)
+        report = run_check(Path(cfg.out), cfg.chromium, Path(cfg.keep) if cfg.keep else None, cfg.timeout)
     except UICheckError as err:
         print(f"ui-check FAILED: {err}", file=sys.stderr)
         return 1
@@ -343,4 +348,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    main()
