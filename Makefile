@@ -148,28 +148,31 @@ else
 		paths.log_dir=$(CURDIR)/logs mlflow=false format=torchscript $(EXPORT_OPTIONS) $(CHECK_RUNTIMES) $(ARGS)
 endif
 
-# The onboard runtime with torch + numpy only: .venv-runtime-<TORCH> (pip install torch==TORCH numpy, then
-# this package --no-deps, not editable) runs a route through the Navigator and must reproduce the project
-# venv's outputs with no training-stack module imported. Default: a fresh Seq-DeepIPC exported here and
-# one synthetic route; or ARTIFACT=dir ROUTE=route_dir.
+# The onboard runtime on the robot's install: .venv-runtime-<TORCH> (pip install torch==TORCH numpy pyyaml
+# opencv-python-headless, then this package --no-deps, not editable) runs a route through the Navigator and
+# must reproduce the project venv's outputs with no training-stack module imported, nor installed
+# (minimal=true). Default: a fresh Seq-DeepIPC exported here and one synthetic route
+# (python -m seqdeepipc.export.selfcheck); or ARTIFACT=dir ROUTE=route_dir.
 RT_TORCH ?= $(or $(TORCH),2.13.0)
 RT_VENV  := .venv-runtime-$(RT_TORCH)
+RT_PKGS  := numpy pyyaml opencv-python-headless
+RT_SIZE  := 32x64
 RT_DIR   ?= logs/runtime-check
 RT_ART    = $(or $(ARTIFACT),$(RT_DIR)/artifact)
 RT_ROUTE  = $(or $(ROUTE),$(RT_DIR)/data/test_routes/r00_sunny)
 
-runtime-check: $(STAMP)  ## the runtime in a venv with torch + numpy only: make runtime-check [TORCH=2.13.0] [ARTIFACT=dir ROUTE=dir]
+runtime-check: $(STAMP)  ## the runtime in a venv with torch, numpy, PyYAML and OpenCV only: make runtime-check [TORCH=2.13.0] [ARTIFACT=dir ROUTE=dir]
 	test -x $(RT_VENV)/bin/python || python3 -m venv $(RT_VENV)
-	$(RT_VENV)/bin/pip install -q torch==$(RT_TORCH) numpy
+	$(RT_VENV)/bin/pip install -q torch==$(RT_TORCH) $(RT_PKGS)
 	$(RT_VENV)/bin/pip install -q --no-deps --force-reinstall .
 ifeq ($(ARTIFACT),)
-	$(PY) -m seqdeepipc.runtime.selfcheck prepare $(RT_DIR)
+	$(PY) -m seqdeepipc.export.selfcheck out=$(RT_DIR) input_size=$(RT_SIZE)
 	$(PY) -m seqdeepipc.export ckpt_path=$(RT_DIR)/net.pt out_dir=$(RT_DIR)/artifact format=torchscript \
-		mlflow=false net_file.input_size=[32,64] net_file.frame_rate_hz=4.0 $(ARGS)
+		mlflow=false net_file.input_size=[$(subst x,$(comma),$(RT_SIZE))] net_file.frame_rate_hz=4.0 $(ARGS)
 endif
 	$(PY) -m seqdeepipc.runtime.selfcheck record $(RT_ART) $(RT_ROUTE) $(RT_DIR)/reference.json
 	cd /tmp && $(CURDIR)/$(RT_VENV)/bin/python -I -m seqdeepipc.runtime.selfcheck check $(abspath $(RT_ART)) \
-		$(abspath $(RT_ROUTE)) $(CURDIR)/$(RT_DIR)/reference.json out=$(CURDIR)/$(RT_DIR)/result-$(RT_TORCH).json
+		$(abspath $(RT_ROUTE)) $(CURDIR)/$(RT_DIR)/reference.json out=$(CURDIR)/$(RT_DIR)/result-$(RT_TORCH).json minimal=true
 	$(PY) -m seqdeepipc.runtime.portability $(RT_ART) $(CURDIR)/$(RT_VENV)/bin/python
 
 # MLflow 3 opens an experiment on its GenAI page; the printed links open the runs table, the newest sweep's

@@ -1,6 +1,7 @@
-"""The runtime on a robot install: route files without PyYAML, frames without OpenCV, clear errors for
-bad artifacts (hash, truncation, foreign file, a newer torch's file), the self-check's comparison and
-the measured portability record. ``make runtime-check`` itself runs in the slow test at the end.
+"""The runtime on the robot's install (torch, numpy, PyYAML, OpenCV): route files and PNG frames read as
+the data side reads them, with clear errors naming a bad file; clear errors for bad artifacts (hash,
+truncation, foreign file, a newer torch's file), the self-check's comparison and the measured
+portability record. ``make runtime-check`` itself runs in the slow test at the end.
 """
 
 from __future__ import annotations
@@ -8,29 +9,28 @@ from __future__ import annotations
 import copy
 import json
 import math
+import re
 import shutil
-import struct
 import subprocess
 import sys
 import zipfile
-import zlib
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
-import yaml
 
+from seqdeepipc.errors import InputError, input_error
 from seqdeepipc.runtime import load_artifact, read_route_file
 from seqdeepipc.runtime.artifact import ArtifactLoadError
-from seqdeepipc.runtime.miniyaml import YamlSubsetError, loads, read_yaml_file
-from seqdeepipc.runtime.png import PngError, decode_png
+from seqdeepipc.runtime.files import read_rgb, read_yaml_file
 from test_export import exported
 
 REPO = Path(__file__).resolve().parents[1]
 
 
 def same(a, b) -> bool:
-    """Equal values and types, NaN equal to NaN (what yaml.safe_load gives vs the subset reader)."""
+    """Equal values and types, NaN equal to NaN."""
     if isinstance(a, float) and isinstance(b, float):
         return (math.isnan(a) and math.isnan(b)) or a == b
     if type(a) is not type(b):
@@ -42,67 +42,43 @@ def same(a, b) -> bool:
     return a == b
 
 
-# ------------------------------------------------------------------------------------------ YAML subset
-def test_subset_reader_equals_pyyaml_on_every_synthetic_file(synthetic_root):
+# ------------------------------------------------------------------------------------------------ YAML
+def test_yaml_reader_equals_the_data_side_on_every_synthetic_file(synthetic_root):
+    from seqdeepipc.data import layout
+
     files = sorted(synthetic_root.rglob("*.yml"))
     kinds = {p.name == "dataset.yml" for p in files} | {"routepoint" in p.name for p in files}
     assert len(files) > 100 and kinds == {True, False}
     for path in files:
-        assert same(read_yaml_file(path, force_subset=True), yaml.safe_load(path.read_text())), path
-
-
-@pytest.mark.parametrize("flow", [None, False, True])
-def test_subset_reader_equals_pyyaml_on_dumped_values(flow):
-    rng = np.random.default_rng(0)
-    docs = [
-        {  # a long route: PyYAML wraps the flow lists over several lines
-            "route_point": {"latitude": (34.7 + rng.random(60) * 1e-3).tolist(), "longitude": []},
-            "last_point": {"latitude": 34.70001, "longitude": -137.41},
-        },
-        {
-            "note": "for development, tests and method comparison: not for a real robot. " * 3,
-            "nested": {"deep": {"lists": [[1, 2], [3, [4, 5.5]]], "inf": math.inf, "ninf": -math.inf}},
-            "records": [{"name": "r00", "ok": True, "none": None}, {"name": "yes", "n": "1.0", "e": "1e5"}],
-            "strings": ["0123", "0x1F", "true", "null", "[x]", "#c", "a, b", "it's # not", "a: b", "", "~"],
-            "numbers": [0, -3, 10**20, 1e-05, 12345.6789, -0.0, 1.5e300],
-            "empty": {},
-            "unicode": "ü → ok",
-        },
-    ]
-    for doc in docs:
-        text = yaml.safe_dump(doc, sort_keys=False, default_flow_style=flow, allow_unicode=True)
-        assert same(loads(text, "dumped.yml"), yaml.safe_load(text)), text
-    text = "a: 1 # note\nb: [1, 2, # inside\n  3]\nc:\n- x\n- y: 2\n  z: 0o17\nd: 017\ne: -.Inf\nf: 1.5e+3\n"
-    assert same(loads(text), yaml.safe_load(text))
-    assert loads(text)["d"] == 15 and loads(text)["f"] == 1500.0 and loads("x: 1e3\n")["x"] == "1e3"
+        assert same(read_yaml_file(path), layout.read_yaml(path)), path
 
 
 @pytest.mark.parametrize(
-    "text, line, message",
+    "text, message",
     [
-        ("a: [1, 2\nb: 3\n", 1, r"expected ',' or '\]' in a flow collection, got 'the end'"),
-        ("a: 1\n b: 2\n", 2, "inside a plain scalar"),
-        ("a: b: c\n", 1, "mapping values are not allowed here"),
-        ("a: 'open\n", 1, "single-quoted scalar not closed"),
-        ('a: "x\\q"\n', 1, "unknown escape"),
-        ("a: [1, 2]]\n", 1, r"unexpected '\]' after the value"),
-        ("a: 1\n\tb: 2\n", 2, "tab in indentation"),
-        ("- a\nb: 1\n", 2, "unexpected 'b: 1'"),
-        ("x: 1\nx: 2\n", 2, "duplicate key 'x'"),
-        ("a: &anchor 1\n", 1, "anchors, aliases, tags"),
-        ("a: |\n  text\n", 1, r"block scalars \(\| or >\)"),
-        ("when: 2024-01-01\n", 1, "dates are outside the supported subset"),
-        ("? a\n: b\n", 1, "complex keys"),
+        ("a: [1, 2\nb: 3\n", r"line 2, column 2: while parsing a flow sequence, .*expected ',' or '\]'"),
+        ("a: b: c\n", r"line 1, column 5: mapping values are not allowed"),
+        ("a: 'open\n", r"line 2, column 1: while scanning a quoted scalar, found unexpected end of stream"),
+        ("a: !!python/object:os.system 1\n", r"could not determine a constructor for the tag"),
     ],
 )
-def test_subset_reader_names_file_and_line(tmp_path, text, line, message):
+def test_yaml_reader_names_the_file_and_the_line(tmp_path, text, message):
     path = tmp_path / "r00_routepoint_list.yml"
     path.write_text(text)
-    with pytest.raises(YamlSubsetError, match=rf"r00_routepoint_list\.yml:{line}: .*{message}"):
-        read_yaml_file(path, force_subset=True)
+    with pytest.raises(InputError, match=rf"r00_routepoint_list\.yml: not valid YAML \(.*{message}") as info:
+        read_yaml_file(path)
+    assert "\n" not in str(info.value) and input_error(info.value) is info.value  # one line, bad input
 
 
-def test_route_files_read_without_pyyaml(synthetic_root, tmp_path, monkeypatch):
+def test_yaml_reader_refuses_missing_and_binary_files(tmp_path):
+    with pytest.raises(FileNotFoundError, match=r"absent\.yml: no such file"):
+        read_yaml_file(tmp_path / "absent.yml")
+    (tmp_path / "meta.yml").write_bytes(b"\x89PNG\r\n\x1a\n\xff\xfe")
+    with pytest.raises(InputError, match=r"meta\.yml: cannot read as text \(.*codec can't decode"):
+        read_yaml_file(tmp_path / "meta.yml")
+
+
+def test_route_files_read_as_the_data_side_reads_them(synthetic_root, tmp_path):
     from seqdeepipc.data import layout
     from seqdeepipc.data.route import Route
     from seqdeepipc.runtime.recording import RecordedRoute, recorded_frame_rate
@@ -110,8 +86,6 @@ def test_route_files_read_without_pyyaml(synthetic_root, tmp_path, monkeypatch):
     route_dir = layout.split_dir(synthetic_root, "train") / layout.route_names(synthetic_root, "train")[0]
     expected = layout.read_routepoints(route_dir)
     full = Route.load(route_dir)
-    monkeypatch.setitem(sys.modules, "yaml", None)  # "import yaml" now raises ImportError
-    monkeypatch.setitem(sys.modules, "cv2", None)
     assert read_route_file(route_dir) == expected
     recorded = RecordedRoute.load(route_dir)
     assert recorded.stems == list(full.stems)
@@ -120,7 +94,9 @@ def test_route_files_read_without_pyyaml(synthetic_root, tmp_path, monkeypatch):
     assert recorded_frame_rate(route_dir) == 4.0
     bad = tmp_path / "bad_routepoint_list.yml"
     bad.write_text("route_point:\n  latitude: [34.7, 34.8\n  longitude: [1, 2]\nlast_point: {}\n")
-    with pytest.raises(YamlSubsetError, match=r"bad_routepoint_list\.yml:2: expected ',' or '\]'"):
+    with pytest.raises(
+        InputError, match=r"bad_routepoint_list\.yml: not valid YAML \(line 3, .*expected ','"
+    ):
         read_route_file(bad)
     wrong = tmp_path / "wrong_routepoint_list.yml"
     wrong.write_text("route_point:\n  latitude: [34.7]\n  longitude: [137.4]\n")
@@ -130,84 +106,81 @@ def test_route_files_read_without_pyyaml(synthetic_root, tmp_path, monkeypatch):
         read_route_file(wrong)
 
 
+def test_a_missing_library_names_the_file_and_what_to_install(synthetic_root, monkeypatch):
+    from seqdeepipc.runtime.recording import RecordedRoute
+
+    route = next(synthetic_root.rglob("*_routepoint_list.yml"))
+    frame = sorted(synthetic_root.rglob("camera/rgb/*.png"))[0]
+    monkeypatch.setitem(sys.modules, "yaml", None)  # "import yaml" now raises ImportError
+    monkeypatch.setitem(sys.modules, "cv2", None)
+    with pytest.raises(ImportError, match=rf"{route.name}: reading it needs PyYAML, .*pip install pyyaml"):
+        read_route_file(route)
+    with pytest.raises(
+        ImportError, match=rf"{frame.name}: reading it needs OpenCV, .*opencv-python-headless"
+    ):
+        read_rgb(frame)
+    with pytest.raises(ImportError, match="needs PyYAML"):
+        RecordedRoute.load(route.parent)
+
+
 # ------------------------------------------------------------------------------------------------ PNG
-def test_png_decoder_equals_opencv_on_synthetic_frames(synthetic_root):
-    import cv2
+def test_frames_read_bit_exactly_as_the_data_side_reads_them(synthetic_root):
+    """Every synthetic frame (written by the data side's writer, cv2.imwrite of the BGR image) gives the
+    runtime the array the data module trains on: RGB order, uint8, H x W x 3."""
+    from seqdeepipc.data.route import read_rgb as data_read_rgb
 
     files = (
         sorted(synthetic_root.rglob("camera/rgb/*.png"))[:40]
         + sorted(synthetic_root.rglob("seg/map/*.png"))[:5]
     )
     for path in files:
-        expected = cv2.cvtColor(cv2.imread(str(path), cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
-        got = decode_png(path)
-        assert got.dtype == np.uint8 and np.array_equal(got, expected), path
+        got, want = read_rgb(path), data_read_rgb(path)
+        assert got.dtype == np.uint8 and got.shape == want.shape and got.shape[2] == 3, path
+        assert np.array_equal(got, want), path
 
 
-def _write_png(path: Path, image: np.ndarray, filters, colour: int = 2) -> None:
-    """A PNG whose rows use the given filter types (0..4), encoded here by the PNG rules."""
-    h = image.shape[0]
-    bpp = image.shape[2] if image.ndim == 3 else 1
-    rows = image.reshape(h, -1).astype(np.int64)
-    out = bytearray()
-    for y in range(h):
-        cur = rows[y]
-        prev = rows[y - 1] if y else np.zeros_like(cur)
-        left = np.concatenate([np.zeros(bpp, np.int64), cur[:-bpp]])
-        upleft = np.concatenate([np.zeros(bpp, np.int64), prev[:-bpp]])
-        kind = filters[y % len(filters)]
-        if kind == 0:
-            pred = np.zeros_like(cur)
-        elif kind == 1:
-            pred = left
-        elif kind == 2:
-            pred = prev
-        elif kind == 3:
-            pred = (left + prev) // 2
-        else:
-            p = left + prev - upleft
-            pa, pb, pc = np.abs(p - left), np.abs(p - prev), np.abs(p - upleft)
-            pred = np.where((pa <= pb) & (pa <= pc), left, np.where(pb <= pc, prev, upleft))
-        out.append(kind)
-        out += ((cur - pred) % 256).astype(np.uint8).tobytes()
-
-    def chunk(kind: bytes, body: bytes) -> bytes:
-        return struct.pack(">I", len(body)) + kind + body + struct.pack(">I", zlib.crc32(kind + body))
-
-    header = struct.pack(">IIBBBBB", image.shape[1], h, 8, colour, 0, 0, 0)
-    path.write_bytes(
-        b"\x89PNG\r\n\x1a\n"
-        + chunk(b"IHDR", header)
-        + chunk(b"IDAT", zlib.compress(bytes(out)))
-        + chunk(b"IEND", b"")
-    )
-
-
-@pytest.mark.parametrize("filters", [[0], [1], [2], [3], [4], [4, 3, 2, 1, 0]])
-def test_png_decoder_undoes_every_row_filter(tmp_path, filters):
-    rng = np.random.default_rng(sum(filters))
+def test_png_kinds_read_as_rgb(tmp_path):
+    """RGB order (a pure-red frame stays red), grey copied to three channels, alpha dropped, 16-bit samples
+    cut to their high byte (what IMREAD_COLOR gives the data module too)."""
+    rng = np.random.default_rng(0)
     rgb = rng.integers(0, 256, (9, 13, 3), dtype=np.uint8)
-    _write_png(tmp_path / "rgb.png", rgb, filters)
-    assert np.array_equal(decode_png(tmp_path / "rgb.png"), rgb)
+    rgb[0, 0] = (255, 0, 0)
+    assert cv2.imwrite(str(tmp_path / "rgb.png"), np.ascontiguousarray(rgb[..., ::-1]))  # as the writer does
+    got = read_rgb(tmp_path / "rgb.png")
+    assert got.dtype == np.uint8 and np.array_equal(got, rgb) and got[0, 0].tolist() == [255, 0, 0]
     grey = rng.integers(0, 256, (7, 5), dtype=np.uint8)
-    _write_png(tmp_path / "grey.png", grey, filters, colour=0)
-    assert np.array_equal(decode_png(tmp_path / "grey.png"), np.repeat(grey[..., None], 3, axis=2))
+    assert cv2.imwrite(str(tmp_path / "grey.png"), grey)
+    assert np.array_equal(read_rgb(tmp_path / "grey.png"), np.repeat(grey[..., None], 3, axis=2))
+    bgra = rng.integers(0, 256, (7, 5, 4), dtype=np.uint8)
+    assert cv2.imwrite(str(tmp_path / "bgra.png"), bgra)
+    assert np.array_equal(read_rgb(tmp_path / "bgra.png"), bgra[..., 2::-1])
+    deep = rng.integers(0, 65536, (6, 4, 3), dtype=np.uint16)
+    assert cv2.imwrite(str(tmp_path / "deep.png"), deep)
+    got = read_rgb(tmp_path / "deep.png")
+    assert got.dtype == np.uint8 and np.array_equal(got, (deep[..., ::-1] >> 8).astype(np.uint8))
 
 
-def test_png_decoder_names_bad_files(synthetic_root, tmp_path):
+def test_bad_frames_are_named(synthetic_root, tmp_path):
     frame = sorted(synthetic_root.rglob("camera/rgb/*.png"))[0]
     data = frame.read_bytes()
-    (tmp_path / "cut.png").write_bytes(data[: len(data) // 2])
-    with pytest.raises(PngError, match=r"cut\.png: PNG chunk b'IDAT' cut short \(truncated file\?\)"):
-        decode_png(tmp_path / "cut.png")
-    (tmp_path / "cloud.png").write_bytes(b"\x93NUMPY" + bytes(100))
-    with pytest.raises(PngError, match=r"cloud\.png: not a PNG file \(no PNG signature; 106 bytes\)"):
-        decode_png(tmp_path / "cloud.png")
+    cases = {
+        "cut.png": (data[: len(data) // 2], r"a damaged PNG file, \d+ bytes: truncated or corrupt\?"),
+        "cloud.png": (b"\x93NUMPY" + bytes(100), r"not a PNG file: no PNG signature, 106 bytes"),
+        "empty.png": (b"", r"not a PNG file: no PNG signature, 0 bytes"),
+    }
     flipped = bytearray(data)
     flipped[40] ^= 0xFF  # inside the first chunks: its CRC no longer matches
-    (tmp_path / "flipped.png").write_bytes(bytes(flipped))
-    with pytest.raises(PngError, match=r"flipped\.png: PNG chunk .* fails its CRC"):
-        decode_png(tmp_path / "flipped.png")
+    cases["flipped.png"] = (bytes(flipped), r"a damaged PNG file")
+    for name, (content, reason) in cases.items():
+        (tmp_path / name).write_bytes(content)
+        with pytest.raises(InputError) as info:
+            read_rgb(tmp_path / name)
+        message = str(info.value)
+        assert message.startswith(f"{tmp_path / name}: rgb: cannot decode ("), message
+        assert re.search(reason, message) and message.endswith("expected an 8-bit colour PNG")
+        assert input_error(info.value) is info.value
+    with pytest.raises(FileNotFoundError, match=r"absent\.png: missing rgb file"):
+        read_rgb(tmp_path / "absent.png")
 
 
 # ------------------------------------------------------------------------------------ bad artifacts
@@ -309,7 +282,22 @@ def test_selfcheck_compare_flags_differences_and_fallbacks():
         "frame 000010: fallback 'buffer_filling', reference 'warming_up'",
         "control: max abs diff 0.0003 > tolerance 0.0001",
     ]
-    assert "yaml" in imported_training_modules()  # this test process has the training stack loaded
+    import torchvision  # noqa: F401  (installed here: the training stack)
+
+    from seqdeepipc.runtime.selfcheck import TRAINING_STACK, installed_training_modules
+
+    assert "torchvision" in imported_training_modules() and "torchvision" in installed_training_modules()
+    assert not {"yaml", "cv2", "torch", "numpy"} & set(TRAINING_STACK)  # the robot's own libraries
+
+
+def test_extra_distributions_are_what_lies_outside_the_robot_set():
+    from seqdeepipc.runtime.selfcheck import extra_distributions
+
+    extra = set(extra_distributions())  # this venv: the whole training stack besides the robot's set
+    assert {"lightning", "mlflow", "hydra-core", "torchvision", "matplotlib"} <= extra
+    # the set itself, what torch requires (sympy, jinja2 and theirs), this package and pip are allowed
+    assert not {"torch", "numpy", "pyyaml", "opencv-python-headless", "sympy", "mpmath", "jinja2"} & extra
+    assert not {"markupsafe", "seqdeepipc", "pip"} & extra
 
 
 def test_portability_record_keeps_measured_entries_only(export_root, tmp_path):
@@ -336,14 +324,21 @@ def test_portability_record_keeps_measured_entries_only(export_root, tmp_path):
 def test_selfcheck_usage():
     from seqdeepipc.runtime.selfcheck import main
 
-    with pytest.raises(SystemExit, match="usage: python -m seqdeepipc.runtime.selfcheck prepare OUT"):
+    usage = r"usage: python -m seqdeepipc.runtime.selfcheck record ARTIFACT"
+    with pytest.raises(SystemExit, match=usage):
         main(["check", "only-artifact"])
+    with pytest.raises(SystemExit, match=rf"(?s){usage}.*seqdeepipc\.export\.selfcheck out=OUT"):  # moved
+        main(["prepare", "out"])
+    with pytest.raises(SystemExit, match=usage):  # minimal= belongs to check
+        main(["record", "a", "r", "ref.json", "minimal=true"])
+    with pytest.raises(SystemExit, match="minimal=yes: expected true or false"):
+        main(["check", "a", "r", "ref.json", "minimal=yes"])
 
 
 @pytest.mark.slow
-def test_make_runtime_check_in_a_torch_and_numpy_venv():
-    """The whole proof: a venv with torch 2.13.0 + numpy + this package (--no-deps) reproduces the project
-    venv's run of a route, with no training-stack module imported."""
+def test_make_runtime_check_in_a_venv_of_the_robot_set():
+    """The whole proof: a venv with torch 2.13.0, numpy, PyYAML, OpenCV and this package (--no-deps)
+    reproduces the project venv's run of a route, with no training-stack module imported or installed."""
     run = subprocess.run(
         ["make", "runtime-check", "TORCH=2.13.0"], cwd=REPO, capture_output=True, text=True, timeout=3000
     )
@@ -353,6 +348,8 @@ def test_make_runtime_check_in_a_torch_and_numpy_venv():
         result["passed"]
         and result["torch"].startswith("2.13.0")
         and result["training_modules_imported"] == []
+        and result["training_modules_installed"] == []
+        and result["extra_distributions"] == []
     )
-    assert result["readers"] == {"yaml": "seqdeepipc.runtime", "png": "seqdeepipc.runtime"}
+    assert result["libraries"]["yaml"] and result["libraries"]["cv2"]  # the route read by PyYAML and OpenCV
     assert result["controlled"] > 0

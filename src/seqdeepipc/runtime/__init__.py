@@ -1,10 +1,10 @@
-"""seqdeepipc.runtime: the onboard side. Needs torch and numpy only (no lightning, hydra, mlflow, cv2).
+"""seqdeepipc.runtime: the onboard side. Needs torch, numpy, PyYAML and OpenCV (no lightning, hydra, mlflow).
 
 ``Navigator.from_artifact(path, route_file)`` loads an exported artifact (``python -m seqdeepipc.export``)
 and turns ``step(rgb, xyz_cloud, gnss_fix, speed, stamp)`` into a control vector with diagnostics;
-``python -m seqdeepipc.runtime.replay ARTIFACT ROUTE_DIR`` drives it over a recorded route (route files
-and PNG frames are read without PyYAML and OpenCV when those are missing: :mod:`.miniyaml`, :mod:`.png`);
-``make runtime-check`` proves it in a venv with torch and numpy alone (:mod:`.selfcheck`).
+``python -m seqdeepipc.runtime.replay ARTIFACT ROUTE_DIR`` drives it over a recorded route (route files by
+PyYAML, PNG frames by OpenCV: :mod:`.files`, which imports them on the first file it reads);
+``make runtime-check`` proves it in a venv with that set alone (:mod:`.selfcheck`).
 """
 
 from seqdeepipc.runtime.artifact import Artifact, ArtifactLoadError, load_artifact, read_manifest

@@ -22,8 +22,8 @@ Whenever an input is unusable it returns a zero command and says why (``diagnost
 ``bearing_gap + (K-1) * seq_gap`` frames) it does not engage, so a replay steps the PID on exactly the
 frames the offline evaluation does. During a fallback the PID is not stepped.
 
-Torch, numpy and ``seqdeepipc.navigation.geo`` / ``seqdeepipc.navigation.control`` only: a ``.yml`` route file is read with
-PyYAML when installed, else with :mod:`.miniyaml` (the subset the dataset's files use).
+Torch, numpy and ``seqdeepipc.navigation.geo`` / ``seqdeepipc.navigation.control``; a ``.yml`` route file is read with
+PyYAML (:func:`.files.read_yaml_file`), a ``.json`` one with the standard library.
 """
 
 from __future__ import annotations
@@ -41,8 +41,8 @@ from seqdeepipc.navigation import geo
 from seqdeepipc.navigation.control import ControlPolicy, pid_constants
 from seqdeepipc.runtime.artifact import Artifact, load_artifact
 from seqdeepipc.runtime.buffer import FrameBuffer
+from seqdeepipc.runtime.files import read_yaml_file
 from seqdeepipc.runtime.gnss import MIN_BASELINE_M, GnssHeading
-from seqdeepipc.runtime.miniyaml import read_yaml_file
 from seqdeepipc.runtime.preprocess import FrameError, prepare_frame
 
 KMH_PER_MPS = geo.KMH_PER_MPS
@@ -70,7 +70,7 @@ def read_route_file(route: str | Path) -> Tuple[list[float], list[float]]:
         except (json.JSONDecodeError, UnicodeDecodeError) as e:
             raise InputError(f"{path}: not valid JSON ({e})") from None
     else:
-        data = read_yaml_file(path)  # PyYAML when installed, else the runtime's reader of this subset
+        data = read_yaml_file(path)
     if not isinstance(data, dict):
         raise InputError(
             f"{path}: expected a mapping with route_point and last_point, got {type(data).__name__}"

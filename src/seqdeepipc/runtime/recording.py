@@ -1,11 +1,11 @@
-"""A recorded route (the dataset layout) read with the runtime's own dependencies: torch-free numpy.
+"""A recorded route (the dataset layout) read with the robot's install: numpy, PyYAML and OpenCV.
 
-What a replay needs from a route folder, without OpenCV or PyYAML on the robot: the frame stems
-(sorted ``meta/*.yml``), each frame's GNSS fix and recorded joystick (``meta``), the route points
-(``<route>_routepoint_list.yml``), the RGB image (``camera/rgb``, :func:`.png.read_rgb`), the ZED cloud
-(``camera/depth/cld_interp``, ``np.load``) and the recording's frame rate (``dataset.yml``). YAML goes
-through :func:`.miniyaml.read_yaml_file` (PyYAML when installed). The file names are the data layout's
-(``seqdeepipc.data.layout``, restated here because that module needs PyYAML).
+What a replay needs from a route folder: the frame stems (sorted ``meta/*.yml``), each frame's GNSS fix
+and recorded joystick (``meta``), the route points (``<route>_routepoint_list.yml``), the RGB image
+(``camera/rgb``, :func:`.files.read_rgb`), the ZED cloud (``camera/depth/cld_interp``, ``np.load``) and
+the recording's frame rate (``dataset.yml``); YAML through :func:`.files.read_yaml_file`. The file names
+are the data layout's (``seqdeepipc.data.layout``, restated here: the runtime imports nothing of
+``seqdeepipc.data``).
 
 Only what the replay uses is checked (per-frame keys and lengths); ``python -m seqdeepipc.data.check``
 validates a whole dataset on a machine with the training stack.
@@ -20,8 +20,7 @@ from typing import Dict, List
 
 import numpy as np
 
-from seqdeepipc.runtime.miniyaml import read_yaml_file
-from seqdeepipc.runtime.png import read_rgb
+from seqdeepipc.runtime.files import read_rgb, read_yaml_file
 
 METADATA_FILE = "dataset.yml"
 META_LATLON = "global_position_latlon"

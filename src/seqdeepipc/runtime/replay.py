@@ -9,9 +9,9 @@ recorded control, command, route points, fallback reason per frame), ``trace.png
 recorded controls over time and the path on a local map) and ``summary.json`` (control MAE over the
 frames the runtime controlled, fallbacks by reason) to ``out`` (default ``<artifact dir>/replay/<route>``).
 
-The route is read by :mod:`.recording` (OpenCV and PyYAML when installed, else the runtime's own PNG
-and YAML readers), so a replay runs on a robot with torch and numpy only; the plot needs matplotlib
-and is skipped with a message without it.
+The route is read by :mod:`.recording` (PNG frames by OpenCV, YAML by PyYAML), so a replay runs on the
+robot's install (torch, numpy, PyYAML, OpenCV); the plot needs matplotlib and is skipped with a message
+without it.
 """
 
 from __future__ import annotations

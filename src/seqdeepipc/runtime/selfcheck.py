@@ -1,22 +1,26 @@
-"""Prove the onboard runtime on a robot-like install: torch + numpy + this package, nothing else.
+"""Prove the onboard runtime on the robot's install: torch, numpy, PyYAML, OpenCV and this package, nothing else.
 
-``make runtime-check [TORCH=2.13.0]`` drives it (see docs/deploy.md)::
+``make runtime-check [TORCH=2.13.0]`` drives it (see docs/deploy.md). Its prepare step, a tiny synthetic
+route and a fresh net file, needs the training stack and is a command of the export side
+(``python -m seqdeepipc.export.selfcheck out=OUT``); then::
 
-    python -m seqdeepipc.runtime.selfcheck prepare OUT               # project venv: a tiny route + a fresh net file
     python -m seqdeepipc.runtime.selfcheck record ARTIFACT ROUTE REF.json   # project venv: the reference run
-    python -m seqdeepipc.runtime.selfcheck check ARTIFACT ROUTE REF.json [tolerance=1e-4] [out=RESULT.json]
+    python -m seqdeepipc.runtime.selfcheck check ARTIFACT ROUTE REF.json [tolerance=1e-4] [out=RESULT.json] [minimal=true]
 
 ``record`` and ``check`` run the same loop: every recorded frame of ``ROUTE`` through
 :class:`Navigator.step` (the replay's inputs), keeping the control and the network's outputs per frame,
 then :func:`.replay.replay` once (no plot) for its control MAE. ``check`` compares with the reference
 (max abs difference per quantity <= ``tolerance``; fallbacks identical) and fails when a module of the
-training stack was imported. ``prepare`` alone needs the training stack (synthetic writer, nets).
+training stack was imported; with ``minimal=true`` (the runtime check's venv) also when one is installed,
+or any distribution that is neither the robot's set (:data:`ROBOT_SET`), one of its requirements, this
+package nor pip's own tools (:func:`extra_distributions`).
 """
 
 from __future__ import annotations
 
 import json
 import math
+import re
 import sys
 import tempfile
 from pathlib import Path
@@ -25,33 +29,77 @@ from typing import Any, Dict, List, Sequence
 import numpy as np
 import torch
 
+# import names of the training stack: none may be imported by the runtime (PyYAML's yaml and OpenCV's cv2
+# are the robot's, see .files)
 TRAINING_STACK = (
     "lightning",
     "pytorch_lightning",
     "hydra",
     "omegaconf",
     "mlflow",
-    "cv2",
     "torchvision",
-    "yaml",
     "matplotlib",
     "torchmetrics",
 )
+# the robot's install as pip distributions (any OpenCV build), with everything they require
+ROBOT_SET = (
+    "torch",
+    "numpy",
+    "pyyaml",
+    "opencv-python-headless",
+    "opencv-python",
+    "opencv-contrib-python-headless",
+    "opencv-contrib-python",
+)
+# allowed as well, their requirements not: this package (--no-deps) and a venv's own tools
+ALSO_ALLOWED = ("seqdeepipc", "pip", "setuptools", "wheel")
 TOLERANCE = 1e-4  # float32 kernels of two torch releases on one CPU; the PID integrates the difference
 USAGE = (
-    "usage: python -m seqdeepipc.runtime.selfcheck prepare OUT\n"
-    "       python -m seqdeepipc.runtime.selfcheck record ARTIFACT ROUTE_DIR REF.json\n"
+    "usage: python -m seqdeepipc.runtime.selfcheck record ARTIFACT ROUTE_DIR REF.json\n"
     "       python -m seqdeepipc.runtime.selfcheck check ARTIFACT ROUTE_DIR REF.json "
-    "[tolerance=T] [out=RESULT.json]"
+    "[tolerance=T] [out=RESULT.json] [minimal=true]\n"
+    "(the prepare step, a route and a net file to export: python -m seqdeepipc.export.selfcheck out=OUT)"
 )
-# prepare: one test route of the synthetic world and Seq-DeepIPC at a small input size
-PREPARE = {"seed": 0, "frames": 40, "size": (64, 32), "input_size": (32, 64)}
 
 
 def imported_training_modules() -> List[str]:
     """Top-level training-stack modules in ``sys.modules`` now."""
     roots = {name.split(".")[0] for name in list(sys.modules)}
     return sorted(roots & set(TRAINING_STACK))
+
+
+def installed_training_modules() -> List[str]:
+    """Training-stack modules this interpreter could import (installed); imports none of them."""
+    from importlib.util import find_spec
+
+    return sorted(name for name in TRAINING_STACK if find_spec(name) is not None)
+
+
+def _dist_name(name: str) -> str:
+    return re.sub(r"[-_.]+", "-", name).lower()  # PEP 503
+
+
+def extra_distributions() -> List[str]:
+    """Installed distributions outside the robot's install: neither in :data:`ROBOT_SET` nor required by
+    one of those (transitively; optional extras not followed) nor :data:`ALSO_ALLOWED`."""
+    from importlib import metadata
+
+    installed = {}
+    for dist in metadata.distributions():
+        if dist.metadata["Name"]:
+            installed.setdefault(_dist_name(dist.metadata["Name"]), dist)
+    allowed = {_dist_name(n) for n in ALSO_ALLOWED}
+    todo = [_dist_name(n) for n in ROBOT_SET]
+    while todo:
+        name = todo.pop()
+        if name in allowed:
+            continue
+        allowed.add(name)
+        for requirement in (installed[name].requires or []) if name in installed else []:
+            spec, _, marker = requirement.partition(";")
+            if "extra" not in marker:
+                todo.append(_dist_name(re.match(r"\s*[A-Za-z0-9][A-Za-z0-9._-]*", spec).group(0).strip()))
+    return sorted(set(installed) - allowed)
 
 
 def run_route(artifact_dir: str | Path, route_dir: str | Path) -> Dict[str, Any]:
@@ -91,17 +139,15 @@ def run_route(artifact_dir: str | Path, route_dir: str | Path) -> Dict[str, Any]
         "route": str(route_dir),
         "frames": frames,
         "replay": {"ctrl_mae": summary["ctrl_mae"], "controlled": summary["controlled"]},
-        "readers": readers(),
+        "libraries": libraries(),
     }
 
 
-def readers() -> Dict[str, str]:
-    """Which YAML and PNG readers this install uses (the library, or the runtime's own); imports nothing."""
-    from importlib.util import find_spec
-
+def libraries() -> Dict[str, str | None]:
+    """The versions of PyYAML and OpenCV that read the route's files (None: not imported)."""
     return {
-        name: module if find_spec(module) is not None else "seqdeepipc.runtime"
-        for name, module in (("yaml", "yaml"), ("png", "cv2"))
+        name: getattr(sys.modules[name], "__version__", "?") if name in sys.modules else None
+        for name in ("yaml", "cv2")
     }
 
 
@@ -142,29 +188,6 @@ def compare(reference: Dict[str, Any], got: Dict[str, Any], tolerance: float) ->
     }
 
 
-def prepare(out: str | Path) -> Dict[str, Path]:
-    """A tiny test route (synthetic, 40 frames of 64 x 32) and a freshly built net file (training stack)."""
-    import warnings
-
-    from seqdeepipc.data.synthetic import generate
-    from seqdeepipc.nets import build_net, proposed_model
-    from seqdeepipc.nets.checkpoints import save_net
-
-    out = Path(out)
-    data = out / "data"
-    if not (data / "dataset.yml").is_file():
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            generate(data, routes=(0, 0, 1), frames=PREPARE["frames"], size=PREPARE["size"], seed=0,
-                     workers=1, progress=False)  # fmt: skip
-    torch.manual_seed(PREPARE["seed"])
-    h, w = PREPARE["input_size"]
-    net = build_net(proposed_model(), bev_rows=h, bev_cols=w).eval()  # a BEV net: its grid = the input
-    net_file = save_net(net, out / "net.pt")
-    route = next((data / "test_routes").iterdir())
-    return {"net_file": net_file, "route": route, "data": data}
-
-
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if any(a in ("-h", "--help") for a in argv):
@@ -173,18 +196,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     positional = [a for a in argv if "=" not in a]
     options = dict(a.split("=", 1) for a in argv if "=" in a)
     command = positional[0] if positional else ""
-    if command == "prepare" and len(positional) == 2 and not options:
-        paths = prepare(positional[1])
-        print(json.dumps({k: str(v) for k, v in paths.items()}))
-        return 0
-    if command not in ("record", "check") or len(positional) != 4 or set(options) - {"tolerance", "out"}:
+    known = {"tolerance", "out", "minimal"} if command == "check" else set()
+    if command not in ("record", "check") or len(positional) != 4 or set(options) - known:
         raise SystemExit(USAGE)
+    if options.get("minimal", "false") not in ("true", "false"):
+        raise SystemExit(f"minimal={options['minimal']}: expected true or false\n{USAGE}")
     artifact, route, ref_path = positional[1:]
     result = run_route(artifact, route)
     if command == "record":
         Path(ref_path).parent.mkdir(parents=True, exist_ok=True)
         Path(ref_path).write_text(json.dumps(result) + "\n")
-        print(f"reference: {ref_path} (torch {result['torch']}, readers {result['readers']})")
+        print(f"reference: {ref_path} (torch {result['torch']}, {_libraries_text(result['libraries'])})")
         return 0
     tolerance = float(options.get("tolerance", TOLERANCE))
     reference = json.loads(Path(ref_path).read_text())
@@ -192,13 +214,26 @@ def main(argv: Sequence[str] | None = None) -> int:
     leaked = imported_training_modules()
     if leaked:
         report["problems"].append(f"training-stack modules imported: {leaked}")
+    installed, extra = installed_training_modules(), extra_distributions()
+    if options.get("minimal") == "true":
+        if installed:
+            report["problems"].append(
+                f"training-stack modules installed: {installed} (minimal=true: torch, numpy, PyYAML, OpenCV only)"
+            )
+        if extra:
+            report["problems"].append(
+                f"distributions outside the robot's install: {extra} (minimal=true: torch, numpy, PyYAML, "
+                "OpenCV, what they require and this package only)"
+            )
     report.update(
         torch=result["torch"],
         reference_torch=reference["torch"],
         exported_with=result["exported_with"],
-        readers=result["readers"],
+        libraries=result["libraries"],
         tolerance=tolerance,
         training_modules_imported=leaked,
+        training_modules_installed=installed,
+        extra_distributions=extra,
         passed=not report["problems"],
     )
     if "out" in options:
@@ -208,11 +243,16 @@ def main(argv: Sequence[str] | None = None) -> int:
         f"runtime check, torch {report['torch']} against torch {report['reference_torch']} "
         f"(artifact exported with {report['exported_with']}): {report['controlled']} controlled frames, "
         f"max abs diff {diffs}, replay MAE diff {report['replay_mae_diff']:.2e} (tolerance {tolerance}); "
-        f"readers {report['readers']}; training-stack modules imported: {leaked or 'none'}"
+        f"{_libraries_text(report['libraries'])}; training-stack modules imported: {leaked or 'none'}, "
+        f"installed: {installed or 'none'}; other distributions: {extra or 'none'}"
     )
     for problem in report["problems"]:
         print(f"FAILED: {problem}", file=sys.stderr)
     return 0 if report["passed"] else 1
+
+
+def _libraries_text(libs: Dict[str, str | None]) -> str:
+    return f"PyYAML {libs.get('yaml')}, OpenCV {libs.get('cv2')}"
 
 
 if __name__ == "__main__":
