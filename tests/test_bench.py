@@ -46,14 +46,14 @@ def _one_thread_and_free_nets():
 def test_defaults_cover_every_model_k_and_benchmark():
     args = parse_args([])
     assert args.models == list_models(study_only=True) and args.seq == [1, 3] and args.what == list(WHATS)
-    assert args.size == (128, 256) and args.batch_size == 5 and args.fusions == ["ema", "sum"]
+    assert args.hw == (128, 256) and args.batch_size == 5 and args.fusions == ["ema", "sum"]
     assert args.variants_for("cpu") == ["fp32"] and args.variants_for("cuda") == list(VARIANTS)
     assert args.device == (["cpu", "cuda"] if torch.cuda.is_available() else ["cpu"])
 
 
 def test_parse_lists_size_bools_and_quick():
     args = parse_args(["models=aim_mt,huang", "seq=1,2", "size=64x96", "variants=bf16", "profile=yes"])
-    assert args.models == ["aim_mt", "huang"] and args.seq == [1, 2] and args.size == (64, 96)
+    assert args.models == ["aim_mt", "huang"] and args.seq == [1, 2] and args.hw == (64, 96)
     assert args.variants_for("cpu") == ["bf16"] and args.profile is True
     quick = parse_args(["repeats=4", "quick=true"])  # an explicit value wins over quick, in any order
     assert quick.quick and quick.repeats == 4 and quick.train_repeats == 1 and quick.batches == 5
@@ -67,8 +67,9 @@ def test_parse_lists_size_bools_and_quick():
         (["variants=fp16"], "unknown variants=fp16"),
         (["fusions=max"], "unknown fusions=max"),
         (["size=30x64"], "size=30x64: H and W must be positive multiples of 32"),
-        (["size=big"], r"size='big' is not valid \(expected HxW, e.g. 128x256\)"),
-        (["quick=maybe"], r"quick='maybe' is not valid \(expected true/false\)"),
+        (["size=big"], r"size='big': expected a size H x W \(rows x columns\), e.g. size=128x256"),
+        (["quick=maybe"], r"quick=maybe: Value 'maybe' is not a valid bool"),
+        (["speed=3"], r"speed=3: no such key; the keys are what, models, seq, device"),
         (["seq=0,1"], "every K must be >= 1"),
         (["repeats=0"], "repeats=0 must be >= 1"),
         (["min_time=-1"], "min_time=-1.0 must be >= 0"),
@@ -77,13 +78,13 @@ def test_parse_lists_size_bools_and_quick():
     ],
 )
 def test_parse_refuses_with_the_key_named(argv, message):
-    with pytest.raises(SystemExit, match=message):
+    with pytest.raises(ValueError, match=message):
         parse_args(argv)
 
 
 @pytest.mark.skipif(torch.cuda.is_available(), reason="this machine has CUDA")
 def test_cuda_requested_without_a_gpu_is_refused():
-    with pytest.raises(SystemExit, match="device=cuda but torch.cuda.is_available"):
+    with pytest.raises(ValueError, match="device=cuda but torch.cuda.is_available"):
         parse_args(["device=cuda"])
 
 
@@ -348,7 +349,7 @@ def test_parse_heads_with_optimisations_and_refusals():
         (["heads=drive,drive"], "names an artifact twice"),
         (["heads="], "heads= is empty"),
     ):
-        with pytest.raises(SystemExit, match=message):
+        with pytest.raises(ValueError, match=message):
             parse_args(argv)
 
 

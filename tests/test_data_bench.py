@@ -25,13 +25,13 @@ def test_parse_args_key_value_lists():
     "argv, message",
     [
         (["what=model"], "unknown what=model"),
-        (["speed=3"], "unknown key 'speed'"),
-        (["seq"], "expected key=value"),
-        (["seq=a"], "seq='a' is not valid"),
+        (["speed=3"], "speed=3: no such key"),
+        (["seq"], "missing EQUAL"),
+        (["seq=a"], "seq=\\[a\\]: Value 'a' of type 'str' could not be converted to Integer"),
     ],
 )
 def test_parse_args_refuses(argv, message):
-    with pytest.raises(SystemExit, match=message):
+    with pytest.raises(ValueError, match=message):
         bench.parse_args(argv)
 
 

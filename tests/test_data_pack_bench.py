@@ -37,7 +37,7 @@ def test_data_benchmark_measures_both_caches_and_the_cache_size(root, write_rout
     assert size["frames"] == 73 and size["unit"] == "MB/frame"
     assert size["median"] == pytest.approx((73 * 32 * 64 * 16 + header) / 73 / 1e6)
     assert bench.parse_args(["cache=packed"]).cache == ["packed"]
-    with pytest.raises(SystemExit, match="unknown cache=raw"):
+    with pytest.raises(ValueError, match="unknown cache=raw"):
         bench.parse_args(["cache=raw"])
 
 

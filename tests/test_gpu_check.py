@@ -23,7 +23,7 @@ def threads_restored():
 def test_the_fast_path_writes_json_and_markdown_with_every_phase(tmp_path):
     args = parse_args(["device=cpu", "tiny=true", "models=seq_deepipc", "seq=1", "precisions=32",
                        "steps=1", "train=false", "bench=false", "threads=1", f"out={tmp_path}"])  # fmt: skip
-    assert (args.size, args.batch, args.workers) == ((32, 64), 2, 0)  # tiny's defaults
+    assert (args.hw, args.batch, args.workers) == ((32, 64), 2, 0)  # tiny's defaults
     report = gpu_check.run(args)
     saved = json.loads((tmp_path / "gpu_check.json").read_text())
     assert saved["ok"] is True and report["ok"] is True
@@ -45,8 +45,14 @@ def test_the_fast_path_writes_json_and_markdown_with_every_phase(tmp_path):
 
 
 def test_arguments_are_refused_by_name():
-    with pytest.raises(ValueError, match=r"gpu_check: unknown argument 'model=x'"):
+    with pytest.raises(
+        ValueError, match=r"^model=x: no such key; the keys are out, device, models, seq, size"
+    ):
         parse_args(["model=x"])
+    with pytest.raises(
+        ValueError, match=r"batch=two: Value 'two' of type 'str' could not be converted to Integer"
+    ):
+        parse_args(["batch=two"])
     with pytest.raises(ValueError, match=r"gpu_check: size='100x200': expected HxW with multiples of 32"):
         parse_args(["size=100x200"])
     with pytest.raises(

@@ -3,9 +3,9 @@
 ``python -m seqdeepipc.bench [models=seq_deepipc,aim_mt] [seq=1,3]
 [what=cost,eager,torchscript,streaming,train,matmul,bev,data,synthetic,closed_loop,fit] [device=cpu,cuda] [out=DIR]``
 
-Every argument is a Hydra ``key=value`` override of conf/bench.yaml (which lists every key, its default
-and meaning; ``--help`` prints them); lists are comma-separated (``models=a,b``, read as a list, not a
-sweep) or YAML lists (``models=[a,b]``); all by default (models: the registry's study models; seq: 1,3;
+Every argument is a ``key=value`` of the typed config :class:`~seqdeepipc.benchmarks.args.BenchArgs` (every
+key, its type, default and meaning; ``--help`` prints them); lists are comma-separated (``models=a,b``,
+read as a list, not a sweep) or ``[a,b]``; all by default (models: the registry's study models; seq: 1,3;
 device: cpu, plus cuda when torch sees a GPU). Results go to
 ``DIR/results.json`` (a list of records ``{model, seq, what, device, median, min, max, unit, ...}``,
 latencies in ms) and ``DIR/results.md`` (summary per model x K, the targets met / missed, details).
@@ -27,15 +27,11 @@ Benchmarks (``what=``; modules in ``seqdeepipc.benchmarks``):
   from the raw files and the packed cache (``cache=none,packed``), and the cache's MB per frame;
   ``synthetic``: generator frames/s.
 
-Other keys: ``size=128x256`` (input H x W, multiples of 32), ``repeats=3``, ``min_time=1`` (seconds
-of timed latency runs per figure at least, up to 30 runs), ``warmup=1``, ``train_repeats=2``,
-``batch_size=5``, ``threads=0`` (torch intra-op threads, 0 = torch's default; on a CPU shared with
-other work ``threads=1`` is often much faster), ``matmul_n=`` (the peak's matmul size; default 2048 on
-CPU, 8192 on CUDA), ``variants=`` (fp32, bf16, fp32_cl, bf16_cl = bf16
-autocast and/or channels_last; default fp32 on CPU, all four on CUDA), ``quick=true`` (fewest
-repeats), ``profile=true`` (torch.profiler top-ops tables per measured step into ``DIR/profiles/``),
-``root=`` (a dataset for ``data``), ``batches=20``, ``frames=60`` (per generated route).
-``make bench`` runs everything into ``bench/``.
+Other keys (``--help`` lists them with their defaults): ``size=HxW`` (multiples of 32), the repeat
+counts (``repeats``, ``min_time``, ``warmup``, ``train_repeats``, ``batches``, ``frames``; ``quick=true``
+takes the fewest), ``threads=`` (on a CPU shared with other work ``threads=1`` is often much faster),
+``matmul_n=``, ``variants=`` (fp32, bf16, fp32_cl, bf16_cl), ``profile=true`` (torch.profiler tables into
+``DIR/profiles/``), ``root=`` (a dataset for ``data`` and ``fit``). ``make bench`` runs everything into ``bench/``.
 """
 
 from __future__ import annotations
@@ -49,10 +45,9 @@ from collections.abc import Callable
 from typing import Any
 
 from hydra.core.hydra_config import HydraConfig
-from omegaconf import DictConfig
 
 from seqdeepipc.benchmarks import models
-from seqdeepipc.benchmarks.args import DEFAULT_OUT, LISTS, WHATS, BenchArgs, from_config, parse_args
+from seqdeepipc.benchmarks.args import WHATS, BenchArgs, parse_args, settled
 from seqdeepipc.benchmarks.common import CPU_MEMORY_MEASURE, CUDA_MEMORY_MEASURE, record, torch_threads
 from seqdeepipc.benchmarks.cost import bench_cost
 from seqdeepipc.benchmarks.fit import bench_fit
@@ -64,7 +59,6 @@ from seqdeepipc.config import hydra_main
 
 __all__ = [
     "BENCHMARKS",
-    "DEFAULT_OUT",
     "BenchArgs",
     "evaluate_targets",
     "main",
@@ -105,7 +99,7 @@ def _header(
         f"- latency: >= {args.repeats} runs and >= {args.min_time:g} s per figure (up to 30 runs), the K and "
         "modes of a net timed in interleaved rounds; training: "
         f"{args.train_repeats} steps; after warm-up {args.warmup}; input "
-        f"{args.size[0]}x{args.size[1]}; latency batch 1, training batch {args.batch_size}",
+        f"{args.size}; latency batch 1, training batch {args.batch_size}",
     ]
     if "cuda" in args.device:
         lines.append(f"- CUDA device {torch.cuda.get_device_name()}")
@@ -119,18 +113,18 @@ def _load() -> float:
         return float("nan")
 
 
-def main(argv: list[str] | None = None) -> list[dict[str, Any]]:
-    """Run the benchmarks ``argv`` (``key=value`` overrides of conf/bench.yaml) asks for, write
+def main(argv: list[str] | None = None) -> list[dict[str, Any]] | None:
+    """Run the benchmarks ``argv`` (``key=value`` arguments of :class:`BenchArgs`) asks for, write
     ``results.json`` and ``results.md``, return the records. ``None``: the command line, through Hydra."""
     if argv is None:
         return cli()
     return run(parse_args(list(argv)), list(argv))
 
 
-@hydra_main("bench", lists=LISTS)
-def cli(cfg: DictConfig) -> list[dict[str, Any]]:
-    """``python -m seqdeepipc.bench``: conf/bench.yaml with the command line's overrides."""
-    return run(from_config(cfg), list(HydraConfig.get().overrides.task))
+@hydra_main("bench", schema=BenchArgs)
+def cli(cfg: BenchArgs) -> None:
+    """``python -m seqdeepipc.bench``: the typed config with the command line's arguments."""
+    run(settled(cfg), list(HydraConfig.get().overrides.task))
 
 
 def run(args: BenchArgs, argv: list[str]) -> list[dict[str, Any]]:
@@ -147,12 +141,12 @@ def run(args: BenchArgs, argv: list[str]) -> list[dict[str, Any]]:
         finally:
             models.clear()
     header = _header(args, argv, threads, time.perf_counter() - t0, (load0, _load()))
-    args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "results.json").write_text(json.dumps(records, indent=2))
+    args.out_dir.mkdir(parents=True, exist_ok=True)
+    (args.out_dir / "results.json").write_text(json.dumps(records, indent=2))
     report = render(records, header)
-    (args.out / "results.md").write_text(report)
+    (args.out_dir / "results.md").write_text(report)
     print(report)
-    print(f"bench: wrote {args.out / 'results.json'} and {args.out / 'results.md'}", file=sys.stderr)
+    print(f"bench: wrote {args.out_dir / 'results.json'} and {args.out_dir / 'results.md'}", file=sys.stderr)
     return records
 
 

@@ -21,13 +21,9 @@ One command on one GPU, no downloads (it writes its own synthetic data), about 6
 
 Writes ``OUT/gpu_check.json`` and ``OUT/gpu_check.md``; the exit status is 0 when every gate passes.
 
-Keys (Hydra overrides of conf/gpu_check.yaml, which says what each means; ``--help`` prints them; lists
-comma-separated or ``[a,b]``): ``out=logs/gpu_check`` ``device=cuda|cpu`` ``models=<the study's models>`` ``seq=1,3``
-``size=128x256`` ``batch=5`` ``steps=50`` ``epochs=3`` ``precisions=32,bf16-mixed,16-mixed`` (of the
-first step) ``train=true`` (phases 3 and 4) ``bench=true``
-``budget=480`` (seconds; the benchmarks get what is left) ``workers=8`` (data generation and loading)
-``threads=0`` (torch CPU threads here and in the training runs; 0 = torch's default) ``tiny=false``.
-``device=cpu tiny=true`` runs the whole logic at toy size on a CPU (the "device" is then the CPU too:
+The keys, their types and defaults: :class:`GpuCheckConfig` (``--help`` prints them; lists comma-separated
+or ``[a,b]``); a null size, batch, steps, epochs or workers takes :data:`FULL`'s value, or :data:`TINY`'s
+with ``tiny=true``. ``device=cpu tiny=true`` runs the whole logic at toy size on a CPU (the "device" is then the CPU too:
 trivial equality, but every phase, file and table is exercised), which is how the tests run it.
 """
 
@@ -41,16 +37,15 @@ import platform
 import subprocess
 import sys
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, Optional
 
 import torch
-from omegaconf import DictConfig, OmegaConf
 from torch import Tensor
 
 from seqdeepipc.benchmarks.inputs import random_batch
-from seqdeepipc.config import compose_app, hydra_main, split_list
+from seqdeepipc.config import ALLOWED_SEQ, hydra_main, parse_size, typed_config
 from seqdeepipc.errors import InputError
 from seqdeepipc.nets.registry import list_models, proposed_model
 from seqdeepipc.training.losses import LOSS_TASKS, task_losses
@@ -68,107 +63,53 @@ BENCH_WHAT = "cost,eager,torchscript,streaming,train,matmul,bev,fit"
 
 
 @dataclass
-class Args:
-    out: Path = Path("logs/gpu_check")
-    device: str = "cuda"
-    models: list[str] = field(default_factory=lambda: list_models(study_only=True))
-    seq: list[int] = field(default_factory=lambda: [1, 3])
-    size: tuple[int, int] = (128, 256)
-    batch: int = 5
-    steps: int = 50
-    epochs: int = 3
-    precisions: list[str] = field(default_factory=lambda: list(PRECISIONS))
-    train: bool = True
-    bench: bool = True
-    budget: float = 480.0
-    workers: int = 8
-    threads: int = 0
-    tiny: bool = False
+class GpuCheckConfig:
+    out: str = "logs/gpu_check"  # gpu_check.json, gpu_check.md, the phases' logs and bench/
+    device: str = "cuda"  # cuda, or cpu (with tiny=true: the whole logic at toy size, how the tests run it)
+    models: Optional[list[str]] = None  # null = the registry's study models
+    seq: list[int] = field(default_factory=lambda: [1, 3])  # the K of the first step and throughput phases
+    size: Optional[str] = None  # input H x W (multiples of 32); null = FULL's / TINY's
+    batch: Optional[int] = None  # the batch size; null = FULL's / TINY's
+    steps: Optional[int] = None  # throughput steps per model and K; null = FULL's / TINY's
+    epochs: Optional[int] = None  # epochs of the training phase; null = FULL's / TINY's
+    precisions: list[str] = field(default_factory=lambda: list(PRECISIONS))  # of the first step
+    train: bool = True  # phases 3 and 4 (training on CPU and device, export of the device-trained checkpoint)
+    bench: bool = True  # phase 5 (python -m seqdeepipc.bench device=<device>, time-capped into <out>/bench)
+    budget: float = 480.0  # seconds for the whole check; the benchmarks get what is left
+    workers: Optional[int] = None  # data generation and loading workers; null = FULL's / TINY's
+    threads: int = 0  # torch CPU threads here and in the training runs; 0 = torch's default
+    tiny: bool = False  # toy sizes (explicit values still win)
+
+    @property
+    def out_dir(self) -> Path:
+        return Path(self.out)
+
+    @property
+    def hw(self) -> tuple[int, int]:
+        """The input (H, W)."""
+        return parse_size(self.size)
 
 
-TINY = {"size": (32, 64), "batch": 2, "steps": 2, "epochs": 1, "workers": 0}  # tiny=true's defaults
-LISTS = ("models", "seq", "precisions")  # key=a,b is a list (conf/gpu_check.yaml)
+# a null key's value: the full-size check's, or tiny=true's toy one
+FULL = {"size": "128x256", "batch": 5, "steps": 50, "epochs": 3, "workers": 8}
+TINY = {"size": "32x64", "batch": 2, "steps": 2, "epochs": 1, "workers": 0}
 
 
-def _bool(value: Any) -> bool:
-    if isinstance(value, bool):
-        return value
-    text = str(value)
-    if text.lower() in ("1", "true", "yes", "on"):
-        return True
-    if text.lower() in ("0", "false", "no", "off"):
-        return False
-    raise ValueError(f"expected true or false, got {text!r}")
+def parse_args(argv: list[str]) -> GpuCheckConfig:
+    """The command line's ``key=value`` arguments as the settings the phases run with (:func:`settled`)."""
+    return settled(typed_config("gpu_check", argv))
 
 
-def _size(value: Any) -> tuple[int, int]:
-    text = value if isinstance(value, str) else "x".join(str(v) for v in split_list(value))
-    h, sep, w = text.lower().partition("x")
-    if (
-        not sep
-        or not h.isdigit()
-        or not w.isdigit()
-        or int(h) % 32
-        or int(w) % 32
-        or not int(h)
-        or not int(w)
-    ):
-        raise ValueError(f"expected HxW with multiples of 32 (e.g. 128x256), got {text!r}")
-    return int(h), int(w)
-
-
-def _strs(value: Any) -> list[str]:
-    return [str(v) for v in split_list(value)]
-
-
-PARSERS = {
-    "out": lambda v: Path(str(v)),
-    "device": str,
-    "models": _strs,
-    "seq": lambda v: [int(k) for k in split_list(v)],
-    "size": _size,
-    "batch": int,
-    "steps": int,
-    "epochs": int,
-    "precisions": _strs,
-    "train": _bool,
-    "bench": _bool,
-    "budget": float,
-    "workers": int,
-    "threads": int,
-    "tiny": _bool,
-}
-
-
-def parse_args(argv: list[str]) -> Args:
-    """``key=value`` overrides of conf/gpu_check.yaml (see the module docstring), checked by
-    :func:`from_config`; a bad one is refused by name."""
-    for arg in argv:
-        key, sep, _ = arg.partition("=")
-        if not sep or key not in PARSERS:
-            raise InputError(
-                f"gpu_check: unknown argument {arg!r}; expected key=value with key in {sorted(PARSERS)}"
-            )
-    return from_config(compose_app("gpu_check", argv, LISTS))
-
-
-def _shown(value: Any) -> str:
-    return ",".join(map(str, value)) if OmegaConf.is_list(value) else str(value)
-
-
-def from_config(cfg: Any) -> Args:
-    """conf/gpu_check.yaml's values as checked :class:`Args` (``null``: the default, or tiny=true's)."""
-    values: dict[str, Any] = {}
-    for key, parse in PARSERS.items():
-        if cfg[key] is None:
-            continue
-        try:
-            values[key] = parse(cfg[key])
-        except (ValueError, TypeError) as err:
-            raise InputError(f"gpu_check: {key}={_shown(cfg[key])!r}: {err}") from err
-    if values.get("tiny"):  # toy sizes unless given explicitly
-        values = {**TINY, **values}
-    args = Args(**values)
+def settled(cfg: GpuCheckConfig) -> GpuCheckConfig:
+    """``cfg`` with every null filled (the study's models, :data:`FULL` or :data:`TINY`) and checked; a
+    bad value is refused by its key."""
+    filled = {key: value for key, value in (TINY if cfg.tiny else FULL).items() if getattr(cfg, key) is None}
+    args = replace(
+        cfg, models=list_models(study_only=True) if cfg.models is None else list(cfg.models), **filled
+    )
+    h, w = args.hw
+    if h % 32 or w % 32:
+        raise InputError(f"gpu_check: size={args.size!r}: expected HxW with multiples of 32 (e.g. 128x256)")
     if args.device not in ("cuda", "cpu"):
         raise InputError(f"gpu_check: device={args.device!r}: expected cuda or cpu")
     if args.device == "cuda" and not torch.cuda.is_available():
@@ -178,7 +119,7 @@ def from_config(cfg: Any) -> Args:
     unknown = [m for m in args.models if m not in list_models()]
     if unknown or not args.models:
         raise InputError(f"gpu_check: models={args.models}: expected some of {list_models()}")
-    if not args.seq or any(k not in (1, 2, 3) for k in args.seq):
+    if not args.seq or any(k not in ALLOWED_SEQ for k in args.seq):
         raise InputError(f"gpu_check: seq={args.seq}: expected some of 1, 2, 3")
     if not args.precisions or any(p not in PRECISIONS for p in args.precisions):
         raise InputError(f"gpu_check: precisions={args.precisions}: expected some of {list(PRECISIONS)}")
@@ -280,17 +221,17 @@ def new_net(model: str, size: tuple[int, int]) -> torch.nn.Module:
     return build_net(model, **net_options(model, size, None))
 
 
-def first_steps(args: Args, model: str, k: int) -> list[dict[str, Any]]:
+def first_steps(args: GpuCheckConfig, model: str, k: int) -> list[dict[str, Any]]:
     """The first step on the CPU (fp32) and on the device in every precision, from the same weights."""
-    state = {n: t.clone() for n, t in new_net(model, args.size).state_dict().items()}
-    batch = random_batch(args.batch, k, args.size, targets=True, seed=k)
-    cpu = Trainee(new_net(model, args.size), state, "cpu", "32", False)
+    state = {n: t.clone() for n, t in new_net(model, args.hw).state_dict().items()}
+    batch = random_batch(args.batch, k, args.hw, targets=True, seed=k)
+    cpu = Trainee(new_net(model, args.hw), state, "cpu", "32", False)
     reference = _floats(cpu.step(batch, last=True))
     rows = []
     # channels_last beside NCHW for the two precisions trainer=gpu offers with it
     variants = [(p, cl) for p in args.precisions for cl in ((False,) if p == "16-mixed" else (False, True))]
     for precision, channels_last in variants:
-        trainee = Trainee(new_net(model, args.size), state, args.device, precision, channels_last)
+        trainee = Trainee(new_net(model, args.hw), state, args.device, precision, channels_last)
         with true_fp32() if precision == "32" else contextlib.nullcontext():
             got = _floats(trainee.step(to_device(batch, args.device, channels_last), last=True))
         worst = max(rel_diff(got[t], reference[t]) for t in reference)
@@ -311,13 +252,13 @@ def synchronize(device: str) -> None:
         torch.cuda.synchronize()
 
 
-def throughput(args: Args, model: str, k: int, precision: str, channels_last: bool) -> dict[str, Any]:
+def throughput(
+    args: GpuCheckConfig, model: str, k: int, precision: str, channels_last: bool
+) -> dict[str, Any]:
     """``args.steps`` steps after one warm-up step: samples/s, peak memory (CUDA), finite last losses."""
-    net = new_net(model, args.size)
+    net = new_net(model, args.hw)
     trainee = Trainee(net, net.state_dict(), args.device, precision, channels_last)
-    batch = to_device(
-        random_batch(args.batch, k, args.size, targets=True, seed=k), args.device, channels_last
-    )
+    batch = to_device(random_batch(args.batch, k, args.hw, targets=True, seed=k), args.device, channels_last)
     trainee.step(batch)  # warm-up: cudnn autotuning, allocator growth
     if args.device == "cuda":
         torch.cuda.reset_peak_memory_stats()
@@ -337,11 +278,11 @@ def throughput(args: Args, model: str, k: int, precision: str, channels_last: bo
 
 
 # --------------------------------------------------------------------------------------- training
-def write_data(args: Args) -> Path:
+def write_data(args: GpuCheckConfig) -> Path:
     """The synthetic dataset of the training phase (written once per output folder)."""
     from seqdeepipc.data.synthetic import generate
 
-    root = args.out / "data"
+    root = args.out_dir / "data"
     if not (root / "dataset.yml").is_file():
         routes, frames, size = ((2, 1, 1), 45, (64, 32)) if args.tiny else ((4, 2, 2), 60, (256, 128))
         generate(
@@ -356,7 +297,7 @@ def write_data(args: Args) -> Path:
     return root
 
 
-def child_env(args: Args) -> dict[str, str]:
+def child_env(args: GpuCheckConfig) -> dict[str, str]:
     """The environment of the training and benchmark processes (``threads`` carried over)."""
     env = dict(os.environ)
     if args.threads > 0:
@@ -364,12 +305,12 @@ def child_env(args: Args) -> dict[str, str]:
     return env
 
 
-def train_command(args: Args, root: Path, name: str, overrides: list[str]) -> list[str]:
-    run_dir = args.out / "runs" / name
+def train_command(args: GpuCheckConfig, root: Path, name: str, overrides: list[str]) -> list[str]:
+    run_dir = args.out_dir / "runs" / name
     cmd = [
         sys.executable, "-m", "seqdeepipc.train", f"model={proposed_model()}", "seq=3", "seed=0", "profile=quick",
         f"trainer={'cpu' if name == 'cpu' else 'gpu'}", "logger=none", f"data.root={root}",
-        f"paths.root_dir={args.out.resolve()}", f"hydra.run.dir={run_dir.resolve()}",
+        f"paths.root_dir={args.out_dir.resolve()}", f"hydra.run.dir={run_dir.resolve()}",
         f"trainer.max_epochs={args.epochs}", f"data.num_workers={args.workers}", "++trainer.enable_progress_bar=false",
     ]  # fmt: skip
     if args.tiny:
@@ -378,9 +319,11 @@ def train_command(args: Args, root: Path, name: str, overrides: list[str]) -> li
     return cmd + overrides
 
 
-def run_training(args: Args, root: Path, name: str, device: str, overrides: list[str]) -> dict[str, Any]:
+def run_training(
+    args: GpuCheckConfig, root: Path, name: str, device: str, overrides: list[str]
+) -> dict[str, Any]:
     cmd = train_command(args, root, name, overrides)
-    run_dir = args.out / "runs" / name
+    run_dir = args.out_dir / "runs" / name
     run_dir.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
     with open(run_dir / "train.log", "w") as log:
@@ -396,7 +339,7 @@ def run_training(args: Args, root: Path, name: str, device: str, overrides: list
     return out
 
 
-def training_phase(args: Args) -> tuple[dict[str, Any], str | None]:
+def training_phase(args: GpuCheckConfig) -> tuple[dict[str, Any], str | None]:
     """The CPU run and the device runs (trainer=gpu as configured, and its fp32 variant); returns the
     report section and the device run's best checkpoint. With device=cpu the "device" runs are
     ``trainer=gpu trainer.accelerator=cpu``: the gpu config's bf16-mixed and channels_last on the CPU."""
@@ -440,7 +383,7 @@ def compare_training(reference: dict[str, Any], run: dict[str, Any]) -> dict[str
 
 
 # ----------------------------------------------------------------------------------------- export
-def export_check(args: Args, ckpt: str | None) -> dict[str, Any]:
+def export_check(args: GpuCheckConfig, ckpt: str | None) -> dict[str, Any]:
     """Export the device-trained checkpoint (CPU parity inside) and run the scripted file on the device."""
     from seqdeepipc.export import compare_outputs, export, source_from_checkpoint
     from seqdeepipc.runtime.batch import parity_batch
@@ -448,7 +391,7 @@ def export_check(args: Args, ckpt: str | None) -> dict[str, Any]:
     if not ckpt:
         return {"ok": False, "reason": "no best.ckpt from the device training run"}
     source = source_from_checkpoint(ckpt)
-    result = export(source, args.out / "export", formats=("torchscript",), log_to_mlflow=False)
+    result = export(source, args.out_dir / "export", formats=("torchscript",), log_to_mlflow=False)
     cpu_parity = result.manifest["parity"]["torchscript"]["max_abs_diff"]
     batch = parity_batch(result.manifest)
     with torch.no_grad():
@@ -468,10 +411,10 @@ def export_check(args: Args, ckpt: str | None) -> dict[str, Any]:
 
 
 # ------------------------------------------------------------------------------------------ bench
-def run_bench(args: Args, seconds_left: float) -> dict[str, Any]:
-    out = args.out / "bench"
+def run_bench(args: GpuCheckConfig, seconds_left: float) -> dict[str, Any]:
+    out = args.out_dir / "bench"
     if args.tiny:
-        what = ["what=cost", "models=" + args.models[0], "seq=1", f"size={args.size[0]}x{args.size[1]}"]
+        what = ["what=cost", "models=" + args.models[0], "seq=1", f"size={args.size}"]
     else:
         what = [f"what={BENCH_WHAT}", "quick=true", "fit_paths=reference,fast,compiled"]
     cmd = [sys.executable, "-m", "seqdeepipc.bench", f"device={args.device}", f"out={out}", *what]
@@ -480,7 +423,7 @@ def run_bench(args: Args, seconds_left: float) -> dict[str, Any]:
     timeout = max(30.0, seconds_left)
     start = time.perf_counter()
     try:
-        with open(args.out / "bench.log", "w") as log:
+        with open(args.out_dir / "bench.log", "w") as log:
             rc = subprocess.run(
                 cmd, stdout=log, stderr=subprocess.STDOUT, timeout=timeout, env=child_env(args)
             ).returncode
@@ -496,7 +439,7 @@ def run_bench(args: Args, seconds_left: float) -> dict[str, Any]:
 
 
 # ------------------------------------------------------------------------------------------ report
-def environment(args: Args) -> dict[str, Any]:
+def environment(args: GpuCheckConfig) -> dict[str, Any]:
     env = {"python": platform.python_version(), "torch": torch.__version__, "device": args.device,
            "cpu_threads": torch.get_num_threads(), "host": platform.node()}  # fmt: skip
     if args.device == "cuda":
@@ -538,7 +481,7 @@ def to_markdown(report: dict[str, Any]) -> str:
             f"{_fmt(r['device']['total'], 6)} | {_fmt(r['max_rel_diff'], 3)} | {r['tolerance']:g} | {_fmt(r['ok'])} |"
         )
     lines += ["", f"## Throughput ({report['throughput'][0]['steps'] if report['throughput'] else 0} steps after a warm-up, "
-              f"batch {report['args']['batch']}, {report['args']['size'][0]}x{report['args']['size'][1]})", "",
+              f"batch {report['args']['batch']}, {report['args']['size']})", "",
               "| model | K | precision | channels_last | samples/s | ms/step | peak MiB | finite |",
               "|---|---:|---|---|---:|---:|---:|---|"]  # fmt: skip
     for r in report["throughput"]:
@@ -588,7 +531,7 @@ def to_markdown(report: dict[str, Any]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def run(args: Args) -> dict[str, Any]:
+def run(args: GpuCheckConfig) -> dict[str, Any]:
     """Every phase in order; returns the report (also written to OUT/gpu_check.json and .md)."""
     threads = torch.get_num_threads()
     if args.threads > 0:
@@ -599,9 +542,9 @@ def run(args: Args) -> dict[str, Any]:
         torch.set_num_threads(threads)
 
 
-def _run(args: Args) -> dict[str, Any]:
+def _run(args: GpuCheckConfig) -> dict[str, Any]:
     start = time.perf_counter()
-    args.out.mkdir(parents=True, exist_ok=True)
+    args.out_dir.mkdir(parents=True, exist_ok=True)
     report: dict[str, Any] = {"args": {k: (str(v) if isinstance(v, Path) else v) for k, v in asdict(args).items()},
                               "environment": environment(args), "tolerances": {
                                   "fp32_rtol": FP32_RTOL, "mixed_rtol": MIXED_RTOL, "train_rtol": TRAIN_RTOL,
@@ -630,35 +573,26 @@ def _run(args: Args) -> dict[str, Any]:
     gates += [report["bench"]["ok"]] if report["bench"] is not None else []
     report["ok"] = all(gates)
     report["seconds"] = time.perf_counter() - start
-    (args.out / "gpu_check.json").write_text(json.dumps(report, indent=2, default=str))
-    (args.out / "gpu_check.md").write_text(to_markdown(report))
+    (args.out_dir / "gpu_check.json").write_text(json.dumps(report, indent=2, default=str))
+    (args.out_dir / "gpu_check.md").write_text(to_markdown(report))
     return report
 
 
-def main(argv: list[str] | None = None) -> int:
-    """The check of ``argv`` (``key=value`` overrides of conf/gpu_check.yaml); ``None``: the command line,
-    through Hydra."""
-    if argv is None:
-        cli()  # exits with the status
-    return check(parse_args(argv))
+@hydra_main("gpu_check", schema=GpuCheckConfig)
+def main(cfg: GpuCheckConfig) -> int:
+    """``python -m seqdeepipc.gpu_check``: the check of the command line's settings; its exit status is
+    :func:`check`'s."""
+    return check(settled(cfg))
 
 
-@hydra_main("gpu_check", lists=LISTS)
-def cli(cfg: DictConfig) -> int:
-    """``python -m seqdeepipc.gpu_check``: conf/gpu_check.yaml with the command line's overrides; exits with
-    :func:`check`'s status (Hydra drops a task's return value); a bad option is refused by
-    :func:`~seqdeepipc.config.hydra_main` (one line, status 2)."""
-    raise SystemExit(check(from_config(cfg)))
-
-
-def check(args: Args) -> int:
+def check(args: GpuCheckConfig) -> int:
     """:func:`run`, the report printed; 0 when every gate passed."""
     os.environ.setdefault("PYTHONUNBUFFERED", "1")
     report = run(args)
     print(to_markdown(report))
-    print(f"written: {args.out / 'gpu_check.json'}, {args.out / 'gpu_check.md'}")
+    print(f"written: {args.out_dir / 'gpu_check.json'}, {args.out_dir / 'gpu_check.md'}")
     return 0 if report["ok"] else 1
 
 
 if __name__ == "__main__":
-    cli()
+    main()

@@ -1,17 +1,17 @@
-"""The benchmark's arguments: conf/bench.yaml (every key, its default and meaning) with the command line's
-``key=value`` overrides, composed by Hydra; :func:`from_config` turns the config into :class:`BenchArgs`
-and refuses a bad value by its key. Lists are YAML lists or comma-separated strings (``models=a,b``).
-Only Hydra/OmegaConf are imported here: the benchmark starts without the training stack."""
+"""The benchmark's arguments: :class:`BenchArgs`, the typed config of ``python -m seqdeepipc.bench`` (every
+key, its type, default and meaning; conf/tools/bench.yaml holds the help), with the command line's
+``key=value`` overrides composed by Hydra; :func:`settled` fills the nulls and refuses a bad value by its
+key. Lists are ``models=a,b`` or ``[a,b]``. Only Hydra/OmegaConf are imported here: the benchmark starts
+without the training stack."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import Optional
 
-from omegaconf import OmegaConf
-
-from seqdeepipc.config import compose_app, config_keys, split_list
+from seqdeepipc.config import parse_size, typed_config
+from seqdeepipc.errors import InputError
 
 # every benchmark name, in the order they run by default (``bench.BENCHMARKS`` implements each)
 WHATS = (
@@ -36,9 +36,8 @@ VARIANTS = (
 )  # precision (autocast) x memory format (_cl = channels_last)
 FUSIONS = ("ema", "sum")
 CACHES = ("none", "packed")
-DEFAULT_OUT = Path("logs") / "bench"
-DEFAULT_SIZE = (128, 256)
-# conf/bench.yaml's null: this default, or with quick=true (the fewest repeats) the second value
+DEFAULT_SIZE = "128x256"
+# a null repeat count's value: this default, or with quick=true (the fewest repeats) the second value
 DEFAULTS = {
     "repeats": (3, 1),
     "min_time": (1.0, 0.0),
@@ -48,7 +47,6 @@ DEFAULTS = {
     "frames": (60, 30),
 }
 QUICK = {key: quick for key, (_, quick) in DEFAULTS.items()}
-LISTS = ("what", "models", "seq", "device", "workers", "cache", "variants", "fusions", "heads")
 # the exported head sets (seqdeepipc.export.drive.HEADS); a ``heads`` entry may add optimisations with "+"
 HEADS = ("full", "drive")
 
@@ -76,34 +74,51 @@ def default_devices() -> list[str]:
 
 @dataclass
 class BenchArgs:
-    """The checked arguments; conf/bench.yaml says what each means."""
+    """The typed config of ``python -m seqdeepipc.bench``; :func:`settled` fills its nulls."""
 
-    what: list[str] = field(default_factory=lambda: list(WHATS))
-    models: list[str] = field(default_factory=lambda: registered_models(study_only=True))
-    seq: list[int] = field(default_factory=lambda: [1, 3])
-    device: list[str] = field(default_factory=default_devices)
-    out: Path = DEFAULT_OUT
-    root: Path | None = None
-    size: tuple[int, int] = DEFAULT_SIZE
-    repeats: int = DEFAULTS["repeats"][0]
-    min_time: float = DEFAULTS["min_time"][0]  # latency: repeat (up to 30) until a figure has this many s
-    warmup: int = DEFAULTS["warmup"][0]
-    train_repeats: int = DEFAULTS["train_repeats"][0]
-    batches: int = DEFAULTS["batches"][0]
-    workers: list[int] = field(default_factory=lambda: [0, 2])
-    cache: list[str] = field(default_factory=lambda: list(CACHES))  # data: raw files and the packed cache
-    batch_size: int = 5
-    frames: int = DEFAULTS["frames"][0]  # frames per route of generated datasets
-    threads: int = 0  # 0 = torch's default
-    matmul_n: int | None = None  # None = 2048 on CPU, 8192 on CUDA (benchmarks.training.MATMUL_N)
-    variants: list[str] | None = None  # None = fp32 on CPU, all four on CUDA
-    fusions: list[str] = field(default_factory=lambda: list(FUSIONS))
-    # the artifacts the scripted latencies time, interleaved: full, drive, drive+freeze, full+fold+channels_last, ...
+    what: list[str] = field(default_factory=lambda: list(WHATS))  # the benchmarks, run in this order
+    models: Optional[list[str]] = None  # null = the registry's study models (python -m seqdeepipc.nets)
+    seq: list[int] = field(default_factory=lambda: [1, 3])  # the K (input frames) to measure
+    device: Optional[list[str]] = None  # cpu and/or cuda; null = cpu, plus cuda when torch sees a GPU
+    out: str = "logs/bench"  # results.json, results.md (and profiles/ with profile=true) go here
+    root: Optional[str] = None  # a dataset for `data` and `fit`; null = a generated one
+    size: str = DEFAULT_SIZE  # the input H x W (multiples of 32)
+    # the repeat counts; null = DEFAULTS' first value, with quick=true its second
+    repeats: Optional[int] = None  # timed runs per figure at least
+    min_time: Optional[float] = None  # seconds of timed latency runs per figure at least (up to 30 runs)
+    warmup: Optional[int] = None  # untimed runs before the timed ones
+    train_repeats: Optional[int] = None  # timed training steps
+    batches: Optional[int] = None  # batches per `bev` / `data` figure
+    workers: list[int] = field(default_factory=lambda: [0, 2])  # loader workers measured by `data`
+    cache: list[str] = field(default_factory=lambda: list(CACHES))  # `data`: raw files and/or packed cache
+    batch_size: int = 5  # the training / BEV / loader batch
+    frames: Optional[int] = None  # frames per route of generated datasets (a repeat count's null)
+    threads: int = 0  # torch intra-op threads; 0 = torch's default (on a shared CPU 1 is often faster)
+    # the n of the n x n matmuls of the peak (`matmul`, `train`'s share); null = 2048 on CPU, 8192 on CUDA
+    # (benchmarks.training.MATMUL_N); a CPU without native bf16 (no AVX512-BF16 / AMX) emulates it: minutes
+    matmul_n: Optional[int] = None
+    variants: Optional[list[str]] = None  # fp32, bf16, fp32_cl, bf16_cl; null = fp32 on CPU, all four on CUDA
+    fusions: list[str] = field(default_factory=lambda: list(FUSIONS))  # temporal fusions `streaming` times
+    # the artifacts `torchscript` and `streaming` time, interleaved: full (every output) and/or drive (no
+    # training-only decoders), each optionally +freeze, +fold, +channels_last (export optimize=)
     heads: list[str] = field(default_factory=lambda: ["full"])
-    quick: bool = False
-    profile: bool = False
-    fit_paths: list[str] = field(default_factory=lambda: ["reference", "fast"])  # conf/speed/ choices
-    fit_steps: int = 6  # timed training batches per fit (after `warmup` untimed ones)
+    fit_paths: list[str] = field(default_factory=lambda: ["reference", "fast"])  # `fit`: conf/speed/ paths
+    fit_steps: int = 6  # `fit`: timed training batches per fit, after `warmup` untimed ones
+    quick: bool = False  # the same measurements with the fewest repeats (explicit values still win)
+    profile: bool = False  # torch.profiler top-ops tables per measured step into <out>/profiles/
+
+    @property
+    def hw(self) -> tuple[int, int]:
+        """The input (H, W)."""
+        return parse_size(self.size)
+
+    @property
+    def out_dir(self) -> Path:
+        return Path(self.out)
+
+    @property
+    def root_dir(self) -> Path | None:
+        return Path(self.root) if self.root else None
 
     def variants_for(self, device: str) -> list[str]:
         """The precision / memory-format variants to run on ``device``."""
@@ -112,57 +127,6 @@ class BenchArgs:
         return list(VARIANTS) if device == "cuda" else ["fp32"]
 
 
-def _bool(value: Any) -> bool:
-    if isinstance(value, bool):
-        return value
-    low = str(value).lower()
-    if low in ("1", "true", "yes", "on"):
-        return True
-    if low in ("0", "false", "no", "off"):
-        return False
-    raise ValueError(value)
-
-
-def _size(value: Any) -> tuple[int, int]:
-    if isinstance(value, str):
-        h, w = value.lower().split("x")
-    else:
-        h, w = split_list(value)
-    return int(h), int(w)
-
-
-def _path(value: Any) -> Path | None:
-    return None if value is None or str(value) == "" else Path(str(value))
-
-
-def _strs(value: Any) -> list[str] | None:
-    values = split_list(value)
-    return None if values is None else [str(v) for v in values]
-
-
-def _ints(value: Any) -> list[int] | None:
-    values = split_list(value)
-    return None if values is None else [int(v) for v in values]
-
-
-PARSERS: dict[str, Any] = {
-    "what": _strs,
-    "models": _strs,
-    "seq": _ints,
-    "device": _strs,
-    "out": _path,
-    "root": _path,
-    "size": _size,
-    "workers": _ints,
-    "variants": _strs,
-    "fusions": _strs,
-    "heads": _strs,
-    "cache": _strs,
-    "fit_paths": _strs,
-    "quick": _bool,
-    "profile": _bool,
-    "min_time": float,
-}
 CHOICES = {
     "what": WHATS,
     "models": registered_models,
@@ -174,60 +138,26 @@ CHOICES = {
 }
 
 
-def _shown(value: Any) -> str:
-    """A value as the user wrote it: a list comma-separated, a string as itself."""
-    if OmegaConf.is_list(value) or isinstance(value, (list, tuple)):
-        return ",".join(str(v) for v in value)
-    return str(value)
-
-
 def parse_args(argv: list[str]) -> BenchArgs:
-    """The command line's ``key=value`` overrides on conf/bench.yaml (what ``python -m seqdeepipc.bench``
-    receives), checked: :func:`from_config`.
-
-    Raises:
-        SystemExit: with a message naming the key and what was expected.
-    """
-    known = config_keys("bench")
-    for item in argv:
-        if "=" not in item:
-            raise SystemExit(
-                f"bench: expected key=value arguments, got {item!r} (keys: {', '.join(sorted(known))})"
-            )
-        key = item.split("=", 1)[0]
-        if key not in known:
-            raise SystemExit(f"bench: unknown key {key!r}; expected one of {', '.join(sorted(known))}")
-    return from_config(compose_app("bench", argv, LISTS))
+    """The command line's ``key=value`` arguments (what ``python -m seqdeepipc.bench`` receives) as the
+    settings the benchmarks run with: :func:`settled`. A bad one is an InputError naming its key."""
+    return settled(typed_config("bench", argv))
 
 
-def from_config(cfg: Any) -> BenchArgs:
-    """conf/bench.yaml's values (with overrides) as checked :class:`BenchArgs`; ``null`` = the default
-    (:data:`DEFAULTS`, the quick one with ``quick=true``; for the lists see the config's comments).
-
-    Raises:
-        SystemExit: with a message naming the key and what was expected.
-    """
-    given: dict[str, Any] = {}
-    for f in fields(BenchArgs):
-        value = cfg[f.name]
-        if value is None:
-            continue
-        try:
-            given[f.name] = PARSERS.get(f.name, int)(value)
-        except (ValueError, TypeError):
-            key = f.name
-            expected = (
-                "HxW, e.g. 128x256" if key == "size" else "true/false" if key in ("quick", "profile") else ""
-            )
-            raise SystemExit(
-                f"bench: {key}={_shown(value)!r} is not valid"
-                + (f" (expected {expected})" if expected else "")
-            ) from None
-    args = BenchArgs(**given)
-    quick = args.quick
-    for key, (default, fast) in DEFAULTS.items():
-        if key not in given:
-            setattr(args, key, fast if quick else default)
+def settled(args: BenchArgs) -> BenchArgs:
+    """``args`` with its nulls filled (the study's models, the devices torch sees, :data:`DEFAULTS` or
+    their quick values) and checked."""
+    filled = {
+        key: (fast if args.quick else default)
+        for key, (default, fast) in DEFAULTS.items()
+        if getattr(args, key) is None
+    }
+    args = replace(
+        args,
+        models=registered_models(study_only=True) if args.models is None else list(args.models),
+        device=default_devices() if args.device is None else list(args.device),
+        **filled,
+    )
     _check(args)
     return args
 
@@ -240,11 +170,11 @@ def split_heads(label: str) -> tuple[str, list[str]]:
 
 def _check_heads(labels: list[str]) -> None:
     if not labels:
-        raise SystemExit(f"bench: heads= is empty; expected some of {', '.join(HEADS)} (+ optimisations)")
+        raise InputError(f"bench: heads= is empty; expected some of {', '.join(HEADS)} (+ optimisations)")
     for label in labels:
         heads, optimize = split_heads(label)
         if heads not in HEADS:
-            raise SystemExit(
+            raise InputError(
                 f"bench: unknown heads={label}; expected {' or '.join(HEADS)}, optionally +freeze, +fold, "
                 "+channels_last (e.g. drive+freeze)"
             )
@@ -254,9 +184,9 @@ def _check_heads(labels: list[str]) -> None:
             try:
                 check_optimize(optimize)
             except ValueError as e:
-                raise SystemExit(f"bench: heads={label}: {e}") from None
+                raise InputError(f"bench: heads={label}: {e}") from None
     if len(set(labels)) != len(labels):
-        raise SystemExit(f"bench: heads={','.join(labels)} names an artifact twice")
+        raise InputError(f"bench: heads={','.join(labels)} names an artifact twice")
 
 
 def _check(args: BenchArgs) -> None:
@@ -267,19 +197,19 @@ def _check(args: BenchArgs) -> None:
             continue
         unknown = [v for v in values if v not in choices]
         if unknown:
-            raise SystemExit(
+            raise InputError(
                 f"bench: unknown {key}={','.join(unknown)}; expected some of {', '.join(choices)}"
             )
         if not values:
-            raise SystemExit(f"bench: {key}= is empty; expected some of {', '.join(choices)}")
+            raise InputError(f"bench: {key}= is empty; expected some of {', '.join(choices)}")
     _check_heads(args.heads)
-    h, w = args.size
-    if h <= 0 or w <= 0 or h % 32 or w % 32:
-        raise SystemExit(f"bench: size={h}x{w}: H and W must be positive multiples of 32 (e.g. 128x256)")
+    h, w = args.hw
+    if h % 32 or w % 32:
+        raise InputError(f"bench: size={h}x{w}: H and W must be positive multiples of 32 (e.g. 128x256)")
     if not args.seq or any(k < 1 for k in args.seq):
-        raise SystemExit(f"bench: seq={args.seq}: every K must be >= 1")
+        raise InputError(f"bench: seq={args.seq}: every K must be >= 1")
     if args.min_time < 0:
-        raise SystemExit(f"bench: min_time={args.min_time} must be >= 0 (seconds)")
+        raise InputError(f"bench: min_time={args.min_time} must be >= 0 (seconds)")
     for key in (
         "repeats",
         "warmup",
@@ -292,13 +222,13 @@ def _check(args: BenchArgs) -> None:
     ):
         low = 0 if key in ("warmup", "threads") else 1
         if getattr(args, key) < low:
-            raise SystemExit(f"bench: {key}={getattr(args, key)} must be >= {low}")
+            raise InputError(f"bench: {key}={getattr(args, key)} must be >= {low}")
     if args.matmul_n is not None and args.matmul_n < 1:
-        raise SystemExit(f"bench: matmul_n={args.matmul_n} must be >= 1 (or null for the device's default)")
+        raise InputError(f"bench: matmul_n={args.matmul_n} must be >= 1 (or null for the device's default)")
     if "cuda" in args.device:
         import torch
 
         if not torch.cuda.is_available():
-            raise SystemExit(
+            raise InputError(
                 "bench: device=cuda but torch.cuda.is_available() is False (no GPU or CPU-only torch)"
             )

@@ -66,14 +66,14 @@ def bench_cost(args: BenchArgs) -> list[dict[str, Any]]:
     """Parameters, forward and streaming GFLOPs per control step, and inference peak memory (MiB)."""
     records = []
     fp32 = Variant("fp32")
-    size = "x".join(map(str, args.size))
+    size = "x".join(map(str, args.hw))
     for device in args.device:
         for model in args.models:
-            net = models.get_net(model, args.size, device, "ema" if models.has_bev(model) else None).eval()
+            net = models.get_net(model, args.hw, device, "ema" if models.has_bev(model) else None).eval()
             n = count_parameters(net)
             records.append(record("params", None, [n], "params", model=model, device=device))
             for k in args.seq:
-                batch = to_device(random_batch(1, k, args.size, seed=1), device)
+                batch = to_device(random_batch(1, k, args.hw, seed=1), device)
 
                 def forward(net=net, batch=batch):
                     with torch.no_grad():
@@ -92,8 +92,8 @@ def bench_cost(args: BenchArgs) -> list[dict[str, Any]]:
                         )
                     )
                 for fusion in models.fusions_of(model, args.fusions):
-                    stream_net = models.get_net(model, args.size, device, fusion).eval()
-                    run = streaming_runner(stream_net, stream_net, k, device, args.size, fp32)
+                    stream_net = models.get_net(model, args.hw, device, fusion).eval()
+                    run = streaming_runner(stream_net, stream_net, k, device, args.hw, fp32)
                     gflop = count_flops(run) / 1e9
                     extra = {"fusion": fusion} if fusion is not None else {}
                     records.append(record("gflops", k, [gflop], "GFLOP", step="streaming", **extra, **common))

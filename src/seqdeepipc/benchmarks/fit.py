@@ -51,7 +51,7 @@ def _train_config(args: BenchArgs, root: Path, out: Path, model: str, k: int, pa
         "profile=quick",
         f"speed={path}",
         f"data.root={root}",
-        f"data.input_size=[{args.size[0]},{args.size[1]}]",
+        f"data.input_size=[{args.hw[0]},{args.hw[1]}]",
         "logger=none",
         "callbacks=none",
         "test=false",
@@ -118,10 +118,10 @@ def bench_fit(args: BenchArgs) -> list[dict[str, Any]]:
 
     records: list[dict[str, Any]] = []
     with tempfile.TemporaryDirectory(prefix="seqdeepipc-fit-") as tmp:
-        root = args.root
+        root = args.root_dir
         if root is None:
             root = Path(tmp) / "data"
-            width, height = args.size[1] * 2, args.size[0] * 2
+            width, height = args.hw[1] * 2, args.hw[0] * 2
             _generate(root, (2, 1, 1), max(args.frames, 60), (width, height))
         for device in args.device:
             for model in args.models:
@@ -153,7 +153,7 @@ def _bench_cell(args: BenchArgs, root: Path, tmp: Path, device: str, model: str,
     common = {
         "model": model,
         "device": device,
-        "size": "x".join(map(str, args.size)),
+        "size": "x".join(map(str, args.hw)),
         "threads": torch.get_num_threads(),
         "steps": args.fit_steps,
     }

@@ -102,7 +102,7 @@ def _extras(args: BenchArgs, model: str, device: str, variant: Variant, fusion: 
         "model": model,
         "device": device,
         "batch": 1,
-        "size": "x".join(map(str, args.size)),
+        "size": "x".join(map(str, args.hw)),
     }
     extra["variant"] = variant.name
     if fusion is not None:
@@ -112,7 +112,7 @@ def _extras(args: BenchArgs, model: str, device: str, variant: Variant, fusion: 
 
 
 def _profile_path(args: BenchArgs, *parts: Any) -> Path:
-    return args.out / "profiles" / ("_".join(str(p) for p in parts if p is not None) + ".txt")
+    return args.out_dir / "profiles" / ("_".join(str(p) for p in parts if p is not None) + ".txt")
 
 
 def _artifact(model: str, size: tuple[int, int], device: str, fusion: str | None, layout: str, label: str):
@@ -170,11 +170,11 @@ def _full_forward(args: BenchArgs, modes: list[str]) -> list[dict[str, Any]]:
                 for mode in run_modes:
                     for label in args.heads if mode == "torchscript" else ["full"]:
                         if mode == "torchscript":
-                            net = _artifact(model, args.size, device, fusion, variant.layout, label)
+                            net = _artifact(model, args.hw, device, fusion, variant.layout, label)
                         else:
-                            net = models.get_net(model, args.size, device, fusion, variant.layout).eval()
+                            net = models.get_net(model, args.hw, device, fusion, variant.layout).eval()
                         for k in args.seq:
-                            runners[(mode, k, label)] = _full_runner(net, k, device, args.size, variant)
+                            runners[(mode, k, label)] = _full_runner(net, k, device, args.hw, variant)
                 times = _time(args, device, runners)
                 extras = {}
                 for (mode, k, label), run in runners.items():
@@ -211,16 +211,16 @@ def bench_streaming(args: BenchArgs) -> list[dict[str, Any]]:
         for model in args.models:
             for fusion in models.fusions_of(model, args.fusions):
                 for variant in (Variant(v) for v in args.variants_for(device)):
-                    flags = models.get_net(model, args.size, device, fusion, variant.layout).eval()
+                    flags = models.get_net(model, args.hw, device, fusion, variant.layout).eval()
                     runners = {}
                     for mode in ["eager"] + ([] if variant.bf16 else ["torchscript"]):
                         for label in args.heads if mode == "torchscript" else ["full"]:
                             if mode == "torchscript":
-                                net = _artifact(model, args.size, device, fusion, variant.layout, label)
+                                net = _artifact(model, args.hw, device, fusion, variant.layout, label)
                             else:
                                 net = flags
                             for k in args.seq:
-                                run = streaming_runner(net, flags, k, device, args.size, variant)
+                                run = streaming_runner(net, flags, k, device, args.hw, variant)
                                 runners[(mode, k, label)] = run
                     times = _time(args, device, runners)
                     extras = {}

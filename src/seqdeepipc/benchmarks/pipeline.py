@@ -32,7 +32,7 @@ GENERATOR_SIZE = (256, 144)  # the generator's default (width, height)
 def bench_bev(args: BenchArgs) -> list[dict[str, Any]]:
     """ms per training batch of BEV projection (paper grid, input size), per K and device."""
     records = []
-    h, w = args.size
+    h, w = args.hw
     b = args.batch_size
     for device in args.device:
         projector = BevProjector(grid="paper", n_classes=N_CLASSES, rows=h, cols=w).to(device)
@@ -62,9 +62,9 @@ def _generate(out: Path, routes: tuple[int, int, int], frames: int, size: tuple[
 
 def _generator_size(args: BenchArgs) -> tuple[int, int]:
     """(width, height) for generated data: the generator's default, or ``size`` when one is given."""
-    if tuple(args.size) == DEFAULT_SIZE:
+    if args.size == DEFAULT_SIZE:
         return GENERATOR_SIZE
-    return args.size[1], args.size[0]
+    return args.hw[1], args.hw[0]
 
 
 def bench_synthetic(args: BenchArgs) -> list[dict[str, Any]]:
@@ -131,9 +131,9 @@ def bench_data(args: BenchArgs) -> list[dict[str, Any]]:
     from seqdeepipc.data.datamodule import Go2DataModule
 
     records = []
-    size = "x".join(map(str, args.size))
+    size = "x".join(map(str, args.hw))
     with tempfile.TemporaryDirectory(prefix="seqdeepipc-bench-") as tmp:
-        root = args.root
+        root = args.root_dir
         if root is None:
             root = Path(tmp) / "data"
             _generate(root, (2, 1, 1), args.frames, _generator_size(args))
@@ -149,7 +149,7 @@ def bench_data(args: BenchArgs) -> list[dict[str, Any]]:
                             seq_len=k,
                             batch_size=args.batch_size,
                             num_workers=w,
-                            input_size=tuple(args.size),
+                            input_size=tuple(args.hw),
                             cache=cache,
                         )
                         loaders[cache] = modules[cache].train_dataloader()  # packs first, untimed

@@ -88,7 +88,7 @@ def bench_train(args: BenchArgs) -> list[dict[str, Any]]:
     """Training samples/s at ``batch_size`` (default 5), share of the matmul peak, training GFLOPs and
     peak memory, per model x K x variant."""
     records = []
-    size = "x".join(map(str, args.size))
+    size = "x".join(map(str, args.hw))
     b = args.batch_size
     for device in args.device:
         for model in args.models:
@@ -97,16 +97,16 @@ def bench_train(args: BenchArgs) -> list[dict[str, Any]]:
                 precision = "bf16" if variant.bf16 else "fp32"
                 n = matmul_n(args, device)
                 peak_gflops = max(matmul_rates(device, precision, n, MATMUL_REPEATS, torch.get_num_threads()))
-                net = models.get_net(model, args.size, device, fusion, variant.layout).train()
+                net = models.get_net(model, args.hw, device, fusion, variant.layout).train()
                 for k in args.seq:
-                    batch = to_device(random_batch(b, k, args.size, targets=True, seed=2), device)
+                    batch = to_device(random_batch(b, k, args.hw, targets=True, seed=2), device)
                     with PeakMemory(device) as mem:
                         step, optimizer = make_train_step(net, batch, variant, device)
                         flops = count_flops(step)  # also the first warm-up step
                         times = time_ms(step, device, max(args.warmup - 1, 0), args.train_repeats)
                         synchronize(device)
                     if args.profile:
-                        path = args.out / "profiles" / f"train_{model}_K{k}_{device}_{variant.name}.txt"
+                        path = args.out_dir / "profiles" / f"train_{model}_K{k}_{device}_{variant.name}.txt"
                         profile_table(step, device, path, f"train step {model} K={k} {device} {variant.name}")
                     net.zero_grad(set_to_none=True)
                     del optimizer, step
