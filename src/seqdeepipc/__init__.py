@@ -1,7 +1,7 @@
 """seqdeepipc: an experiment framework for end-to-end legged-robot navigation.
 
 Kept light on purpose: importing the package (or ``seqdeepipc.runtime``) must not pull in
-lightning, hydra or mlflow, so the onboard runtime needs torch and numpy alone.
+lightning, hydra or mlflow, so the onboard runtime needs torch, numpy, PyYAML and OpenCV alone.
 """
 
 __version__ = "0.1.0"

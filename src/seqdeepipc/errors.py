@@ -26,7 +26,7 @@ developer needs. The checks that see the user's options and files raise :class:`
 ``ValueError``, so an ``except ValueError`` or ``pytest.raises(ValueError)`` written before it still
 catches them).
 
-Stdlib only: the onboard runtime (torch and numpy alone) imports it.
+Stdlib only: the onboard runtime (torch, numpy, PyYAML and OpenCV) imports it.
 """
 
 from __future__ import annotations
@@ -62,8 +62,6 @@ PROJECT_INPUT_ERRORS = frozenset(
         "seqdeepipc.data.packed.CacheError",  # a packed cache that is stale or truncated
         "seqdeepipc.data.pack.PackError",  # the cache side of packing failed (disk full, unwritable)
         "seqdeepipc.runtime.artifact.ArtifactLoadError",  # an artifact this torch cannot load
-        "seqdeepipc.runtime.png.PngError",  # a PNG file the runtime's decoder refuses
-        "seqdeepipc.runtime.miniyaml.YamlSubsetError",  # a malformed route file
     }
 )
 
