@@ -66,6 +66,18 @@ def test_a_command_runs_in_process_with_its_arguments(capsys):
     assert len(err) == 1 and err[0].startswith("seqdeepipc.nets: error: ") and "names=maybe" in err[0]
 
 
+def test_no_argparse_outside_the_runtime():
+    """The runtime's torch-only tools keep their own small parser; every other command is a hydra_main."""
+    package = ROOT / "src" / "seqdeepipc"
+    found = [
+        str(path.relative_to(package))
+        for path in package.rglob("*.py")
+        if path.relative_to(package).parts[0] != "runtime"
+        and re.search(r"^\s*(import argparse|from argparse )", path.read_text(encoding="utf-8"), re.M)
+    ]
+    assert found == []
+
+
 # ------------------------------------------------------------------------------------------ sizes
 @pytest.mark.parametrize(
     ("value", "size"),

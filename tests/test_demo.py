@@ -4,8 +4,8 @@ import json
 
 import pytest
 
+from seqdeepipc import cli
 from seqdeepipc.config import with_defaults
-from seqdeepipc.demo import main
 
 
 def test_with_defaults_keeps_what_the_user_sets():
@@ -17,7 +17,7 @@ def test_with_defaults_keeps_what_the_user_sets():
 @pytest.mark.slow  # the whole demo, about 100 s on 2 cores: make test-full and make demo run it
 def test_demo_trains_tests_and_exports_the_best_checkpoint(synthetic_root, tmp_path, monkeypatch, capsys):
     monkeypatch.chdir(tmp_path)
-    assert main(["seq=1", "profile=smoke", f"data.root={synthetic_root}", "logger=none"]) == 0
+    assert cli.run("demo", ["seq=1", "profile=smoke", f"data.root={synthetic_root}", "logger=none"]) == 0
     out = capsys.readouterr().out
     (run_dir,) = (tmp_path / "logs/runs").glob("seq_deepipc-K1-s0-paper/*")
     manifest = json.loads((run_dir / "export" / "manifest.json").read_text())

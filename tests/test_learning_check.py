@@ -122,13 +122,13 @@ def test_table_and_all_clear():
 
 
 def test_unknown_model_or_jobs_is_refused_before_any_training():
-    from seqdeepipc.learning_check import main
+    from seqdeepipc.learning_check import LearningCheckConfig, main
 
-    listed = ", ".join(repr(m) for m in list_models())
-    with pytest.raises(SystemExit, match=re.escape(f"models must be among [{listed}]")):
-        main(["models=seq_deepipc,resnet"])
-    with pytest.raises(SystemExit, match="jobs >= 1"):
-        main(["jobs=0"])
+    listed = ", ".join(list_models())
+    with pytest.raises(ValueError, match=re.escape(f"models=seq_deepipc,resnet: expected some of {listed}")):
+        main(LearningCheckConfig(models=["seq_deepipc", "resnet"]))
+    with pytest.raises(ValueError, match="jobs=0: expected >= 1"):
+        main(LearningCheckConfig(jobs=0))
 
 
 def test_ratio_figure_is_written(tmp_path):

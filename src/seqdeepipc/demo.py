@@ -18,9 +18,11 @@ import os
 import subprocess
 import sys
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import ClassVar
 
-from seqdeepipc.config import compose_train, with_defaults
+from seqdeepipc.config import compose_train, hydra_main, with_defaults
 from seqdeepipc.training.tracking import RUN_KIND_ENV
 from seqdeepipc.training.ui_links import print_run_links
 
@@ -64,15 +66,15 @@ def newest_result(log_dir: Path, since: float) -> Path:
     return max(results, key=lambda p: p.stat().st_mtime)
 
 
-def main(argv: list[str]) -> int:
-    if any(a in ("-h", "--help") for a in argv):
-        print(
-            f"usage: python -m seqdeepipc.demo [TRAINING OVERRIDE ...]\n\n{__doc__.strip()}\n\n"
-            f"Defaults: {' '.join(DEFAULTS)}. Every argument is a training override (key=value of "
-            "python -m seqdeepipc.train, e.g. model=<name> seq=1 trainer.max_epochs=5; "
-            "python -m seqdeepipc.train --help lists them)."
-        )
-        return 0
+@dataclass
+class DemoConfig:
+    PASSTHROUGH: ClassVar[str] = "train"  # every key=value argument: a training override
+    train: list[str] = field(default_factory=list)  # training overrides, after DEFAULTS (model=, seq=, ...)
+
+
+@hydra_main("demo", schema=DemoConfig)
+def main(cfg: DemoConfig) -> int:
+    argv = list(cfg.train)
     overrides = with_defaults(DEFAULTS, argv)
     if "control_activation" in compose_train(overrides).model.net:
         # the dead-ReLU fix (docs/variants.md): with the authors' ReLU heads a unit that is off stays at -1,
@@ -111,4 +113,4 @@ def main(argv: list[str]) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main(sys.argv[1:]))
+    main()

@@ -17,11 +17,14 @@ import os
 import subprocess
 import sys
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import ClassVar, Optional
 
 from hydra.utils import instantiate
 
-from seqdeepipc.config import compose_train, with_defaults
+from seqdeepipc.config import compose_train, hydra_main, with_defaults
+from seqdeepipc.errors import InputError
 from seqdeepipc.nets.registry import get_spec, list_models
 from seqdeepipc.training.baselines import reference_baselines
 from seqdeepipc.training.figures import save_baseline_ratios
@@ -174,26 +177,24 @@ def all_clear(results: list[dict], baseline: dict[str, float]) -> bool:
     return True
 
 
-def main(argv: list[str]) -> int:
-    if any(a in ("-h", "--help") for a in argv):
-        print(
-            "usage: python -m seqdeepipc.learning_check [models=a,b] [jobs=N] [TRAINING OVERRIDE ...]\n\n"
-            f"{__doc__.strip()}\n\nmodels: default the registry's study models ({','.join(list_models(study_only=True))}); "
-            f"jobs: default 1. Training defaults: {' '.join(DEFAULTS)} (e.g. seq=3 or trainer.max_epochs=5 "
-            "override them; python -m seqdeepipc.train --help lists every key)."
-        )
-        return 0
-    models, jobs, extra = tuple(list_models(study_only=True)), 1, []
-    for a in argv:
-        if a.startswith("models="):
-            models = tuple(a.split("=", 1)[1].split(","))
-        elif a.startswith("jobs="):
-            jobs = int(a.split("=", 1)[1])
-        else:
-            extra.append(a)
+@dataclass
+class LearningCheckConfig:
+    PASSTHROUGH: ClassVar[str] = "train"  # every other key=value argument: a training override
+    models: Optional[list[str]] = None  # the models to train; null = the registry's study models
+    jobs: int = 1  # models trained at once (each with cpu_count / jobs torch threads, one loader worker)
+    train: list[str] = field(default_factory=list)  # training overrides, after DEFAULTS (seq=3 wins over seq=1)
+
+
+@hydra_main("learning_check", schema=LearningCheckConfig)
+def main(cfg: LearningCheckConfig) -> int:
+    """The check; its exit status is 0 when every model beats every baseline it has clearly."""
+    models = tuple(list_models(study_only=True) if cfg.models is None else cfg.models)
+    jobs, extra = cfg.jobs, list(cfg.train)
     unknown = [m for m in models if m not in list_models()]
-    if unknown or jobs < 1:
-        raise SystemExit(f"learning_check: models must be among {list_models()} and jobs >= 1, got {argv}")
+    if unknown or not models:
+        raise InputError(f"models={','.join(models)}: expected some of {', '.join(list_models())}")
+    if jobs < 1:
+        raise InputError(f"jobs={jobs}: expected >= 1")
     overrides = with_defaults(DEFAULTS, extra)
     cfg = compose_train(overrides)
     log_dir = Path(cfg.paths.log_dir)  # where the training runs write (paths.* overrides included)
@@ -222,4 +223,4 @@ def main(argv: list[str]) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main(sys.argv[1:]))
+    main()
