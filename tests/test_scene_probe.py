@@ -6,11 +6,24 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
+import torch
 
 from seqdeepipc.data.synthetic import Route
 from seqdeepipc.data.synthetic.robot import RobotState
 from seqdeepipc.data.synthetic.scene import PERSON, PrimitiveBuilder
-from seqdeepipc.study.scene_probe import LANE_AHEAD_M, SIGHT_M, frame_features
+from seqdeepipc.study.scene_probe import (
+    BEV_CELLS,
+    ENCODER_PCA,
+    LANE_AHEAD_M,
+    LANE_COLUMNS,
+    OBSTACLE_COLUMNS,
+    SEG_CELLS,
+    SIGHT_M,
+    ImageRungs,
+    frame_features,
+    lookup,
+    reduce_encoder,
+)
 
 
 def _scene(obstacles):
@@ -36,3 +49,48 @@ def test_frame_features_give_the_lane_ahead_and_the_nearest_obstacles_in_view():
     np.testing.assert_allclose(near, [[0.0, 2.0], [1.5, 4.0]], atol=1e-6)  # nearest first
     empty = frame_features(_scene([(-3.0, 0.0)]), frame, 105.0)[2 * len(LANE_AHEAD_M) :]
     assert empty.tolist() == pytest.approx([0.0, SIGHT_M, 0.0, SIGHT_M])
+
+
+def _batch(seg, points):
+    b = len(seg)
+    return {"seg": seg[:, None], "points": points[:, None], "rgb": torch.zeros(b, 1, 3, *seg.shape[1:])}
+
+
+def test_image_rungs_give_the_labelled_classes_per_image_cell_and_per_bev_cell():
+    h, w = 8, 16  # SEG_CELLS 4 x 8: 2 x 2 pixels a cell; the BEV at H x W cells is pooled 1:1 to 8 x 16
+    assert (h, w) == (2 * SEG_CELLS[0], 2 * SEG_CELLS[1]) and (h, w) == BEV_CELLS
+    seg = torch.full((2, h, w), 3, dtype=torch.int64)
+    seg[:, :, w // 2 :] = 5  # right half class 5
+    points = torch.zeros(2, 2, h, w)
+    points[:, 0], points[:, 1] = 1.0, 3.0  # every pixel 1 m right, 3 m ahead
+    points[1, :, :, w // 2 :] = float("nan")  # sample 1: the class-5 half has no valid points
+    out = ImageRungs((h, w))(_batch(seg, points))
+    cells = out["seg"].reshape(2, -1, *SEG_CELLS)
+    assert cells.shape[1] == 20
+    np.testing.assert_allclose(cells.sum(1), 1.0)
+    np.testing.assert_allclose(cells[:, 3, :, :4], 1.0)
+    np.testing.assert_allclose(cells[:, 5, :, 4:], 1.0)
+    bev = out["bev"].reshape(2, -1, *BEV_CELLS)
+    # the paper grid at 8 x 16 cells: 2 m x 2 m; forward 3 m -> i = 1 -> row 8 - 1 - 1 = 6; lateral 1 m
+    # -> column floor((1 + 16) / 2) = 8
+    assert bev[0, 3, 6, 8] == 1.0 and bev[0, 5, 6, 8] == 1.0 and bev[0].sum() == 2.0
+    assert bev[1, 3, 6, 8] == 1.0 and bev[1].sum() == 1.0  # no points, no class 5
+    assert "encoder" not in out
+
+
+def test_the_encoder_rung_is_reduced_on_its_training_rows_only():
+    rng = np.random.default_rng(0)
+    train = {("train", "r", f"{i:06d}"): rng.normal(size=40) for i in range(50)}
+    test = {("test", "r", f"{i:06d}"): rng.normal(size=40) + 5.0 for i in range(10)}
+    reduced = reduce_encoder({**train, **test})
+    assert len(reduced) == 60 and reduced[("test", "r", "000000")].shape == (ENCODER_PCA,)
+    x_train = np.stack([reduced[k] for k in train])
+    np.testing.assert_allclose(x_train.mean(0), 0.0, atol=1e-9)  # centred on the training rows
+    assert np.abs(np.stack([reduced[k] for k in test]).mean()) > 0.1  # the test rows keep their shift
+
+
+def test_lookup_takes_the_current_frames_row_and_columns():
+    table = {("train", "r00", "000001"): np.arange(12.0), ("test", "r01", "000002"): -np.arange(12.0)}
+    batch = {"meta": [{"split": "test", "route": "r01", "stem": "000002"}]}
+    np.testing.assert_array_equal(lookup(table, LANE_COLUMNS)(batch), -np.arange(8.0)[None])
+    np.testing.assert_array_equal(lookup(table, OBSTACLE_COLUMNS)(batch), -np.arange(8.0, 12.0)[None])

@@ -1,18 +1,28 @@
-"""Is what the operator reacts to in the scene, not in the route inputs? Trees with and without it.
+"""Where is the operator's decision: in the route inputs, in the image, in the scene? A ladder of trees.
 
-``python -m seqdeepipc.study.scene_probe [data.root=...] [TRAINING OVERRIDE ...]`` fits the learning
-check's no-camera trees (``training.baselines.BlindTrees``: [rp1, rp2, speed, command]) and the same
-trees given the scene's truth as well, then scores both on the test windows. The truth is what a perfect
-perception of the camera would give, rebuilt from the synthetic dataset's ``dataset.yml``:
+``python -m seqdeepipc.study.scene_probe [encoder=WEIGHTS] [data.root=...] [TRAINING OVERRIDE ...]`` fits
+the learning check's no-camera trees (``training.baselines.BlindTrees``: [rp1, rp2, speed, command]) and
+the same trees given more of what the camera shows, then scores each on the test windows. The rungs, from
+what a network has to learn to what a perfect perception would give:
 
-- the lane ahead: the lane at 1, 2.5, 5 and 8 m past the robot's place on it, in the robot frame
-  (x right, y forward: lateral offset, heading error and the bend ahead);
-- what stands ahead: robot-frame (x, y) of the two nearest obstacles below the robot's height inside the
-  camera's field of view and 10 m (people included, where they are at that frame).
+- ``encoder=WEIGHTS`` (a ``make pretrain`` file, optional): the frozen encoder's f8 features of the
+  current frame, average-pooled as the fusion pools them, reduced to ENCODER_PCA components (fitted on
+  the training frames) — what pretrained perception hands the driving heads;
+- the segmentation: the current frame's labelled classes as fractions of SEG_CELLS image cells (a
+  perfect segmenter, read coarsely);
+- its BEV: the labelled classes splatted by the models' BEV projector (the paper grid, H x W cells) and
+  pooled to BEV_CELLS cells (the map Seq-DeepIPC's BEV encoder reads, from perfect segmentation);
+- the lane ahead (truth, rebuilt from the synthetic dataset's ``dataset.yml``): the lane at 1, 2.5, 5
+  and 8 m past the robot's place on it, in the robot frame (x right, y forward: lateral offset, heading
+  error and the bend ahead);
+- the obstacles in view (truth): robot-frame (x, y) of the two nearest obstacles below the robot's
+  height inside the camera's field of view and 10 m (people included, where they are at that frame);
+- the scene: both truths.
 
 If the trees with the scene are far better than those without, the world puts the decision in what the
-camera sees; a network that stays at the no-camera trees' level has not learnt to see it. Windows are
-those of the training config (``profile=quick``, K = 1), the same as the learning check's.
+camera sees; a network that stays at the no-camera trees' level has not learnt to see it, and the rungs
+between say how much geometry a reader of the image must recover. Windows are those of the training
+config (``profile=quick``, K = 1), the same as the learning check's.
 """
 
 from __future__ import annotations
@@ -23,15 +33,23 @@ from typing import ClassVar
 
 import numpy as np
 import torch
+import torch.nn.functional as F
 from tqdm import tqdm
 
 from seqdeepipc.config import hydra_main
+from seqdeepipc.labels import N_CLASSES
 from seqdeepipc.navigation import geo
 
 LANE_AHEAD_M = (1.0, 2.5, 5.0, 8.0)
 SIGHT_M = 10.0
 OBSTACLES = 2
 LOW_M = 0.45  # what a Go2 cannot step over (the closed loop's collision height)
+SEG_CELLS = (4, 8)  # image cells (rows x cols) of the segmentation rung
+BEV_CELLS = (8, 16)  # BEV cells (forward x lateral) of the BEV rung: 2 m x 2 m on the paper grid
+ENCODER_PCA = 32
+LANE_COLUMNS = slice(0, 2 * len(LANE_AHEAD_M))  # frame_features' lane part; the obstacles follow
+OBSTACLE_COLUMNS = slice(2 * len(LANE_AHEAD_M), None)
+TREE_KEYS = ("route_points", "speed", "command", "waypoints", "control", "meta")
 
 
 def frame_features(scene, frame, hfov_deg: float) -> np.ndarray:
@@ -75,49 +93,123 @@ def scene_table(root) -> dict[tuple[str, str, str], np.ndarray]:
     return table
 
 
-def scene_of(table):
-    """The trees' extra features: each window's current frame in ``table`` (keyed by its split)."""
+def lookup(table, columns=slice(None)):
+    """The trees' extra features: ``table``'s row of each window's current frame (keyed by its split)."""
 
     def extra(batch: dict) -> np.ndarray:
-        return np.stack([table[(m["split"], m["route"], m["stem"])] for m in batch["meta"]])
+        return np.stack([table[(m["split"], m["route"], m["stem"])][columns] for m in batch["meta"]])
 
     return extra
 
 
-def run(overrides: list[str]) -> dict[str, dict[str, float]]:
-    """Test wp_mae / ctrl_mae of the no-camera trees and of the trees that also see the scene."""
+def frame_keys(batch: dict) -> list[tuple[str, str, str]]:
+    return [(m["split"], m["route"], m["stem"]) for m in batch["meta"]]
+
+
+class ImageRungs:
+    """The image rungs of a batch's current frames: labelled segmentation cells, their BEV cells and
+    (with ``encoder``, a net whose RGB encoder and preprocessing are used frozen) the pooled f8 features."""
+
+    def __init__(self, input_size, encoder=None) -> None:
+        from seqdeepipc.nets.bev import BevProjector
+
+        h, w = (int(v) for v in input_size)
+        self.projector = BevProjector(grid="paper", n_classes=N_CLASSES, rows=h, cols=w)
+        self.encoder = None if encoder is None else encoder.eval()
+
+    @torch.no_grad()
+    def __call__(self, batch: dict) -> dict[str, np.ndarray]:
+        from seqdeepipc.training.losses import one_hot_frames
+
+        seg = one_hot_frames(batch["seg"][:, -1], N_CLASSES)
+        bev = self.projector(seg, batch["points"][:, -1].float())
+        out = {
+            "seg": F.adaptive_avg_pool2d(seg, SEG_CELLS).flatten(1).double().numpy(),
+            "bev": F.adaptive_avg_pool2d(bev, BEV_CELLS).flatten(1).double().numpy(),
+        }
+        if self.encoder is not None:
+            f8 = self.encoder.rgb_encoder(self.encoder.preprocess(batch["rgb"][:, -1].float()))[8]
+            out["encoder"] = f8.mean((2, 3)).double().numpy()
+        return out
+
+
+def read_windows(loaders: dict, rungs: ImageRungs) -> tuple[dict[str, dict], dict[str, list]]:
+    """One pass over ``loaders`` (split -> loader): ``{rung: {(split, route, stem): features}}`` and, per
+    split, the batches without their images (what the trees read), so each rung's trees reuse them."""
+    tables: dict[str, dict] = {}
+    windows: dict[str, list] = {}
+    for split, loader in loaders.items():
+        for batch in tqdm(loader, desc=f"scene probe: {split} windows", unit="batch"):
+            keys = frame_keys(batch)
+            for rung, rows in rungs(batch).items():
+                tables.setdefault(rung, {}).update(zip(keys, rows))
+            windows.setdefault(split, []).append({k: v for k, v in batch.items() if k in TREE_KEYS})
+    return tables, windows
+
+
+def reduce_encoder(table: dict) -> dict:
+    """The encoder rung's features, projected on ENCODER_PCA principal components of its training rows."""
+    from sklearn.decomposition import PCA
+
+    keys = list(table)
+    x = np.stack([table[k] for k in keys])
+    train = np.array([k[0] == "train" for k in keys])
+    pca = PCA(min(ENCODER_PCA, int(train.sum()), x.shape[1]), random_state=0).fit(x[train])
+    return dict(zip(keys, pca.transform(x)))
+
+
+def run(overrides: list[str], encoder: str = "") -> dict[str, dict[str, float]]:
+    """Test wp_mae / ctrl_mae of the no-camera trees and of each rung's trees (rung name -> scores)."""
     from hydra.utils import instantiate
 
     from seqdeepipc.config import compose_train
     from seqdeepipc.training.baselines import BlindTrees
 
-    cfg = compose_train(["seq=1", "profile=quick", *overrides])
+    model = [f"model.net.pretrained={encoder}"] if encoder else []
+    cfg = compose_train(["seq=1", "profile=quick", *model, *overrides])
     dm = instantiate(cfg.data)
-    table = scene_table(cfg.data.root)
     dm.setup("fit")
-    route_only, seeing = BlindTrees(), BlindTrees(extra=scene_of(table))
+    loaders = {"train": dm.train_dataloader()}
+    dm.setup("test")
+    loaders["test"] = dm.test_dataloader()
+    scene = scene_table(cfg.data.root)
+    net = instantiate(cfg.model.net) if encoder else None
+    images, windows = read_windows(loaders, ImageRungs(cfg.data.input_size, net))
+    rungs = {"no-camera trees": None}
+    if encoder:
+        rungs[f"+ the frozen encoder's pooled features (PCA {ENCODER_PCA})"] = lookup(
+            reduce_encoder(images["encoder"])
+        )
+    rungs[f"+ the segmentation ({SEG_CELLS[0]}x{SEG_CELLS[1]} image cells, labels)"] = lookup(images["seg"])
+    rungs[f"+ its BEV ({BEV_CELLS[0]}x{BEV_CELLS[1]} cells, labels)"] = lookup(images["bev"])
+    rungs["+ the lane ahead (truth)"] = lookup(scene, LANE_COLUMNS)
+    rungs["+ the obstacles in view (truth)"] = lookup(scene, OBSTACLE_COLUMNS)
+    rungs["+ the scene: lane and obstacles (truth)"] = lookup(scene)
+    scores = {}
     with torch.no_grad():
-        for batch in tqdm(dm.train_dataloader(), desc="scene probe: training windows", unit="batch"):
-            route_only.observe(batch)
-            seeing.observe(batch)
-        route_only.fit()
-        seeing.fit()
-        dm.setup("test")
-        for batch in tqdm(dm.test_dataloader(), desc="scene probe: test windows", unit="batch"):
-            route_only.update(batch)
-            seeing.update(batch)
-    return {"no-camera trees": route_only.compute(), "trees that see the scene": seeing.compute()}
+        for name, extra in tqdm(rungs.items(), desc="scene probe: trees", unit="rung"):
+            trees = BlindTrees(extra=extra)
+            for batch in windows["train"]:
+                trees.observe(batch)
+            trees.fit()
+            for batch in windows["test"]:
+                trees.update(batch)
+            scores[name] = trees.compute()
+    return scores
 
 
 @dataclass
 class ProbeConfig:
-    PASSTHROUGH: ClassVar[str] = "train"  # every key=value argument: an override of the training config
+    PASSTHROUGH: ClassVar[str] = "train"  # every other key=value argument: an override of the training config
     train: list[str] = field(default_factory=list)  # overrides of seq=1 profile=quick (data.root=..., ...)
+    encoder: str = (
+        ""  # a make-pretrain weights file for the encoder rung (the model= of the overrides reads it)
+    )
 
 
 @hydra_main("study.scene_probe", schema=ProbeConfig)
 def main(cfg: ProbeConfig) -> None:
-    scores = run(list(cfg.train))
+    scores = run(list(cfg.train), str(cfg.encoder))
     base = scores["no-camera trees"]
     print("| trees | wp_mae | ctrl_mae |\n|---|---:|---:|")
     for name, s in scores.items():
