@@ -2,10 +2,10 @@
 in :mod:`seqdeepipc.errors`).
 
 The commands run as a new user runs them, ``python -m seqdeepipc.<command> ...``, one interpreter each
-(about 4 s for closed_loop and export; evaluate, train and compare import more and are marked slow).
-The data commands (``data.check``, ``data.pack``, ``data.synthetic``) and ``learning_check`` are not
-Hydra entry points and keep their own handling; ``bench`` refuses its options with a one-line
-``SystemExit`` of its own. The rest runs in this process.
+(about 4 s for closed_loop and export; evaluate, train and compare import more and are marked slow),
+one of each family: a missing input file or folder reads as one line naming it, exit status 2. Every
+command is a ``hydra_main``; the typed ones (``schema=``) also refuse an unknown key or a wrong type at
+compose in one line (tests/test_cli.py). The rest runs in this process.
 """
 
 from __future__ import annotations
@@ -59,6 +59,18 @@ COMMANDS = [
     ),
     ("seqdeepipc.export", ["ckpt_path=missing.ckpt"], ["missing.ckpt: no such file"]),
     ("seqdeepipc.gpu_check", ["device=tpu"], ["device='tpu': expected cuda or cpu"]),
+    (
+        "seqdeepipc.nets.convert",
+        ["src={tmp}/none.pth", "dst={tmp}/out.pt", "layout=aim_mt"],
+        ["{tmp}/none.pth: no such file"],
+    ),
+    ("seqdeepipc.data.pack", ["root={tmp}/no_data"], ["root={tmp}/no_data: dataset root not found"]),
+    ("seqdeepipc.data.view", ["root={tmp}/no_data"], ["{tmp}/no_data: dataset root not found"]),
+    (
+        "seqdeepipc.study.test_sets",
+        ["sweep_dir={tmp}/no_sweep", "sets.clean={tmp}/no_data"],
+        ["test set clean: {tmp}/no_data has no test_routes/ folder"],
+    ),
     pytest.param(
         "seqdeepipc.evaluate",
         ["ckpt_path=missing.ckpt"],
