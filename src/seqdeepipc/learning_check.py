@@ -182,7 +182,7 @@ class LearningCheckConfig:
     PASSTHROUGH: ClassVar[str] = "train"  # every other key=value argument: a training override
     models: Optional[list[str]] = None  # the models to train; null = the registry's study models
     jobs: int = 1  # models trained at once (each with cpu_count / jobs torch threads, one loader worker)
-    train: list[str] = field(default_factory=list)  # training overrides, after DEFAULTS (seq=3 wins over seq=1)
+    train: list[str] = field(default_factory=list)  # training overrides, after DEFAULTS (seq=3 wins)
 
 
 @hydra_main("learning_check", schema=LearningCheckConfig)
