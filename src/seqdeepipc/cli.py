@@ -4,9 +4,9 @@
     seqdeepipc                      # the commands and what each does
     seqdeepipc <command> [args...]  # the same as python -m seqdeepipc.<command> [args...], in this process
 
-Every command takes ``key=value`` arguments over a typed config (``seqdeepipc <command> --help`` lists its
-keys and their defaults); the onboard runtime's torch-only tools (``runtime.*``) keep their own small
-parser. The list below is checked against the package's entry points by tests/test_cli.py.
+Every command takes ``key=value`` arguments over its Hydra config (``seqdeepipc <command> --help`` lists
+its keys and their defaults; a typed one for the commands without config groups); the onboard runtime's
+torch-only tools (``runtime.*``) keep their own small parser. The list below is checked against the package's entry points by tests/test_cli.py.
 """
 
 from __future__ import annotations
@@ -22,8 +22,8 @@ COMMANDS = {
     "data.check": "validate a dataset root and report every problem at once",
     "data.pack": "pack a dataset into the training cache ahead of training",
     "data.view": "draw what the loader feeds a network, window by window, with a checkpoint's predictions",
-    "data.synthetic.preview": "a contact sheet of a fresh synthetic world's frames, without writing a dataset",
-    "data.synthetic.map_figure": "the map of a synthetic dataset's worlds and routes",
+    "data.synthetic.preview": "one synthetic frame, clean and with each sensor-realism effect (a PNG)",
+    "data.synthetic.map_figure": "what a synthetic route is made of: its top-down map and a sidestep view",
     "nets": "list the registered models (names=true: comma-separated, for the Makefile)",
     "nets.convert": "convert an authors' state dict into a seqdeepipc net file, or back",
     "pretrain": "pretrain a model's RGB encoder on the training frames (segmentation and depth)",
@@ -65,7 +65,7 @@ def usage() -> str:
 
 def run(command: str, argv: Sequence[str] = ()) -> int:
     """``python -m seqdeepipc.<command> <argv>`` in this process; returns its exit status (0 when it ends
-    without one). ``sys.argv`` and Hydra's global state are as before afterwards."""
+    without one). ``sys.argv`` is put back, and Hydra's global state cleared before and after."""
     from hydra.core.global_hydra import GlobalHydra
 
     module = f"seqdeepipc.{command}"
@@ -101,7 +101,10 @@ def _source(module: str) -> str:
 def main(argv: Sequence[str] | None = None) -> int:
     args = list(sys.argv[1:] if argv is None else argv)
     if not args or args[0] in ("-h", "--help", "help"):
-        print(usage())
+        try:
+            print(usage())
+        except BrokenPipeError:  # `seqdeepipc | head` closed the pipe: not an error of ours
+            sys.stderr.close()
         return 0
     command, rest = args[0], args[1:]
     if command not in COMMANDS:
