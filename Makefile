@@ -57,7 +57,7 @@ format: $(STAMP)  ## ruff format + autofix
 # (as realism=none effects.depth_holes.enabled=on: an effect switched and given fields both takes .enabled)
 REALISM_OPTIONS = $(foreach o,$(REALISM),$(if $(filter none all,$(o)),realism=$(o),effects.$(if $(findstring .,$(firstword $(subst =, ,$(o)))),$(o),$(subst =,.enabled=,$(o)))))
 data: $(STAMP)  ## write the synthetic dataset (ROUTES=train,val,test; the paper's 16,5,5; REALISM="none"|"EFFECT=off ...") to $(DATA) and check it
-	$(PY) -m seqdeepipc.data.synthetic out=$(DATA) routes=$(ROUTES) $(REALISM_OPTIONS)
+	$(PY) -m seqdeepipc.synthetic out=$(DATA) routes=$(ROUTES) $(REALISM_OPTIONS)
 	$(PY) -m seqdeepipc.data.check root=$(DATA)
 
 # The study's data: 48 training routes (the learning check found 16 too few for K > 1), 5 + 5 held out.
@@ -110,7 +110,7 @@ STUDY_TEST_SETS = "clean|realism=none" "only_occlusion|realism=none effects.clos
 	"only_gnss|realism=none effects.gnss_float=on effects.gnss_outage=on"
 study-test-sets: $(STAMP)  ## test every finished cell of SWEEP=<sweep dir> (default: newest) on the study's test routes clean / one effect group each
 	@sets="sets.real=$(STUDY_DATA) sets.blank_camera=$(STUDY_DATA)@blank_camera"; for spec in $(STUDY_TEST_SETS); do name=$${spec%%|*}; opts=$${spec#*|}; \
-	  test -f $(STUDY_DATA)-$$name/dataset.yml || $(PY) -m seqdeepipc.data.synthetic out=$(STUDY_DATA)-$$name \
+	  test -f $(STUDY_DATA)-$$name/dataset.yml || $(PY) -m seqdeepipc.synthetic out=$(STUDY_DATA)-$$name \
 	    routes=0,0,$(lastword $(subst $(comma), ,$(STUDY_ROUTES))) $$opts || exit 1; \
 	  sets="$$sets sets.$$name=$(STUDY_DATA)-$$name"; done; \
 	$(PY) -m seqdeepipc.study.test_sets sweep_dir=$(or $(SWEEP),$$(ls -1dt logs/sweeps/*/ | head -1)) $$sets $(ARGS)

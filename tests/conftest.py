@@ -54,7 +54,7 @@ SYNTHETIC_KW = dict(routes=(2, 1, 1), frames=45, size=(64, 32), seed=0, workers=
 @pytest.fixture(scope="session")
 def synthetic_root(tmp_path_factory) -> Path:
     """A tiny dataset written by the synthetic generator (2/1/1 routes of 45 frames, 64x32)."""
-    from seqdeepipc.data.synthetic import generate
+    from seqdeepipc.synthetic import generate
 
     out = tmp_path_factory.mktemp("synthetic") / "data"
     with warnings.catch_warnings():

@@ -35,10 +35,10 @@ from seqdeepipc.closed_loop.infractions import check_penalties, class_name, coll
 from seqdeepipc.closed_loop.metrics import per_100m
 from seqdeepipc.closed_loop.scenario import dataclass_from_dict, with_camera_size
 from seqdeepipc.data import layout
-from seqdeepipc.data.synthetic import GroundStrip, SyntheticConfig, World, generate
-from seqdeepipc.data.synthetic.scene import BUILDING, CAR, SIDEWALK, PrimitiveBuilder
-from seqdeepipc.data.synthetic.world import add_person
-from seqdeepipc.data.synthetic.writer import _plain
+from seqdeepipc.synthetic import GroundStrip, SyntheticConfig, World, generate
+from seqdeepipc.synthetic.scene import BUILDING, CAR, SIDEWALK, PrimitiveBuilder
+from seqdeepipc.synthetic.world import add_person
+from seqdeepipc.synthetic.writer import _plain
 
 pytestmark = pytest.mark.usefixtures("one_thread")  # conftest: tiny nets run faster on one thread
 
@@ -211,6 +211,16 @@ def test_dataset_routes_are_rebuilt_exactly_and_a_changed_route_file_is_refused(
     assert list(scenario.route_latlon[0]) == layout.read_routepoints(route_dir)[0]
     assert (scenario.camera.width, scenario.camera.height) == SIZE
     assert dataset_scenarios(root, "test", render_size=(32, 16))[0].camera.width == 32
+    meta_path = root / layout.METADATA_FILE
+    meta = layout.read_yaml(meta_path)
+    assert meta["generator"] == "seqdeepipc.synthetic"
+    # a dataset written while the generator lived in data/ names that module: it still loads
+    layout.write_yaml(meta_path, {**meta, "generator": "seqdeepipc.data.synthetic"})
+    assert dataset_scenarios(root, "test")[0].name == scenario.name
+    layout.write_yaml(meta_path, {**meta, "generator": "a recorder"})
+    with pytest.raises(ValueError, match="field generator is 'a recorder'"):
+        dataset_scenarios(root, "test")
+    layout.write_yaml(meta_path, meta)
     lats, lons = layout.read_routepoints(route_dir)
     layout.write_routepoints(route_dir, [v + 1e-5 for v in lats], lons)
     with pytest.raises(ValueError, match="route points differ"):

@@ -132,7 +132,7 @@ def test_unknown_model_or_jobs_is_refused_before_any_training():
 
 
 def test_ratio_figure_is_written(tmp_path):
-    from seqdeepipc.training.figures import save_baseline_ratios
+    from seqdeepipc.training.baseline_ratios import save_baseline_ratios
 
     baseline = {"test/wp_mae": 0.6, "test/seg_iou": 0.13}
     results = [

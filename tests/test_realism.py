@@ -11,8 +11,8 @@ import pytest
 
 from seqdeepipc import cli
 from seqdeepipc.data import layout
-from seqdeepipc.data.synthetic import CameraConfig, CameraPose, SyntheticConfig, generate, make_route_scene
-from seqdeepipc.data.synthetic.realism import (
+from seqdeepipc.synthetic import CameraConfig, CameraPose, SyntheticConfig, generate, make_route_scene
+from seqdeepipc.synthetic.realism import (
     LOW_TEXTURE_CLASSES,
     AutoExposure,
     CloseOccluders,
@@ -30,15 +30,15 @@ from seqdeepipc.data.synthetic.realism import (
     motion_blur,
     parse_overrides,
 )
-from seqdeepipc.data.synthetic.scene import ROAD, TERRAIN
-from seqdeepipc.data.synthetic.sensors import (
+from seqdeepipc.synthetic.scene import ROAD, TERRAIN
+from seqdeepipc.synthetic.sensors import (
     GnssConfig,
     GnssModel,
     GnssOutage,
     LocalTangentPlane,
     TallBuilding,
 )
-from seqdeepipc.data.synthetic.writer import GENERATOR_VERSION
+from seqdeepipc.synthetic.writer import GENERATOR_VERSION
 
 TINY = dict(routes=(1, 0, 1), frames=8, size=(64, 36), seed=1, progress=False)
 
@@ -80,7 +80,7 @@ def test_edges_are_likelier_holes_and_the_probabilities_never_exceed_one():
 
 
 def test_the_classes_called_low_texture_are_the_plain_surfaces():
-    from seqdeepipc.data.synthetic.scene import BUILDING, SIDEWALK, WALL
+    from seqdeepipc.synthetic.scene import BUILDING, SIDEWALK, WALL
 
     assert set(LOW_TEXTURE_CLASSES) == {ROAD, SIDEWALK, BUILDING, WALL}
 
@@ -251,14 +251,14 @@ def test_options_that_make_no_sense_are_refused_naming_the_option(tmp_path, item
 
 
 def test_the_cli_reads_realism_options_and_refuses_unknown_ones(tmp_path, capsys):
-    assert cli.run("data.synthetic", [f"out={tmp_path / 'x'}", "effects.motion_blur.exposure_s=0.5"]) == 2
+    assert cli.run("synthetic", [f"out={tmp_path / 'x'}", "effects.motion_blur.exposure_s=0.5"]) == 2
     assert (
         "effects: realism option realism.motion_blur.exposure_s must be in [0, 0.25) s"
         in capsys.readouterr().err
     )
-    assert cli.run("data.synthetic", [f"out={tmp_path / 'x'}", "effects.lens_flare=off"]) == 2
+    assert cli.run("synthetic", [f"out={tmp_path / 'x'}", "effects.lens_flare=off"]) == 2
     assert "EFFECT one of ['depth_holes'" in capsys.readouterr().err
-    assert cli.run("data.synthetic", [f"out={tmp_path / 'x'}", "effects.depth_holes.size=3"]) == 2
+    assert cli.run("synthetic", [f"out={tmp_path / 'x'}", "effects.depth_holes.size=3"]) == 2
     assert (
         "realism option depth_holes.size: unknown field; depth_holes has ['enabled'"
         in capsys.readouterr().err

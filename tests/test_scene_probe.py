@@ -8,9 +8,6 @@ import numpy as np
 import pytest
 import torch
 
-from seqdeepipc.data.synthetic import Route
-from seqdeepipc.data.synthetic.robot import RobotState
-from seqdeepipc.data.synthetic.scene import PERSON, PrimitiveBuilder
 from seqdeepipc.study.scene_probe import (
     BEV_CELLS,
     ENCODER_PCA,
@@ -24,6 +21,9 @@ from seqdeepipc.study.scene_probe import (
     lookup,
     reduce_encoder,
 )
+from seqdeepipc.synthetic import RoutePath
+from seqdeepipc.synthetic.robot import RobotState
+from seqdeepipc.synthetic.scene import PERSON, PrimitiveBuilder
 
 
 def _scene(obstacles):
@@ -32,7 +32,7 @@ def _scene(obstacles):
         pb.cylinder(x, y, 0.0, 0.4, 0.2, PERSON, (0.5, 0.5, 0.5))
     prims = pb.build()
     world = SimpleNamespace(primitives_at=lambda clock: prims)
-    return SimpleNamespace(route=Route(np.array([[0.0, 0.0], [30.0, 0.0]])), world=world)
+    return SimpleNamespace(route=RoutePath(np.array([[0.0, 0.0], [30.0, 0.0]])), world=world)
 
 
 def test_frame_features_give_the_lane_ahead_and_the_nearest_obstacles_in_view():

@@ -11,7 +11,7 @@ import pytest
 
 from seqdeepipc import cli
 from seqdeepipc.data import layout
-from seqdeepipc.data.synthetic import (
+from seqdeepipc.synthetic import (
     Camera,
     CameraConfig,
     CameraPose,
@@ -22,7 +22,7 @@ from seqdeepipc.data.synthetic import (
     GroundStrip,
     KinematicsConfig,
     RobotState,
-    Route,
+    RoutePath,
     SyntheticConfig,
     Teleoperator,
     World,
@@ -30,17 +30,17 @@ from seqdeepipc.data.synthetic import (
     make_route_scene,
     simulate,
 )
-from seqdeepipc.data.synthetic.robot import start_state
-from seqdeepipc.data.synthetic.scene import BUILDING, CAR, SIDEWALK, SKY, TERRAIN, PrimitiveBuilder
-from seqdeepipc.data.synthetic.sensors import (
+from seqdeepipc.synthetic.robot import start_state
+from seqdeepipc.synthetic.scene import BUILDING, CAR, SIDEWALK, SKY, TERRAIN, PrimitiveBuilder
+from seqdeepipc.synthetic.sensors import (
     GnssConfig,
     GnssModel,
     LocalTangentPlane,
     TallBuilding,
     quaternion_xyzw_to_yaw,
 )
-from seqdeepipc.data.synthetic.world import Crowd, CrowdConfig, LightingConfig, Walker, add_person
-from seqdeepipc.data.synthetic.writer import route_points
+from seqdeepipc.synthetic.world import Crowd, CrowdConfig, LightingConfig, Walker, add_person
+from seqdeepipc.synthetic.writer import route_points
 
 TINY = dict(routes=(1, 1, 1), frames=6, size=(64, 36), seed=0, progress=False)
 
@@ -73,7 +73,7 @@ def test_different_seed_gives_different_data(tiny, tmp_path):
 
 def test_layout_is_exactly_the_go2_layout(tiny):
     meta = layout.read_metadata(tiny)
-    assert meta["generator"] == "seqdeepipc.data.synthetic"
+    assert meta["generator"] == "seqdeepipc.synthetic"
     assert meta["frame_rate_hz"] == 4.0 and meta["seed"] == 0
     cam = Camera(CameraConfig(width=64, height=36))
     assert {k: meta["camera"][k] for k in ("fx", "fy", "cx", "cy", "width", "height")} == cam.intrinsics()
@@ -118,12 +118,12 @@ def test_generate_refuses_bad_input_and_existing_data(tiny, tmp_path):
         generate(tmp_path / "x", routes=(1, 0, 0), frames=0, progress=False)
     with pytest.raises(FileExistsError, match="overwrite"):
         generate(tiny, **TINY)
-    assert cli.run("data.synthetic", [f"out={tmp_path / 'y'}", "size=64by36"]) == 2
+    assert cli.run("synthetic", [f"out={tmp_path / 'y'}", "size=64by36"]) == 2
 
 
 def test_cli_writes_a_dataset(tmp_path, capsys):
     argv = [f"out={tmp_path / 'd'}", "routes=1,0,0", "frames=3", "size=18x32", "workers=1", "progress=false"]
-    assert cli.run("data.synthetic", argv) == 0
+    assert cli.run("synthetic", argv) == 0
     assert '"frames": 3' in capsys.readouterr().out
     assert layout.frame_stems(layout.split_dir(tmp_path / "d", "train") / "r00_sunny") == [
         "000000",
@@ -345,7 +345,7 @@ def test_gnss_rate_holds_the_fix_between_updates():
 
 
 # ------------------------------------------------------------------------------------------ teleoperator
-def _drive(world: World, route: Route, seconds: float, seed: int = 0, dt: float = 0.05):
+def _drive(world: World, route: RoutePath, seconds: float, seed: int = 0, dt: float = 0.05):
     kin = Go2Kinematics()
     op = Teleoperator(world, route, rng=np.random.default_rng(seed), dt=dt)
     s = start_state(route)
@@ -359,7 +359,7 @@ def _drive(world: World, route: Route, seconds: float, seed: int = 0, dt: float 
 
 def test_yaw_command_follows_the_turn_ahead():
     for side, sign in (("left", -1.0), ("right", 1.0)):
-        route = Route([(0.0, 0.0), (8.0, 0.0), (8.0, 10.0 if side == "left" else -10.0)])
+        route = RoutePath([(0.0, 0.0), (8.0, 0.0), (8.0, 10.0 if side == "left" else -10.0)])
         log = _drive(World(), route, 16.0)
         rx = [j[2] for st, j, s in log if 6.5 < s < 9.5]
         assert rx and np.sign(np.mean(rx)) == sign and abs(np.mean(rx)) > 0.2
@@ -369,7 +369,7 @@ def test_yaw_command_follows_the_turn_ahead():
 
 
 def test_operator_slows_and_steps_around_a_person_in_the_path():
-    route = Route([(0.0, 0.0), (30.0, 0.0)])
+    route = RoutePath([(0.0, 0.0), (30.0, 0.0)])
     pb = PrimitiveBuilder()
     add_person(pb, 9.0, 0.0, 1.7, (1, 0, 0), (0, 0, 1))
     with_person = World(pb.build())
@@ -428,7 +428,7 @@ def test_vio_follows_the_true_path_with_bounded_drift_and_walks_about_0_2_m_per_
 
 
 def test_route_points_sit_at_turns_and_at_most_a_gap_apart():
-    route = Route([(0.0, 0.0), (25.0, 0.0), (25.0, 8.0)])
+    route = RoutePath([(0.0, 0.0), (25.0, 0.0), (25.0, 8.0)])
     np.testing.assert_allclose(route.route_point_s(10.0), [25 / 3, 50 / 3, 25.0])
     np.testing.assert_allclose(route.route_point_s(0.0), [25.0])
     np.testing.assert_allclose(route.point_at(route.route_point_s(0.0)), [[25.0, 0.0]])

@@ -13,7 +13,7 @@ from omegaconf import OmegaConf
 
 import fake_data
 from seqdeepipc import cli
-from seqdeepipc.compare.publish import log_to_parent
+from seqdeepipc.compare.parent_run import log_to_parent
 from seqdeepipc.data.datamodule import Go2DataModule
 from seqdeepipc.training import tracking, ui_links
 

@@ -13,12 +13,13 @@ import torch
 from seqdeepipc import cli
 from seqdeepipc.data import layout
 from seqdeepipc.data.check import route_geometry
-from seqdeepipc.data.route import Route as DataRoute
-from seqdeepipc.data.synthetic import (
+from seqdeepipc.data.route import Route
+from seqdeepipc.navigation import geo
+from seqdeepipc.synthetic import (
     CameraConfig,
     Footprint,
     Go2Kinematics,
-    Route,
+    RoutePath,
     SyntheticConfig,
     Teleoperator,
     World,
@@ -26,14 +27,13 @@ from seqdeepipc.data.synthetic import (
     make_route_scene,
     simulate,
 )
-from seqdeepipc.data.synthetic.campus import CampusConfig
-from seqdeepipc.data.synthetic.realism import CloseOccluders, CloseOcclusion, RealismConfig, parse_overrides
-from seqdeepipc.data.synthetic.robot import start_state
-from seqdeepipc.data.synthetic.routes import RouteConfig, make_route, map_route_points
-from seqdeepipc.data.synthetic.scene import BICYCLE, PERSON, POLE, ROAD, SIDEWALK, TERRAIN, PrimitiveBuilder
-from seqdeepipc.data.synthetic.world import Crowd, CrowdConfig, Walker, add_person
-from seqdeepipc.data.synthetic.writer import GENERATOR_VERSION, route_points
-from seqdeepipc.navigation import geo
+from seqdeepipc.synthetic.campus import CampusConfig
+from seqdeepipc.synthetic.realism import CloseOccluders, CloseOcclusion, RealismConfig, parse_overrides
+from seqdeepipc.synthetic.robot import start_state
+from seqdeepipc.synthetic.routes import RouteConfig, make_route, map_route_points
+from seqdeepipc.synthetic.scene import BICYCLE, PERSON, POLE, ROAD, SIDEWALK, TERRAIN, PrimitiveBuilder
+from seqdeepipc.synthetic.world import Crowd, CrowdConfig, Walker, add_person
+from seqdeepipc.synthetic.writer import GENERATOR_VERSION, route_points
 
 CFG = SyntheticConfig()
 FRAMES = 200
@@ -81,7 +81,7 @@ def test_route_points_are_sparse_and_the_walk_is_not_their_polyline(walks):
         step = np.hypot(*np.diff(poly, axis=0).T)
         spacing += list(step[step > 1e-3])
         walk = np.array([[f.state.x, f.state.y] for f in traj])
-        off += list(Route(poly[np.r_[True, step > 1e-3]]).distance(walk))
+        off += list(RoutePath(poly[np.r_[True, step > 1e-3]]).distance(walk))
     assert np.median(spacing) >= 15.0  # the Must show measures >= 20 m on 23 routes; 6 here
     assert np.median(off) >= 0.4
 
@@ -105,7 +105,7 @@ def test_every_route_point_is_popped_with_the_synthetic_data_config(walks):
 def test_route_geometry_from_the_files(tmp_path):
     root = tmp_path / "d"
     generate(root, (1, 0, 0), 60, (32, 18), seed=2, progress=False)
-    route = DataRoute.load(next((root / "train_routes").iterdir()))
+    route = Route.load(next((root / "train_routes").iterdir()))
     spacing, off = route_geometry(route)
     assert spacing.size >= 1 and (spacing > 0).all()
     assert off.shape == (60,) and np.isfinite(off).all()
@@ -156,7 +156,7 @@ def test_grass_path_winds_is_labelled_sidewalk_and_meets_the_junctions():
     route = scene.route
     end = route.turn_s[0] if len(route.turn_s) else route.length
     a, b = route.point_at(0.0), route.point_at(end)
-    chord = Route(np.array([a, b]))
+    chord = RoutePath(np.array([a, b]))
     s = np.linspace(0.5, end - 0.5, 40)
     dev = chord.distance(route.point_at(s))
     assert dev.max() > 0.2  # it winds
@@ -189,7 +189,7 @@ def test_obstacle_density_follows_the_option_and_each_has_its_cityscapes_id():
 
 
 def test_a_bin_on_the_lane_is_labelled_ignore_in_the_camera_view():
-    from seqdeepipc.data.synthetic import Camera, mounted_camera_pose
+    from seqdeepipc.synthetic import Camera, mounted_camera_pose
 
     pb = PrimitiveBuilder()
     pb.box(4.0, 0.0, 0.0, 1.0, 0.55, 0.55, 0.0, layout.IGNORE_ID, (0.2, 0.3, 0.2))
@@ -199,7 +199,7 @@ def test_a_bin_on_the_lane_is_labelled_ignore_in_the_camera_view():
     assert seg[18:, 30:34].max() == layout.IGNORE_ID and (seg[:, :5] != layout.IGNORE_ID).all()
 
 
-def _walk(world: World, route: Route, seconds: float, cfg=None):
+def _walk(world: World, route: RoutePath, seconds: float, cfg=None):
     kin = Go2Kinematics()
     op = Teleoperator(world, route, cfg, rng=np.random.default_rng(0), dt=0.05)
     s = start_state(route)
@@ -212,7 +212,7 @@ def _walk(world: World, route: Route, seconds: float, cfg=None):
 
 
 def test_operator_passes_on_the_free_side_and_stops_when_boxed_in():
-    route = Route([(0.0, 0.0), (30.0, 0.0)])
+    route = RoutePath([(0.0, 0.0), (30.0, 0.0)])
     pb = PrimitiveBuilder()
     pb.box(10.0, 0.1, 0.0, 1.0, 0.55, 0.55, 0.0, layout.IGNORE_ID, (0.2, 0.2, 0.2))  # a bin on the lane
     pb.box(10.0, 1.6, 0.0, 1.2, 4.0, 0.3, 0.0, 3, (0.6, 0.6, 0.6))  # a wall on its left
@@ -237,7 +237,7 @@ def test_operator_knows_only_what_the_camera_has_shown_him():
     add_person(pb, -3.0, 0.0, 1.7, (1, 0, 0), (0, 0, 1))  # behind
     add_person(pb, 30.0, 0.0, 1.7, (1, 0, 0), (0, 0, 1))  # ahead, out of sight range
     world = World(pb.build())
-    op = Teleoperator(world, Route([(0.0, 0.0), (40.0, 0.0)]), rng=np.random.default_rng(0))
+    op = Teleoperator(world, RoutePath([(0.0, 0.0), (40.0, 0.0)]), rng=np.random.default_rng(0))
     known = op.known_obstacles(start_state(op.route), 0.0)
     assert op.fov_deg == world.camera.cfg.hfov_deg
     np.testing.assert_allclose(np.unique(known.center[:, 0]), [5.0])
@@ -323,17 +323,15 @@ def test_options_that_make_no_sense_are_refused_with_the_option_named(part, chan
 
 def test_cli_set_applies_and_refuses_world_options(tmp_path, capsys):
     out = tmp_path / "d"
-    assert cli.run("data.synthetic", [f"out={out}", "routes=1,0,0", "frames=5", "size=9x16", "progress=false",
+    assert cli.run("synthetic", [f"out={out}", "routes=1,0,0", "frames=5", "size=9x16", "progress=false",
                    "world.route.rp_max_spacing_m=50", "world.campus.obstacles_per_100m=2"]) == 0  # fmt: skip
     cfg = layout.read_metadata(out)["config"]
     assert cfg["route"]["rp_max_spacing_m"] == 50.0 and cfg["campus"]["obstacles_per_100m"] == 2.0
-    assert cli.run("data.synthetic", [f"out={tmp_path / 'e'}", "routes=1,0,0", "frames=5", "size=9x16",
+    assert cli.run("synthetic", [f"out={tmp_path / 'e'}", "routes=1,0,0", "frames=5", "size=9x16",
                    "world.route.map_error_m=1,25"]) == 2  # fmt: skip
     assert "route.map_error_m" in capsys.readouterr().err
     assert (
-        cli.run(
-            "data.synthetic", [f"out={tmp_path / 'e'}", "routes=1,0,0", "frames=5", "world.campus.nope=1"]
-        )
+        cli.run("synthetic", [f"out={tmp_path / 'e'}", "routes=1,0,0", "frames=5", "world.campus.nope=1"])
         == 2
     )
     assert "unknown field" in capsys.readouterr().err
@@ -359,7 +357,7 @@ def test_class_index_maps_train_ids_and_the_unlabelled_bin():
 
 def test_map_figure_draws_the_map_and_the_sidestep_and_finds_the_walkway_obstacles(tmp_path):
     from seqdeepipc.data.layout import IGNORE_ID
-    from seqdeepipc.data.synthetic.map_figure import (
+    from seqdeepipc.synthetic.map_figure import (
         WALKWAY_OBSTACLE_IDS,
         draw,
         label_image,

@@ -18,12 +18,12 @@ from collections.abc import Sequence
 
 # command (python -m seqdeepipc.<command>) -> what it does, in the order a study uses them
 COMMANDS = {
-    "data.synthetic": "write the synthetic dataset (make data)",
+    "synthetic": "write the synthetic dataset (make data)",
+    "synthetic.preview": "one synthetic frame, clean and with each sensor-realism effect (a PNG)",
+    "synthetic.map_figure": "what a synthetic route is made of: its top-down map and a sidestep view",
     "data.check": "validate a dataset root and report every problem at once",
     "data.pack": "pack a dataset into the training cache ahead of training",
     "data.view": "draw what the loader feeds a network, window by window, with a checkpoint's predictions",
-    "data.synthetic.preview": "one synthetic frame, clean and with each sensor-realism effect (a PNG)",
-    "data.synthetic.map_figure": "what a synthetic route is made of: its top-down map and a sidestep view",
     "nets": "list the registered models (names=true: comma-separated, for the Makefile)",
     "nets.convert": "convert an authors' state dict into a seqdeepipc net file, or back",
     "pretrain": "pretrain a model's RGB encoder on the training frames (segmentation and depth)",

@@ -36,8 +36,8 @@ def compare_to_baselines(cfg, result: dict, run_dir: Path, minutes: float) -> No
     from hydra.utils import instantiate
 
     from seqdeepipc import learning_check as check
+    from seqdeepipc.training.baseline_ratios import save_baseline_ratios
     from seqdeepipc.training.baselines import trivial_baselines
-    from seqdeepipc.training.figures import save_baseline_ratios
 
     baseline = trivial_baselines(
         instantiate(cfg.data), float(cfg.variant.turn_sign), bool(cfg.variant.pid_reset_per_route)

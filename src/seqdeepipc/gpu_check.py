@@ -280,7 +280,7 @@ def throughput(
 # --------------------------------------------------------------------------------------- training
 def write_data(args: GpuCheckConfig) -> Path:
     """The synthetic dataset of the training phase (written once per output folder)."""
-    from seqdeepipc.data.synthetic import generate
+    from seqdeepipc.synthetic import generate
 
     root = args.out_dir / "data"
     if not (root / "dataset.yml").is_file():

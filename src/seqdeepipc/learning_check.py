@@ -26,8 +26,8 @@ from hydra.utils import instantiate
 from seqdeepipc.config import compose_train, hydra_main, with_defaults
 from seqdeepipc.errors import InputError
 from seqdeepipc.nets.registry import get_spec, list_models
+from seqdeepipc.training.baseline_ratios import save_baseline_ratios
 from seqdeepipc.training.baselines import reference_baselines
-from seqdeepipc.training.figures import save_baseline_ratios
 from seqdeepipc.training.metrics import METRICS
 from seqdeepipc.training.tracking import prepare_store
 

@@ -55,7 +55,7 @@ def bench_bev(args: BenchArgs) -> list[dict[str, Any]]:
 
 
 def _generate(out: Path, routes: tuple[int, int, int], frames: int, size: tuple[int, int]) -> dict:
-    from seqdeepipc.data.synthetic import generate
+    from seqdeepipc.synthetic import generate
 
     return generate(out, routes=routes, frames=frames, size=size, seed=0, workers=1, progress=False)
 

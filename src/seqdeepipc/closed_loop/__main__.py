@@ -20,7 +20,7 @@ def scenarios_from_config(cfg: DictConfig) -> tuple[list, dict]:
     size = None if cfg.get("render_size") is None else tuple(int(v) for v in cfg.render_size)
     fresh = cfg.get("fresh") or {}
     if fresh.get("seed") is not None:
-        from seqdeepipc.data.synthetic import SyntheticConfig
+        from seqdeepipc.synthetic import SyntheticConfig
 
         config = with_camera_size(SyntheticConfig(), size)
         scenarios = fresh_scenarios(

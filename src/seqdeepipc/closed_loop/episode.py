@@ -35,12 +35,12 @@ from seqdeepipc.closed_loop.infractions import (
 from seqdeepipc.closed_loop.policies import Observation, OraclePolicy, Policy
 from seqdeepipc.closed_loop.scenario import Scenario
 from seqdeepipc.data import layout
-from seqdeepipc.data.synthetic import Footprint, Gait, Go2Kinematics, mounted_camera_pose
-from seqdeepipc.data.synthetic.realism import ExposureWander, RealismConfig, SensorRealism, effect_streams
-from seqdeepipc.data.synthetic.robot import start_state
-from seqdeepipc.data.synthetic.sensors import GnssModel
-from seqdeepipc.data.synthetic.world import Crowd
 from seqdeepipc.errors import InputError
+from seqdeepipc.synthetic import Footprint, Gait, Go2Kinematics, mounted_camera_pose
+from seqdeepipc.synthetic.realism import ExposureWander, RealismConfig, SensorRealism, effect_streams
+from seqdeepipc.synthetic.robot import start_state
+from seqdeepipc.synthetic.sensors import GnssModel
+from seqdeepipc.synthetic.world import Crowd
 
 OUTCOMES = ("goal", "timeout", "collision", "off_walkable", "off_route")
 HANDOVERS = ("oracle", "none")

@@ -14,8 +14,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from seqdeepipc.data.synthetic import Footprint, World
-from seqdeepipc.data.synthetic.scene import (
+from seqdeepipc.labels import CLASS_NAMES, IGNORE_ID, class_index
+from seqdeepipc.synthetic import Footprint, World
+from seqdeepipc.synthetic.scene import (
     BICYCLE,
     BUS,
     CAR,
@@ -29,7 +30,6 @@ from seqdeepipc.data.synthetic.scene import (
     TRUCK,
     footprint_collides,
 )
-from seqdeepipc.labels import CLASS_NAMES, IGNORE_ID, class_index
 
 KINDS = ("collision_person", "collision_vehicle", "collision_static", "off_walkable", "off_route")
 # Multiplicative penalty per infraction, after CARLA's driving score (pedestrian 0.50, vehicle 0.60,

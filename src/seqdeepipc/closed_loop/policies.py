@@ -14,8 +14,8 @@ from typing import Any, Protocol, Sequence, runtime_checkable
 import numpy as np
 
 from seqdeepipc.closed_loop.scenario import Scenario
-from seqdeepipc.data.synthetic import RobotState, Teleoperator
 from seqdeepipc.errors import InputError
+from seqdeepipc.synthetic import RobotState, Teleoperator
 
 JOYSTICK = ("lx", "ly", "rx", "ry")
 

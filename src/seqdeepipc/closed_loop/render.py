@@ -18,8 +18,8 @@ import numpy as np
 
 from seqdeepipc.closed_loop.episode import EpisodeResult
 from seqdeepipc.closed_loop.scenario import Scenario
-from seqdeepipc.data.synthetic.scene import BOX
 from seqdeepipc.labels import PALETTE, class_index
+from seqdeepipc.synthetic.scene import BOX
 
 COMMANDS = {0: "straight", 1: "left", 2: "right"}
 PANEL = 144  # pixel height of every GIF panel

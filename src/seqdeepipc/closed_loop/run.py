@@ -239,7 +239,7 @@ def closed_loop_steps_per_second(
     """
     from seqdeepipc.closed_loop.policies import make_policy
     from seqdeepipc.closed_loop.scenario import fresh_scenarios, with_camera_size
-    from seqdeepipc.data.synthetic import SyntheticConfig
+    from seqdeepipc.synthetic import SyntheticConfig
 
     if scenario is None:
         scenario = fresh_scenarios(seed, "test", 1, frames, with_camera_size(SyntheticConfig(), size))[0]

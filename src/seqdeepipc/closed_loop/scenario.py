@@ -16,18 +16,18 @@ from typing import Any, Mapping
 import numpy as np
 
 from seqdeepipc.data import layout
-from seqdeepipc.data.synthetic import (
+from seqdeepipc.errors import InputError
+from seqdeepipc.synthetic import (
     Camera,
-    Route,
+    RoutePath,
     SyntheticConfig,
     World,
     make_route_scene,
     simulate,
 )
-from seqdeepipc.data.synthetic.realism import RealismConfig
-from seqdeepipc.data.synthetic.sensors import LocalTangentPlane
-from seqdeepipc.data.synthetic.writer import GENERATOR, RouteScene, route_points
-from seqdeepipc.errors import InputError
+from seqdeepipc.synthetic.realism import RealismConfig
+from seqdeepipc.synthetic.sensors import LocalTangentPlane
+from seqdeepipc.synthetic.writer import GENERATOR, GENERATOR_NAMES, RouteScene, route_points
 
 # The route points of a rebuilt route must equal the dataset's to this many degrees (~1 mm).
 ROUTE_POINT_TOLERANCE_DEG = 1e-8
@@ -46,7 +46,7 @@ class Scenario:
     split: str
     index: int
     world: World
-    route: Route
+    route: RoutePath
     route_latlon: tuple[list[float], list[float]]
     plane: LocalTangentPlane
     config: SyntheticConfig
@@ -162,7 +162,7 @@ def scenario_from_world(
     """A hand-made route through a hand-made world: ``points`` (N x 2 world metres) is the route polyline,
     start first; its turns and goal are the route points (a test scene, a demonstration)."""
     cfg = config or SyntheticConfig()
-    route = Route(np.asarray(points, dtype=float))
+    route = RoutePath(np.asarray(points, dtype=float))
     plane = LocalTangentPlane(*origin_latlon)
     lats, lons = plane.to_latlon(route.points[1:, 0], route.points[1:, 1])
     return Scenario(
@@ -205,7 +205,7 @@ def dataset_config(root: str | Path) -> tuple[dict, SyntheticConfig]:
             "(write a dataset with `make data`, or pass fresh.seed=<int> to build fresh worlds)"
         )
     meta = layout.read_metadata(root)
-    if meta.get("generator") != GENERATOR:
+    if meta.get("generator") not in GENERATOR_NAMES:
         raise InputError(
             f"{meta_path}: field generator is {meta.get('generator')!r}; closed-loop evaluation needs a "
             f"dataset written by {GENERATOR} (the real recordings have no world to walk in)"

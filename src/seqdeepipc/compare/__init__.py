@@ -33,7 +33,7 @@ values estimate a different quantity.
 
 One job per module: :mod:`.columns` (the tables' columns), :mod:`.cells` (the sweep's grid, its missing
 cells, the reference row), :mod:`.collect` (reading a sweep folder or MLflow), :mod:`.analysis` (summaries,
-intervals, tests), :mod:`.tables` (the files), :mod:`.publish` (logging them to the parent run) and
+intervals, tests), :mod:`.tables` (the files), :mod:`.parent_run` (logging them to the parent run) and
 :mod:`.command` (the command and its Hydra entry point, run by ``__main__``).
 """
 
@@ -64,7 +64,7 @@ from seqdeepipc.compare.collect import (
 )
 from seqdeepipc.compare.columns import CLOSED_LOOP, EXTRA, FRAME_MEAN_METRICS, TABLE3, Column
 from seqdeepipc.compare.command import cli_argv, compare, default_out_dir, main
-from seqdeepipc.compare.publish import log_to_parent
+from seqdeepipc.compare.parent_run import log_to_parent
 from seqdeepipc.compare.tables import (
     CLOSED_LOOP_TITLE,
     OUTPUT_FILES,

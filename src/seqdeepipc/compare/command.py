@@ -9,7 +9,7 @@ from typing import Sequence
 from omegaconf import DictConfig
 
 from seqdeepipc.compare.collect import Collected, collect_from_config
-from seqdeepipc.compare.publish import log_to_parent
+from seqdeepipc.compare.parent_run import log_to_parent
 from seqdeepipc.compare.tables import write_tables
 from seqdeepipc.config import hydra_main
 

@@ -16,7 +16,7 @@ seed: 0                   # seeds the episodes' noise (GNSS, gait, camera); the 
 out_dir: null             # null = ${out_root}/<artifact name or policy>-<routes>-s<seed>-<timestamp>
 out_root: ${paths.log_dir}/closed_loop
 data:
-  root: ${paths.data_dir}/synthetic   # a dataset written by python -m seqdeepipc.data.synthetic
+  root: ${paths.data_dir}/synthetic   # a dataset written by python -m seqdeepipc.synthetic
 fresh:                    # without a dataset: build worlds from a seed as the generator would (seed: null = use data.root)
   seed: null
   routes: 5

@@ -25,7 +25,6 @@ from omegaconf import MISSING
 from seqdeepipc.config import hydra_main
 from seqdeepipc.data import layout
 from seqdeepipc.data.route import Problem, Route, inspect_route, read_cloud, read_rgb, read_seg
-from seqdeepipc.data.synthetic.routes import distance_to_polyline
 from seqdeepipc.data.windows import (
     SEG_LUT,
     WindowDataset,
@@ -153,7 +152,7 @@ def route_geometry(route: Route) -> tuple[np.ndarray, np.ndarray]:
     poly = poly[np.r_[True, step > 1e-3]]  # a route file may start with the start itself
     gx, gy = geo.to_local(fix[:, 0], fix[:, 1], lat0, lon0, 0.0)
     track = np.stack([np.atleast_1d(gx), np.atleast_1d(gy)], -1)
-    dist = distance_to_polyline(track, poly) if len(poly) >= 2 else np.hypot(*(track - poly[0]).T)
+    dist = geo.distance_to_polyline(track, poly) if len(poly) >= 2 else np.hypot(*(track - poly[0]).T)
     return step[step > 1e-3], dist
 
 

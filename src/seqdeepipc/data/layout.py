@@ -165,6 +165,6 @@ def read_metadata(root: str | Path) -> dict:
     if version < FORMAT_VERSION:
         raise InputError(
             f"{path}: format_version {version} is older than {FORMAT_VERSION}; "
-            "regenerate it with `python -m seqdeepipc.data.synthetic`"
+            "regenerate it with `python -m seqdeepipc.synthetic`"
         )
     return meta

@@ -21,11 +21,11 @@ import torch
 
 from seqdeepipc.config import hydra_main, parse_size
 from seqdeepipc.data import layout
-from seqdeepipc.data.synthetic import generate
-from seqdeepipc.data.synthetic.writer import GENERATOR_VERSION
 from seqdeepipc.errors import InputError
 from seqdeepipc.nets import build_net, proposed_model
 from seqdeepipc.nets.checkpoints import save_net
+from seqdeepipc.synthetic import generate
+from seqdeepipc.synthetic.writer import GENERATOR_VERSION
 
 ROUTES = (0, 0, 1)  # train, val, test: one test route
 

@@ -175,6 +175,18 @@ def distance_m(
     return _out(np.hypot(east, north))
 
 
+def distance_to_polyline(points: np.ndarray, polyline: np.ndarray) -> np.ndarray:
+    """Euclidean distance from each of ``points`` (M x 2) to the polyline (N x 2), in the plane of a local
+    frame (metres east and north, or a world's x and y): the synthetic routes and the dataset check use it."""
+    p = np.asarray(points, dtype=float).reshape(-1, 2)
+    a, b = polyline[:-1], polyline[1:]
+    ab = b - a
+    denom = np.maximum((ab**2).sum(-1), 1e-12)
+    t = np.clip(((p[:, None, :] - a[None]) * ab[None]).sum(-1) / denom[None], 0.0, 1.0)
+    closest = a[None] + t[..., None] * ab[None]
+    return np.sqrt(((p[:, None, :] - closest) ** 2).sum(-1)).min(axis=1)
+
+
 def _rotate_paper(east, north, beta):
     """Paper: [x; y] = [[cos b, -sin b], [sin b, cos b]] [dE; dN], b clockwise from north."""
     c, s = np.cos(beta), np.sin(beta)

@@ -80,7 +80,7 @@ def frame_features(scene, frame, hfov_deg: float) -> np.ndarray:
 def scene_table(root) -> dict[tuple[str, str, str], np.ndarray]:
     """``{(split, route, stem): features}`` for every frame of the synthetic dataset at ``root``."""
     from seqdeepipc.closed_loop.scenario import dataset_config
-    from seqdeepipc.data.synthetic import make_route_scene, simulate
+    from seqdeepipc.synthetic import make_route_scene, simulate
 
     meta, cfg = dataset_config(root)
     seed, frames = int(meta["seed"]), int(meta["frames_per_route"])

@@ -1,4 +1,4 @@
-# The embedded default: the synthetic campus written by `make data` (python -m seqdeepipc.data.synthetic).
+# The embedded default: the synthetic campus written by `make data` (python -m seqdeepipc.synthetic).
 _target_: seqdeepipc.data.datamodule.Go2DataModule
 _convert_: all      # plain lists and dicts (checkpoints are read without pickle)
 root: ${paths.data_dir}/synthetic

@@ -16,11 +16,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from seqdeepipc.data.layout import IGNORE_ID
-from seqdeepipc.data.synthetic.camera import Camera
-from seqdeepipc.data.synthetic.options import require, require_range
-from seqdeepipc.data.synthetic.routes import Route, distance_to_polyline
-from seqdeepipc.data.synthetic.scene import (
+from seqdeepipc.labels import IGNORE_ID
+from seqdeepipc.navigation.geo import distance_to_polyline
+from seqdeepipc.synthetic.camera import Camera
+from seqdeepipc.synthetic.options import require, require_range
+from seqdeepipc.synthetic.routes import RoutePath
+from seqdeepipc.synthetic.scene import (
     BICYCLE,
     BUILDING,
     CAR,
@@ -41,7 +42,7 @@ from seqdeepipc.data.synthetic.scene import (
     PrimitiveBuilder,
     Primitives,
 )
-from seqdeepipc.data.synthetic.world import (
+from seqdeepipc.synthetic.world import (
     PATTERN_ASPHALT,
     PATTERN_DIRT,
     PATTERN_PAVERS,
@@ -202,7 +203,7 @@ def _rect_points(x, y, yaw, length, width, grow=0.0, step=1.0) -> np.ndarray:
 class _Placer:
     """Accumulates primitives and answers 'is this spot free?'."""
 
-    def __init__(self, route: Route, ground: GroundMap, rng: np.random.Generator) -> None:
+    def __init__(self, route: RoutePath, ground: GroundMap, rng: np.random.Generator) -> None:
         self.route, self.ground, self.rng = route, ground, rng
         self.pb = PrimitiveBuilder()
         self._cache: Primitives | None = None
@@ -223,7 +224,7 @@ class _Placer:
         return len(p) == 0 or p.footprint_distance(pts).min() >= gap
 
 
-def _stretches(route: Route) -> list[tuple[int, int]]:
+def _stretches(route: RoutePath) -> list[tuple[int, int]]:
     """(first, last) vertex index of each stretch between junctions."""
     ends = [0, *(int(c) for c in route.corners), len(route.points) - 1]
     return list(zip(ends[:-1], ends[1:]))
@@ -234,7 +235,7 @@ def _road(a, b, rw, color) -> GroundStrip:
 
 
 def _route_strips(
-    route: Route, cfg: CampusConfig, rng
+    route: RoutePath, cfg: CampusConfig, rng
 ) -> tuple[list[GroundStrip], list[GroundStrip], list[GroundStrip]]:
     """The walkways of the route's stretches (laid around the lane by the campus rules), plus roads
     crossing its grass stretches."""
@@ -287,7 +288,9 @@ def _route_strips(
 BIN_COLORS = ((0.12, 0.30, 0.18), (0.25, 0.26, 0.28), (0.55, 0.45, 0.15), (0.15, 0.22, 0.45))
 
 
-def _walkway_obstacles(route: Route, pl: _Placer, rng, cfg: CampusConfig, travel, keepout_s, person, bicycle):
+def _walkway_obstacles(
+    route: RoutePath, pl: _Placer, rng, cfg: CampusConfig, travel, keepout_s, person, bicycle
+):
     """Bins, bollards, parked bicycles and groups of people on the lane, each with a free side to pass on.
 
     Their number is Poisson (``obstacles_per_100m`` over the walk); none within ``in_path_keepout_m`` of the
@@ -357,7 +360,7 @@ def _walkway_obstacles(route: Route, pl: _Placer, rng, cfg: CampusConfig, travel
 
 
 def build_campus(
-    route: Route,
+    route: RoutePath,
     rng: np.random.Generator,
     lighting: Lighting,
     cfg: CampusConfig | None = None,

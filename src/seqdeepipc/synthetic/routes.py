@@ -15,24 +15,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from seqdeepipc.data.synthetic.options import require, require_range
+from seqdeepipc.navigation.geo import distance_to_polyline
+from seqdeepipc.synthetic.options import require, require_range
 
 SURFACES = ("road", "sidewalk", "grass")
 
 
-def distance_to_polyline(points: np.ndarray, polyline: np.ndarray) -> np.ndarray:
-    """Euclidean distance from each of ``points`` (M x 2) to the polyline (N x 2)."""
-    p = np.asarray(points, dtype=float).reshape(-1, 2)
-    a, b = polyline[:-1], polyline[1:]
-    ab = b - a
-    denom = np.maximum((ab**2).sum(-1), 1e-12)
-    t = np.clip(((p[:, None, :] - a[None]) * ab[None]).sum(-1) / denom[None], 0.0, 1.0)
-    closest = a[None] + t[..., None] * ab[None]
-    return np.sqrt(((p[:, None, :] - closest) ** 2).sum(-1)).min(axis=1)
-
-
-class Route:
-    """A polyline with arclength queries (point, heading, left normal, projection)."""
+class RoutePath:
+    """The path of a synthetic route, the lane the operator walks: a polyline with arclength queries (point,
+    heading, left normal, projection). Not :class:`seqdeepipc.data.route.Route`, a recorded route read from disk."""
 
     def __init__(
         self,
@@ -119,13 +110,13 @@ class Route:
     def distance(self, points) -> np.ndarray:
         return distance_to_polyline(points, self.points)
 
-    def truncated(self, s_end: float) -> Route:
+    def truncated(self, s_end: float) -> RoutePath:
         """The route up to arclength ``s_end`` (turns beyond it dropped, the goal at ``s_end``)."""
         s_end = float(np.clip(s_end, 1e-3, self.length))
         keep = [i for i, s in enumerate(self.vertex_s) if s < s_end - 1e-6]
         pts = np.vstack([self.points[keep], self.point_at(s_end)[None]])
         corners = [c for c in self.corners if c < len(keep)]
-        return Route(pts, [self.surfaces[i] for i in keep], float(self.s[1] - self.s[0]), corners)
+        return RoutePath(pts, [self.surfaces[i] for i in keep], float(self.s[1] - self.s[0]), corners)
 
 
 @dataclass(frozen=True)
@@ -190,7 +181,7 @@ def _segments_distance(p0, p1, q0, q1) -> float:
     return float(min(d1, d2))
 
 
-def make_route(rng: np.random.Generator, length_m: float, cfg: RouteConfig | None = None) -> Route:
+def make_route(rng: np.random.Generator, length_m: float, cfg: RouteConfig | None = None) -> RoutePath:
     """A random route from (0, 0) of at least ``length_m`` metres with turns both ways."""
     cfg = cfg or RouteConfig()
     if length_m <= 0:
@@ -234,7 +225,7 @@ def make_route(rng: np.random.Generator, length_m: float, cfg: RouteConfig | Non
 
 def _wind_grass(
     corners: np.ndarray, surfaces: list[str], rng: np.random.Generator, cfg: RouteConfig
-) -> Route:
+) -> RoutePath:
     """The route through ``corners`` with each grass segment replaced by a winding worn path."""
     pts, surf, corner_idx = [corners[0]], [], []
     for i, surface in enumerate(surfaces):
@@ -256,11 +247,11 @@ def _wind_grass(
         surf.append(surface)
         if i + 1 < len(surfaces):
             corner_idx.append(len(pts) - 1)
-    return Route(np.array(pts), surf, corners=corner_idx)
+    return RoutePath(np.array(pts), surf, corners=corner_idx)
 
 
 def map_route_points(
-    route: Route, rng: np.random.Generator, cfg: RouteConfig | None = None
+    route: RoutePath, rng: np.random.Generator, cfg: RouteConfig | None = None
 ) -> tuple[np.ndarray, np.ndarray]:
     """The map's route points for ``route``: (arclengths on the lane, R; world xy with the map error, R x 2).
 

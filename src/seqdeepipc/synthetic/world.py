@@ -12,8 +12,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from seqdeepipc.data.synthetic.camera import Camera, CameraPose
-from seqdeepipc.data.synthetic.scene import (
+from seqdeepipc.synthetic.camera import Camera, CameraPose
+from seqdeepipc.synthetic.scene import (
     BOX,
     PERSON,
     SKY,
@@ -28,7 +28,7 @@ from seqdeepipc.data.synthetic.scene import (
     Primitives,
     footprint_collides,
 )
-from seqdeepipc.data.synthetic.sensors import TallBuilding
+from seqdeepipc.synthetic.sensors import TallBuilding
 
 PATTERN_TERRAIN, PATTERN_ASPHALT, PATTERN_PAVERS, PATTERN_DIRT = 0, 1, 2, 3  # dirt: a path worn across grass
 

@@ -1,13 +1,13 @@
-# python -m seqdeepipc.data.synthetic.map_figure out=DIR [seed=S] [split=train] [index=I] [frames=N] [width=W]
-# The keys, their types and defaults: seqdeepipc.data.synthetic.map_figure.MapFigureConfig.
+# python -m seqdeepipc.synthetic.map_figure out=DIR [seed=S] [split=train] [index=I] [frames=N] [width=W]
+# The keys, their types and defaults: seqdeepipc.synthetic.map_figure.MapFigureConfig.
 defaults:
-  - data.synthetic.map_figure_schema
+  - synthetic.map_figure_schema
   - plain
   - _self_
 
 hydra:
   help:
-    app_name: python -m seqdeepipc.data.synthetic.map_figure
+    app_name: python -m seqdeepipc.synthetic.map_figure
     header: |-
       ${hydra.help.app_name}: what a route of the synthetic world is made of, into out=DIR: world_map.png
       (walkways, the lane, the walk, the route points, the obstacles) and sidestep.png (the camera view where

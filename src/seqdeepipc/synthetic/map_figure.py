@@ -1,4 +1,4 @@
-"""``python -m seqdeepipc.data.synthetic.map_figure out=DIR [seed=S] [split=train] [index=I]``: what a route
+"""``python -m seqdeepipc.synthetic.map_figure out=DIR [seed=S] [split=train] [index=I]``: what a route
 of the world is made of.
 
 Two pictures of one generated route (``make_route_scene`` + ``simulate``, as the generator makes it):
@@ -24,11 +24,11 @@ import numpy as np
 from omegaconf import MISSING
 
 from seqdeepipc.config import hydra_main
-from seqdeepipc.data.layout import IGNORE_ID, PALETTE, class_index
-from seqdeepipc.data.synthetic.camera import mounted_camera_pose
-from seqdeepipc.data.synthetic.scene import BICYCLE, PERSON, POLE, ROAD
-from seqdeepipc.data.synthetic.world import PATTERN_DIRT
-from seqdeepipc.data.synthetic.writer import SyntheticConfig, make_route_scene, simulate
+from seqdeepipc.labels import IGNORE_ID, PALETTE, class_index
+from seqdeepipc.synthetic.camera import mounted_camera_pose
+from seqdeepipc.synthetic.scene import BICYCLE, PERSON, POLE, ROAD
+from seqdeepipc.synthetic.world import PATTERN_DIRT
+from seqdeepipc.synthetic.writer import SyntheticConfig, make_route_scene, simulate
 
 OBSTACLE_REACH_M = 1.5  # a walkway obstacle's centre is this close to the lane (campus: bins, bollards, ...)
 WALKWAY_OBSTACLE_IDS = (IGNORE_ID, POLE, PERSON, BICYCLE)
@@ -168,7 +168,7 @@ class MapFigureConfig:
     width: int = 640  # the render width (the height is 9/16 of it)
 
 
-@hydra_main("data.synthetic.map_figure", schema=MapFigureConfig)
+@hydra_main("synthetic.map_figure", schema=MapFigureConfig)
 def main(cfg: MapFigureConfig) -> None:
     for p in draw(cfg.seed, cfg.split, cfg.index, cfg.frames, cfg.width, Path(cfg.out)):
         print(p)

@@ -12,9 +12,9 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from seqdeepipc.data.synthetic.routes import Route
-from seqdeepipc.data.synthetic.scene import BOX, Primitives
-from seqdeepipc.data.synthetic.world import World
+from seqdeepipc.synthetic.routes import RoutePath
+from seqdeepipc.synthetic.scene import BOX, Primitives
+from seqdeepipc.synthetic.world import World
 
 
 def wrap_angle(a):
@@ -217,7 +217,7 @@ class Teleoperator:
     def __init__(
         self,
         world: World,
-        route: Route,
+        route: RoutePath,
         cfg: TeleopConfig | None = None,
         kin: KinematicsConfig | None = None,
         rng: np.random.Generator | None = None,
@@ -368,7 +368,7 @@ class Teleoperator:
         return np.clip(out, -1.0, 1.0)
 
 
-def start_state(route: Route) -> RobotState:
+def start_state(route: RoutePath) -> RobotState:
     """The robot at rest at the start of ``route``, facing along its first segment."""
     return replace(
         RobotState(),

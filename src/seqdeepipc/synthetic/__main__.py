@@ -1,6 +1,6 @@
-"""``python -m seqdeepipc.data.synthetic out=DIR``: write a synthetic Go2 dataset root.
+"""``python -m seqdeepipc.synthetic out=DIR``: write a synthetic Go2 dataset root.
 
-    python -m seqdeepipc.data.synthetic out=DIR [routes=16,5,5] [frames=200] [size=144x256] [seed=S]
+    python -m seqdeepipc.synthetic out=DIR [routes=16,5,5] [frames=200] [size=144x256] [seed=S]
         [workers=N] [realism=none] [effects.EFFECT=on|off] [effects.EFFECT.FIELD=VALUE]
         [world.PART.FIELD=VALUE] [overwrite=true] [progress=false]
 
@@ -22,8 +22,8 @@ from typing import Any, Optional
 from omegaconf import MISSING
 
 from seqdeepipc.config import hydra_main, parse_size
-from seqdeepipc.data.synthetic.writer import FRAMES_PER_ROUTE
 from seqdeepipc.errors import InputError
+from seqdeepipc.synthetic.writer import FRAMES_PER_ROUTE
 
 
 @dataclass
@@ -56,10 +56,10 @@ def dotted(options: dict, prefix: str = "") -> list[str]:
     return items
 
 
-@hydra_main("data.synthetic", schema=SyntheticCommand)
+@hydra_main("synthetic", schema=SyntheticCommand)
 def main(cfg: SyntheticCommand) -> None:
-    from seqdeepipc.data.synthetic.realism import parse_overrides
-    from seqdeepipc.data.synthetic.writer import SyntheticConfig, generate
+    from seqdeepipc.synthetic.realism import parse_overrides
+    from seqdeepipc.synthetic.writer import SyntheticConfig, generate
 
     if len(cfg.routes) != 3 or min(cfg.routes) < 0:
         raise InputError(f"routes={list(cfg.routes)}: expected TRAIN,VAL,TEST non-negative route counts")

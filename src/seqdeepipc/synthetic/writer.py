@@ -20,11 +20,11 @@ import cv2
 import numpy as np
 
 from seqdeepipc.data import layout
-from seqdeepipc.data.synthetic.camera import Camera, CameraConfig, mounted_camera_pose
-from seqdeepipc.data.synthetic.campus import CampusConfig, build_campus
-from seqdeepipc.data.synthetic.options import read_value, require
-from seqdeepipc.data.synthetic.realism import ExposureWander, RealismConfig, SensorRealism, effect_streams
-from seqdeepipc.data.synthetic.robot import (
+from seqdeepipc.synthetic.camera import Camera, CameraConfig, mounted_camera_pose
+from seqdeepipc.synthetic.campus import CampusConfig, build_campus
+from seqdeepipc.synthetic.options import read_value, require
+from seqdeepipc.synthetic.realism import ExposureWander, RealismConfig, SensorRealism, effect_streams
+from seqdeepipc.synthetic.robot import (
     Gait,
     GaitConfig,
     Go2Kinematics,
@@ -34,12 +34,14 @@ from seqdeepipc.data.synthetic.robot import (
     Teleoperator,
     start_state,
 )
-from seqdeepipc.data.synthetic.routes import Route, RouteConfig, make_route, map_errors, map_route_points
-from seqdeepipc.data.synthetic.scene import PERSON
-from seqdeepipc.data.synthetic.sensors import GnssConfig, GnssModel, LocalTangentPlane, VioConfig, VioModel
-from seqdeepipc.data.synthetic.world import Crowd, CrowdConfig, LightingConfig, RenderConfig, World
+from seqdeepipc.synthetic.routes import RouteConfig, RoutePath, make_route, map_errors, map_route_points
+from seqdeepipc.synthetic.scene import PERSON
+from seqdeepipc.synthetic.sensors import GnssConfig, GnssModel, LocalTangentPlane, VioConfig, VioModel
+from seqdeepipc.synthetic.world import Crowd, CrowdConfig, LightingConfig, RenderConfig, World
 
-GENERATOR = "seqdeepipc.data.synthetic"
+GENERATOR = "seqdeepipc.synthetic"  # dataset.yml's generator: the module that wrote it
+# every name dataset.yml may give this generator: a dataset written while it lived in data/ names that module
+GENERATOR_NAMES = (GENERATOR, "seqdeepipc.data.synthetic")
 GENERATOR_VERSION = 3  # 2: the sensor-realism options (realism.py); 3: the world where the camera decides
 # (map route points, walkway lanes, obstacles in the walkway, an operator who sees, timed occlusions)
 FRAMES_PER_ROUTE = 200  # 50 s at 4 Hz, about 45 m: junctions and route points tens of metres apart
@@ -124,7 +126,7 @@ class RouteScene:
     index: int
     condition: str
     world: World
-    route: Route
+    route: RoutePath
     plane: LocalTangentPlane
     rngs: dict
     realism_seed: np.random.SeedSequence  # the realism effects' streams (realism.effect_streams)
@@ -273,7 +275,7 @@ def _meta(f: Frame) -> dict:
     }
 
 
-def route_points(scene: RouteScene, frames: list[Frame]) -> tuple[list[float], list[float], Route]:
+def route_points(scene: RouteScene, frames: list[Frame]) -> tuple[list[float], list[float], RoutePath]:
     """The walked part of the route: (lats, lons) of the map's route points passed and of the goal (each with
     its map error), and the walked lane itself."""
     s_end = max(f.progress_m for f in frames)

@@ -19,11 +19,11 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
-from seqdeepipc.data.synthetic.camera import Camera, CameraPose
-from seqdeepipc.data.synthetic.options import read_value, require, require_range
-from seqdeepipc.data.synthetic.scene import BUILDING, ROAD, SIDEWALK, WALL
-from seqdeepipc.data.synthetic.sensors import GnssFloat, GnssOutage
-from seqdeepipc.data.synthetic.world import World, expose
+from seqdeepipc.synthetic.camera import Camera, CameraPose
+from seqdeepipc.synthetic.options import read_value, require, require_range
+from seqdeepipc.synthetic.scene import BUILDING, ROAD, SIDEWALK, WALL
+from seqdeepipc.synthetic.sensors import GnssFloat, GnssOutage
+from seqdeepipc.synthetic.world import World, expose
 
 LOW_TEXTURE_CLASSES = (ROAD, SIDEWALK, BUILDING, WALL)  # plain asphalt, pavers, facades: few stereo matches
 REFERENCE_WIDTH_PX = 1280  # pixel sizes below are given at the ZED's native width and scale with the image

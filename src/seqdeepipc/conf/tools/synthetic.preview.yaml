@@ -1,13 +1,13 @@
-# python -m seqdeepipc.data.synthetic.preview out=realism.png [seed=S] [frames=N] [width=W]
-# The keys, their types and defaults: seqdeepipc.data.synthetic.preview.PreviewConfig.
+# python -m seqdeepipc.synthetic.preview out=realism.png [seed=S] [frames=N] [width=W]
+# The keys, their types and defaults: seqdeepipc.synthetic.preview.PreviewConfig.
 defaults:
-  - data.synthetic.preview_schema
+  - synthetic.preview_schema
   - plain
   - _self_
 
 hydra:
   help:
-    app_name: python -m seqdeepipc.data.synthetic.preview
+    app_name: python -m seqdeepipc.synthetic.preview
     header: |-
       ${hydra.help.app_name}: one frame of a fresh synthetic world, clean and with each sensor-realism effect
       (RGB on top, depth below), into the PNG out=; the frame of route train/0 with the fastest turn among

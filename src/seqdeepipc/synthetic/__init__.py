@@ -1,11 +1,14 @@
-"""seqdeepipc.data.synthetic: a procedural campus that writes the authors' Go2 dataset layout.
+"""seqdeepipc.synthetic: a procedural campus that writes the authors' Go2 dataset layout.
+
+A package of its own beside :mod:`seqdeepipc.data`, which reads what it writes (the reader, the windows, the
+cache and the checks); it uses the data's format (:mod:`seqdeepipc.data.layout`), the data never uses it.
 
 For development, tests and method comparison; not for weights to put on a real robot.
 """
 
-from seqdeepipc.data.synthetic.camera import Camera, CameraConfig, CameraPose, mounted_camera_pose
-from seqdeepipc.data.synthetic.campus import CampusConfig, build_campus
-from seqdeepipc.data.synthetic.robot import (
+from seqdeepipc.synthetic.camera import Camera, CameraConfig, CameraPose, mounted_camera_pose
+from seqdeepipc.synthetic.campus import CampusConfig, build_campus
+from seqdeepipc.synthetic.robot import (
     Gait,
     GaitConfig,
     Go2Kinematics,
@@ -14,9 +17,9 @@ from seqdeepipc.data.synthetic.robot import (
     TeleopConfig,
     Teleoperator,
 )
-from seqdeepipc.data.synthetic.routes import Route, RouteConfig, make_route
-from seqdeepipc.data.synthetic.scene import Footprint
-from seqdeepipc.data.synthetic.world import (
+from seqdeepipc.synthetic.routes import RouteConfig, RoutePath, make_route
+from seqdeepipc.synthetic.scene import Footprint
+from seqdeepipc.synthetic.world import (
     Crowd,
     CrowdConfig,
     GroundStrip,
@@ -25,7 +28,7 @@ from seqdeepipc.data.synthetic.world import (
     Walker,
     World,
 )
-from seqdeepipc.data.synthetic.writer import SyntheticConfig, generate, make_route_scene, simulate
+from seqdeepipc.synthetic.writer import SyntheticConfig, generate, make_route_scene, simulate
 
 __all__ = [
     "Camera",
@@ -43,8 +46,8 @@ __all__ = [
     "Lighting",
     "LightingConfig",
     "RobotState",
-    "Route",
     "RouteConfig",
+    "RoutePath",
     "SyntheticConfig",
     "TeleopConfig",
     "Teleoperator",

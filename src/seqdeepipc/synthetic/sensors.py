@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from seqdeepipc.data.synthetic.options import require, require_range
+from seqdeepipc.synthetic.options import require, require_range
 
 WGS84_A = 6378137.0  # semi-major axis (m)
 WGS84_E2 = 0.00669437999014  # first eccentricity squared

@@ -1,14 +1,14 @@
-# python -m seqdeepipc.data.synthetic out=DIR [routes=16,5,5] [frames=200] [size=144x256] [seed=S] [workers=N]
+# python -m seqdeepipc.synthetic out=DIR [routes=16,5,5] [frames=200] [size=144x256] [seed=S] [workers=N]
 #     [realism=none] [effects.EFFECT=on|off] [effects.EFFECT.FIELD=VALUE] [world.PART.FIELD=VALUE] [overwrite=true]
-# The keys, their types and defaults: seqdeepipc.data.synthetic.__main__.SyntheticCommand.
+# The keys, their types and defaults: seqdeepipc.synthetic.__main__.SyntheticCommand.
 defaults:
-  - data.synthetic_schema
+  - synthetic_schema
   - plain
   - _self_
 
 hydra:
   help:
-    app_name: python -m seqdeepipc.data.synthetic
+    app_name: python -m seqdeepipc.synthetic
     header: |-
       ${hydra.help.app_name}: write a synthetic Go2 dataset root (out=DIR, the layout of the real recordings):
       a procedural campus, an operator who walks the robot along mapped routes, the camera, GNSS and labels.

@@ -1,4 +1,4 @@
-"""``python -m seqdeepipc.data.synthetic.preview out=realism.png [seed=S] [frames=N] [width=W]``: one frame,
+"""``python -m seqdeepipc.synthetic.preview out=realism.png [seed=S] [frames=N] [width=W]``: one frame,
 clean and with each effect.
 
 The top row is the RGB, the bottom row the depth (range, NaN black; the flicker column shows the range
@@ -18,9 +18,9 @@ import numpy as np
 from omegaconf import MISSING
 
 from seqdeepipc.config import hydra_main
-from seqdeepipc.data.synthetic.camera import mounted_camera_pose
-from seqdeepipc.data.synthetic.realism import Occluder, SensorRealism, flicker_range
-from seqdeepipc.data.synthetic.writer import SyntheticConfig, make_route_scene, simulate
+from seqdeepipc.synthetic.camera import mounted_camera_pose
+from seqdeepipc.synthetic.realism import Occluder, SensorRealism, flicker_range
+from seqdeepipc.synthetic.writer import SyntheticConfig, make_route_scene, simulate
 
 COLUMNS = ("clean", "depth_holes", "depth_flicker", "motion_blur", "auto_exposure", "close_occlusion", "all")
 
@@ -131,7 +131,7 @@ class PreviewConfig:
     width: int = 640  # the render width (the height is 9/16 of it)
 
 
-@hydra_main("data.synthetic.preview", schema=PreviewConfig)
+@hydra_main("synthetic.preview", schema=PreviewConfig)
 def main(cfg: PreviewConfig) -> None:
     panels, facts = render_columns(cfg.seed, (cfg.width, cfg.width * 9 // 16), cfg.frames)
     print(draw(panels, facts, Path(cfg.out)))
