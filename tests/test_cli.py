@@ -9,7 +9,6 @@ import subprocess
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Optional
 
 import pytest
 
@@ -99,7 +98,7 @@ class Example:
     PASSTHROUGH = "train"
     root: str = "data"  # a path
     seq: list[int] = field(default_factory=lambda: [1, 3])
-    names: Optional[list[str]] = None
+    names: list[str] | None = None
     sets: dict[str, str] = field(default_factory=dict)
     workers: int = 2
     train: list[str] = field(default_factory=list)

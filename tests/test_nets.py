@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-from typing import Dict
 
 import pytest
 import torch
@@ -43,7 +42,7 @@ COUNTS = [
 ]
 
 
-def make_batch(b: int, k: int, h: int, w: int, speed_dim: int = 1, seed: int = 0) -> Dict[str, torch.Tensor]:
+def make_batch(b: int, k: int, h: int, w: int, speed_dim: int = 1, seed: int = 0) -> dict[str, torch.Tensor]:
     """A batch in the schema of docs/batch.md; points inside the authors' and the paper's BEV grids."""
     g = torch.Generator().manual_seed(seed)
     lateral = torch.rand(b, k, h, w, generator=g) * 14 - 7

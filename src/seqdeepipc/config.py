@@ -13,6 +13,7 @@ import functools
 import os
 import re
 import sys
+import types
 import typing
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -163,8 +164,10 @@ def _field_types(schema: type) -> dict[str, typing.Any]:
 
 
 def _unwrap_optional(tp):
+    """``T`` of ``Optional[T]`` or ``T | None``; any other type as it is."""
     args = [a for a in typing.get_args(tp) if a is not type(None)]
-    return args[0] if typing.get_origin(tp) is typing.Union and len(args) == 1 else tp
+    union = typing.get_origin(tp) in (typing.Union, types.UnionType)
+    return args[0] if union and len(args) == 1 else tp
 
 
 def _is_list(tp) -> bool:

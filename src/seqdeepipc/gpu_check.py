@@ -39,7 +39,7 @@ import sys
 import time
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
-from typing import Any, Optional
+from typing import Any
 
 import torch
 from torch import Tensor
@@ -66,17 +66,17 @@ BENCH_WHAT = "cost,eager,torchscript,streaming,train,matmul,bev,fit"
 class GpuCheckConfig:
     out: str = "logs/gpu_check"  # gpu_check.json, gpu_check.md, the phases' logs and bench/
     device: str = "cuda"  # cuda, or cpu (with tiny=true: the whole logic at toy size, how the tests run it)
-    models: Optional[list[str]] = None  # null = the registry's study models
+    models: list[str] | None = None  # null = the registry's study models
     seq: list[int] = field(default_factory=lambda: [1, 3])  # the K of the first step and throughput phases
-    size: Optional[str] = None  # input H x W (multiples of 32); null = FULL's / TINY's
-    batch: Optional[int] = None  # the batch size; null = FULL's / TINY's
-    steps: Optional[int] = None  # throughput steps per model and K; null = FULL's / TINY's
-    epochs: Optional[int] = None  # epochs of the training phase; null = FULL's / TINY's
+    size: str | None = None  # input H x W (multiples of 32); null = FULL's / TINY's
+    batch: int | None = None  # the batch size; null = FULL's / TINY's
+    steps: int | None = None  # throughput steps per model and K; null = FULL's / TINY's
+    epochs: int | None = None  # epochs of the training phase; null = FULL's / TINY's
     precisions: list[str] = field(default_factory=lambda: list(PRECISIONS))  # of the first step
     train: bool = True  # phases 3 and 4 (training on CPU and device, export of the device-trained checkpoint)
     bench: bool = True  # phase 5 (python -m seqdeepipc.bench device=<device>, time-capped into <out>/bench)
     budget: float = 480.0  # seconds for the whole check; the benchmarks get what is left
-    workers: Optional[int] = None  # data generation and loading workers; null = FULL's / TINY's
+    workers: int | None = None  # data generation and loading workers; null = FULL's / TINY's
     threads: int = 0  # torch CPU threads here and in the training runs; 0 = torch's default
     tiny: bool = False  # toy sizes (explicit values still win)
 

@@ -19,7 +19,7 @@ import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import ClassVar, Optional
+from typing import ClassVar
 
 from hydra.utils import instantiate
 
@@ -180,7 +180,7 @@ def all_clear(results: list[dict], baseline: dict[str, float]) -> bool:
 @dataclass
 class LearningCheckConfig:
     PASSTHROUGH: ClassVar[str] = "train"  # every other key=value argument: a training override
-    models: Optional[list[str]] = None  # the models to train; null = the registry's study models
+    models: list[str] | None = None  # the models to train; null = the registry's study models
     jobs: int = 1  # models trained at once (each with cpu_count / jobs torch threads, one loader worker)
     train: list[str] = field(default_factory=list)  # training overrides, after DEFAULTS (seq=3 wins)
 

@@ -32,7 +32,6 @@ import time
 import urllib.request
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Optional
 
 import numpy as np
 
@@ -331,7 +330,7 @@ def run_check(
 class UICheckConfig:
     out: str = "docs/figures"  # where the screenshots go
     chromium: str = CHROMIUM  # the browser Playwright drives
-    keep: Optional[str] = None  # build the store in this folder and keep it; null = a temporary one
+    keep: str | None = None  # build the store in this folder and keep it; null = a temporary one
     timeout: float = TIMEOUT_S  # seconds each page may take
 
 

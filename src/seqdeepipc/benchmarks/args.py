@@ -8,7 +8,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Optional
 
 from seqdeepipc.config import parse_size, typed_config
 from seqdeepipc.errors import InputError
@@ -77,27 +76,27 @@ class BenchArgs:
     """The typed config of ``python -m seqdeepipc.bench``; :func:`settled` fills its nulls."""
 
     what: list[str] = field(default_factory=lambda: list(WHATS))  # the benchmarks, run in this order
-    models: Optional[list[str]] = None  # null = the registry's study models (python -m seqdeepipc.nets)
+    models: list[str] | None = None  # null = the registry's study models (python -m seqdeepipc.nets)
     seq: list[int] = field(default_factory=lambda: [1, 3])  # the K (input frames) to measure
-    device: Optional[list[str]] = None  # cpu and/or cuda; null = cpu, plus cuda when torch sees a GPU
+    device: list[str] | None = None  # cpu and/or cuda; null = cpu, plus cuda when torch sees a GPU
     out: str = "logs/bench"  # results.json, results.md (and profiles/ with profile=true) go here
-    root: Optional[str] = None  # a dataset for `data` and `fit`; null = a generated one
+    root: str | None = None  # a dataset for `data` and `fit`; null = a generated one
     size: str = DEFAULT_SIZE  # the input H x W (multiples of 32)
     # the repeat counts; null = DEFAULTS' first value, with quick=true its second
-    repeats: Optional[int] = None  # timed runs per figure at least
-    min_time: Optional[float] = None  # seconds of timed latency runs per figure at least (up to 30 runs)
-    warmup: Optional[int] = None  # untimed runs before the timed ones
-    train_repeats: Optional[int] = None  # timed training steps
-    batches: Optional[int] = None  # batches per `bev` / `data` figure
+    repeats: int | None = None  # timed runs per figure at least
+    min_time: float | None = None  # seconds of timed latency runs per figure at least (up to 30 runs)
+    warmup: int | None = None  # untimed runs before the timed ones
+    train_repeats: int | None = None  # timed training steps
+    batches: int | None = None  # batches per `bev` / `data` figure
     workers: list[int] = field(default_factory=lambda: [0, 2])  # loader workers measured by `data`
     cache: list[str] = field(default_factory=lambda: list(CACHES))  # `data`: raw files and/or packed cache
     batch_size: int = 5  # the training / BEV / loader batch
-    frames: Optional[int] = None  # frames per route of generated datasets (a repeat count's null)
+    frames: int | None = None  # frames per route of generated datasets (a repeat count's null)
     threads: int = 0  # torch intra-op threads; 0 = torch's default (on a shared CPU 1 is often faster)
     # the n of the n x n matmuls of the peak (`matmul`, `train`'s share); null = 2048 on CPU, 8192 on CUDA
     # (benchmarks.training.MATMUL_N); a CPU without native bf16 (no AVX512-BF16 / AMX) emulates it: minutes
-    matmul_n: Optional[int] = None
-    variants: Optional[list[str]] = None  # fp32, bf16, fp32_cl, bf16_cl; null = fp32 on CPU, all four on CUDA
+    matmul_n: int | None = None
+    variants: list[str] | None = None  # fp32, bf16, fp32_cl, bf16_cl; null = fp32 on CPU, all four on CUDA
     fusions: list[str] = field(default_factory=lambda: list(FUSIONS))  # temporal fusions `streaming` times
     # the artifacts `torchscript` and `streaming` time, interleaved: full (every output) and/or drive (no
     # training-only decoders), each optionally +freeze, +fold, +channels_last (export optimize=)

@@ -11,9 +11,10 @@ from __future__ import annotations
 
 import time
 import warnings
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Mapping, Sequence
+from typing import Any
 
 from seqdeepipc.closed_loop.episode import EpisodeConfig, EpisodeResult, run_episode
 from seqdeepipc.closed_loop.infractions import DEFAULT_PENALTIES, check_penalties

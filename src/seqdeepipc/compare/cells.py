@@ -3,8 +3,8 @@ parent run's ``expected_cells`` tag, the cells without a result, and the referen
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 import yaml
 

@@ -3,8 +3,8 @@ log them to the sweep's parent run (the Hydra entry point is :func:`main`)."""
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 from omegaconf import DictConfig
 

@@ -27,12 +27,12 @@ results is the same table.
 from __future__ import annotations
 
 import warnings
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence, Union
 
 import numpy as np
 
-RngLike = Union[np.random.Generator, int, None]
+RngLike = np.random.Generator | int | None
 
 MIN_SEEDS_TO_RESAMPLE = 3  # with fewer seeds a seed-level bootstrap has too few distinct resamples
 MIN_ROUTES_TO_RESAMPLE = 2  # one route cannot be resampled: its interval would be a point

@@ -5,8 +5,8 @@ from __future__ import annotations
 
 import csv
 import math
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 from seqdeepipc.compare.analysis import SIGNIFICANT, Analysis, analyse, summarize
 from seqdeepipc.compare.camera_gain import camera_gains, markdown_gains, write_gains_csv

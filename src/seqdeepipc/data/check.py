@@ -17,7 +17,7 @@ import warnings
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Optional
+from typing import Any
 
 import numpy as np
 from omegaconf import MISSING
@@ -352,8 +352,8 @@ class CheckConfig:
     stats: bool = False  # also print the dataset's statistics
     quick: bool = False  # meta and file presence only; decode no image
     full: bool = False  # also load every K=3 window through the Dataset
-    workers: Optional[int] = None  # decoding threads; null = min(4, cores)
-    frame_rate_hz: Optional[float] = None  # the recordings' frame rate, when the root has no dataset.yml
+    workers: int | None = None  # decoding threads; null = min(4, cores)
+    frame_rate_hz: float | None = None  # the recordings' frame rate, when the root has no dataset.yml
 
 
 @hydra_main("data.check", schema=CheckConfig)

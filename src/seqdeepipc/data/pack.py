@@ -26,7 +26,7 @@ import sys
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, ClassVar, Optional
+from typing import Any, ClassVar
 
 import numpy as np
 from omegaconf import MISSING
@@ -353,10 +353,10 @@ def _pack(
 class PackConfig:
     PASSTHROUGH: ClassVar[str] = "train"  # every other key=value argument: an override of the training config
     root: str = MISSING  # the dataset root, holding {train,val,test}_routes/
-    size: Optional[str] = None  # the training input size HxW; null = the training config's data.input_size
-    workers: Optional[int] = None  # reader processes; null = min(8, cores)
+    size: str | None = None  # the training input size HxW; null = the training config's data.input_size
+    workers: int | None = None  # reader processes; null = min(8, cores)
     float16: bool = False  # store points / depth as float16 (half the size)
-    cache_dir: Optional[str] = None  # the cache folder; null = <root>/.seqdeepipc_cache
+    cache_dir: str | None = None  # the cache folder; null = <root>/.seqdeepipc_cache
     seq: list[int] = field(default_factory=lambda: [1, 2, 3])  # the K whose window index to write
     check: bool = False  # only report whether the cache is fresh (exit status 1 if not)
     progress: bool = True  # the progress bar

@@ -28,7 +28,7 @@ from __future__ import annotations
 import inspect
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Optional
+from typing import Any
 
 import matplotlib
 
@@ -54,16 +54,16 @@ from seqdeepipc.nets.bev import BevProjector  # noqa: E402
 @dataclass
 class ViewConfig:
     root: str = MISSING  # the dataset root: train_routes/, val_routes/, test_routes/
-    route: Optional[list[str]] = None  # the routes to show; null = the first max_routes of the split
+    route: list[str] | None = None  # the routes to show; null = the first max_routes of the split
     split: str = "test"  # train | val | test
-    seq: Optional[int] = None  # K; null = 3 (the training default) unless the checkpoint says otherwise
+    seq: int | None = None  # K; null = 3 (the training default) unless the checkpoint says otherwise
     windows: int = 8  # windows per route, spread evenly over it; 0 = every window
-    indices: Optional[list[int]] = None  # these window indices of each route instead
-    ckpt: Optional[str] = None  # a training checkpoint: its windows, and its predictions beside the targets
-    out: Optional[str] = None  # null = <paths.log_dir>/view/<dataset>
+    indices: list[int] | None = None  # these window indices of each route instead
+    ckpt: str | None = None  # a training checkpoint: its windows, and its predictions beside the targets
+    out: str | None = None  # null = <paths.log_dir>/view/<dataset>
     max_routes: int = 3  # routes shown without route=
-    variant: Optional[str] = None  # paper | authors; null = paper unless the checkpoint says otherwise
-    size: Optional[str] = None  # the input H x W; null = the training config's (or the checkpoint's)
+    variant: str | None = None  # paper | authors; null = paper unless the checkpoint says otherwise
+    size: str | None = None  # the input H x W; null = the training config's (or the checkpoint's)
     fps: float = 2.0  # the GIFs' frame rate
     dpi: int = 80  # the figures' resolution
     progress: bool = True  # the progress bar

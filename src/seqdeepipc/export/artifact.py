@@ -8,9 +8,10 @@ from __future__ import annotations
 import json
 import os
 import warnings
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Dict, Sequence
+from typing import Any
 
 import torch
 from torch import nn
@@ -34,9 +35,9 @@ class ExportResult:
     """The files written (format -> path), the manifest, and what was skipped or logged."""
 
     out_dir: Path
-    files: Dict[str, Path]
-    manifest: Dict[str, Any]
-    skipped: Dict[str, str] = field(default_factory=dict)
+    files: dict[str, Path]
+    manifest: dict[str, Any]
+    skipped: dict[str, str] = field(default_factory=dict)
     mlflow_logged: bool = False
 
 
@@ -105,9 +106,9 @@ def export(
 
     ts_final, ts_tmp = out_dir / f"{name}.ts", out_dir / f".{name}.ts.tmp"
     onnx_final, onnx_tmp = out_dir / f"{name}.onnx", out_dir / f".{name}.onnx.tmp"
-    files: Dict[str, Any] = {}
-    parity: Dict[str, Any] = {}
-    skipped: Dict[str, str] = {}
+    files: dict[str, Any] = {}
+    parity: dict[str, Any] = {}
+    skipped: dict[str, str] = {}
     try:
         scripted = script_net(net) if not section["optimize"] else script_for_export(net, section["optimize"])
         scripted.save(str(ts_tmp), _extra_files={MANIFEST_FILE: manifest_core})

@@ -4,7 +4,6 @@ printed (the Hydra entry point is :func:`main`)."""
 from __future__ import annotations
 
 from pathlib import Path
-from typing import List
 
 from seqdeepipc.errors import InputError
 from seqdeepipc.export.artifact import ExportResult, default_name, export
@@ -12,7 +11,7 @@ from seqdeepipc.export.drive import HEADS, check_optimize
 from seqdeepipc.export.source import source_from_config
 
 
-def parse_formats(value) -> List[str]:
+def parse_formats(value) -> list[str]:
     if isinstance(value, str):
         return [v.strip() for v in value.split(",") if v.strip()]
     return [str(v) for v in value]

@@ -5,9 +5,10 @@ from __future__ import annotations
 
 import json
 import subprocess
+from collections.abc import Mapping, Sequence
 from datetime import datetime, timezone
 from pathlib import Path
-from typing import Any, Dict, List, Mapping, Sequence
+from typing import Any
 
 import torch
 from torch import nn
@@ -46,10 +47,10 @@ def control_policy(source: Source) -> control.ControlPolicy | None:
     )
 
 
-def control_section(source: Source) -> Dict[str, Any]:
+def control_section(source: Source) -> dict[str, Any]:
     c = int(source.input_spec["control_dim"])
     policy = control_policy(source)
-    section: Dict[str, Any] = {
+    section: dict[str, Any] = {
         "dim": c,
         "channels": CONTROL_CHANNELS.get(c, [f"u{i}" for i in range(c)]),
         "recorded_channels": RECORDED_CHANNELS.get(c),
@@ -70,7 +71,7 @@ def control_section(source: Source) -> Dict[str, Any]:
     return section
 
 
-def git_commit() -> Dict[str, Any]:
+def git_commit() -> dict[str, Any]:
     """The commit of the source tree the exporter runs from (read-only git calls), or nulls."""
     repo = Path(__file__).resolve().parents[3]  # src/seqdeepipc/export/manifest.py -> the tree
     try:
@@ -93,7 +94,7 @@ def git_commit() -> Dict[str, Any]:
     return {"git_commit": sha or None, "git_dirty": bool(dirty)}
 
 
-def output_shapes(net: nn.Module, spec: Mapping[str, Any]) -> Dict[str, List[Any]]:
+def output_shapes(net: nn.Module, spec: Mapping[str, Any]) -> dict[str, list[Any]]:
     h, w = spec["input_size"]
     c = int(spec["control_dim"])
     shapes = {
@@ -108,7 +109,7 @@ def output_shapes(net: nn.Module, spec: Mapping[str, Any]) -> Dict[str, List[Any
     return {t: shapes[t] for t in net.tasks if t in shapes}
 
 
-def build_manifest(source: Source, name: str) -> Dict[str, Any]:
+def build_manifest(source: Source, name: str) -> dict[str, Any]:
     """Everything the runtime (or a C++ user) needs besides the graph. ``files``/``parity`` come later."""
     from seqdeepipc.labels import CLASS_NAMES, PALETTE
 

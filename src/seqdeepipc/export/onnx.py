@@ -6,8 +6,9 @@ from __future__ import annotations
 import contextlib
 import os
 import warnings
+from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any, Dict, Mapping, Sequence
+from typing import Any
 
 import torch
 from torch import Tensor, nn
@@ -44,7 +45,7 @@ def onnx_missing() -> str | None:
     return None
 
 
-def export_onnx(net: nn.Module, batch: Mapping[str, Tensor], path: Path) -> Dict[str, Any]:
+def export_onnx(net: nn.Module, batch: Mapping[str, Tensor], path: Path) -> dict[str, Any]:
     """Write the ONNX graph of the full forward for this batch shape (B, K fixed); returns its description."""
     keys = list(net.input_keys)
     with torch.no_grad():
@@ -100,7 +101,7 @@ def onnx_part(
     final_name: str,
     tolerance: float,
     require: bool,
-) -> tuple[Dict[str, Any], Dict[str, Any] | None]:
+) -> tuple[dict[str, Any], dict[str, Any] | None]:
     """Export and check the ONNX graph into ``tmp``: (manifest files entry, parity entry or None).
 
     The entry is ``{"file": final_name, ...}`` when the graph passed, else ``{"status": "skipped" |
@@ -132,7 +133,7 @@ def onnx_part(
     return {"file": final_name, **description}, parity
 
 
-def run_onnx(path: Path, batch: Mapping[str, Tensor], description: Mapping[str, Any]) -> Dict[str, Tensor]:
+def run_onnx(path: Path, batch: Mapping[str, Tensor], description: Mapping[str, Any]) -> dict[str, Tensor]:
     import onnxruntime
 
     session = onnxruntime.InferenceSession(str(path), providers=["CPUExecutionProvider"])

@@ -5,7 +5,7 @@ file is written."""
 from __future__ import annotations
 
 import math
-from typing import Dict, Mapping
+from collections.abc import Mapping
 
 import torch
 from torch import Tensor
@@ -17,9 +17,9 @@ class ParityError(RuntimeError):
     """An exported graph does not reproduce the eager network: nothing was written."""
 
 
-def compare_outputs(expected: Mapping[str, Tensor], got: Mapping[str, Tensor]) -> Dict[str, float]:
+def compare_outputs(expected: Mapping[str, Tensor], got: Mapping[str, Tensor]) -> dict[str, float]:
     """Max abs difference per output; inf where keys, shapes or NaN positions differ."""
-    diffs: Dict[str, float] = {}
+    diffs: dict[str, float] = {}
     for key in sorted(set(expected) | set(got)):
         if key not in expected or key not in got:
             diffs[key] = math.inf
@@ -36,7 +36,7 @@ def compare_outputs(expected: Mapping[str, Tensor], got: Mapping[str, Tensor]) -
 
 def check_parity(
     what: str, expected: Mapping[str, Tensor], got: Mapping[str, Tensor], tolerance: float
-) -> Dict:
+) -> dict:
     diffs = compare_outputs(expected, got)
     worst = max(diffs.values()) if diffs else math.inf
     if not worst <= tolerance:

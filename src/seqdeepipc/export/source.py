@@ -3,9 +3,10 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Dict, Mapping
+from typing import Any
 
 from torch import nn
 
@@ -15,7 +16,7 @@ from seqdeepipc.nets.bundle import BUNDLE_KEY, read_checkpoint
 from seqdeepipc.nets.checkpoint_io import load_checkpoint
 
 # Data settings the runtime needs, with the data module's defaults (Go2DataModule).
-DATA_DEFAULTS: Dict[str, Any] = {
+DATA_DEFAULTS: dict[str, Any] = {
     "invalid_points": "nan",
     "depth_range_m": 40.0,
     "speed_unit": "mps",
@@ -39,10 +40,10 @@ class Source:
     path: Path
     kind: str  # "training_checkpoint" or "net_file"
     variant: str
-    input_spec: Dict[str, Any]
+    input_spec: dict[str, Any]
     frame_rate_hz: float
-    data: Dict[str, Any]
-    protocol: Dict[str, Any]
+    data: dict[str, Any]
+    protocol: dict[str, Any]
     mlflow_run_id: str | None = None
     tracking_uri: str | None = None
     dataset_fingerprint: str | None = None

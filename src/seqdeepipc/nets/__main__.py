@@ -9,7 +9,6 @@ python -m seqdeepipc.nets names=true study=true rgb_encoder=true    # the study 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Optional
 
 from seqdeepipc.config import hydra_main
 from seqdeepipc.nets import build_net
@@ -21,7 +20,7 @@ from seqdeepipc.nets.registry import get_spec, list_models
 class NetsConfig:
     names: bool = False  # print the names, comma-separated, instead of the table
     study: bool = False  # only the default study's models (make sweep)
-    option: Optional[str] = None  # only the models whose builder takes this option (e.g. control_activation)
+    option: str | None = None  # only the models whose builder takes this option (e.g. control_activation)
     rgb_encoder: bool = False  # only the models with a 3-channel RGB encoder, the ones ImageNet weights start
 
 

@@ -15,9 +15,10 @@ Net file (``save_net`` / ``load_net``; ``torch.load(weights_only=True)`` reads i
 from __future__ import annotations
 
 from collections import OrderedDict
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple, Union
+from typing import Any
 
 import torch
 from torch import Tensor
@@ -30,7 +31,7 @@ NET_FILE_FORMAT = "seqdeepipc-net"
 NET_FILE_VERSION = 1
 MAX_LISTED = 25  # keys listed per kind of problem in an error message
 
-Prefixes = Tuple[Tuple[str, str], ...]
+Prefixes = tuple[tuple[str, str], ...]
 
 
 def _decoder_prefixes(authors_suffix: str, ours: str) -> Prefixes:
@@ -73,14 +74,14 @@ class AuthorsLayout:
 
     name: str
     net: str
-    own_options: Dict[str, Any]  # on top of the authors' variant
+    own_options: dict[str, Any]  # on top of the authors' variant
     prefixes: Prefixes
     trainable_params: int
     source: str
     notes: str = ""
 
     @property
-    def options(self) -> Dict[str, Any]:
+    def options(self) -> dict[str, Any]:
         """The builder options: the authors' variant, then this layout's own."""
         return {**variant_options(self.net, "authors"), **self.own_options}
 
@@ -88,7 +89,7 @@ class AuthorsLayout:
 _layout = AuthorsLayout
 
 
-LAYOUTS: Dict[str, AuthorsLayout] = {
+LAYOUTS: dict[str, AuthorsLayout] = {
     spec.name: spec
     for spec in (
         _layout(
@@ -134,28 +135,28 @@ def get_layout(layout: str) -> AuthorsLayout:
     return LAYOUTS[layout]
 
 
-def _rename(key: str, prefixes: Sequence[Tuple[str, str]]) -> Optional[str]:
+def _rename(key: str, prefixes: Sequence[tuple[str, str]]) -> str | None:
     for old, new in prefixes:
         if key.startswith(old):
             return new + key[len(old) :]
     return None
 
 
-def authors_key_to_ours(layout: str, key: str) -> Optional[str]:
+def authors_key_to_ours(layout: str, key: str) -> str | None:
     """Our name of an authors' key under ``layout`` (None when no prefix of the layout matches)."""
     return _rename(key, get_layout(layout).prefixes)
 
 
-def our_key_to_authors(layout: str, key: str) -> Optional[str]:
+def our_key_to_authors(layout: str, key: str) -> str | None:
     """The authors' name of our key under ``layout`` (None when no prefix matches)."""
     return _rename(key, [(new, old) for old, new in get_layout(layout).prefixes])
 
 
-def _shape(t: Tensor) -> List[int]:
+def _shape(t: Tensor) -> list[int]:
     return list(t.shape)
 
 
-def _listed(lines: List[str]) -> List[str]:
+def _listed(lines: list[str]) -> list[str]:
     if len(lines) <= MAX_LISTED:
         return lines
     return lines[:MAX_LISTED] + [f"    ... and {len(lines) - MAX_LISTED} more"]
@@ -165,8 +166,8 @@ def load_state_dict_strictly(
     net: DrivingNet,
     state_dict: Mapping[str, Tensor],
     where: str,
-    foreign_names: Optional[Mapping[str, str]] = None,
-    foreign_name_of_ours: Optional[Any] = None,
+    foreign_names: Mapping[str, str] | None = None,
+    foreign_name_of_ours: Any | None = None,
 ) -> None:
     """Load ``state_dict`` (our key names) into ``net``; ValueError listing every problem otherwise.
 
@@ -206,7 +207,7 @@ def load_state_dict_strictly(
     net.load_state_dict(dict(state_dict), strict=True)
 
 
-def _check_state_dict(state_dict: Any, where: str) -> Dict[str, Tensor]:
+def _check_state_dict(state_dict: Any, where: str) -> dict[str, Tensor]:
     if not isinstance(state_dict, Mapping) or not state_dict:
         raise ValueError(
             f"{where}: expected a non-empty state dict (str -> Tensor), got {type(state_dict).__name__}"
@@ -227,8 +228,8 @@ def load_authors_state_dict(layout: str, state_dict: Mapping[str, Tensor]) -> Dr
     where = f"authors' layout {layout!r}"
     state_dict = _check_state_dict(state_dict, where)
     net = build_net(spec.net, **spec.options)
-    renamed: Dict[str, Tensor] = {}
-    origin: Dict[str, str] = {}
+    renamed: dict[str, Tensor] = {}
+    origin: dict[str, str] = {}
     for key, value in state_dict.items():
         ours = _rename(key, spec.prefixes)
         ours = key if ours is None else ours  # kept as is: reported as unexpected under its own name
@@ -271,7 +272,7 @@ def to_authors_state_dict(net: DrivingNet, layout: str) -> OrderedDict[str, Tens
 
 
 # ------------------------------------------------------------------------------------- net files
-def net_file_payload(net: DrivingNet) -> Dict[str, Any]:
+def net_file_payload(net: DrivingNet) -> dict[str, Any]:
     """The dict ``save_net`` writes."""
     return {
         "format": NET_FILE_FORMAT,
@@ -282,7 +283,7 @@ def net_file_payload(net: DrivingNet) -> Dict[str, Any]:
     }
 
 
-def save_net(net: DrivingNet, path: Union[str, Path]) -> Path:
+def save_net(net: DrivingNet, path: str | Path) -> Path:
     """Write ``net`` as a self-describing file (name, config, state dict); returns the path."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -290,7 +291,7 @@ def save_net(net: DrivingNet, path: Union[str, Path]) -> Path:
     return path
 
 
-def load_net(path: Union[str, Path], map_location: Union[str, torch.device] = "cpu") -> DrivingNet:
+def load_net(path: str | Path, map_location: str | torch.device = "cpu") -> DrivingNet:
     """Rebuild the net a ``save_net`` file describes and load its weights strictly (``weights_only``)."""
     path = Path(path)
     payload = load_checkpoint(  # a missing, cut-short or foreign file: a ValueError naming it

@@ -19,10 +19,11 @@ import functools
 import importlib
 import inspect
 import pkgutil
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from importlib.metadata import entry_points
 from pathlib import Path
-from typing import Any, Callable, Dict, List, Mapping, Optional, Tuple, Union
+from typing import Any
 
 import torch
 
@@ -61,21 +62,21 @@ class ModelSpec:
     cost: float = 1.0
     study: bool = True
     proposed: bool = False
-    variant_keys: Optional[Tuple[str, ...]] = None
-    base: Optional[str] = None
+    variant_keys: tuple[str, ...] | None = None
+    base: str | None = None
     fixed: Mapping[str, Any] = field(default_factory=dict)
 
     @property
-    def options(self) -> Dict[str, Any]:
+    def options(self) -> dict[str, Any]:
         """The builder's options and their defaults."""
         return {n: p.default for n, p in inspect.signature(self.builder).parameters.items()}
 
     @property
-    def tasks(self) -> Tuple[str, ...]:
+    def tasks(self) -> tuple[str, ...]:
         return _described(self.name).tasks
 
     @property
-    def input_keys(self) -> Tuple[str, ...]:
+    def input_keys(self) -> tuple[str, ...]:
         return _described(self.name).input_keys
 
     @property
@@ -108,7 +109,7 @@ class ModelSpec:
         return "temporal_fusion" in self.options
 
     @property
-    def layouts(self) -> List[str]:
+    def layouts(self) -> list[str]:
         """The authors' state-dict layouts that load into this model (``nets.checkpoints.LAYOUTS``)."""
         from seqdeepipc.nets.checkpoints import LAYOUTS
 
@@ -117,12 +118,12 @@ class ModelSpec:
 
 @dataclass(frozen=True)
 class _Description:
-    tasks: Tuple[str, ...]
-    input_keys: Tuple[str, ...]
+    tasks: tuple[str, ...]
+    input_keys: tuple[str, ...]
     params: int
 
 
-_REGISTRY: Dict[str, ModelSpec] = {}
+_REGISTRY: dict[str, ModelSpec] = {}
 
 
 def register_model(
@@ -132,7 +133,7 @@ def register_model(
     cost: float = 1.0,
     study: bool = True,
     proposed: bool = False,
-    variant_keys: Optional[Tuple[str, ...]] = None,
+    variant_keys: tuple[str, ...] | None = None,
 ) -> Callable[[Callable[..., DrivingNet]], Callable[..., DrivingNet]]:
     """Decorator: register a builder under its own name (see ``ModelSpec`` for the fields)."""
 
@@ -174,7 +175,7 @@ def register_variant(
 
 
 def _named_builder(
-    name: str, builder: Callable[..., DrivingNet], fixed: Dict[str, Any]
+    name: str, builder: Callable[..., DrivingNet], fixed: dict[str, Any]
 ) -> Callable[..., DrivingNet]:
     """``builder`` taking its options minus ``fixed``; the net it returns is called ``name`` and carries
     its complete options in ``config``, so ``build_net(net.name, **net.config)`` rebuilds it."""
@@ -217,7 +218,7 @@ def _discover() -> None:
         point.load()
 
 
-def list_models(study_only: bool = False) -> List[str]:
+def list_models(study_only: bool = False) -> list[str]:
     """Every registered model in table order (``row``); ``study_only`` keeps the default study's."""
     _discover()
     specs = sorted(_REGISTRY.values(), key=lambda s: (s.row, s.name))
@@ -248,7 +249,7 @@ def _described(name: str) -> _Description:
 
 
 @functools.cache
-def variant_values(variant: str) -> Dict[str, Any]:
+def variant_values(variant: str) -> dict[str, Any]:
     """The keys of ``conf/variant/<variant>.yaml``."""
     import yaml
 
@@ -257,7 +258,7 @@ def variant_values(variant: str) -> Dict[str, Any]:
     return dict(yaml.safe_load((VARIANT_DIR / f"{variant}.yaml").read_text()))
 
 
-def variant_switches(name: str) -> Dict[str, Tuple[Any, Any]]:
+def variant_switches(name: str) -> dict[str, tuple[Any, Any]]:
     """The builder options of model ``name`` a variant sets: option -> (paper value, authors value)."""
     spec = get_spec(name)
     paper, authors = variant_values("paper"), variant_values("authors")
@@ -265,13 +266,13 @@ def variant_switches(name: str) -> Dict[str, Tuple[Any, Any]]:
     return {k: (paper[k], authors[k]) for k in keys}
 
 
-def variant_options(name: str, variant: Union[str, Mapping[str, Any]]) -> Dict[str, Any]:
+def variant_options(name: str, variant: str | Mapping[str, Any]) -> dict[str, Any]:
     """The builder options of model ``name`` under ``variant`` (a name, or a composed variant config)."""
     values = variant_values(variant) if isinstance(variant, str) else variant
     return {k: values[k] for k in variant_switches(name)}
 
 
-def build_net(name: str, variant: Union[str, Mapping[str, Any], None] = None, **options: Any) -> DrivingNet:
+def build_net(name: str, variant: str | Mapping[str, Any] | None = None, **options: Any) -> DrivingNet:
     """Build model ``name`` from flat builder options; ``variant`` (a name or the composed ``variant``
     config) supplies the options it sets, explicit ``options`` win.
 

@@ -10,8 +10,6 @@ de-normalisation ``u0*2-1, u1, u2*2-1`` (and ``u3*2-1`` for C = 4).
 
 from __future__ import annotations
 
-from typing import Optional
-
 from seqdeepipc.nets.blocks import RGB_ORDERS, RGB_SCALES, check_choice, joystick_denorm
 from seqdeepipc.nets.deepipc import CONTROL_ACTIVATIONS, DeepIPC, command_heads
 from seqdeepipc.nets.encoders import Pretrained
@@ -34,8 +32,8 @@ def seq_deepipc(
     rgb_order: str = "rgb",
     rgb_scale: str = "imagenet",
     bev_grid: str = "paper",
-    bev_rows: Optional[int] = None,
-    bev_cols: Optional[int] = None,
+    bev_rows: int | None = None,
+    bev_cols: int | None = None,
     temporal_fusion: str = "ema",
     ema_alpha: float = 0.5,
     mgn_bottleneck: str = "conv",

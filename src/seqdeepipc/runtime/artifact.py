@@ -12,7 +12,7 @@ import warnings
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Dict
+from typing import Any
 
 import torch
 
@@ -29,7 +29,7 @@ class Artifact:
     """A loaded artifact: the scripted network (eval mode) and its manifest."""
 
     module: torch.jit.ScriptModule
-    manifest: Dict[str, Any]
+    manifest: dict[str, Any]
     path: Path
 
     @property
@@ -76,7 +76,7 @@ def version_tuple(version: str) -> tuple[int, ...]:
     return tuple(parts)
 
 
-def read_manifest(path: str | Path) -> Dict[str, Any]:
+def read_manifest(path: str | Path) -> dict[str, Any]:
     """The manifest of an artifact folder, ``.ts`` file or ``manifest.json`` (checked format and version)."""
     path = Path(path)
     if not path.exists():  # name the path given, not the manifest.json its parent folder would hold
@@ -171,7 +171,7 @@ FILE_MAGIC = {
 }
 
 
-def check_file(path: Path, entry: Dict[str, Any], field: str, manifest_file: Path) -> None:
+def check_file(path: Path, entry: dict[str, Any], field: str, manifest_file: Path) -> None:
     """The file's size and sha256 against its manifest entry (``bytes``, ``sha256``); a clear error if not."""
     size = path.stat().st_size
     expected_size = entry.get("bytes")
@@ -190,7 +190,7 @@ def check_file(path: Path, entry: Dict[str, Any], field: str, manifest_file: Pat
             )
 
 
-def describe_load_failure(path: Path, manifest: Dict[str, Any], error: Exception) -> str:
+def describe_load_failure(path: Path, manifest: dict[str, Any], error: Exception) -> str:
     """One message for a failed ``torch.jit.load``: what the file is, and which torch wrote and reads it."""
     running = torch.__version__
     exported = str(manifest.get("torch_version") or "unknown")

@@ -7,13 +7,14 @@ releases; it lives on the runtime side so that both read it from here, and the r
 
 from __future__ import annotations
 
-from typing import Any, Dict, Mapping
+from collections.abc import Mapping
+from typing import Any
 
 import torch
 from torch import Tensor
 
 
-def parity_batch(manifest: Mapping[str, Any], batch_size: int = 3, seed: int = 0) -> Dict[str, Tensor]:
+def parity_batch(manifest: Mapping[str, Any], batch_size: int = 3, seed: int = 0) -> dict[str, Tensor]:
     """A realistic non-zero batch: random uint8 images, a ground plane of points with sky (NaN) rows,
     depth from those points, route points ahead, walking speeds and every command."""
     g = torch.Generator().manual_seed(seed)

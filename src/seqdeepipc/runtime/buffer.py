@@ -11,7 +11,6 @@ from __future__ import annotations
 
 from collections import deque
 from dataclasses import dataclass
-from typing import Dict, List
 
 from torch import Tensor
 
@@ -22,7 +21,7 @@ class BufferedFrame:
 
     stamp: float
     index: int
-    features: Dict[str, Tensor]
+    features: dict[str, Tensor]
 
 
 class FrameBuffer:
@@ -54,7 +53,7 @@ class FrameBuffer:
     def __len__(self) -> int:
         return len(self.frames)
 
-    def push(self, stamp: float, features: Dict[str, Tensor]) -> BufferedFrame:
+    def push(self, stamp: float, features: dict[str, Tensor]) -> BufferedFrame:
         """Add the newest frame and drop frames no selection can need any more."""
         if self.frames and stamp <= self.frames[-1].stamp:
             raise ValueError(f"FrameBuffer: stamps must increase, got {stamp} after {self.frames[-1].stamp}")
@@ -66,16 +65,16 @@ class FrameBuffer:
             self.frames.popleft()  # frames[1] is old enough to serve the oldest slot: frames[0] is not needed
         return frame
 
-    def required_stamps(self, now: float) -> List[float]:
+    def required_stamps(self, now: float) -> list[float]:
         """The K stamps a decision at ``now`` needs, oldest first."""
         return [now - (self.seq_len - 1 - j) * self.spacing_s for j in range(self.seq_len)]
 
-    def select(self, now: float) -> List[BufferedFrame] | None:
+    def select(self, now: float) -> list[BufferedFrame] | None:
         """The K frames closest to the required stamps, oldest first; None while a slot has no frame
         within the tolerance (the buffer is still filling, or frames were dropped)."""
         if not self.frames:
             return None
-        picked: List[BufferedFrame] = []
+        picked: list[BufferedFrame] = []
         for wanted in self.required_stamps(now):
             best = min(self.frames, key=lambda f: abs(f.stamp - wanted))
             if abs(best.stamp - wanted) > self.tolerance_s:

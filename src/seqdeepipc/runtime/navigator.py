@@ -30,8 +30,9 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Dict, Sequence, Tuple
+from typing import Any
 
 import numpy as np
 import torch
@@ -55,7 +56,7 @@ def route_file_path(route: str | Path) -> Path:
     return route / f"{route.name}_routepoint_list.yml" if route.is_dir() else route
 
 
-def read_route_file(route: str | Path) -> Tuple[list[float], list[float]]:
+def read_route_file(route: str | Path) -> tuple[list[float], list[float]]:
     """Route points (lats, lons), goal last, from the authors' route file (``.yml`` or the same as
     ``.json``): ``route_point: {latitude: [..], longitude: [..]}`` + ``last_point: {latitude, longitude}``.
     A plain ``{latitude: [..], longitude: [..]}`` (goal last) is accepted too."""
@@ -130,7 +131,7 @@ class Navigator:
     def __init__(
         self,
         artifact: Artifact,
-        route: Tuple[Sequence[float], Sequence[float]] | None = None,
+        route: tuple[Sequence[float], Sequence[float]] | None = None,
         *,
         min_baseline_m: float = MIN_BASELINE_M,
         stale_after_s: float | None = None,
@@ -217,7 +218,7 @@ class Navigator:
         route = None if route_file is None else read_route_file(route_file)
         return cls(artifact, route, **kwargs)
 
-    def _check_pid_constants(self, ctrl: Dict[str, Any]) -> None:
+    def _check_pid_constants(self, ctrl: dict[str, Any]) -> None:
         # the sign is the variant's, set from the manifest itself: the constants are what must agree
         here = {k: v for k, v in pid_constants(self.policy.pid).items() if k != "turn_sign"}
         exported = {k: ctrl["pid"][k] for k in here}
@@ -237,7 +238,7 @@ class Navigator:
             self.tracker.reset()
         self._first_stamp: float | None = None
         self._last_stamp: float | None = None
-        self._route_points: Tuple[np.ndarray, np.ndarray] | None = None
+        self._route_points: tuple[np.ndarray, np.ndarray] | None = None
         self._route_complete = False
 
     def set_route(self, lats: Sequence[float], lons: Sequence[float]) -> None:
@@ -249,7 +250,7 @@ class Navigator:
             self.policy.reset()
 
     # ------------------------------------------------------------------------------------- step
-    def _encode(self, rgb: np.ndarray, xyz_cloud: np.ndarray | None) -> Dict[str, torch.Tensor]:
+    def _encode(self, rgb: np.ndarray, xyz_cloud: np.ndarray | None) -> dict[str, torch.Tensor]:
         if self.reads_cloud and xyz_cloud is None:
             raise FrameError("xyz_cloud missing; the network reads the point cloud")
         rgb_t, points, depth = prepare_frame(
@@ -266,7 +267,7 @@ class Navigator:
         self.encodes += 1
         return features
 
-    def _zero(self, reasons: list[str], diag: Dict[str, Any]) -> Tuple[np.ndarray, Dict[str, Any]]:
+    def _zero(self, reasons: list[str], diag: dict[str, Any]) -> tuple[np.ndarray, dict[str, Any]]:
         diag["fallback"] = reasons[0].split(":")[0]
         diag["reasons"] = reasons
         return np.zeros(self.control_dim, dtype=np.float32), diag
@@ -275,10 +276,10 @@ class Navigator:
         self,
         rgb: np.ndarray,
         xyz_cloud: np.ndarray | None,
-        gnss_fix: Tuple[float, float] | None,
+        gnss_fix: tuple[float, float] | None,
         speed: float | None,
         stamp: float,
-    ) -> Tuple[np.ndarray, Dict[str, Any]]:
+    ) -> tuple[np.ndarray, dict[str, Any]]:
         """One control step.
 
         Args:
@@ -293,7 +294,7 @@ class Navigator:
             (control, diagnostics): control is a float32 array of the manifest's control channels
             (zeros on a fallback); diagnostics says what was used and, on a fallback, why.
         """
-        diag: Dict[str, Any] = {
+        diag: dict[str, Any] = {
             "stamp": stamp,
             "fallback": None,
             "reasons": [],

@@ -16,9 +16,10 @@ import os
 import subprocess
 import sys
 import tempfile
+from collections.abc import Sequence
 from datetime import datetime, timezone
 from pathlib import Path
-from typing import Any, Dict, List, Sequence
+from typing import Any
 
 import numpy as np
 import torch
@@ -52,15 +53,15 @@ print(json.dumps(result))
 """
 
 
-def default_pythons(root: str | Path = ".") -> List[Path]:
+def default_pythons(root: str | Path = ".") -> list[Path]:
     return sorted(Path(root).glob(".venv-runtime-*/bin/python"))
 
 
-def _batch(manifest: Dict[str, Any]) -> Dict[str, torch.Tensor]:
+def _batch(manifest: dict[str, Any]) -> dict[str, torch.Tensor]:
     return parity_batch(manifest, batch_size=1)  # the batch the export checked the artifact on
 
 
-def measure(artifact_dir: str | Path, pythons: Sequence[str | Path], timeout_s: float = 900) -> List[Dict]:
+def measure(artifact_dir: str | Path, pythons: Sequence[str | Path], timeout_s: float = 900) -> list[dict]:
     """One entry per interpreter: its torch, loaded, ran, max abs diff to this torch's outputs, error."""
     artifact_dir = Path(artifact_dir)
     manifest = read_manifest(artifact_dir)
@@ -103,7 +104,7 @@ def measure(artifact_dir: str | Path, pythons: Sequence[str | Path], timeout_s: 
     return entries
 
 
-def record(artifact_dir: str | Path, entries: Sequence[Dict[str, Any]]) -> Dict[str, Any]:
+def record(artifact_dir: str | Path, entries: Sequence[dict[str, Any]]) -> dict[str, Any]:
     """Merge the entries (by torch version) into ``manifest.json``'s ``portability`` section."""
     path = Path(artifact_dir) / MANIFEST_FILE
     manifest = json.loads(path.read_text())
@@ -130,7 +131,7 @@ def record(artifact_dir: str | Path, entries: Sequence[Dict[str, Any]]) -> Dict[
     return section
 
 
-def measure_and_record(artifact_dir: str | Path, pythons: Sequence[str | Path]) -> Dict[str, Any]:
+def measure_and_record(artifact_dir: str | Path, pythons: Sequence[str | Path]) -> dict[str, Any]:
     return record(artifact_dir, measure(artifact_dir, pythons))
 
 

@@ -16,7 +16,6 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Dict, List
 
 import numpy as np
 
@@ -27,7 +26,7 @@ META_LATLON = "global_position_latlon"
 META_CTRL = "ctrl_lxy_rxy"
 
 
-def _numbers(value, n: int, path: Path, key: str) -> List[float]:
+def _numbers(value, n: int, path: Path, key: str) -> list[float]:
     if not isinstance(value, list) or len(value) != n:
         raise ValueError(f"{path}: field {key!r}: expected a list of {n} numbers, got {value!r}")
     out = []
@@ -43,11 +42,11 @@ class RecordedRoute:
     """The frames of one route folder: stems, fixes (N x 2 degrees), joystick (N x 4), route points."""
 
     route_dir: Path
-    stems: List[str]
+    stems: list[str]
     latlon: np.ndarray
     ctrl: np.ndarray
-    rp_lats: List[float]
-    rp_lons: List[float]
+    rp_lats: list[float]
+    rp_lons: list[float]
 
     @property
     def n_frames(self) -> int:
@@ -76,7 +75,7 @@ class RecordedRoute:
         lats, lons = read_route_file(route_dir)
         return cls(route_dir, stems, np.array(latlon), np.array(ctrl), lats, lons)
 
-    def frame_files(self, i: int) -> Dict[str, Path]:
+    def frame_files(self, i: int) -> dict[str, Path]:
         stem = self.stems[i]
         return {
             "rgb": self.route_dir / "camera" / "rgb" / f"{stem}.png",

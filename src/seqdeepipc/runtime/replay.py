@@ -22,9 +22,10 @@ import math
 import sys
 import warnings
 from collections import Counter
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Dict, List, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -44,14 +45,14 @@ USAGE = (
 class ReplayResult:
     """Per-frame rows, the files written and the summary numbers."""
 
-    rows: List[Dict[str, Any]]
-    control_channels: List[str]
+    rows: list[dict[str, Any]]
+    control_channels: list[str]
     ctrl_mae: float
     controlled: int
-    fallbacks: Dict[str, int]
-    files: Dict[str, Path] = field(default_factory=dict)
+    fallbacks: dict[str, int]
+    files: dict[str, Path] = field(default_factory=dict)
 
-    def summary(self) -> Dict[str, Any]:
+    def summary(self) -> dict[str, Any]:
         return {
             "frames": len(self.rows),
             "controlled": self.controlled,
@@ -93,14 +94,14 @@ def replay(
     channels = list(art.manifest["control"]["channels"])
     c = len(channels)
     n = route.n_frames if max_frames is None else min(route.n_frames, int(max_frames))
-    rows: List[Dict[str, Any]] = []
+    rows: list[dict[str, Any]] = []
     for i in range(n):
         rgb = route.rgb(i)
         cloud = route.cloud(i, expected_hw=rgb.shape[:2]) if nav.reads_cloud else None
         lat, lon = route.latlon[i]
         u, diag = nav.step(rgb, cloud, (float(lat), float(lon)), None, i / rate)
         recorded = route.ctrl[i, :c]
-        row: Dict[str, Any] = {"frame": i, "stem": route.stems[i], "stamp": i / rate, "lat": lat, "lon": lon}
+        row: dict[str, Any] = {"frame": i, "stem": route.stems[i], "stamp": i / rate, "lat": lat, "lon": lon}
         for name, v in zip(channels, u):
             row[f"pred_{name}"] = float(v) if diag["fallback"] is None else math.nan
         for name, v in zip(channels, recorded):
@@ -142,7 +143,7 @@ def replay(
     return result
 
 
-def write_trace(rows: Sequence[Dict[str, Any]], path: Path) -> Path:
+def write_trace(rows: Sequence[dict[str, Any]], path: Path) -> Path:
     with open(path, "w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=list(rows[0]) if rows else ["frame"])
         writer.writeheader()
@@ -206,7 +207,7 @@ def plot_trace(rows, channels, rp_lats, rp_lons, path: Path, title: str) -> Path
     return path
 
 
-def parse_args(argv: Sequence[str]) -> Dict[str, Any]:
+def parse_args(argv: Sequence[str]) -> dict[str, Any]:
     """``ARTIFACT ROUTE_DIR`` and ``key=value`` options (out, max_frames, min_baseline_m, plot)."""
     positional = [a for a in argv if "=" not in a]
     options = dict(a.split("=", 1) for a in argv if "=" in a)

@@ -23,8 +23,9 @@ import math
 import re
 import sys
 import tempfile
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Dict, List, Sequence
+from typing import Any
 
 import numpy as np
 import torch
@@ -62,13 +63,13 @@ USAGE = (
 )
 
 
-def imported_training_modules() -> List[str]:
+def imported_training_modules() -> list[str]:
     """Top-level training-stack modules in ``sys.modules`` now."""
     roots = {name.split(".")[0] for name in list(sys.modules)}
     return sorted(roots & set(TRAINING_STACK))
 
 
-def installed_training_modules() -> List[str]:
+def installed_training_modules() -> list[str]:
     """Training-stack modules this interpreter could import (installed); imports none of them."""
     from importlib.util import find_spec
 
@@ -79,7 +80,7 @@ def _dist_name(name: str) -> str:
     return re.sub(r"[-_.]+", "-", name).lower()  # PEP 503
 
 
-def extra_distributions() -> List[str]:
+def extra_distributions() -> list[str]:
     """Installed distributions outside the robot's install: neither in :data:`ROBOT_SET` nor required by
     one of those (transitively; optional extras not followed) nor :data:`ALSO_ALLOWED`."""
     from importlib import metadata
@@ -102,7 +103,7 @@ def extra_distributions() -> List[str]:
     return sorted(set(installed) - allowed)
 
 
-def run_route(artifact_dir: str | Path, route_dir: str | Path) -> Dict[str, Any]:
+def run_route(artifact_dir: str | Path, route_dir: str | Path) -> dict[str, Any]:
     """Every frame of the route through a fresh Navigator; controls, outputs and fallbacks per frame."""
     from seqdeepipc.runtime.artifact import load_artifact
     from seqdeepipc.runtime.navigator import Navigator
@@ -114,13 +115,13 @@ def run_route(artifact_dir: str | Path, route_dir: str | Path) -> Dict[str, Any]
     route = RecordedRoute.load(route_dir)
     rate = recorded_frame_rate(route_dir) or float(art.manifest["timing"]["frame_rate_hz"])
     nav = Navigator(art, (route.rp_lats, route.rp_lons))
-    frames: List[Dict[str, Any]] = []
+    frames: list[dict[str, Any]] = []
     for i in range(route.n_frames):
         rgb = route.rgb(i)
         cloud = route.cloud(i, expected_hw=rgb.shape[:2]) if nav.reads_cloud else None
         lat, lon = route.latlon[i]
         u, diag = nav.step(rgb, cloud, (float(lat), float(lon)), None, i / rate)
-        frame: Dict[str, Any] = {"stem": route.stems[i], "fallback": diag["fallback"]}
+        frame: dict[str, Any] = {"stem": route.stems[i], "fallback": diag["fallback"]}
         if diag["fallback"] is None:
             frame["control"] = [float(v) for v in u]
             outputs = diag["outputs"]
@@ -143,7 +144,7 @@ def run_route(artifact_dir: str | Path, route_dir: str | Path) -> Dict[str, Any]
     }
 
 
-def libraries() -> Dict[str, str | None]:
+def libraries() -> dict[str, str | None]:
     """The versions of PyYAML and OpenCV that read the route's files (None: not imported)."""
     return {
         name: getattr(sys.modules[name], "__version__", "?") if name in sys.modules else None
@@ -151,10 +152,10 @@ def libraries() -> Dict[str, str | None]:
     }
 
 
-def compare(reference: Dict[str, Any], got: Dict[str, Any], tolerance: float) -> Dict[str, Any]:
+def compare(reference: dict[str, Any], got: dict[str, Any], tolerance: float) -> dict[str, Any]:
     """Max abs difference per quantity over the frames, and every mismatch in kind (fallback, length)."""
-    problems: List[str] = []
-    worst: Dict[str, float] = {"control": 0.0, "waypoints": 0.0, "control_head": 0.0}
+    problems: list[str] = []
+    worst: dict[str, float] = {"control": 0.0, "waypoints": 0.0, "control_head": 0.0}
     ref_frames, frames = reference["frames"], got["frames"]
     if [f["stem"] for f in ref_frames] != [f["stem"] for f in frames]:
         problems.append("the frames differ from the reference's")
@@ -251,7 +252,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     return 0 if report["passed"] else 1
 
 
-def _libraries_text(libs: Dict[str, str | None]) -> str:
+def _libraries_text(libs: dict[str, str | None]) -> str:
     return f"PyYAML {libs.get('yaml')}, OpenCV {libs.get('cv2')}"
 
 

@@ -27,7 +27,7 @@ from collections import defaultdict
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import NamedTuple, Optional
+from typing import NamedTuple
 
 import numpy as np
 from omegaconf import MISSING
@@ -57,7 +57,7 @@ class EvalSetsConfig:
         default_factory=lambda: list(DEFAULT_METRICS)
     )  # the per-frame columns compared
     seq: list[int] = field(default_factory=lambda: [1, 3])  # the two K compared, LOW,HIGH
-    reference: Optional[str] = None  # the test set the others are compared with; null = the first
+    reference: str | None = None  # the test set the others are compared with; null = the first
     n_perm: int = 10_000  # sign flips per paired test
 
 

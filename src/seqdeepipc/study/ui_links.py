@@ -9,7 +9,6 @@ prints the runs table of the experiment, the newest sweep's parent run and the n
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Optional
 
 from seqdeepipc.config import hydra_main
 from seqdeepipc.training.ui_links import (
@@ -24,8 +23,8 @@ from seqdeepipc.training.ui_links import (
 
 @dataclass
 class LinksConfig:
-    tracking_uri: Optional[str] = None  # the MLflow store; null = <cwd or $SEQDEEPIPC_ROOT>/logs/mlflow
-    ui: Optional[str] = None  # the UI's base URL; null = http://127.0.0.1:<port>
+    tracking_uri: str | None = None  # the MLflow store; null = <cwd or $SEQDEEPIPC_ROOT>/logs/mlflow
+    ui: str | None = None  # the UI's base URL; null = http://127.0.0.1:<port>
     port: int = DEFAULT_PORT  # the port of a local UI
     experiment: str = DEFAULT_EXPERIMENT  # the experiment whose runs table opens
 

@@ -17,7 +17,7 @@ import dataclasses
 import json
 import os
 from dataclasses import dataclass, field
-from typing import Any, Optional
+from typing import Any
 
 from omegaconf import MISSING
 
@@ -33,7 +33,7 @@ class SyntheticCommand:
     frames: int = FRAMES_PER_ROUTE  # frames per route (200 = 50 s at 4 Hz)
     size: str = "144x256"  # the raw images' H x W
     seed: int = 0  # the worlds' seed
-    workers: Optional[int] = None  # processes; null = every core
+    workers: int | None = None  # processes; null = every core
     realism: str = "all"  # all | none: every sensor effect on or off, before effects.* sets single ones
     effects: dict[str, Any] = field(default_factory=dict)  # EFFECT=on|off, EFFECT.FIELD=VALUE
     world: dict[str, Any] = field(

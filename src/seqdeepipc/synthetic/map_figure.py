@@ -18,7 +18,6 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Optional
 
 import numpy as np
 from omegaconf import MISSING
@@ -163,7 +162,7 @@ class MapFigureConfig:
     out: str = MISSING  # the folder for world_map.png and sidestep.png
     seed: int = 0  # the worlds' seed
     split: str = "train"  # the split whose routes are searched
-    index: Optional[int] = None  # the route index; null = the widest sidestep of the first 8
+    index: int | None = None  # the route index; null = the widest sidestep of the first 8
     frames: int = 200  # frames of the route
     width: int = 640  # the render width (the height is 9/16 of it)
 
