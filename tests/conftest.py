@@ -77,5 +77,10 @@ def one_thread():
 
 @pytest.fixture(scope="session")
 def export_root(tmp_path_factory) -> Path:
-    """Where ``test_export.exported`` keeps the exported networks, shared by the export and runtime tests."""
-    return tmp_path_factory.getbasetemp() / "exported"
+    """Where ``test_export.exported`` keeps the exported networks, shared by the export and runtime tests.
+    Under xdist it is the session's folder above the workers' own, so that each network is exported once per
+    session whichever worker runs which of those test files (``exported`` locks and marks what is done)."""
+    base = tmp_path_factory.getbasetemp()
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        base = base.parent  # <basetemp>/popen-gw0 -> <basetemp>: every worker of this run sees it
+    return base / "exported"

@@ -7,7 +7,9 @@ The four small networks (32 x 64 input) are built, checkpointed and exported onc
 
 from __future__ import annotations
 
+import contextlib
 import copy
+import fcntl
 import json
 import subprocess
 import sys
@@ -128,43 +130,80 @@ class Exported:
 
 _EXPORTED: dict[str, Exported] = {}
 FROM_CHECKPOINT = ("seq_deepipc", "aim_mt")  # the others skip the 85 / 300 MB checkpoint round trip
+DONE = "exported.json"  # the manifest export() returned, written into <root>/<model>/ once it is complete
+
+
+@contextlib.contextmanager
+def locked(path: Path):
+    """An exclusive lock on ``path`` (made if missing): one xdist worker at a time exports a model."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path, "a") as handle:
+        fcntl.flock(handle, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(handle, fcntl.LOCK_UN)
 
 
 def exported(model: str, root: Path) -> Exported:
     """Build and export ``model`` once per session (TorchScript only). Two models go through a training
     checkpoint file (:func:`export.source_from_checkpoint`); the others start from the same Source
-    fields in memory."""
+    fields in memory.
+
+    ``root`` is shared by the xdist workers (conftest's ``export_root``): the first worker that needs a
+    model exports it under a lock; the others build the same seeded network, read the same checkpoint
+    and take the artifact from the folder (its files, and the manifest as the export returned it)."""
     if model not in _EXPORTED:
-        net = small_net(model)
         folder = root / model
-        if model in FROM_CHECKPOINT:
-            source = ex.source_from_checkpoint(write_checkpoint(net, folder / "best.ckpt", EXPORT_K[model]))
-        else:
-            folder.mkdir(parents=True, exist_ok=True)
-            note = folder / "in-memory.txt"
-            note.write_text(f"untrained {model} built by tests/test_export.py\n")
-            spec = {
-                "seq_len": EXPORT_K[model],
-                "seq_gap": 3,
-                "wp_gap": 5,
-                "n_waypoints": 5,
-                "bearing_gap": 5,
-                "input_size": [H, W],
-                "control_dim": 3,
-            }
-            source = ex.Source(
-                net=net,
-                path=note,
-                kind="test",
-                variant="paper",
-                input_spec=spec,
-                frame_rate_hz=RATE_HZ,
-                data=dict(ex.DATA_DEFAULTS),
-                protocol={k: PAPER_PROTOCOL[k] for k in ex.PROTOCOL_KEYS},
-            )
-        result = ex.export(
-            source, folder / "export", formats=("torchscript",), parity_batch_size=1, log_to_mlflow=False
-        )
+        with locked(root / f".{model}.lock"):
+            done = (folder / DONE).is_file()
+            if model in FROM_CHECKPOINT:
+                ckpt = folder / "best.ckpt"
+                if not done:
+                    write_checkpoint(small_net(model), ckpt, EXPORT_K[model])
+                source = ex.source_from_checkpoint(ckpt)
+            else:
+                folder.mkdir(parents=True, exist_ok=True)
+                note = folder / "in-memory.txt"
+                if not done:
+                    note.write_text(f"untrained {model} built by tests/test_export.py\n")
+                spec = {
+                    "seq_len": EXPORT_K[model],
+                    "seq_gap": 3,
+                    "wp_gap": 5,
+                    "n_waypoints": 5,
+                    "bearing_gap": 5,
+                    "input_size": [H, W],
+                    "control_dim": 3,
+                }
+                source = ex.Source(
+                    net=small_net(model),
+                    path=note,
+                    kind="test",
+                    variant="paper",
+                    input_spec=spec,
+                    frame_rate_hz=RATE_HZ,
+                    data=dict(ex.DATA_DEFAULTS),
+                    protocol={k: PAPER_PROTOCOL[k] for k in ex.PROTOCOL_KEYS},
+                )
+            if done:
+                source.net.float().eval()  # as export() leaves it
+                out = folder / "export"
+                manifest = json.loads((folder / DONE).read_text())  # as export() returned it
+                files = {
+                    "torchscript": out / manifest["files"]["torchscript"]["file"],
+                    "manifest": out / MANIFEST_FILE,
+                }
+                result = ex.ExportResult(out_dir=out, files=files, manifest=manifest)
+            else:
+                result = ex.export(
+                    source,
+                    folder / "export",
+                    formats=("torchscript",),
+                    parity_batch_size=1,
+                    log_to_mlflow=False,
+                )
+                (folder / DONE).write_text(json.dumps(result.manifest))
         _EXPORTED[model] = Exported(model, source.net, source, result)
     return _EXPORTED[model]
 
@@ -274,10 +313,19 @@ print(json.dumps(report))
 """
 
 
-def test_fresh_process_matches_eager_for_every_model_and_k(export_root, tmp_path):
+# the study's models in make test; the opt-in ones (their scripting is checked in-process by
+# tests/test_same_input.py and tests/test_nets_split.py) in a second fresh process in make test-full
+STUDY_MODELS = tuple(m for m in MODELS if get_spec(m).study)
+OPT_IN_MODELS = tuple(m for m in MODELS if not get_spec(m).study)
+
+
+@pytest.mark.parametrize(
+    "models", [STUDY_MODELS, pytest.param(OPT_IN_MODELS, marks=pytest.mark.slow)], ids=["study", "opt_in"]
+)
+def test_fresh_process_matches_eager_for_every_model_and_k(models, export_root, tmp_path):
     """One subprocess that imports torch only loads every artifact and runs forward(batch) for K = 1, 2, 3."""
     spec = {"artifacts": {}, "cases": {}}
-    for model in MODELS:
+    for model in models:
         e = exported(model, export_root)
         spec["artifacts"][model] = str(e.result.files["torchscript"])
         spec["cases"][model] = {}
@@ -298,7 +346,7 @@ def test_fresh_process_matches_eager_for_every_model_and_k(export_root, tmp_path
     assert run.returncode == 0, run.stderr[-3000:]
     report = json.loads(run.stdout.strip().splitlines()[-1])
     assert report.pop("modules") == []
-    assert sorted(report) == sorted(f"{m}/K{k}" for m in MODELS for k in (1, 2, 3))
+    assert sorted(report) == sorted(f"{m}/K{k}" for m in models for k in (1, 2, 3))
     for case, result in report.items():
         model = case.split("/")[0]
         assert result["keys"] == sorted(exported(model, export_root).net.tasks), case
