@@ -393,9 +393,13 @@ def hydra_main(config_name: str, lists: Sequence[str] = (), schema: type | None 
     return decorate
 
 
-def typed_config(config_name: str, argv: Sequence[str] = ()):
-    """A typed command's config from the command-line ``argv``, as its dataclass (what its task gets),
-    outside a Hydra run; a bad argument is an :class:`InputError` of one line (:func:`_check_composes`)."""
+def typed_config(config_name: str, schema: type, argv: Sequence[str] = ()):
+    """A typed command's config from the command-line ``argv``, as its dataclass ``schema`` (what its task
+    gets), outside a Hydra run: the schema is stored first when the command's module has not been imported
+    (its ``hydra_main`` stores it); a bad argument is an :class:`InputError` of one line
+    (:func:`_check_composes`)."""
+    if SCHEMAS.get(config_name) is not schema:
+        store_schema(config_name, schema)
     _check_composes(config_name, argv)
     return OmegaConf.to_object(compose_app(config_name, argv))
 

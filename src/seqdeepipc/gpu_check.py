@@ -97,7 +97,7 @@ TINY = {"size": "32x64", "batch": 2, "steps": 2, "epochs": 1, "workers": 0}
 
 def parse_args(argv: list[str]) -> GpuCheckConfig:
     """The command line's ``key=value`` arguments as the settings the phases run with (:func:`settled`)."""
-    return settled(typed_config("gpu_check", argv))
+    return settled(typed_config("gpu_check", GpuCheckConfig, argv))
 
 
 def settled(cfg: GpuCheckConfig) -> GpuCheckConfig:

@@ -140,7 +140,7 @@ CHOICES = {
 def parse_args(argv: list[str]) -> BenchArgs:
     """The command line's ``key=value`` arguments (what ``python -m seqdeepipc.bench`` receives) as the
     settings the benchmarks run with: :func:`settled`. A bad one is an InputError naming its key."""
-    return settled(typed_config("bench", argv))
+    return settled(typed_config("bench", BenchArgs, argv))
 
 
 def settled(args: BenchArgs) -> BenchArgs:

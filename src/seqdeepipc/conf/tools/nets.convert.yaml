@@ -13,4 +13,4 @@ hydra:
       wrote) into a seqdeepipc net file (dst=), strictly: a key that does not fit is an error naming the
       file, and the layouts its keys do fit. to_authors=true converts one of our net files back.
 
-      Keys: src=FILE dst=FILE layout=NAME (seq_deepipc_rb15, deepipc_xr14, aim_mt, huang, ...) to_authors=true.
+      Keys: src=FILE dst=FILE layout=NAME (a layout of nets/convert.py; a wrong one lists them) to_authors=true.
