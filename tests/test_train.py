@@ -115,20 +115,30 @@ def test_failed_run_ends_failed(synthetic_root, tmp_path, monkeypatch):
     assert run.info.status == "FAILED"
 
 
-def test_resume_matches_uninterrupted(synthetic_root, tmp_path):
-    common = [
-        "model=aim_mt",
-        "seq=1",
-        "logger=none",
-        "trainer.limit_train_batches=3",
-        "trainer.limit_test_batches=2",
-    ]
-    full = train(make_cfg(synthetic_root, tmp_path / "full" / "a", *common, "trainer.max_epochs=2"))
-    train(make_cfg(synthetic_root, tmp_path / "resumed" / "a", *common, "trainer.max_epochs=1"))
+# The resume check's runs: 3 training batches an epoch, 2 test batches.
+RESUME = [
+    "model=aim_mt",
+    "seq=1",
+    "logger=none",
+    "trainer.limit_train_batches=3",
+    "trainer.limit_test_batches=2",
+]
+
+
+@pytest.fixture(scope="module")
+def first_epoch(synthetic_root, tmp_path_factory) -> Path:
+    """``<family>/a``: one epoch of the resume check's run (no test stage), its checkpoints/last.ckpt the
+    start of the resumed run; also the checkpoint of another model for the refusal below."""
+    family = tmp_path_factory.mktemp("resumed")
+    train(make_cfg(synthetic_root, family / "a", *RESUME, "trainer.max_epochs=1", "test=false"))
+    return family / "a"
+
+
+def test_resume_matches_uninterrupted(synthetic_root, first_epoch, tmp_path):
+    full = train(make_cfg(synthetic_root, tmp_path / "full" / "a", *RESUME, "trainer.max_epochs=2"))
+    # ckpt_path=last: the newest last.ckpt of another run beside it, the first epoch's
     resumed = train(
-        make_cfg(
-            synthetic_root, tmp_path / "resumed" / "b", *common, "trainer.max_epochs=2", "ckpt_path=last"
-        )
+        make_cfg(synthetic_root, first_epoch.parent / "b", *RESUME, "trainer.max_epochs=2", "ckpt_path=last")
     )
     for key in ("test/wp_mae", "test/seg_iou", "test/depth_mae"):
         assert resumed[key] == pytest.approx(full[key], rel=1e-5, abs=1e-6), key
@@ -182,11 +192,10 @@ def test_resume_into_a_new_folder_keeps_the_earlier_best(tmp_path):
     assert sorted(p.name for p in (tmp_path / "a" / "checkpoints").iterdir()) == ["best.ckpt", "last.ckpt"]
 
 
-def test_checkpoint_of_another_model_is_refused(synthetic_root, tmp_path):
-    common = ["seq=1", "logger=none", "test=false"]
-    train(make_cfg(synthetic_root, tmp_path / "aim" / "a", "model=aim_mt", *common))
-    ckpt = tmp_path / "aim" / "a" / "checkpoints" / "last.ckpt"
-    cfg = make_cfg(synthetic_root, tmp_path / "huang" / "a", "model=huang", f"ckpt_path={ckpt}", *common)
+def test_checkpoint_of_another_model_is_refused(synthetic_root, first_epoch, tmp_path):
+    ckpt = first_epoch / "checkpoints" / "last.ckpt"
+    cfg = make_cfg(synthetic_root, tmp_path / "huang" / "a", "model=huang", f"ckpt_path={ckpt}", "seq=1", "logger=none",
+                   "test=false")  # fmt: skip
     with pytest.raises(ValueError, match="checkpoint holds model 'aim_mt' but the config builds 'huang'"):
         train(cfg)
 
