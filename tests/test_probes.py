@@ -109,11 +109,11 @@ def test_a_misspelt_probe_is_refused_with_the_choices():
 
 def test_a_test_set_names_its_probe_after_an_at_sign(tmp_path):
     (tmp_path / "test_routes").mkdir()
-    sets = parse_sets([f"real={tmp_path}", f"blank_camera={tmp_path}@blank_camera"])
+    sets = parse_sets({"real": str(tmp_path), "blank_camera": f"{tmp_path}@blank_camera"})
     assert sets["real"].probe is None and sets["blank_camera"].probe == "blank_camera"
     assert sets["real"].root == sets["blank_camera"].root == tmp_path.resolve()
     with pytest.raises(ValueError, match=r"probe 'dark' is not one of \['blank_camera', 'blank_current'\]"):
-        parse_sets([f"dark={tmp_path}@dark"])
+        parse_sets({"dark": f"{tmp_path}@dark"})
 
 
 def _evaluate_cfg(*overrides: str):

@@ -14,9 +14,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import torch
-from omegaconf import MISSING
 
-from seqdeepipc.config import hydra_main
 from seqdeepipc.errors import InputError
 from seqdeepipc.nets.base import count_parameters
 from seqdeepipc.nets.checkpoint_io import load_checkpoint
@@ -76,6 +74,11 @@ def convert(src: Path, dst: Path, layout: str, to_authors: bool = False) -> str:
     return f"wrote {dst}: {net.name} ({count_parameters(net):,} parameters) from authors' layout {layout}"
 
 
+# The registry imports every module of nets/ to find the models, and the loader of a trained net must not
+# pull in Hydra or OmegaConf (seqdeepipc.load, the robot): this module imports them only in main().
+MISSING = "???"  # OmegaConf's value for "required, not given" (omegaconf.MISSING)
+
+
 @dataclass
 class ConvertConfig:
     src: str = MISSING  # the input file: an authors' .pth, or one of our net files with to_authors=true
@@ -84,8 +87,7 @@ class ConvertConfig:
     to_authors: bool = False  # write our net file src in the authors' layout instead
 
 
-@hydra_main("nets.convert", schema=ConvertConfig)
-def main(cfg: ConvertConfig) -> None:
+def run(cfg: ConvertConfig) -> None:
     if cfg.layout not in LAYOUTS:
         raise InputError(
             f"layout={cfg.layout!r}: not an authors' layout; expected one of {', '.join(sorted(LAYOUTS))}"
@@ -94,6 +96,12 @@ def main(cfg: ConvertConfig) -> None:
         print(convert(Path(cfg.src), Path(cfg.dst), cfg.layout, cfg.to_authors))
     except ValueError as err:  # the files' contents (checked by the loaders): the user's input, by name
         raise InputError(str(err)) from err
+
+
+def main() -> None:
+    from seqdeepipc.config import hydra_main
+
+    hydra_main("nets.convert", schema=ConvertConfig)(run)()
 
 
 if __name__ == "__main__":
