@@ -255,16 +255,21 @@ def make_dry(*args: str) -> list[str]:
 
 
 def test_make_sweep_resume_and_launcher():
+    # MODELS given: the Makefile's default (python -m seqdeepipc.nets, seconds of imports for each make) is
+    # tested by tests/test_sweep.py::test_make_sweep_quick_composes_36_jobs; here the launcher and the resume
+    study = ",".join(list_models(study_only=True))
     (argv,) = make_dry("sweep", "RESUME=logs/sweeps/20260101-000000-1")
     assert argv == [".venv/bin/python", "-m", "seqdeepipc.sweep", "resume=logs/sweeps/20260101-000000-1"]
-    (argv,) = make_dry("sweep", "PROFILE=quick", "LAUNCHER=gpus", "JOBS_PER_GPU=3", "GPUS=2")
-    assert argv[3:] == [f"model={','.join(list_models(study_only=True))}", "seq=1,2,3", "seed=0,1,2", "profile=quick",
-                        "hydra/launcher=gpus", "jobs_per_gpu=3", "gpus=2"]  # fmt: skip
+    (argv,) = make_dry(
+        "sweep", f"MODELS={study}", "PROFILE=quick", "LAUNCHER=gpus", "JOBS_PER_GPU=3", "GPUS=2"
+    )
+    assert argv[3:] == [f"model={study}", "seq=1,2,3", "seed=0,1,2", "profile=quick", "hydra/launcher=gpus",
+                        "jobs_per_gpu=3", "gpus=2"]  # fmt: skip
     (argv,) = make_dry("sweep", "RESUME=logs/sweeps/x", "LAUNCHER=gpus")
     assert argv[3:] == ["resume=logs/sweeps/x", "hydra/launcher=gpus"]
-    # the study's resume passes neither its grid nor its overrides again (the resume refuses them), only
-    # the launcher of STUDY=gpu
-    (argv,) = make_dry("study", "RESUME=logs/sweeps/x")
+    # the study's resume passes neither its grid (not even MODELS given) nor its overrides again (the resume
+    # refuses them), only the launcher of STUDY=gpu
+    (argv,) = make_dry("study", f"MODELS={study}", "RESUME=logs/sweeps/x")
     assert argv[3:] == ["resume=logs/sweeps/x"]
     (argv,) = make_dry("study", "STUDY=gpu", "RESUME=logs/sweeps/x")
     assert argv[3:] == ["resume=logs/sweeps/x", "hydra/launcher=gpus"]
