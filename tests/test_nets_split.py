@@ -28,11 +28,23 @@ def nets():
     return {key: build_net(name, **options).eval() for key, (name, options) in NETS.items()}
 
 
+class Scripted(dict):
+    """``torch.jit.script`` of a net of ``nets``, made when first asked for (once per module)."""
+
+    def __init__(self, nets) -> None:
+        super().__init__()
+        self.nets = nets
+
+    def __missing__(self, key: str):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # torch.jit.script's deprecation notice
+            self[key] = torch.jit.script(self.nets[key])
+        return self[key]
+
+
 @pytest.fixture(scope="module")
 def scripted(nets):
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # torch.jit.script's deprecation notice
-        return {key: torch.jit.script(net) for key, net in nets.items() if key != "seq_deepipc_sum"}
+    return Scripted(nets)
 
 
 def batch_for(key: str, k: int, b: int = 1):
@@ -62,7 +74,22 @@ def test_split_equals_forward(nets, key, k):
         assert max_diff(net(batch), split_run(net, batch)) <= 1e-5
 
 
-@pytest.mark.parametrize("key", [k for k in NETS if k != "seq_deepipc_sum"])
+# The registry's study nets at their defaults are scripted by the export tests, whose artifacts equal the
+# eager net for K = 1, 2, 3 (test_export::test_fresh_process_matches_eager_for_every_model_and_k) and stream
+# through encode_frame + decide exactly as their forward (test_runtime::test_streaming_with_the_feature_cache_
+# equals_full_reencoding). Here in make test: the variant no export makes (xr14), Seq-DeepIPC (the error
+# message test below scripts it anyway) and the blind net (a fraction of a second); the rest in make test-full.
+EXPORTED_DEFAULTS = ("deepipc", "aim_mt", "huang")
+
+
+@pytest.mark.parametrize(
+    "key",
+    [
+        pytest.param(k, marks=pytest.mark.slow) if k in EXPORTED_DEFAULTS else k
+        for k in NETS
+        if k != "seq_deepipc_sum"
+    ],
+)
 def test_scripted_equals_eager(nets, scripted, key):
     batch = batch_for(key, 2)
     # no graph optimisation passes: the same ops, without the profiling runs' cost
