@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import shutil
 import warnings
 from pathlib import Path
 
@@ -16,6 +17,7 @@ if os.environ.get("PYTEST_XDIST_WORKER"):  # make test runs one worker per core:
 
 import fake_data
 from seqdeepipc.data.windows import WindowParams
+from session_tmp import locked, session_folder
 
 # Sampling small enough for routes of a dozen frames: windows start at 1, current = start + (K-1),
 # waypoints at current + 1, current + 2.
@@ -53,13 +55,20 @@ SYNTHETIC_KW = dict(routes=(2, 1, 1), frames=45, size=(64, 32), seed=0, workers=
 
 @pytest.fixture(scope="session")
 def synthetic_root(tmp_path_factory) -> Path:
-    """A tiny dataset written by the synthetic generator (2/1/1 routes of 45 frames, 64x32)."""
+    """A tiny dataset written by the synthetic generator (2/1/1 routes of 45 frames, 64x32), once per run:
+    the first xdist worker to ask writes it, the others wait for it (the packed caches the tests then build
+    in it take turns on their own lock, as parallel training jobs do)."""
     from seqdeepipc.synthetic import generate
 
-    out = tmp_path_factory.mktemp("synthetic") / "data"
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        generate(out, **SYNTHETIC_KW)
+    folder = session_folder(tmp_path_factory) / "synthetic"
+    out = folder / "data"
+    with locked(folder / ".lock"):
+        if not (folder / "written").is_file():
+            shutil.rmtree(out, ignore_errors=True)  # what a worker that died while writing left
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                generate(out, **SYNTHETIC_KW)
+            (folder / "written").write_text("")
     return out
 
 
@@ -78,9 +87,6 @@ def one_thread():
 @pytest.fixture(scope="session")
 def export_root(tmp_path_factory) -> Path:
     """Where ``test_export.exported`` keeps the exported networks, shared by the export and runtime tests.
-    Under xdist it is the session's folder above the workers' own, so that each network is exported once per
-    session whichever worker runs which of those test files (``exported`` locks and marks what is done)."""
-    base = tmp_path_factory.getbasetemp()
-    if os.environ.get("PYTEST_XDIST_WORKER"):
-        base = base.parent  # <basetemp>/popen-gw0 -> <basetemp>: every worker of this run sees it
-    return base / "exported"
+    In the session's folder, so that each network is exported once per run whichever xdist worker runs which
+    of those test files (``exported`` locks and marks what is done)."""
+    return session_folder(tmp_path_factory) / "exported"

@@ -7,9 +7,7 @@ The four small networks (32 x 64 input) are built, checkpointed and exported onc
 
 from __future__ import annotations
 
-import contextlib
 import copy
-import fcntl
 import json
 import subprocess
 import sys
@@ -38,6 +36,7 @@ from seqdeepipc.nets import (
 from seqdeepipc.nets.registry import get_spec, list_models
 from seqdeepipc.runtime.artifact import MANIFEST_FILE, read_manifest, sha256_file
 from seqdeepipc.runtime.batch import parity_batch
+from session_tmp import locked
 
 pytestmark = pytest.mark.usefixtures("one_thread")  # conftest: tiny nets run faster on one thread
 
@@ -131,18 +130,6 @@ class Exported:
 _EXPORTED: dict[str, Exported] = {}
 FROM_CHECKPOINT = ("seq_deepipc", "aim_mt")  # the others skip the 85 / 300 MB checkpoint round trip
 DONE = "exported.json"  # the manifest export() returned, written into <root>/<model>/ once it is complete
-
-
-@contextlib.contextmanager
-def locked(path: Path):
-    """An exclusive lock on ``path`` (made if missing): one xdist worker at a time exports a model."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with open(path, "a") as handle:
-        fcntl.flock(handle, fcntl.LOCK_EX)
-        try:
-            yield
-        finally:
-            fcntl.flock(handle, fcntl.LOCK_UN)
 
 
 def exported(model: str, root: Path) -> Exported:
