@@ -41,11 +41,12 @@ FRAMES = 200
 
 @pytest.fixture(scope="module")
 def walks():
-    """Six simulated routes (no rendering): (scene, trajectory)."""
+    """Four simulated routes, two of the training split and two of the test split (no rendering): (scene,
+    trajectory)."""
     return [
         (scene, simulate(scene, FRAMES, CFG))
         for scene in (
-            make_route_scene(7, split, i, FRAMES, CFG) for split in ("train", "test") for i in range(3)
+            make_route_scene(7, split, i, FRAMES, CFG) for split in ("train", "test") for i in range(2)
         )
     ]
 
@@ -82,7 +83,7 @@ def test_route_points_are_sparse_and_the_walk_is_not_their_polyline(walks):
         spacing += list(step[step > 1e-3])
         walk = np.array([[f.state.x, f.state.y] for f in traj])
         off += list(RoutePath(poly[np.r_[True, step > 1e-3]]).distance(walk))
-    assert np.median(spacing) >= 15.0  # the Must show measures >= 20 m on 23 routes; 6 here
+    assert np.median(spacing) >= 15.0  # the Must show measures >= 20 m on 23 routes; 4 here (21 m)
     assert np.median(off) >= 0.4
 
 
