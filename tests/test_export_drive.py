@@ -47,6 +47,16 @@ def drive_export(model: str, root: Path) -> ex.ExportResult:
     return _DRIVE[model]
 
 
+_LOADED: dict[Path, Artifact] = {}
+
+
+def loaded(folder: Path) -> Artifact:
+    """``load_artifact(folder)``, once per session for each folder (the tests only read what it loads)."""
+    if folder not in _LOADED:
+        _LOADED[folder] = load_artifact(folder)
+    return _LOADED[folder]
+
+
 def run(module, batch: dict) -> tuple[dict, dict]:
     """(forward(batch), the streaming split: encode_frame per frame then decide) of a loaded artifact."""
     k = batch["rgb"].shape[1]
@@ -83,7 +93,8 @@ LEFT_OUT = {
 
 def test_what_each_registry_model_leaves_out():
     for model in list_models():
-        net = small_net(model)
+        with torch.device("meta"):  # the modules and their names; no weights needed
+            net = small_net(model)
         left_out = dr.training_only(net)
         assert set(left_out.values()) <= set(net.tasks), model
         kept = set(net.tasks) - set(left_out.values())
@@ -93,18 +104,19 @@ def test_what_each_registry_model_leaves_out():
 
 
 def test_a_declaration_naming_an_output_the_net_lacks_is_refused():
-    net = small_net("aim_mt")
+    with torch.device("meta"):
+        net = small_net("aim_mt")
     net.__class__ = type("Patched", (type(net),), {"TRAINING_ONLY_HEADS": {"seg_decoder": "bev"}})
     with pytest.raises(ValueError, match=r"names outputs \['bev'\]"):
         dr.drive_net(net)
 
 
 @pytest.mark.parametrize("model", model_params())
-def test_what_drive_keeps_drives_and_what_it_leaves_out_does_not(model):
+def test_what_drive_keeps_drives_and_what_it_leaves_out_does_not(model, export_root):
     """Each module with weights the drive net keeps changes waypoints / control when its weights move;
     each left-out module does not (so the table leaves out exactly the training-only part)."""
+    net = exported(model, export_root).net  # small_net(model), built once for the export (not changed here)
     torch.manual_seed(0)
-    net = small_net(model)
     left_out = dr.training_only(net)
     batch = random_batch(1, b=1, seed=SEEDS[model])
     driving = [t for t in net.tasks if t in dr.DRIVING_OUTPUTS]
@@ -127,9 +139,9 @@ def test_what_drive_keeps_drives_and_what_it_leaves_out_does_not(model):
 def test_drive_outputs_equal_the_full_artifacts(model, export_root):
     """Same inputs, K = 1 and 3: every output of the drive artifact is torch.equal to the full one's, in
     the full forward and in the streaming split; the left-out outputs are gone."""
-    full = load_artifact(exported(model, export_root).dir).module
+    full = loaded(exported(model, export_root).dir).module
     result = drive_export(model, export_root)
-    drive = load_artifact(result.out_dir).module
+    drive = loaded(result.out_dir).module
     net = exported(model, export_root).net
     kept = [t for t in net.tasks if t not in dr.training_only(net).values()]
     for k in (1, 3):
@@ -162,7 +174,7 @@ def test_drive_manifest_says_which_heads_it_holds(model, export_root):
     assert m["parameters"]["total"] == count_parameters(full.net, trainable_only=False) - left
     assert set(m["parity"]["torchscript"]["per_output"]) == set(kept)
     assert m["parity"]["torchscript"]["max_abs_diff"] == 0.0
-    assert load_artifact(result.out_dir).heads == "drive" and load_artifact(full.dir).heads == "full"
+    assert loaded(result.out_dir).heads == "drive" and loaded(full.dir).heads == "full"
     # the default is today's artifact: every output, nothing left out
     assert full.manifest["heads"]["kind"] == "full" and full.manifest["heads"]["left_out"]["modules"] == []
     assert full.manifest["heads"]["outputs"] == list(full.net.tasks)
@@ -173,14 +185,14 @@ def test_drive_manifest_says_which_heads_it_holds(model, export_root):
 def test_an_old_manifest_is_a_full_artifact(export_root):
     e = exported("seq_deepipc", export_root)
     manifest = {k: v for k, v in e.manifest.items() if k != "heads"}
-    art = Artifact(load_artifact(e.dir).module, manifest, e.result.files["torchscript"])
+    art = Artifact(loaded(e.dir).module, manifest, e.result.files["torchscript"])
     assert art.heads == "full" and art.outputs == list(e.net.tasks)
 
 
 # ------------------------------------------------------------------------------------ optimisations
 def test_freeze_is_exact_and_fold_channels_last_within_the_tolerance(export_root, tmp_path):
     source = exported("seq_deepipc", export_root).source
-    full = load_artifact(exported("seq_deepipc", export_root).dir).module
+    full = loaded(exported("seq_deepipc", export_root).dir).module
     batch = random_batch(3, b=1, seed=11)
     want, _ = run(full, batch)
     for optimize, exact in ((["freeze"], True), (["fold", "channels_last"], False)):
@@ -194,8 +206,9 @@ def test_freeze_is_exact_and_fold_channels_last_within_the_tolerance(export_root
             optimize=optimize,
         )
         assert result.manifest["heads"]["optimize"] == optimize
-        assert Navigator(load_artifact(result.out_dir)).heads == "drive"  # the runtime takes it as it is
-        forward, split = run(load_artifact(result.out_dir).module, batch)
+        art = load_artifact(result.out_dir)
+        assert Navigator(art).heads == "drive"  # the runtime takes it as it is
+        forward, split = run(art.module, batch)
         for key, value in forward.items():
             if exact:
                 assert same(value, want[key]) and same(split[key], want[key]), (optimize, key)
@@ -238,7 +251,7 @@ def test_the_runtime_drives_either_artifact_alike(model, export_root):
         ("full", full_e.dir, full_e.manifest),
         ("drive", drive_e.out_dir, drive_e.manifest),
     ):
-        art = load_artifact(folder)
+        art = loaded(folder)
         art = Artifact(art.module, with_timing(manifest, 3, seq_gap=2, bearing_gap=1), art.path)
         route = (
             [ahead(20.0, lateral=-4.0)[0], ahead(60.0)[0]],
@@ -266,6 +279,6 @@ def test_the_runtime_refuses_an_artifact_without_what_its_controller_reads(expor
     e = exported("seq_deepipc", export_root)
     manifest = copy.deepcopy(e.manifest)
     manifest["heads"]["outputs"] = ["seg", "bev", "waypoints"]  # a blend controller also reads control
-    art = Artifact(load_artifact(e.dir).module, manifest, e.result.files["torchscript"])
+    art = Artifact(loaded(e.dir).module, manifest, e.result.files["torchscript"])
     with pytest.raises(ValueError, match=r"lack \['control'\]"):
         Navigator(art)
