@@ -7,6 +7,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 import torch
+import torch.nn.functional as F
 
 from seqdeepipc.study.scene_probe import (
     BEV_CELLS,
@@ -94,3 +95,40 @@ def test_lookup_takes_the_current_frames_row_and_columns():
     batch = {"meta": [{"split": "test", "route": "r01", "stem": "000002"}]}
     np.testing.assert_array_equal(lookup(table, LANE_COLUMNS)(batch), -np.arange(8.0)[None])
     np.testing.assert_array_equal(lookup(table, OBSTACLE_COLUMNS)(batch), -np.arange(8.0, 12.0)[None])
+
+
+def test_the_encoder_rungs_pool_the_f8_map_and_keep_every_cell():
+    class Frozen(torch.nn.Module):  # an "encoder" whose f8 is the input's 2 x 2 blocks, per channel
+        def preprocess(self, x):
+            return x
+
+        def rgb_encoder(self, x):
+            return [None] * 8 + [F.avg_pool2d(x, 4)]
+
+    seg = torch.zeros((1, 8, 8), dtype=torch.int64)
+    batch = _batch(seg, torch.zeros(1, 2, 8, 8))
+    batch["rgb"] = torch.arange(3 * 64.0).reshape(1, 1, 3, 8, 8)
+    out = ImageRungs((8, 8), Frozen())(batch)
+    f8 = F.avg_pool2d(batch["rgb"][:, -1], 4)
+    np.testing.assert_allclose(out["encoder"], f8.mean((2, 3)).numpy())
+    np.testing.assert_allclose(out["encoder_cells"], f8.flatten(1).numpy())
+    assert out["encoder_cells"].shape == (1, 3 * 2 * 2)
+
+
+@pytest.mark.parametrize(
+    ("rungs", "encoder", "message"),
+    [
+        (("lane", "nope"), "", "scene probe: rungs=nope: expected some of encoder, encoder_cells, seg"),
+        (
+            ("encoder_cells",),
+            "",
+            "scene probe: the encoder rungs need encoder=<a make-pretrain weights file>",
+        ),
+    ],
+)
+def test_run_refuses_unknown_rungs_and_encoder_rungs_without_weights(rungs, encoder, message):
+    from seqdeepipc.errors import InputError
+    from seqdeepipc.study.scene_probe import run
+
+    with pytest.raises(InputError, match=message.replace("(", r"\(")):
+        run([], encoder, rungs)

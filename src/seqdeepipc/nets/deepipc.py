@@ -45,6 +45,10 @@ from seqdeepipc.nets.registry import register_model
 
 BEV_GRIDS = ("paper", "authors", "xr14")
 TEMPORAL_FUSIONS = ("ema", "sum")
+# How the fusion turns the f8 map into the GRU's initial state. "gap" is the authors' (Conv1x1 -> global
+# average pool -> Linear): it keeps what the map holds, not where. "flatten" keeps every cell (Conv1x1 ->
+# Linear over C x H/32 x W/32): the lane's place in the image survives (docs/variants.md).
+FUSION_POOLS = ("gap", "flatten")
 PRESETS = ("legged", "xr14")
 
 
@@ -68,6 +72,8 @@ class DeepIPC(DrivingNet):
             temporal_fusion: ``"ema"`` or ``"sum"``; ema_alpha: EMA factor.
         route_point_scale: the route points (metres) are divided by it before the GRU; 1 = the authors.
             Map route points lie tens of metres away, far outside the GRU's input range (docs/variants.md).
+        fusion_pool: ``"gap"`` (the authors) or ``"flatten"`` (``FUSION_POOLS``; the Linear then reads
+            every cell of the bev_rows/32 x bev_cols/32 map, so its size is fixed by the BEV's).
     """
 
     # The modules that feed only a training loss -> the output each makes: ``export heads=drive`` leaves
@@ -101,10 +107,12 @@ class DeepIPC(DrivingNet):
         temporal_fusion: str,
         ema_alpha: float,
         route_point_scale: float = 1.0,
+        fusion_pool: str = "gap",
     ) -> None:
         super().__init__(name, tasks, input_keys, mgn_params, speed_dim)
         check_choice(name, "bev_grid", bev_grid, BEV_GRIDS)
         check_choice(name, "temporal_fusion", temporal_fusion, TEMPORAL_FUSIONS)
+        check_choice(name, "fusion_pool", fusion_pool, FUSION_POOLS)
         if not 0.0 < float(ema_alpha) <= 1.0:
             raise ValueError(f"{name}: ema_alpha must be in (0, 1], got {ema_alpha}")
         if not math.isfinite(float(route_point_scale)) or float(route_point_scale) <= 0.0:
@@ -120,11 +128,15 @@ class DeepIPC(DrivingNet):
         self.bev_projector = BevProjector(grid=bev_grid, n_classes=N_CLASSES, rows=bev_rows, cols=bev_cols)
         self.bev_encoder = EfficientNetEncoder(bev_variant, in_channels=N_CLASSES, kaiming_reinit=True)
         fused_in = c[8] + self.bev_encoder.channels[8]
+        cells = 1
+        if fusion_pool == "flatten":
+            cells = (self.bev_projector.rows // 32) * (self.bev_projector.cols // 32)  # INPUT_MULTIPLE
+        # the same four indices either way (fusion.0 / fusion.3 are the MGN parameters' names)
         self.fusion = nn.Sequential(
             nn.Conv2d(fused_in, fusion_width, kernel_size=1),
-            nn.AdaptiveAvgPool2d(1),
+            nn.AdaptiveAvgPool2d(1) if fusion_pool == "gap" else nn.Identity(),
             nn.Flatten(),
-            nn.Linear(fusion_width, hidden_size),
+            nn.Linear(fusion_width * cells, hidden_size),
         )
         self.planner = WaypointPlanner(
             context_size=4 + speed_dim, hidden_size=hidden_size, n_waypoints=n_waypoints
@@ -243,6 +255,7 @@ def deepipc(
     max_throttle: float = 1.0,
     control_activation: str = "relu",
     route_point_scale: float = 1.0,
+    fusion_pool: str = "gap",
 ) -> DeepIPC:
     """Build DeepIPC: EfficientNet-B3 RGB encoder, B1 BEV encoder, fusion 2816 -> 384 -> 232.
 
@@ -258,6 +271,7 @@ def deepipc(
         control_activation: the control head's output activation, "relu" (as coded) or "sigmoid"
             (never dead; see ``CONTROL_ACTIVATIONS``).
         route_point_scale: metres per GRU input unit of the route points (1 = as coded).
+        fusion_pool: "gap" (as coded) or "flatten" (keeps where things are; ``FUSION_POOLS``).
         Others: see ``DeepIPC``.
     """
     check_choice("deepipc", "preset", preset, PRESETS)
@@ -322,6 +336,7 @@ def deepipc(
         temporal_fusion=temporal_fusion,
         ema_alpha=ema_alpha,
         route_point_scale=route_point_scale,
+        fusion_pool=fusion_pool,
     )
     # the preset's resolved values, so that the config rebuilds the same net whatever the preset
     net.config.update(

@@ -39,6 +39,7 @@ def seq_deepipc(
     mgn_bottleneck: str = "conv",
     control_activation: str = "relu",
     route_point_scale: float = 1.0,
+    fusion_pool: str = "gap",
 ) -> SeqDeepIPC:
     """Build Seq-DeepIPC (12,290,648 parameters with control_dim 3; 12,291,227 with 4 = Table 2).
 
@@ -60,6 +61,7 @@ def seq_deepipc(
         control_activation: the command heads' output activation, "relu" (as coded: a unit that is off
             gives -1 and no gradient) or "sigmoid" (never dead; same state dict).
         route_point_scale: metres per GRU input unit of the route points (1 = as coded; see ``DeepIPC``).
+        fusion_pool: "gap" (as coded) or "flatten" (keeps where things are; ``nets.deepipc.FUSION_POOLS``).
     """
     check_choice("seq_deepipc", "rgb_order", rgb_order, RGB_ORDERS)
     check_choice("seq_deepipc", "rgb_scale", rgb_scale, RGB_SCALES)
@@ -98,4 +100,5 @@ def seq_deepipc(
         temporal_fusion=temporal_fusion,
         ema_alpha=ema_alpha,
         route_point_scale=route_point_scale,
+        fusion_pool=fusion_pool,
     )

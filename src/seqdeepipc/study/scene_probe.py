@@ -7,7 +7,9 @@ what a network has to learn to what a perfect perception would give:
 
 - ``encoder=WEIGHTS`` (a ``make pretrain`` file, optional): the frozen encoder's f8 features of the
   current frame, average-pooled as the fusion pools them, reduced to ENCODER_PCA components (fitted on
-  the training frames) — what pretrained perception hands the driving heads;
+  the training frames) — what pretrained perception hands the driving heads; and the same f8 features
+  kept at every cell of the map (2 x 4 at 64 x 128), reduced the same way — what a fusion that keeps
+  position (``fusion_pool=flatten``) would be handed;
 - the segmentation: the current frame's labelled classes as fractions of SEG_CELLS image cells (a
   perfect segmenter, read coarsely);
 - its BEV: the labelled classes splatted by the models' BEV projector (the paper grid, H x W cells) and
@@ -22,7 +24,8 @@ what a network has to learn to what a perfect perception would give:
 If the trees with the scene are far better than those without, the world puts the decision in what the
 camera sees; a network that stays at the no-camera trees' level has not learnt to see it, and the rungs
 between say how much geometry a reader of the image must recover. Windows are those of the training
-config (``profile=quick``, K = 1), the same as the learning check's.
+config (``profile=quick``, K = 1), the same as the learning check's. ``rungs=a,b`` runs only those
+(keys in RUNGS; the no-camera trees always run: every rung is read against them).
 """
 
 from __future__ import annotations
@@ -37,6 +40,7 @@ import torch.nn.functional as F
 from tqdm import tqdm
 
 from seqdeepipc.config import hydra_main
+from seqdeepipc.errors import InputError
 from seqdeepipc.labels import N_CLASSES
 from seqdeepipc.navigation import geo
 
@@ -50,6 +54,17 @@ ENCODER_PCA = 32
 LANE_COLUMNS = slice(0, 2 * len(LANE_AHEAD_M))  # frame_features' lane part; the obstacles follow
 OBSTACLE_COLUMNS = slice(2 * len(LANE_AHEAD_M), None)
 TREE_KEYS = ("route_points", "speed", "command", "waypoints", "control", "meta")
+# rung key -> its row title (the no-camera trees are the first row of every ladder)
+RUNGS = {
+    "encoder": f"+ the frozen encoder's pooled features (PCA {ENCODER_PCA})",
+    "encoder_cells": f"+ the frozen encoder's features at every f8 cell (PCA {ENCODER_PCA})",
+    "seg": f"+ the segmentation ({SEG_CELLS[0]}x{SEG_CELLS[1]} image cells, labels)",
+    "bev": f"+ its BEV ({BEV_CELLS[0]}x{BEV_CELLS[1]} cells, labels)",
+    "lane": "+ the lane ahead (truth)",
+    "obstacles": "+ the obstacles in view (truth)",
+    "scene": "+ the scene: lane and obstacles (truth)",
+}
+ENCODER_RUNGS = ("encoder", "encoder_cells")
 
 
 def frame_features(scene, frame, hfov_deg: float) -> np.ndarray:
@@ -108,7 +123,8 @@ def frame_keys(batch: dict) -> list[tuple[str, str, str]]:
 
 class ImageRungs:
     """The image rungs of a batch's current frames: labelled segmentation cells, their BEV cells and
-    (with ``encoder``, a net whose RGB encoder and preprocessing are used frozen) the pooled f8 features."""
+    (with ``encoder``, a net whose RGB encoder and preprocessing are used frozen) the f8 features, pooled
+    and at every cell."""
 
     def __init__(self, input_size, encoder=None) -> None:
         from seqdeepipc.nets.bev import BevProjector
@@ -130,6 +146,7 @@ class ImageRungs:
         if self.encoder is not None:
             f8 = self.encoder.rgb_encoder(self.encoder.preprocess(batch["rgb"][:, -1].float()))[8]
             out["encoder"] = f8.mean((2, 3)).double().numpy()
+            out["encoder_cells"] = f8.flatten(1).double().numpy()
         return out
 
 
@@ -158,13 +175,20 @@ def reduce_encoder(table: dict) -> dict:
     return dict(zip(keys, pca.transform(x)))
 
 
-def run(overrides: list[str], encoder: str = "") -> dict[str, dict[str, float]]:
-    """Test wp_mae / ctrl_mae of the no-camera trees and of each rung's trees (rung name -> scores)."""
+def run(overrides: list[str], encoder: str = "", only: tuple[str, ...] = ()) -> dict[str, dict[str, float]]:
+    """Test wp_mae / ctrl_mae of the no-camera trees and of each rung's trees (row title -> scores);
+    ``only``: the RUNGS keys to run (all by default; the encoder rungs need ``encoder``)."""
     from hydra.utils import instantiate
 
     from seqdeepipc.config import compose_train
     from seqdeepipc.training.baselines import BlindTrees
 
+    unknown = sorted(set(only) - set(RUNGS))
+    if unknown:
+        raise InputError(f"scene probe: rungs={','.join(unknown)}: expected some of {', '.join(RUNGS)}")
+    chosen = [r for r in RUNGS if (r in only if only else encoder or r not in ENCODER_RUNGS)]
+    if not encoder and any(r in ENCODER_RUNGS for r in chosen):
+        raise InputError("scene probe: the encoder rungs need encoder=<a make-pretrain weights file>")
     model = [f"model.net.pretrained={encoder}"] if encoder else []
     cfg = compose_train(["seq=1", "profile=quick", *model, *overrides])
     dm = instantiate(cfg.data)
@@ -175,16 +199,16 @@ def run(overrides: list[str], encoder: str = "") -> dict[str, dict[str, float]]:
     scene = scene_table(cfg.data.root)
     net = instantiate(cfg.model.net) if encoder else None
     images, windows = read_windows(loaders, ImageRungs(cfg.data.input_size, net))
-    rungs = {"no-camera trees": None}
-    if encoder:
-        rungs[f"+ the frozen encoder's pooled features (PCA {ENCODER_PCA})"] = lookup(
-            reduce_encoder(images["encoder"])
-        )
-    rungs[f"+ the segmentation ({SEG_CELLS[0]}x{SEG_CELLS[1]} image cells, labels)"] = lookup(images["seg"])
-    rungs[f"+ its BEV ({BEV_CELLS[0]}x{BEV_CELLS[1]} cells, labels)"] = lookup(images["bev"])
-    rungs["+ the lane ahead (truth)"] = lookup(scene, LANE_COLUMNS)
-    rungs["+ the obstacles in view (truth)"] = lookup(scene, OBSTACLE_COLUMNS)
-    rungs["+ the scene: lane and obstacles (truth)"] = lookup(scene)
+    features = {
+        "encoder": lambda: lookup(reduce_encoder(images["encoder"])),
+        "encoder_cells": lambda: lookup(reduce_encoder(images["encoder_cells"])),
+        "seg": lambda: lookup(images["seg"]),
+        "bev": lambda: lookup(images["bev"]),
+        "lane": lambda: lookup(scene, LANE_COLUMNS),
+        "obstacles": lambda: lookup(scene, OBSTACLE_COLUMNS),
+        "scene": lambda: lookup(scene),
+    }
+    rungs = {"no-camera trees": None, **{RUNGS[r]: features[r]() for r in chosen}}
     scores = {}
     with torch.no_grad():
         for name, extra in tqdm(rungs.items(), desc="scene probe: trees", unit="rung"):
@@ -202,14 +226,13 @@ def run(overrides: list[str], encoder: str = "") -> dict[str, dict[str, float]]:
 class ProbeConfig:
     PASSTHROUGH: ClassVar[str] = "train"  # every other key=value argument: an override of the training config
     train: list[str] = field(default_factory=list)  # overrides of seq=1 profile=quick (data.root=..., ...)
-    encoder: str = (
-        ""  # a make-pretrain weights file for the encoder rung (the model= of the overrides reads it)
-    )
+    encoder: str = ""  # a make-pretrain weights file for the encoder rungs (the overrides' model= reads it)
+    rungs: list[str] = field(default_factory=list)  # RUNGS keys to run (default: all that can)
 
 
 @hydra_main("study.scene_probe", schema=ProbeConfig)
 def main(cfg: ProbeConfig) -> None:
-    scores = run(list(cfg.train), str(cfg.encoder))
+    scores = run(list(cfg.train), str(cfg.encoder), tuple(cfg.rungs))
     base = scores["no-camera trees"]
     print("| trees | wp_mae | ctrl_mae |\n|---|---:|---:|")
     for name, s in scores.items():
