@@ -15,9 +15,9 @@ if os.environ.get("PYTEST_XDIST_WORKER"):  # make test runs one worker per core:
 
     torch.set_num_threads(1)
 
-import fake_data
+from helpers import fake_data
+from helpers.session_tmp import locked, session_folder
 from seqdeepipc.data.windows import WindowParams
-from session_tmp import locked, session_folder
 
 # Sampling small enough for routes of a dozen frames: windows start at 1, current = start + (K-1),
 # waypoints at current + 1, current + 2.
@@ -42,7 +42,7 @@ def root(tmp_path: Path) -> Path:
 
 @pytest.fixture
 def write_route(root: Path):
-    """``write_route(split, name, n_frames, **kw)`` into the test's root (see tests/fake_data.py)."""
+    """``write_route(split, name, n_frames, **kw)`` into the test's root (see tests/helpers/fake_data.py)."""
 
     def write(split: str, name: str, n_frames: int, **kw) -> Path:
         return fake_data.write_route(root, split, name, n_frames, **kw)

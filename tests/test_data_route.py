@@ -7,7 +7,7 @@ import re
 import numpy as np
 import pytest
 
-import fake_data
+from helpers import fake_data
 from seqdeepipc.data import layout
 from seqdeepipc.data.route import DataError, Problem, Route, inspect_route
 from seqdeepipc.data.windows import WindowDataset

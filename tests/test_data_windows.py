@@ -10,8 +10,8 @@ import warnings
 import numpy as np
 import pytest
 
-import fake_data
-from fake_data import LON0, north
+from helpers import fake_data
+from helpers.fake_data import LON0, north
 from seqdeepipc.data import layout
 from seqdeepipc.data.route import Route
 from seqdeepipc.data.windows import (

@@ -20,7 +20,8 @@ from pathlib import Path
 import pytest
 import torch
 
-from model_params import model_params
+from helpers.model_params import model_params
+from helpers.session_tmp import locked
 from seqdeepipc import export as ex
 from seqdeepipc.data.layout import CLASS_NAMES, PALETTE
 from seqdeepipc.export import artifact as ex_artifact
@@ -36,7 +37,6 @@ from seqdeepipc.nets import (
 from seqdeepipc.nets.registry import get_spec, list_models
 from seqdeepipc.runtime.artifact import MANIFEST_FILE, read_manifest, sha256_file
 from seqdeepipc.runtime.batch import parity_batch
-from session_tmp import locked
 
 pytestmark = pytest.mark.usefixtures("one_thread")  # conftest: tiny nets run faster on one thread
 

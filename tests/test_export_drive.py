@@ -18,7 +18,7 @@ import pytest
 import torch
 from omegaconf import OmegaConf
 
-from model_params import model_params
+from helpers.model_params import model_params
 from seqdeepipc import export as ex
 from seqdeepipc.export import drive as dr
 from seqdeepipc.nets import count_parameters, get_spec, list_models

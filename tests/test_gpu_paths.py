@@ -24,7 +24,7 @@ from omegaconf import open_dict
 from torch.overrides import TorchFunctionMode
 
 import seqdeepipc
-from model_params import model_params
+from helpers.model_params import model_params
 from seqdeepipc.benchmarks.inputs import random_batch
 from seqdeepipc.benchmarks.models import net_options
 from seqdeepipc.config import CONF_DIR

@@ -24,7 +24,7 @@ import pytest
 import torch
 from torch import Tensor, nn
 
-from model_params import model_params
+from helpers.model_params import model_params
 from seqdeepipc.navigation import geo
 from seqdeepipc.runtime import Artifact, FrameBuffer, GnssHeading, Navigator, load_artifact, read_route_file
 from seqdeepipc.runtime.preprocess import nearest_indices, prepare_frame

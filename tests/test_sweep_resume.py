@@ -320,7 +320,7 @@ CELL_ARGS = [
     "model=seq_deepipc", "seq=1", "profile=smoke", "weighting=fixed", "trainer.max_epochs=3",
     "trainer.limit_val_batches=1", "trainer.limit_test_batches=1", "logger.figures=0",
 ]  # fmt: skip
-KILL = ["+callbacks.kill._target_=sweep_kill.ExitAtStep", "+callbacks.kill.cell=${model.name}-K${seq}-s${seed}",
+KILL = ["+callbacks.kill._target_=helpers.sweep_kill.ExitAtStep", "+callbacks.kill.cell=${model.name}-K${seq}-s${seed}",
         "+callbacks.kill.step=3"]  # fmt: skip
 STATS = ["hydra.callbacks.sweep.compare.n_boot=300", "hydra.callbacks.sweep.compare.n_perm=299"]
 
@@ -329,7 +329,7 @@ STATS = ["hydra.callbacks.sweep.compare.n_boot=300", "hydra.callbacks.sweep.comp
 def test_killed_sweep_resumes_what_is_missing(synthetic_root, tmp_path):
     from mlflow.tracking import MlflowClient
 
-    from sweep_kill import ARM_ENV, EXIT_CODE
+    from helpers.sweep_kill import ARM_ENV, EXIT_CODE
 
     tests = str(Path(__file__).parent)
     args = [sys.executable, "-m", "seqdeepipc.sweep", "seed=0,1,2", f"data.root={synthetic_root}"]

@@ -13,7 +13,7 @@ from hydra import compose, initialize_config_dir
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import open_dict
 
-from model_params import model_params
+from helpers.model_params import model_params
 from seqdeepipc.config import CONF_DIR
 from seqdeepipc.nets.registry import get_spec
 from seqdeepipc.train import best_checkpoint, train

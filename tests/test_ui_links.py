@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 from omegaconf import OmegaConf
 
-import fake_data
+from helpers import fake_data
 from seqdeepipc import cli
 from seqdeepipc.compare.parent_run import log_to_parent
 from seqdeepipc.data.datamodule import Go2DataModule

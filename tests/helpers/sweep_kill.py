@@ -1,6 +1,6 @@
 """A test-only Lightning callback that ends a sweep the way a preempted node does.
 
-Injected with ``+callbacks.kill._target_=sweep_kill.ExitAtStep '+callbacks.kill.cell=${model.name}-K${seq}-s${seed}'
+Injected with ``+callbacks.kill._target_=helpers.sweep_kill.ExitAtStep '+callbacks.kill.cell=${model.name}-K${seq}-s${seed}'
 +callbacks.kill.step=N`` (``tests/`` on PYTHONPATH). It is armed by the environment, not by the
 overrides: the sweep records its overrides and a resume replays them, so the resumed job must carry the
 same callback and not die again. ``SWEEP_KILL_CELL=<model>-K<k>-s<seed>`` arms it for one cell.
