@@ -14,6 +14,18 @@ def test_with_defaults_keeps_what_the_user_sets():
     ]  # fmt: skip
 
 
+def test_the_demo_applies_the_fixes_the_model_has_unless_the_user_sets_them():
+    from seqdeepipc.demo import demo_overrides
+
+    assert demo_overrides([]) == [
+        "model.net.control_activation=sigmoid", "model.net.route_point_scale=10.0", "seq=3", "profile=demo",
+    ]  # fmt: skip
+    mine = demo_overrides(["model=deepipc", "model.net.route_point_scale=1.0"])
+    assert "model.net.route_point_scale=1.0" in mine and "model.net.route_point_scale=10.0" not in mine
+    assert "model.net.control_activation=sigmoid" in mine
+    assert not [o for o in demo_overrides(["model=huang"]) if o.startswith("model.net.")]  # neither switch
+
+
 @pytest.mark.slow  # the whole demo, about 100 s on 2 cores: make test-full and make demo run it
 def test_demo_trains_tests_and_exports_the_best_checkpoint(synthetic_root, tmp_path, monkeypatch, capsys):
     monkeypatch.chdir(tmp_path)

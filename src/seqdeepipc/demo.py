@@ -1,8 +1,9 @@
 """``make demo``: the main job on the embedded default.
 
 Trains the default model (the paper's own, Seq-DeepIPC) with K = 3 under ``profile=demo`` (the quick
-profile's fast path, sized to fit 15 minutes on 2 cores, ``conf/profile/demo.yaml``; the control heads
-with the dead-ReLU fix, ``model.net.control_activation=sigmoid``) on the synthetic dataset,
+profile's fast path, sized to fit 15 minutes on 2 cores, ``conf/profile/demo.yaml``; with the fixes of
+docs/variants.md that the model has: the control heads' dead-ReLU fix and the route points in the GRU's
+range, ``FIXES``) on the synthetic dataset,
 tests it on the held-out routes, sets its test metrics beside the trivial baselines (mean waypoints, mean
 control, majority class, mean depth; fitted on the training routes) in a table and a bar chart
 (``<run>/baselines.png``), exports the best checkpoint to TorchScript for the robot (``<run>/export``,
@@ -27,7 +28,10 @@ from seqdeepipc.training.tracking import RUN_KIND_ENV
 from seqdeepipc.training.ui_links import print_run_links
 
 DEFAULTS = ["seq=3", "profile=demo"]  # the model: train.yaml's default
-FIX = "model.net.control_activation=sigmoid"  # for the models that have the switch, unless it is given
+# docs/variants.md's fixes, for the models that have the switch, unless it is given: with the authors' ReLU
+# heads a unit that is off stays at -1, and with route points tens of metres away in metres the GRU's
+# rollout starts far outside its range; the short demo would show heads that never learnt
+FIXES = {"control_activation": "sigmoid", "route_point_scale": 10.0}
 
 
 def compare_to_baselines(cfg, result: dict, run_dir: Path, minutes: float) -> None:
@@ -72,14 +76,17 @@ class DemoConfig:
     train: list[str] = field(default_factory=list)  # training overrides, after DEFAULTS (model=, seq=, ...)
 
 
+def demo_overrides(argv: list[str]) -> list[str]:
+    """The training overrides: DEFAULTS, then the FIXES the chosen model has, then what the user gave."""
+    overrides = with_defaults(DEFAULTS, argv)
+    net = compose_train(overrides).model.net
+    return with_defaults([f"model.net.{k}={v}" for k, v in FIXES.items() if k in net], overrides)
+
+
 @hydra_main("demo", schema=DemoConfig)
 def main(cfg: DemoConfig) -> int:
     argv = list(cfg.train)
-    overrides = with_defaults(DEFAULTS, argv)
-    if "control_activation" in compose_train(overrides).model.net:
-        # the dead-ReLU fix (docs/variants.md): with the authors' ReLU heads a unit that is off stays at -1,
-        # and the short demo would show control heads that never learnt
-        overrides = with_defaults([FIX], overrides)
+    overrides = demo_overrides(argv)
     started = time.time()
     cmd = [sys.executable, "-m", "seqdeepipc.train", *overrides]
     print("$", " ".join(cmd), flush=True)
