@@ -35,6 +35,7 @@ from seqdeepipc.closed_loop.infractions import check_penalties, class_name, coll
 from seqdeepipc.closed_loop.metrics import per_100m
 from seqdeepipc.closed_loop.scenario import dataclass_from_dict, with_camera_size
 from seqdeepipc.data import layout
+from seqdeepipc.errors import InputError
 from seqdeepipc.synthetic import GroundStrip, SyntheticConfig, World, generate
 from seqdeepipc.synthetic.scene import BUILDING, CAR, SIDEWALK, PrimitiveBuilder
 from seqdeepipc.synthetic.world import add_person
@@ -350,7 +351,7 @@ def test_cli_writes_files_into_the_run_folder_and_logs_to_the_training_run(artif
         "fresh.seed=0",
         "fresh.routes=1",
         "fresh.frames=24",
-        f"render_size=[{SIZE[0]},{SIZE[1]}]",
+        f"render_size={SIZE[1]}x{SIZE[0]}",  # H x W
         "episodes=2",
         f"out_dir={out}",
         f"logger.tracking_uri={artifact['uri']}",
@@ -414,3 +415,15 @@ def test_a_walkway_bin_labelled_ignore_is_named_and_counted_as_a_static_collisio
     assert class_name(IGNORE_ID) == "unlabelled"
     assert collision_kind(IGNORE_ID) == "collision_static"
     assert class_name(11) == "person"
+
+
+@pytest.mark.parametrize("given", ["32x64", "32×64", [32, 64]])
+def test_render_size_is_read_as_every_size_key_h_by_w(given):
+    from omegaconf import OmegaConf
+
+    from seqdeepipc.closed_loop.__main__ import render_size
+
+    assert render_size(OmegaConf.create({"render_size": given})) == (64, 32)  # the camera's (width, height)
+    assert render_size(OmegaConf.create({"render_size": None})) is None
+    with pytest.raises(InputError, match=r"render_size='64': expected a size H x W \(rows x columns\)"):
+        render_size(OmegaConf.create({"render_size": "64"}))

@@ -13,11 +13,20 @@ from seqdeepipc.closed_loop.episode import EpisodeConfig
 from seqdeepipc.closed_loop.policies import RuntimePolicy, make_policy
 from seqdeepipc.closed_loop.run import ClosedLoopRun, evaluate, log_to_mlflow
 from seqdeepipc.closed_loop.scenario import dataset_scenarios, fresh_scenarios, with_camera_size
+from seqdeepipc.config import parse_size
+
+
+def render_size(cfg: DictConfig) -> tuple[int, int] | None:
+    """``render_size`` (H x W, as every command's sizes) as the camera's (width, height); None: the dataset's."""
+    if cfg.get("render_size") is None:
+        return None
+    h, w = parse_size(cfg.render_size, "render_size")
+    return w, h
 
 
 def scenarios_from_config(cfg: DictConfig) -> tuple[list, dict]:
     """The routes to walk and a description of where they came from."""
-    size = None if cfg.get("render_size") is None else tuple(int(v) for v in cfg.render_size)
+    size = render_size(cfg)
     fresh = cfg.get("fresh") or {}
     if fresh.get("seed") is not None:
         from seqdeepipc.synthetic import SyntheticConfig
@@ -63,7 +72,7 @@ def main_from_config(cfg: DictConfig) -> ClosedLoopRun:
     episode_cfg = EpisodeConfig(**OmegaConf.to_container(cfg.episode, resolve=True))
     settings = {"policy": str(cfg.policy), "artifact": cfg.get("artifact"), "routes": str(cfg.routes),
                 "episodes": cfg.get("episodes"), "speed_input": str(cfg.speed_input), "world": world,
-                "render_size": None if cfg.get("render_size") is None else list(cfg.render_size)}  # fmt: skip
+                "render_size": None if render_size(cfg) is None else list(render_size(cfg))[::-1]}  # fmt: skip
     pictures = cfg.pictures
     run = evaluate(
         scenarios,

@@ -21,7 +21,7 @@ fresh:                    # without a dataset: build worlds from a seed as the g
   seed: null
   routes: 5
   frames: 160
-render_size: null         # [width, height] of the rendered camera; null = the dataset's camera
+render_size: null         # H x W of the rendered camera (e.g. 360x640 or [360,640]); null = the dataset's camera
 torch_threads: null       # torch.set_num_threads for the network (null = torch's default; 1 is often fastest for K frames of a small input)
 speed_input: gnss         # gnss: the runtime derives speed from the fixes, as in training; truth: the true speed
 episode:                  # seqdeepipc.closed_loop.EpisodeConfig
