@@ -179,7 +179,7 @@ endif
 # comparison.md and the demo run. One worker: uvicorn's extra workers died while starting on a loaded 2-core box.
 ui: $(STAMP)  ## the MLflow UI on the project's store, bound to 127.0.0.1 (PORT=5000); prints the direct links first
 	@mkdir -p logs/mlflow
-	@$(PY) -m seqdeepipc.study.ui_links tracking_uri=sqlite:///$(CURDIR)/logs/mlflow/mlflow.db port=$(PORT)
+	@$(PY) -m seqdeepipc.compare.ui_links tracking_uri=sqlite:///$(CURDIR)/logs/mlflow/mlflow.db port=$(PORT)
 	$(PY) -m mlflow ui --backend-store-uri sqlite:///$(CURDIR)/logs/mlflow/mlflow.db --host 127.0.0.1 --port $(PORT) --workers 1
 
 .PHONY: ui-check

@@ -17,8 +17,8 @@ from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
 from seqdeepipc.config import CONF_DIR
-from seqdeepipc.study import gpu_slots
-from seqdeepipc.study.gpu_slots import DEVICES_ENV, GpuSlots, device_list
+from seqdeepipc.sweeping import gpu_slots
+from seqdeepipc.sweeping.gpu_slots import DEVICES_ENV, GpuSlots, device_list
 from test_sweep import TINY, clean_env, run, tail
 
 
@@ -67,7 +67,7 @@ def test_launcher_config_runs_gpus_times_jobs_per_gpu_workers(no_gpu):
     assert launcher["n_jobs"] == 6
     assert default.hydra.launcher.n_jobs == 4  # 4 jobs per GPU by default
     callback = OmegaConf.to_container(cfg.hydra.callbacks.gpus)
-    assert callback == {"_target_": "seqdeepipc.study.gpu_slots.GpuSlots", "jobs_per_gpu": 3, "gpus": 2,
+    assert callback == {"_target_": "seqdeepipc.sweeping.gpu_slots.GpuSlots", "jobs_per_gpu": 3, "gpus": 2,
                         "threads_per_job": None}  # fmt: skip
     assert cfg.hydra.callbacks.sweep._target_ == "seqdeepipc.sweep.SweepCallback"  # beside the sweep's own
     with pytest.raises(Exception, match=r"jobs_per_gpu=0: expected a positive integer"):
@@ -76,7 +76,7 @@ def test_launcher_config_runs_gpus_times_jobs_per_gpu_workers(no_gpu):
 
 # A worker process: claim a slot, print it (or the error), hold it until its stdin closes.
 HOLD = (
-    "import sys; from pathlib import Path; from seqdeepipc.study.gpu_slots import claim_slot\n"
+    "import sys; from pathlib import Path; from seqdeepipc.sweeping.gpu_slots import claim_slot\n"
     "try:\n    print(claim_slot(Path(sys.argv[1]), 4, wait_s=float(sys.argv[2]), poll_s=0.05), flush=True)\n"
     "except RuntimeError as err:\n    print(err, flush=True)\n    sys.exit(3)\n"
     "sys.stdin.read()\n"
@@ -122,7 +122,7 @@ def test_a_job_sees_only_its_slots_gpu(tmp_path, monkeypatch, no_gpu, caplog):
     try:
         callback.on_multirun_start(OmegaConf.create({"trainer": {"devices": 1}}))
         assert callback.devices == ["4", "6"] and os.environ[DEVICES_ENV] == "4,6"
-        with caplog.at_level("INFO", logger="seqdeepipc.study.gpu_slots"):
+        with caplog.at_level("INFO", logger="seqdeepipc.sweeping.gpu_slots"):
             callback.on_job_start(job_config(tmp_path, 0))
             assert os.environ["CUDA_VISIBLE_DEVICES"] == "4"  # slot 0 -> the first GPU
             assert torch.get_num_threads() == 1

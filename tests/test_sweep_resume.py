@@ -28,8 +28,8 @@ from omegaconf import open_dict
 from seqdeepipc import sweep
 from seqdeepipc.config import CONF_DIR
 from seqdeepipc.nets import list_models
-from seqdeepipc.study import sweep_resume
-from seqdeepipc.study.sweep_resume import CellPlan, plan_resume
+from seqdeepipc.sweeping import resume as sweep_resume
+from seqdeepipc.sweeping.resume import CellPlan, plan_resume
 from test_sweep import clean_env, run, tail  # the subprocess helpers of the sweep tests
 
 REPO = Path(__file__).resolve().parents[1]

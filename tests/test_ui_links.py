@@ -1,4 +1,4 @@
-"""The MLflow UI links (seqdeepipc.training.ui_links; python -m seqdeepipc.study.ui_links prints them) and
+"""The MLflow UI links (seqdeepipc.training.ui_links; python -m seqdeepipc.compare.ui_links prints them) and
 what the runs table shows (dataset inputs), on a SQLite store in a temporary folder. The browser check of
 the same links is tests/test_ui_browser.py (slow)."""
 
@@ -155,7 +155,7 @@ def test_print_run_links_prints_the_links_and_survives_a_bad_run(store, capsys, 
 
 
 def test_cli_prints_the_links(store, capsys):
-    assert cli.run("study.ui_links", [f"tracking_uri={store['uri']}", "port=5002"]) == 0
+    assert cli.run("compare.ui_links", [f"tracking_uri={store['uri']}", "port=5002"]) == 0
     lines = capsys.readouterr().out.splitlines()
     assert lines[0] == "MLflow UI (http://127.0.0.1:5002):"
     assert lines[1].split() == [

@@ -8,8 +8,8 @@ runs ``python -m seqdeepipc.train -m <overrides>`` in this process with a unique
 two sweeps started in the same second get two folders) and builds the tables even when a job failed.
 Hydra skips ``on_multirun_end`` when any job fails; :func:`main` then runs the comparison itself, so a
 failing job never loses the others. ``make sweep`` calls this. ``resume=`` runs only what a sweep folder
-is missing (:mod:`seqdeepipc.study.sweep_resume`); ``jobs_per_gpu=`` / ``gpus=`` are short for
-``hydra.callbacks.gpus.jobs_per_gpu=`` / ``.gpus=`` of ``hydra/launcher=gpus`` (:mod:`seqdeepipc.study.gpu_slots`).
+is missing (:mod:`seqdeepipc.sweeping.resume`); ``jobs_per_gpu=`` / ``gpus=`` are short for
+``hydra.callbacks.gpus.jobs_per_gpu=`` / ``.gpus=`` of ``hydra/launcher=gpus`` (:mod:`seqdeepipc.sweeping.gpu_slots`).
 
 :class:`SweepCallback` (``conf/hydra/default.yaml``) does the rest for any launcher:
 
@@ -39,7 +39,7 @@ from hydra.core.hydra_config import HydraConfig
 from hydra.experimental.callback import Callback
 from omegaconf import DictConfig, OmegaConf
 
-from seqdeepipc.study.sweep_resume import write_spec
+from seqdeepipc.sweeping.resume import only_cells, prepare, read_spec, resume_argv, write_spec
 
 SWEEP_ID_ENV = "SEQDEEPIPC_SWEEP_ID"
 PARENT_ENV = "SEQDEEPIPC_PARENT_RUN_ID"
@@ -262,18 +262,16 @@ def check_gpu_options(argv: list[str]) -> None:
 def main(argv: list[str] | None = None) -> int:
     """``python -m seqdeepipc.train -m <argv>``, then the tables if a failed job made Hydra skip them;
     with ``resume=DIR``, the recorded multirun of that folder, restricted to what is missing."""
-    from seqdeepipc.study import sweep_resume
-
     resume, argv = split_args(list(sys.argv[1:] if argv is None else argv))
     if resume is None:
         check_gpu_options(argv)
         return run_multirun(argv)
     sweep_dir = Path(resume).resolve()
-    spec = sweep_resume.read_spec(sweep_dir)
-    check_gpu_options(sweep_resume.resume_argv(spec, argv, sweep_dir))
+    spec = read_spec(sweep_dir)
+    check_gpu_options(resume_argv(spec, argv, sweep_dir))
     os.close(lock_sweep(sweep_dir))  # refuse a sweep in progress before anything is moved
-    prepared = sweep_resume.prepare(sweep_dir, argv)
-    with sweep_resume.only_cells(prepared.plan, prepared.spec.base):
+    prepared = prepare(sweep_dir, argv)
+    with only_cells(prepared.plan, prepared.spec.base):
         return run_multirun(prepared.argv, prepared.env, cwd=prepared.spec.cwd)
 
 
@@ -281,8 +279,8 @@ def run_multirun(argv: list[str], env: dict[str, str | None] | None = None, cwd:
     """The multirun in this process (``env`` set, a None value unset, and ``cwd`` entered for its
     duration), then the tables if a failed job made Hydra skip them; returns the exit code."""
     from seqdeepipc import train
-    from seqdeepipc.study.gpu_slots import DEVICES_ENV
     from seqdeepipc.sweep import SweepCallback as Registered  # under `python -m` this file is also __main__
+    from seqdeepipc.sweeping.gpu_slots import DEVICES_ENV
 
     names = (SWEEP_ID_ENV, PARENT_ENV, DEVICES_ENV, *(env or {}))
     saved_env = {name: os.environ.get(name) for name in names}

@@ -33,8 +33,9 @@ values estimate a different quantity.
 
 One job per module: :mod:`.columns` (the tables' columns), :mod:`.cells` (the sweep's grid, its missing
 cells, the reference row), :mod:`.collect` (reading a sweep folder or MLflow), :mod:`.analysis` (summaries,
-intervals, tests), :mod:`.tables` (the files), :mod:`.parent_run` (logging them to the parent run) and
-:mod:`.command` (the command and its Hydra entry point, run by ``__main__``).
+intervals, tests), :mod:`.tables` (the files), :mod:`.parent_run` (logging them to the parent run),
+:mod:`.command` (the command and its Hydra entry point, run by ``__main__``) and :mod:`.ui_links`
+(``python -m seqdeepipc.compare.ui_links``: the MLflow UI's links to the runs and the comparison, ``make ui``).
 """
 
 from seqdeepipc.compare.analysis import SIGNIFICANT, Analysis, Comparison, analyse, summarize

@@ -1,3 +1,4 @@
-"""The comparison study's machinery: resuming a sweep, GPU slots for parallel jobs, a sweep's cells on other
-test sets and in the closed loop, the scene probe, and the command that prints links into the MLflow UI.
-The statistics are :mod:`seqdeepipc.compare.stats`."""
+"""Studies beyond the comparison's tables: a finished sweep's cells on other test sets
+(:mod:`.test_sets`) and in the closed loop (:mod:`.closed_loop_cells`), and the scene probe
+(:mod:`.scene_probe`). Running and resuming the sweep is :mod:`seqdeepipc.sweeping`; the tables and their
+statistics are :mod:`seqdeepipc.compare`."""

@@ -6,7 +6,7 @@ runs table; ``?workflowType=machine_learning`` in the page's URL selects the mod
 ``/artifacts/``, so the sweep's link opens its parent run on ``comparison/comparison.md``.
 
 :func:`links` gives the runs table of an experiment, its newest sweep's parent run and its newest demo run
-(``python -m seqdeepipc.study.ui_links`` prints them: ``make ui`` before it starts the server);
+(``python -m seqdeepipc.compare.ui_links`` prints them: ``make ui`` before it starts the server);
 :func:`print_run_links` the links of one run, printed by the ends of ``make sweep`` (the comparison) and
 ``make demo``.
 """

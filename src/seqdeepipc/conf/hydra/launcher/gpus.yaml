@@ -4,7 +4,7 @@
 #
 # hydra-joblib-launcher with one worker process per slot (gpus x jobs_per_gpu of them); each worker
 # claims a slot when it starts its first job and keeps it, and its jobs see only the slot's GPU
-# (CUDA_VISIBLE_DEVICES, set before the job touches CUDA; seqdeepipc/study/gpu_slots.py). gpus: null = every
+# (CUDA_VISIBLE_DEVICES, set before the job touches CUDA; seqdeepipc/sweeping/gpu_slots.py). gpus: null = every
 # GPU this process sees (CUDA_VISIBLE_DEVICES, else torch.cuda.device_count()). Each job trains on one
 # device (trainer.devices=1); DDP sweeps go through hydra/launcher=slurm.
 defaults:
@@ -16,7 +16,7 @@ launcher:
   timeout: null       # per job, null: none
 callbacks:
   gpus:
-    _target_: seqdeepipc.study.gpu_slots.GpuSlots
+    _target_: seqdeepipc.sweeping.gpu_slots.GpuSlots
     jobs_per_gpu: 4     # small nets at batch 5 leave an H100 mostly idle: 4 share it (docs/sweeps.md)
     gpus: null
     threads_per_job: null   # torch CPU threads per job; null = CPU cores / concurrent jobs

@@ -1,6 +1,6 @@
 """Print direct links into the MLflow UI that open on the runs, not on MLflow 3's GenAI pages.
 
-    python -m seqdeepipc.study.ui_links [tracking_uri=URI] [ui=http://127.0.0.1:5000] [port=5000] [experiment=NAME]
+    python -m seqdeepipc.compare.ui_links [tracking_uri=URI] [ui=http://127.0.0.1:5000] [port=5000] [experiment=NAME]
 
 prints the runs table of the experiment, the newest sweep's parent run and the newest demo run;
 ``make ui`` prints them before it starts the server. The links themselves: :mod:`seqdeepipc.training.ui_links`.
@@ -29,7 +29,7 @@ class LinksConfig:
     experiment: str = DEFAULT_EXPERIMENT  # the experiment whose runs table opens
 
 
-@hydra_main("study.ui_links", schema=LinksConfig)
+@hydra_main("compare.ui_links", schema=LinksConfig)
 def main(cfg: LinksConfig) -> None:
     uri = cfg.tracking_uri or default_tracking_uri()
     base = cfg.ui or ui_base(uri, cfg.port)
