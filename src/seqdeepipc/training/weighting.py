@@ -30,9 +30,13 @@ import torch
 from torch import Tensor, nn
 
 PAPER_GROUPS = {"percep": ["seg", "depth"], "waypoints": ["waypoints"], "control": ["control"]}
+# initial weights: a list aligned with the weight names, a dict name -> value, or None (ones)
+Weights = Sequence[float] | Mapping[str, float] | None
+# weight name -> member tasks (PAPER_GROUPS), or None: one weight per task
+Groups = Mapping[str, Sequence[str]] | None
 
 
-def resolve_groups(tasks: Sequence[str], groups: Mapping[str, Sequence[str]] | None) -> dict[str, list[str]]:
+def resolve_groups(tasks: Sequence[str], groups: Groups) -> dict[str, list[str]]:
     """Weight name -> member tasks. Members absent from ``tasks`` are dropped, then empty groups."""
     tasks = list(tasks)
     if not tasks:
@@ -65,12 +69,7 @@ class TaskWeighting(nn.Module):
 
     adaptive: bool = False
 
-    def __init__(
-        self,
-        tasks: Sequence[str],
-        init: Sequence[float] | Mapping[str, float] | None = None,
-        groups: Mapping[str, Sequence[str]] | None = None,
-    ) -> None:
+    def __init__(self, tasks: Sequence[str], init: Weights = None, groups: Groups = None) -> None:
         super().__init__()
         self.members = resolve_groups(tasks, groups)
         self.tasks: list[str] = list(self.members)
@@ -157,12 +156,7 @@ class TaskWeighting(nn.Module):
 class FixedWeights(TaskWeighting):
     """Constant weights, e.g. ``[1, 1, 1]`` (what the authors' MGN amounts to) or Huang's ``[2, 10, 1]``."""
 
-    def __init__(
-        self,
-        tasks: Sequence[str],
-        weights: Sequence[float] | Mapping[str, float] | None = None,
-        groups: Mapping[str, Sequence[str]] | None = None,
-    ) -> None:
+    def __init__(self, tasks: Sequence[str], weights: Weights = None, groups: Groups = None) -> None:
         super().__init__(tasks, weights, groups)
 
 
@@ -174,8 +168,8 @@ class AdaptiveWeighting(TaskWeighting):
     def __init__(
         self,
         tasks: Sequence[str],
-        init: Sequence[float] | Mapping[str, float] | None = None,
-        groups: Mapping[str, Sequence[str]] | None = None,
+        init: Weights = None,
+        groups: Groups = None,
         alpha: float = 1.5,
         lr: float = 1e-4,
     ) -> None:
@@ -292,22 +286,15 @@ class MGNAsCoded(AdaptiveWeighting):
     ``d total / d w_i = L_i`` (last batch): ``w_i <- w_i - lr L_i``, renormalised after the epoch.
 
     Args:
-        tasks, init, groups: see :class:`TaskWeighting`.
+        tasks, init, groups: see :class:`TaskWeighting` (init, groups, alpha and lr are keywords, passed on
+            to :class:`AdaptiveWeighting`).
         alpha: 1.5 as coded.
         lr: used when the caller passes no ``lr`` (the authors sync it to the model's lr every epoch).
         second_order_into_model: ``L_grad.backward()`` into the model as coded (True) or not at all.
     """
 
-    def __init__(
-        self,
-        tasks: Sequence[str],
-        init: Sequence[float] | Mapping[str, float] | None = None,
-        groups: Mapping[str, Sequence[str]] | None = None,
-        alpha: float = 1.5,
-        lr: float = 1e-4,
-        second_order_into_model: bool = True,
-    ) -> None:
-        super().__init__(tasks, init, groups, alpha, lr)
+    def __init__(self, tasks: Sequence[str], second_order_into_model: bool = True, **options) -> None:
+        super().__init__(tasks, **options)
         self.second_order_into_model = bool(second_order_into_model)
 
     def grad_loss(
@@ -356,7 +343,8 @@ class GradNorm(AdaptiveWeighting):
     renormalised after the epoch. The step happens on the last batch of each epoch like MGN.
 
     Args:
-        tasks, init, groups: see :class:`TaskWeighting`.
+        tasks, init, groups: see :class:`TaskWeighting` (init, groups and alpha are keywords, passed on to
+            :class:`AdaptiveWeighting`).
         alpha: GradNorm's asymmetry, 1.5.
         lr: SGD lr of the weights (0.1 in compact-perception).
         follow_model_lr: use the caller's (model) lr instead of ``lr``.
@@ -368,15 +356,13 @@ class GradNorm(AdaptiveWeighting):
     def __init__(
         self,
         tasks: Sequence[str],
-        init: Sequence[float] | Mapping[str, float] | None = None,
-        groups: Mapping[str, Sequence[str]] | None = None,
-        alpha: float = 1.5,
         lr: float = 0.1,
         follow_model_lr: bool = False,
         initial_loss: str = "epoch",
         min_weight: float = 1e-3,
+        **options,
     ) -> None:
-        super().__init__(tasks, init, groups, alpha, lr)
+        super().__init__(tasks, lr=lr, **options)
         if initial_loss not in ("epoch", "run"):
             raise ValueError(f"GradNorm: initial_loss must be 'epoch' or 'run', got {initial_loss!r}")
         self.follow_model_lr = bool(follow_model_lr)
