@@ -197,23 +197,21 @@ def test_corrupt_png_names_file(root, write_route):
         ds[0]
 
 
-def test_truncated_png_names_file(root, write_route):
+@pytest.mark.parametrize(
+    "file, keep, message",
+    [
+        (layout.seg_file, 40, r"map/00005\.png: seg: cannot decode"),
+        (layout.cloud_file, 150, r"cld_interp/00005\.npy: cloud: cannot read as \.npy"),
+    ],
+    ids=["png", "npy"],
+)
+def test_truncated_file_is_named(root, write_route, file, keep, message):
     def truncate(d):
-        p = layout.seg_file(d, "00005")
-        p.write_bytes(p.read_bytes()[:40])
+        p = file(d, "00005")
+        p.write_bytes(p.read_bytes()[:keep])
 
     ds = _broken(root, write_route, truncate)
-    with pytest.raises(ValueError, match=r"map/00005\.png: seg: cannot decode"):
-        ds[0]
-
-
-def test_truncated_npy_names_file(root, write_route):
-    def truncate(d):
-        p = layout.cloud_file(d, "00005")
-        p.write_bytes(p.read_bytes()[:150])
-
-    ds = _broken(root, write_route, truncate)
-    with pytest.raises(ValueError, match=r"cld_interp/00005\.npy: cloud: cannot read as \.npy"):
+    with pytest.raises(ValueError, match=message):
         ds[0]
 
 
