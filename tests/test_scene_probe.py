@@ -118,7 +118,11 @@ def test_the_encoder_rungs_pool_the_f8_map_and_keep_every_cell():
 @pytest.mark.parametrize(
     ("rungs", "encoder", "message"),
     [
-        (("lane", "nope"), "", "scene probe: rungs=nope: expected some of encoder, encoder_cells, seg"),
+        (
+            ("lane", "nope"),
+            "",
+            "scene probe: rungs=nope: expected some of encoder, encoder_cells, encoder_lane, seg",
+        ),
         (
             ("encoder_cells",),
             "",
@@ -132,3 +136,23 @@ def test_run_refuses_unknown_rungs_and_encoder_rungs_without_weights(rungs, enco
 
     with pytest.raises(InputError, match=message.replace("(", r"\(")):
         run([], encoder, rungs)
+
+
+def test_decode_lane_fits_on_training_rows_and_scores_r2_on_the_test_rows():
+    from seqdeepipc.study.scene_probe import decode_lane
+
+    rng = np.random.default_rng(1)
+    mix = rng.normal(size=(2 * len(LANE_AHEAD_M), 30))
+    cells, scene = {}, {}
+    for split, n in (("train", 200), ("test", 50)):
+        for i in range(n):
+            lane = rng.normal(size=2 * len(LANE_AHEAD_M))
+            key = (split, "r", f"{i:06d}")
+            cells[key] = lane @ mix + 0.01 * rng.normal(size=30)  # the lane, mixed linearly into 30 features
+            scene[key] = np.concatenate([lane, rng.normal(size=4)])  # + obstacle columns the read ignores
+    decoded, r2 = decode_lane(cells, scene)
+    assert r2 > 0.99
+    key = ("test", "r", "000003")
+    np.testing.assert_allclose(decoded[key], scene[key][LANE_COLUMNS], atol=0.05)
+    noise = {k: rng.normal(size=30) for k in cells}  # features that hold no lane: R^2 near 0 or below
+    assert decode_lane(noise, scene)[1] < 0.1

@@ -9,7 +9,9 @@ what a network has to learn to what a perfect perception would give:
   current frame, average-pooled as the fusion pools them, reduced to ENCODER_PCA components (fitted on
   the training frames) — what pretrained perception hands the driving heads; and the same f8 features
   kept at every cell of the map (2 x 4 at 64 x 128), reduced the same way — what a fusion that keeps
-  position (``fusion_pool=flatten``) would be handed;
+  position (``fusion_pool=flatten``) would be handed; and the lane ahead as a linear read of those
+  cells gives it (ridge regression fitted on the training frames against the lane truth; its test R^2
+  is printed): whether the features hold the lane at all, for a reader that looks for it;
 - the segmentation: the current frame's labelled classes as fractions of SEG_CELLS image cells (a
   perfect segmenter, read coarsely);
 - its BEV: the labelled classes splatted by the models' BEV projector (the paper grid, H x W cells) and
@@ -58,13 +60,15 @@ TREE_KEYS = ("route_points", "speed", "command", "waypoints", "control", "meta")
 RUNGS = {
     "encoder": f"+ the frozen encoder's pooled features (PCA {ENCODER_PCA})",
     "encoder_cells": f"+ the frozen encoder's features at every f8 cell (PCA {ENCODER_PCA})",
+    "encoder_lane": "+ the lane ahead read linearly from the frozen encoder's f8 cells (ridge)",
     "seg": f"+ the segmentation ({SEG_CELLS[0]}x{SEG_CELLS[1]} image cells, labels)",
     "bev": f"+ its BEV ({BEV_CELLS[0]}x{BEV_CELLS[1]} cells, labels)",
     "lane": "+ the lane ahead (truth)",
     "obstacles": "+ the obstacles in view (truth)",
     "scene": "+ the scene: lane and obstacles (truth)",
 }
-ENCODER_RUNGS = ("encoder", "encoder_cells")
+ENCODER_RUNGS = ("encoder", "encoder_cells", "encoder_lane")
+RIDGE_ALPHAS = tuple(10.0**e for e in range(-1, 5))  # RidgeCV's choices (leave-one-out on the training rows)
 
 
 def frame_features(scene, frame, hfov_deg: float) -> np.ndarray:
@@ -175,6 +179,21 @@ def reduce_encoder(table: dict) -> dict:
     return dict(zip(keys, pca.transform(x)))
 
 
+def decode_lane(cells: dict, scene: dict) -> tuple[dict, float]:
+    """The lane ahead predicted from ``cells`` (frame key -> features) by a ridge regression fitted on
+    the training rows against ``scene``'s lane truth; and its R^2 on the test rows."""
+    from sklearn.linear_model import RidgeCV
+    from sklearn.pipeline import make_pipeline
+    from sklearn.preprocessing import StandardScaler
+
+    keys = list(cells)
+    x = np.stack([cells[k] for k in keys]).astype(np.float32)
+    y = np.stack([scene[k][LANE_COLUMNS] for k in keys])
+    train = np.array([k[0] == "train" for k in keys])
+    ridge = make_pipeline(StandardScaler(), RidgeCV(alphas=RIDGE_ALPHAS)).fit(x[train], y[train])
+    return dict(zip(keys, ridge.predict(x))), float(ridge.score(x[~train], y[~train]))
+
+
 def run(overrides: list[str], encoder: str = "", only: tuple[str, ...] = ()) -> dict[str, dict[str, float]]:
     """Test wp_mae / ctrl_mae of the no-camera trees and of each rung's trees (row title -> scores);
     ``only``: the RUNGS keys to run (all by default; the encoder rungs need ``encoder``)."""
@@ -199,9 +218,18 @@ def run(overrides: list[str], encoder: str = "", only: tuple[str, ...] = ()) -> 
     scene = scene_table(cfg.data.root)
     net = instantiate(cfg.model.net) if encoder else None
     images, windows = read_windows(loaders, ImageRungs(cfg.data.input_size, net))
+
+    def decoded_lane(cells: dict, truth: dict) -> dict:
+        table, r2 = decode_lane(cells, truth)
+        print(
+            f"scene probe: the lane read linearly from the encoder's f8 cells, test R^2 {r2:.3f}", flush=True
+        )
+        return table
+
     features = {
         "encoder": lambda: lookup(reduce_encoder(images["encoder"])),
         "encoder_cells": lambda: lookup(reduce_encoder(images["encoder_cells"])),
+        "encoder_lane": lambda: lookup(decoded_lane(images["encoder_cells"], scene)),
         "seg": lambda: lookup(images["seg"]),
         "bev": lambda: lookup(images["bev"]),
         "lane": lambda: lookup(scene, LANE_COLUMNS),
