@@ -66,19 +66,15 @@ def small_net(model: str, **options):
     return build_net(model, **extra, **options).eval()
 
 
+def input_spec(seq_len: int) -> dict:
+    """The input spec of a test network's source: K, the frame gaps, the input size, the control."""
+    gaps = {"seq_gap": 3, "wp_gap": 5, "n_waypoints": 5, "bearing_gap": 5}
+    return {"seq_len": seq_len, **gaps, "input_size": [H, W], "control_dim": 3}
+
+
 def write_checkpoint(net, path: Path, seq_len: int, run_id=None, tracking_uri=None, data=None) -> Path:
     """A training checkpoint as ``NavModule.on_save_checkpoint`` + ``train.py`` write it."""
-    spec = {
-        "seq_len": seq_len,
-        "seq_gap": 3,
-        "wp_gap": 5,
-        "n_waypoints": 5,
-        "bearing_gap": 5,
-        "input_size": [H, W],
-        "control_dim": 3,
-        "channel_order": "rgb",
-        "rgb_dtype": "uint8 0..255",
-    }
+    spec = {**input_spec(seq_len), "channel_order": "rgb", "rgb_dtype": "uint8 0..255"}
     data = (
         data
         if data is not None
@@ -154,21 +150,12 @@ def exported(model: str, root: Path) -> Exported:
                 note = folder / "in-memory.txt"
                 if not done:
                     note.write_text(f"untrained {model} built by tests/test_export.py\n")
-                spec = {
-                    "seq_len": EXPORT_K[model],
-                    "seq_gap": 3,
-                    "wp_gap": 5,
-                    "n_waypoints": 5,
-                    "bearing_gap": 5,
-                    "input_size": [H, W],
-                    "control_dim": 3,
-                }
                 source = ex.Source(
                     net=small_net(model),
                     path=note,
                     kind="test",
                     variant="paper",
-                    input_spec=spec,
+                    input_spec=input_spec(EXPORT_K[model]),
                     frame_rate_hz=RATE_HZ,
                     data=dict(ex.DATA_DEFAULTS),
                     protocol={k: PAPER_PROTOCOL[k] for k in ex.PROTOCOL_KEYS},
