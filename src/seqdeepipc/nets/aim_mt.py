@@ -106,15 +106,10 @@ class AimMT(DrivingNet):
         ``command`` unused)."""
         if len(frames) == 0:
             raise ValueError(self.name + ": decide needs at least one encoded frame")
-        if route_points.dim() != 3 or route_points.shape[1] != 2 or route_points.shape[2] != 2:
-            raise ValueError(
-                self.name + ": route_points must be B x 2 x 2, got " + str(list(route_points.shape))
-            )
         hidden = self.neck(sum_frames(frames, "rgb_features"))
+        self.check_route_inputs(route_points, speed, hidden.shape[0])
         context = torch.cat([route_points[:, 0], route_points[:, 1]], dim=1)
         if self.speed_input:
-            if speed.dim() != 2 or speed.shape[0] != context.shape[0] or speed.shape[1] != 1:
-                raise ValueError(self.name + ": speed must be B x 1, got " + str(list(speed.shape)))
             context = torch.cat([context, speed.to(context.dtype)], dim=1)
         waypoints, _ = self.planner(hidden, context)
         return {

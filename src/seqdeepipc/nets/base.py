@@ -68,6 +68,18 @@ class DrivingNet(nn.Module):
                 + str(list(rgb.shape[2:]))
             )
 
+    def check_route_inputs(self, route_points: Tensor, speed: Tensor, b: int) -> None:
+        """The route inputs of a batch of ``b``: ``route_points`` B x 2 x 2 and, when the net reads one,
+        ``speed`` B x ``speed_dim``."""
+        if list(route_points.shape) != [b, 2, 2]:
+            raise ValueError(
+                self.name + ": route_points must be B x 2 x 2, got " + str(list(route_points.shape))
+            )
+        if self.speed_dim > 0 and list(speed.shape) != [b, self.speed_dim]:
+            raise ValueError(
+                self.name + ": speed must be B x " + str(self.speed_dim) + ", got " + str(list(speed.shape))
+            )
+
     def rgbd(self, x: Tensor, depth: Tensor) -> Tensor:
         """``cat[x, depth]`` for an early-fusion stem: ``depth`` one B x 1 x H x W frame like ``x``, NaN
         holes read as 0 (the authors' Huang et al. loader)."""

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 from collections import OrderedDict
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -85,21 +85,30 @@ class AuthorsLayout:
         """The builder options: the authors' variant, then this layout's own."""
         return {**variant_options(self.net, "authors"), **self.own_options}
 
+    def paper_cmd4(self, trainable_params: int, source: str) -> AuthorsLayout:
+        """This layout with command heads of 4 outputs (lx, ly, rx, ry), as the paper's Table 2 counts them:
+        ``<name>__paper_cmd4``."""
+        options = {**self.own_options, "control_dim": 4}
+        name = f"{self.name}__paper_cmd4"
+        return replace(self, name=name, own_options=options, trainable_params=trainable_params, source=source)
+
 
 _layout = AuthorsLayout
+_RB15_LAYOUT = _layout(
+    "seq_deepipc_rb15", "seq_deepipc", {"control_dim": 3}, _RB15, 12_290_648,
+    "oskarnatan/Seq-DeepIPC 5680f89 seqdeepipc/model.py rb15",
+)  # fmt: skip
+_HUANG_LAYOUT = _layout(
+    "huang", "huang", {"control_dim": 3}, _HUANG, 74_953_309,
+    "oskarnatan/Seq-DeepIPC 5680f89 huang/model.py huang",
+)  # fmt: skip
 
 
 LAYOUTS: dict[str, AuthorsLayout] = {
     spec.name: spec
     for spec in (
-        _layout(
-            "seq_deepipc_rb15", "seq_deepipc", {"control_dim": 3}, _RB15, 12_290_648,
-            "oskarnatan/Seq-DeepIPC 5680f89 seqdeepipc/model.py rb15",
-        ),
-        _layout(
-            "seq_deepipc_rb15__paper_cmd4", "seq_deepipc", {"control_dim": 4}, _RB15, 12_291_227,
-            "rb15 with 3 x Linear(192 -> 4) heads (Table 2's count)",
-        ),
+        _RB15_LAYOUT,
+        _RB15_LAYOUT.paper_cmd4(12_291_227, "rb15 with 3 x Linear(192 -> 4) heads (Table 2's count)"),
         _layout(
             "deepipc_xr14", "deepipc", {"preset": "xr14", "bev_grid": "xr14"},
             _XR14_BODY + (("controller.", "control_heads.branches.0."),), 20_983_128,
@@ -116,14 +125,8 @@ LAYOUTS: dict[str, AuthorsLayout] = {
             "aim_mt", "aim_mt", {"n_waypoints": 5}, _AIM_MT, 27_967_063,
             "oskarnatan/Seq-DeepIPC 5680f89 aim_mt/model.py aim_mt",
         ),
-        _layout(
-            "huang", "huang", {"control_dim": 3}, _HUANG, 74_953_309,
-            "oskarnatan/Seq-DeepIPC 5680f89 huang/model.py huang",
-        ),
-        _layout(
-            "huang__paper_cmd4", "huang", {"control_dim": 4}, _HUANG, 74_953_360,
-            "huang with Linear(16 -> 4) last layers (Table 2's count)",
-        ),
+        _HUANG_LAYOUT,
+        _HUANG_LAYOUT.paper_cmd4(74_953_360, "huang with Linear(16 -> 4) last layers (Table 2's count)"),
     )
 }  # fmt: skip
 

@@ -105,13 +105,7 @@ class Huang(DrivingNet):
             raise ValueError(self.name + ": decide needs at least one encoded frame")
         latent = torch.flatten(self.pool(sum_frames(frames, "rgb_features")), 1)
         if self.gnss_input:
-            b = latent.shape[0]
-            if list(route_points.shape) != [b, 2, 2]:
-                raise ValueError(
-                    self.name + ": route_points must be B x 2 x 2, got " + str(list(route_points.shape))
-                )
-            if list(speed.shape) != [b, 1]:
-                raise ValueError(self.name + ": speed must be B x 1, got " + str(list(speed.shape)))
+            self.check_route_inputs(route_points, speed, latent.shape[0])
             gnss = torch.cat([route_points[:, 0], route_points[:, 1], speed], dim=1)
             latent = torch.cat([latent, gnss.to(latent.dtype)], dim=1)
         control = self.control_denorm(self.control_heads(latent, command))
