@@ -65,6 +65,24 @@ def window_clips(route: np.ndarray, start: np.ndarray, seq_gap: int, length: int
     return clips
 
 
+class EpochShuffleSampler(Sampler[int]):
+    """A permutation of ``range(n)`` drawn from ``seed + epoch``: the same order for the same pair."""
+
+    def __init__(self, n: int, seed: int = 0) -> None:
+        self.n = int(n)
+        self.seed = int(seed)
+        self.epoch = 0
+
+    def set_epoch(self, epoch: int) -> None:
+        self.epoch = int(epoch)
+
+    def __len__(self) -> int:
+        return self.n
+
+    def __iter__(self) -> Iterator[int]:
+        return iter(epoch_permutation(self.n, self.seed, self.epoch))
+
+
 class ClipBatchSampler(Sampler[list[int]]):
     """Batches of ``batch_size`` windows made of whole clips (see the module docstring).
 
@@ -85,21 +103,19 @@ class ClipBatchSampler(Sampler[list[int]]):
         self.clips = [list(c) for c in clips]
         self.n_windows = sum(len(c) for c in self.clips)
         self.batch_size = int(batch_size)
-        self.seed = int(seed)
         self.drop_last = bool(drop_last)
         self.shuffle = bool(shuffle)
-        self.epoch = 0
+        self.clip_order = EpochShuffleSampler(len(self.clips), seed)  # the shuffled clips' order
 
     def set_epoch(self, epoch: int) -> None:
-        self.epoch = int(epoch)
+        self.clip_order.set_epoch(epoch)
 
     def __len__(self) -> int:
         full, rest = divmod(self.n_windows, self.batch_size)
         return full + (1 if rest and not self.drop_last else 0)
 
     def __iter__(self) -> Iterator[list[int]]:
-        n = len(self.clips)
-        order = epoch_permutation(n, self.seed, self.epoch) if self.shuffle else range(n)
+        order = self.clip_order if self.shuffle else range(len(self.clips))
         windows = [w for c in order for w in self.clips[c]]
         for b in range(len(self)):
             yield windows[b * self.batch_size : (b + 1) * self.batch_size]

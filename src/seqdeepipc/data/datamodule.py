@@ -15,17 +15,16 @@ from __future__ import annotations
 import hashlib
 import json
 import random
-from collections.abc import Iterator
 from pathlib import Path
 from typing import Any, Literal
 
 import lightning as L
 import numpy as np
 import torch
-from torch.utils.data import DataLoader, Sampler
+from torch.utils.data import DataLoader
 
 from seqdeepipc.data import layout
-from seqdeepipc.data.clips import ClipBatchSampler, collate_clips, epoch_permutation, window_clips
+from seqdeepipc.data.clips import ClipBatchSampler, EpochShuffleSampler, collate_clips, window_clips
 from seqdeepipc.data.pack import ensure_packed, route_folders
 from seqdeepipc.data.packed import (
     FLOAT_DTYPES,
@@ -41,24 +40,6 @@ from seqdeepipc.errors import InputError
 from seqdeepipc.navigation import geo
 
 CACHE_MODES = ("packed", "none")
-
-
-class EpochShuffleSampler(Sampler[int]):
-    """A permutation of ``range(n)`` drawn from ``seed + epoch``: the same order for the same pair."""
-
-    def __init__(self, n: int, seed: int = 0) -> None:
-        self.n = int(n)
-        self.seed = int(seed)
-        self.epoch = 0
-
-    def set_epoch(self, epoch: int) -> None:
-        self.epoch = int(epoch)
-
-    def __len__(self) -> int:
-        return self.n
-
-    def __iter__(self) -> Iterator[int]:
-        return iter(epoch_permutation(self.n, self.seed, self.epoch))
 
 
 def seed_worker(worker_id: int) -> None:

@@ -4,8 +4,9 @@ A :class:`Route` is what the window index is built from. Loading collects every 
 route (file, field, expected form) and raises them together as a :class:`DataError`, so a user fixes
 a dataset in one pass instead of one traceback at a time.
 
-The per-frame targets (GNSS bearing, speed, route points, command) are derived here from the meta
-arrays with :mod:`seqdeepipc.navigation.geo`; the sampling of windows lives in :mod:`seqdeepipc.data.windows`.
+A route gives its GNSS bearing and speed (:mod:`seqdeepipc.navigation.geo` on the meta arrays); the
+per-frame targets under a window's sampling (route points, command: ``WindowParams.targets``) and the
+sampling of windows live in :mod:`seqdeepipc.data.windows`.
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ import numpy as np
 
 from seqdeepipc.data import layout
 from seqdeepipc.navigation import geo
+from seqdeepipc.navigation.frames import check_cloud
 
 SEG_VALID_IDS = tuple(range(19)) + (layout.IGNORE_ID,)  # Cityscapes trainIds 0..18 and 255 = ignore
 QUATERNION_NORM_TOL = 1e-3
@@ -133,14 +135,7 @@ def read_cloud(
     """
     path = Path(path)
     arr = open_cloud(path)
-    if arr.ndim != 3 or arr.shape[2] < 3 or arr.dtype.kind != "f":
-        raise ValueError(
-            f"{path}: cloud: expected an H x W x 3 float array (XYZ), got dtype {arr.dtype} shape {arr.shape}"
-        )
-    if expected_hw is not None and tuple(arr.shape[:2]) != tuple(expected_hw):
-        raise ValueError(
-            f"{path}: cloud: shape {arr.shape}; expected {tuple(expected_hw)} x 3 like the frame's rgb image"
-        )
+    check_cloud(arr, path, expected_hw)
     try:
         if rows is not None and cols is not None:
             out = arr[np.asarray(rows)][:, np.asarray(cols), :3]
@@ -233,20 +228,6 @@ def check_stems(route_dir: Path, stems: list[str]) -> list[Problem]:
 # ---------------------------------------------------------------------------------------------
 
 
-@dataclass(frozen=True)
-class FrameTargets:
-    """Per-frame quantities derived from the meta arrays (all length N = frames of the route).
-
-    ``route_points`` is N x 2 x 2 (rp1, rp2) in the local frame; frames before the tracker's start
-    frame are NaN and their ``command`` is -1 (never part of a window).
-    """
-
-    bearing: np.ndarray  # radians, clockwise from north (geo "paper" convention)
-    speed: np.ndarray
-    route_points: np.ndarray
-    command: np.ndarray
-
-
 @dataclass(frozen=True, eq=False)  # arrays inside: identity, not element-wise equality
 class Route:
     """One route folder, validated. Arrays are float64, one row per frame in ``stems`` order."""
@@ -318,44 +299,6 @@ class Route:
         if self.n_frames <= gap:
             return np.zeros(self.n_frames)
         return geo.speed_from_fixes(self.latlon[:, 0], self.latlon[:, 1], gap, frame_rate_hz, constants, unit)
-
-    def targets(
-        self,
-        bearing_gap: int = geo.GO2_GAP_BEARING,
-        frame_rate_hz: float = geo.GO2_FRAME_RATE_HZ,
-        speed_unit: str = "mps",
-        geo_constants: str = "wgs84",
-        rp_close: float = geo.GO2_RP_CLOSE_M,
-        tau1: float = geo.GO2_TAU1_M,
-        tau2: float = geo.GO2_TAU2_M,
-        command_priority: str = "left_first",
-        bearing_hold: bool = True,
-        track_from: int = 0,
-    ) -> FrameTargets:
-        """Bearing, speed, route points and command of every frame.
-
-        The route tracker is stateful: it walks the frames in order from ``track_from`` on (the
-        authors start it at the first window's current frame; from frame 0 the robot's view online).
-        """
-        bearing = self.bearing(bearing_gap, bearing_hold, geo_constants)
-        speed = self.speed(bearing_gap, frame_rate_hz, speed_unit, geo_constants)
-        rp = np.full((self.n_frames, 2, 2), np.nan)
-        command = np.full(self.n_frames, -1, dtype=np.int64)
-        start = max(0, int(track_from))
-        if start < self.n_frames:
-            rp[start:] = geo.route_points_along(
-                self.latlon[start:, 0],
-                self.latlon[start:, 1],
-                bearing[start:],
-                self.rp_lats,
-                self.rp_lons,
-                rp_close,
-                geo_constants,
-            )
-            command[start:] = geo.infer_command(
-                rp[start:, 0, 0], rp[start:, 1, 0], tau1, tau2, command_priority
-            )
-        return FrameTargets(bearing, speed, rp, command)
 
 
 def _file_names(d: Path) -> set[str]:

@@ -73,6 +73,20 @@ def window_starts(
 
 
 @dataclass(frozen=True)
+class FrameTargets:
+    """Per-frame quantities derived from a route's meta arrays (all length N = frames of the route).
+
+    ``route_points`` is N x 2 x 2 (rp1, rp2) in the local frame; frames before the tracker's start
+    frame are NaN and their ``command`` is -1 (never part of a window).
+    """
+
+    bearing: np.ndarray  # radians, clockwise from north (geo "paper" convention)
+    speed: np.ndarray
+    route_points: np.ndarray
+    command: np.ndarray
+
+
+@dataclass(frozen=True)
 class WindowParams:
     """Everything that decides which windows exist and their targets (the cache key)."""
 
@@ -133,6 +147,28 @@ class WindowParams:
     def track_from(self) -> int:
         """First frame the route tracker sees: 0, or the first window's current frame (authors)."""
         return 0 if self.rp_track_from == "route_start" else self.current_frame(self.bearing_gap)
+
+    def targets(self, route: Route) -> FrameTargets:
+        """Bearing, speed, route points and command of every frame of ``route``.
+
+        The route tracker is stateful: it walks the frames in order from :meth:`track_from` on (the
+        authors start it at the first window's current frame; from frame 0 the robot's view online).
+        """
+        bearing = route.bearing(self.bearing_gap, self.bearing_hold, self.geo_constants)
+        speed = route.speed(self.bearing_gap, self.frame_rate_hz, self.speed_unit, self.geo_constants)
+        n = route.n_frames
+        rp = np.full((n, 2, 2), np.nan)
+        command = np.full(n, -1, dtype=np.int64)
+        start = self.track_from()
+        if start < n:
+            lat, lon = route.latlon[start:, 0], route.latlon[start:, 1]
+            rp[start:] = geo.route_points_along(
+                lat, lon, bearing[start:], route.rp_lats, route.rp_lons, self.rp_close, self.geo_constants
+            )
+            command[start:] = geo.infer_command(
+                rp[start:, 0, 0], rp[start:, 1, 0], self.tau1, self.tau2, self.command_priority
+            )
+        return FrameTargets(bearing, speed, rp, command)
 
     def digest(self) -> str:
         blob = json.dumps(asdict(self), sort_keys=True, default=float)
@@ -213,18 +249,7 @@ def build_index(routes: list[Route], params: WindowParams) -> WindowIndex:
         if starts.size == 0:
             skipped.append((route.name, route.n_frames))
             continue
-        t = route.targets(
-            bearing_gap=params.bearing_gap,
-            frame_rate_hz=params.frame_rate_hz,
-            speed_unit=params.speed_unit,
-            geo_constants=params.geo_constants,
-            rp_close=params.rp_close,
-            tau1=params.tau1,
-            tau2=params.tau2,
-            command_priority=params.command_priority,
-            bearing_hold=params.bearing_hold,
-            track_from=params.track_from(),
-        )
+        t = params.targets(route)
         current = starts + (params.seq_len - 1) * params.seq_gap
         offsets = params.wp_gap * np.arange(1, params.n_waypoints + 1)
         yaw = route.yaw

@@ -43,6 +43,19 @@ def resize_nearest(img: np.ndarray, size_hw: tuple[int, int]) -> np.ndarray:
     return img[nearest_indices(img.shape[0], h)][:, nearest_indices(img.shape[1], w)]
 
 
+def check_cloud(cloud: np.ndarray, path: object, expected_hw: tuple[int, int] | None = None) -> None:
+    """Refuse a stored cloud (read from ``path``, which the message names) that is not an H x W x 3 (or
+    more channels) float array, or whose H x W is not ``expected_hw``, the frame's image size."""
+    if cloud.ndim != 3 or cloud.shape[2] < 3 or cloud.dtype.kind != "f":
+        raise ValueError(
+            f"{path}: cloud: expected an H x W x 3 float array (XYZ), got dtype {cloud.dtype} shape {cloud.shape}"
+        )
+    if expected_hw is not None and tuple(cloud.shape[:2]) != tuple(expected_hw):
+        raise ValueError(
+            f"{path}: cloud: shape {cloud.shape}; expected {tuple(expected_hw)} x 3 like the frame's rgb image"
+        )
+
+
 def cloud_to_points_depth(
     cloud: np.ndarray, invalid_points: str = "nan", depth_range_m: float = DEPTH_RANGE_M
 ) -> tuple[np.ndarray, np.ndarray]:

@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from seqdeepipc.navigation.frames import check_cloud
 from seqdeepipc.runtime.files import read_rgb, read_yaml_file
 
 METADATA_FILE = "dataset.yml"
@@ -96,14 +97,7 @@ class RecordedRoute:
             raise ValueError(
                 f"{path}: cloud: cannot read as .npy ({e}); expected an H x W x 3 float array"
             ) from None
-        if arr.ndim != 3 or arr.shape[2] < 3 or arr.dtype.kind != "f":
-            raise ValueError(
-                f"{path}: cloud: expected an H x W x 3 float array (XYZ), got dtype {arr.dtype} shape {arr.shape}"
-            )
-        if expected_hw is not None and tuple(arr.shape[:2]) != tuple(expected_hw):
-            raise ValueError(
-                f"{path}: cloud: shape {arr.shape}; expected {tuple(expected_hw)} x 3 like the rgb"
-            )
+        check_cloud(arr, path, expected_hw)
         return np.ascontiguousarray(arr[:, :, :3], dtype=np.float32)
 
 
