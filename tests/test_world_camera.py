@@ -15,25 +15,30 @@ from seqdeepipc.data import layout
 from seqdeepipc.data.check import route_geometry
 from seqdeepipc.data.route import Route
 from seqdeepipc.navigation import geo
-from seqdeepipc.synthetic import (
-    CameraConfig,
-    Footprint,
-    Go2Kinematics,
-    RoutePath,
-    SyntheticConfig,
-    Teleoperator,
-    World,
-    generate,
-    make_route_scene,
-    simulate,
-)
+from seqdeepipc.synthetic.camera import CameraConfig
 from seqdeepipc.synthetic.campus import CampusConfig
 from seqdeepipc.synthetic.realism import CloseOccluders, CloseOcclusion, RealismConfig, parse_overrides
-from seqdeepipc.synthetic.robot import start_state
-from seqdeepipc.synthetic.routes import RouteConfig, make_route, map_route_points
-from seqdeepipc.synthetic.scene import BICYCLE, PERSON, POLE, ROAD, SIDEWALK, TERRAIN, PrimitiveBuilder
-from seqdeepipc.synthetic.world import Crowd, CrowdConfig, Walker, add_person
-from seqdeepipc.synthetic.writer import GENERATOR_VERSION, route_points
+from seqdeepipc.synthetic.robot import Go2Kinematics, Teleoperator, start_state
+from seqdeepipc.synthetic.routes import RouteConfig, RoutePath, make_route, map_route_points
+from seqdeepipc.synthetic.scene import (
+    BICYCLE,
+    PERSON,
+    POLE,
+    ROAD,
+    SIDEWALK,
+    TERRAIN,
+    Footprint,
+    PrimitiveBuilder,
+)
+from seqdeepipc.synthetic.world import Crowd, CrowdConfig, Walker, World, add_person
+from seqdeepipc.synthetic.writer import (
+    GENERATOR_VERSION,
+    SyntheticConfig,
+    generate,
+    make_route_scene,
+    route_points,
+    simulate,
+)
 
 CFG = SyntheticConfig()
 FRAMES = 200

@@ -37,9 +37,8 @@ from seqdeepipc.closed_loop.scenario import Scenario
 from seqdeepipc.data import layout
 from seqdeepipc.errors import InputError
 from seqdeepipc.synthetic import Footprint, Gait, Go2Kinematics, mounted_camera_pose
-from seqdeepipc.synthetic.realism import ExposureWander, RealismConfig, SensorRealism, effect_streams
+from seqdeepipc.synthetic.realism import ExposureWander, RealismConfig, SensorRealism
 from seqdeepipc.synthetic.robot import start_state
-from seqdeepipc.synthetic.sensors import GnssModel
 from seqdeepipc.synthetic.world import Crowd
 
 OUTCOMES = ("goal", "timeout", "collision", "off_walkable", "off_route")
@@ -191,15 +190,7 @@ def run_episode(
     realism_seed = np.random.SeedSequence(
         [int(seed), layout.SPLITS.index(scenario.split), int(scenario.index), int(repeat), _STREAM_TAG, 1]
     )
-    gnss = GnssModel(
-        syn.gnss,
-        streams["gnss"],
-        scenario.plane,
-        world.tall_buildings(syn.gnss.multipath_min_height_m),
-        syn.realism.gnss_float,
-        syn.realism.gnss_outage,
-        effect_streams(realism_seed)["gnss_outage"],
-    )
+    gnss = syn.gnss_model(streams["gnss"], scenario.plane, world, realism_seed)
     crowd = Crowd(world.walkers, syn.crowd)
     area = WalkableArea(world, scenario.bounds, cfg.walkable_ground)
     state = start_state(route)

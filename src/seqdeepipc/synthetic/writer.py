@@ -20,20 +20,11 @@ import cv2
 import numpy as np
 
 from seqdeepipc.data import layout
+from seqdeepipc.synthetic import robot
 from seqdeepipc.synthetic.camera import Camera, CameraConfig, mounted_camera_pose
 from seqdeepipc.synthetic.campus import CampusConfig, build_campus
 from seqdeepipc.synthetic.options import read_value, require
 from seqdeepipc.synthetic.realism import ExposureWander, RealismConfig, SensorRealism, effect_streams
-from seqdeepipc.synthetic.robot import (
-    Gait,
-    GaitConfig,
-    Go2Kinematics,
-    KinematicsConfig,
-    RobotState,
-    TeleopConfig,
-    Teleoperator,
-    start_state,
-)
 from seqdeepipc.synthetic.routes import RouteConfig, RoutePath, make_route, map_errors, map_route_points
 from seqdeepipc.synthetic.scene import PERSON
 from seqdeepipc.synthetic.sensors import GnssConfig, GnssModel, LocalTangentPlane, VioConfig, VioModel
@@ -60,9 +51,9 @@ class SyntheticConfig:
     campus: CampusConfig = field(default_factory=CampusConfig)
     lighting: LightingConfig = field(default_factory=LightingConfig)
     render: RenderConfig = field(default_factory=RenderConfig)
-    gait: GaitConfig = field(default_factory=GaitConfig)
-    kinematics: KinematicsConfig = field(default_factory=KinematicsConfig)
-    teleop: TeleopConfig = field(default_factory=TeleopConfig)
+    gait: robot.GaitConfig = field(default_factory=robot.GaitConfig)
+    kinematics: robot.KinematicsConfig = field(default_factory=robot.KinematicsConfig)
+    teleop: robot.TeleopConfig = field(default_factory=robot.TeleopConfig)
     vio: VioConfig = field(default_factory=VioConfig)
     gnss: GnssConfig = field(default_factory=GnssConfig)
     crowd: CrowdConfig = field(default_factory=CrowdConfig)
@@ -116,6 +107,25 @@ class SyntheticConfig:
             )
         return int(round(ratio))
 
+    def gnss_model(
+        self,
+        rng: np.random.Generator,
+        plane: LocalTangentPlane,
+        world: World,
+        realism_seed: np.random.SeedSequence,
+    ) -> GnssModel:
+        """The robot's GNSS receiver in ``world``: this config's receiver, multipath off its tall buildings,
+        and the realism's float episodes and outages (the outages drawn from ``realism_seed``'s stream)."""
+        return GnssModel(
+            self.gnss,
+            rng,
+            plane,
+            world.tall_buildings(self.gnss.multipath_min_height_m),
+            self.realism.gnss_float,
+            self.realism.gnss_outage,
+            effect_streams(realism_seed)["gnss_outage"],
+        )
+
 
 @dataclass
 class RouteScene:
@@ -141,7 +151,7 @@ class Frame:
     """The simulated truth and the logged sensors at one frame time."""
 
     time: float
-    state: RobotState
+    state: robot.RobotState
     gait: tuple[float, float, float]  # bob m, pitch rad, roll rad
     joystick: np.ndarray
     local_xyz: list[float]
@@ -209,21 +219,13 @@ def simulate(scene: RouteScene, frames: int, config: SyntheticConfig | None = No
     sub = cfg.substeps()
     dt = 1.0 / cfg.control_rate_hz
     world, route, rngs = scene.world, scene.route, scene.rngs
-    kin = Go2Kinematics(cfg.kinematics)
-    teleop = Teleoperator(world, route, cfg.teleop, cfg.kinematics, rngs["teleop"], dt)
+    kin = robot.Go2Kinematics(cfg.kinematics)
+    teleop = robot.Teleoperator(world, route, cfg.teleop, cfg.kinematics, rngs["teleop"], dt)
     people = world.static.center[world.static.cls == PERSON, :2]
-    gait = Gait(cfg.gait, rngs["gait"])
-    state = start_state(route)
+    gait = robot.Gait(cfg.gait, rngs["gait"])
+    state = robot.start_state(route)
     vio = VioModel(cfg.vio, rngs["vio"], state.x, state.y, state.yaw)
-    gnss = GnssModel(
-        cfg.gnss,
-        rngs["gnss"],
-        scene.plane,
-        world.tall_buildings(cfg.gnss.multipath_min_height_m),
-        cfg.realism.gnss_float,
-        cfg.realism.gnss_outage,
-        effect_streams(scene.realism_seed)["gnss_outage"],
-    )
+    gnss = cfg.gnss_model(rngs["gnss"], scene.plane, world, scene.realism_seed)
     crowd = Crowd(world.walkers, cfg.crowd)
     out = []
     for k in range(frames):
