@@ -156,6 +156,50 @@ def _time(args: BenchArgs, device: str, runners: dict[tuple, Any]) -> dict[tuple
     return time_interleaved(runners, device, args.warmup, args.repeats, args.min_time)
 
 
+def _nets(args: BenchArgs, model: str, device: str, fusion: str | None, variant: Variant, modes, eager):
+    """``(mode, heads label, net)`` of every net the ``modes`` time: the ``eager`` net once, the scripted
+    artifact of each ``heads=`` label (built from the same shared eager net)."""
+    for mode in modes:
+        for label in args.heads if mode == "torchscript" else ["full"]:
+            if mode == "torchscript":
+                yield mode, label, _artifact(model, args.hw, device, fusion, variant.layout, label)
+            else:
+                yield mode, label, eager
+
+
+def _timed_records(
+    args: BenchArgs,
+    device: str,
+    runners: dict[tuple, Any],
+    model: str,
+    variant: Variant,
+    fusion: str | None,
+    streaming: bool,
+) -> list[dict[str, Any]]:
+    """Time ``runners`` (keys ``(mode, k, heads label)``) interleaved: a record each, its profile table
+    when ``profile=true``, and each artifact's ratio to the full one. ``streaming``: the records are
+    ``streaming`` steps of a ``mode``; otherwise full forwards, named by their mode."""
+    times = _time(args, device, runners)
+    extra = _extras(args, model, device, variant, fusion)
+    records, extras = [], {}
+    for key, run in runners.items():
+        mode, k, label = key
+        extras[key] = {**extra, **_heads_fields(label)}
+        if streaming:
+            what, fields = "streaming", {"mode": mode}
+            parts = ("streaming", model, f"K{k}", fusion, mode, device, variant.name)
+            title = f"streaming {mode} {model} K={k} fusion={fusion} {device} {variant.name}"
+        else:
+            what, fields = mode, {}
+            parts = (mode, model, f"K{k}", device, variant.name)
+            title = f"{mode} {model} K={k} {device} {variant.name}"
+        records.append(record(what, k, times[key], "ms", **fields, **extras[key]))
+        if args.profile:
+            tag = None if label == "full" else label
+            profile_table(run, device, _profile_path(args, *parts, tag), title + (f" {tag}" if tag else ""))
+    return records + _ratio_records("streaming" if streaming else "torchscript", times, extras)
+
+
 def _full_forward(args: BenchArgs, modes: list[str]) -> list[dict[str, Any]]:
     records = []
     for device in args.device:
@@ -166,28 +210,13 @@ def _full_forward(args: BenchArgs, modes: list[str]) -> list[dict[str, Any]]:
                 run_modes = [m for m in modes if not (variant.bf16 and m == "torchscript")]
                 if not run_modes:
                     continue
-                runners = {}
-                for mode in run_modes:
-                    for label in args.heads if mode == "torchscript" else ["full"]:
-                        if mode == "torchscript":
-                            net = _artifact(model, args.hw, device, fusion, variant.layout, label)
-                        else:
-                            net = models.get_net(model, args.hw, device, fusion, variant.layout).eval()
-                        for k in args.seq:
-                            runners[(mode, k, label)] = _full_runner(net, k, device, args.hw, variant)
-                times = _time(args, device, runners)
-                extras = {}
-                for (mode, k, label), run in runners.items():
-                    extra = _extras(args, model, device, variant, fusion)
-                    extra.update(_heads_fields(label))
-                    extras[(mode, k, label)] = extra
-                    records.append(record(mode, k, times[(mode, k, label)], "ms", **extra))
-                    if args.profile:
-                        tag = None if label == "full" else label
-                        path = _profile_path(args, mode, model, f"K{k}", device, variant.name, tag)
-                        title = f"{mode} {model} K={k} {device} {variant.name}" + (f" {tag}" if tag else "")
-                        profile_table(run, device, path, title)
-                records += _ratio_records("torchscript", times, extras)
+                eager = models.get_net(model, args.hw, device, fusion, variant.layout).eval()
+                runners = {
+                    (mode, k, label): _full_runner(net, k, device, args.hw, variant)
+                    for mode, label, net in _nets(args, model, device, fusion, variant, run_modes, eager)
+                    for k in args.seq
+                }
+                records += _timed_records(args, device, runners, model, variant, fusion, streaming=False)
     return records
 
 
@@ -212,30 +241,11 @@ def bench_streaming(args: BenchArgs) -> list[dict[str, Any]]:
             for fusion in models.fusions_of(model, args.fusions):
                 for variant in (Variant(v) for v in args.variants_for(device)):
                     flags = models.get_net(model, args.hw, device, fusion, variant.layout).eval()
-                    runners = {}
-                    for mode in ["eager"] + ([] if variant.bf16 else ["torchscript"]):
-                        for label in args.heads if mode == "torchscript" else ["full"]:
-                            if mode == "torchscript":
-                                net = _artifact(model, args.hw, device, fusion, variant.layout, label)
-                            else:
-                                net = flags
-                            for k in args.seq:
-                                run = streaming_runner(net, flags, k, device, args.hw, variant)
-                                runners[(mode, k, label)] = run
-                    times = _time(args, device, runners)
-                    extras = {}
-                    for (mode, k, label), run in runners.items():
-                        extra = _extras(args, model, device, variant, fusion)
-                        extra.update(_heads_fields(label))
-                        extras[(mode, k, label)] = extra
-                        values = times[(mode, k, label)]
-                        records.append(record("streaming", k, values, "ms", mode=mode, **extra))
-                        if args.profile:
-                            tag = None if label == "full" else label
-                            parts = ("streaming", model, f"K{k}", fusion, mode, device, variant.name, tag)
-                            title = f"streaming {mode} {model} K={k} fusion={fusion} {device} {variant.name}"
-                            profile_table(
-                                run, device, _profile_path(args, *parts), title + (f" {tag}" if tag else "")
-                            )
-                    records += _ratio_records("streaming", times, extras)
+                    modes = ["eager"] + ([] if variant.bf16 else ["torchscript"])
+                    runners = {
+                        (mode, k, label): streaming_runner(net, flags, k, device, args.hw, variant)
+                        for mode, label, net in _nets(args, model, device, fusion, variant, modes, flags)
+                        for k in args.seq
+                    }
+                    records += _timed_records(args, device, runners, model, variant, fusion, streaming=True)
     return records
