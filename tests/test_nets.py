@@ -349,23 +349,57 @@ def test_bev_grid_switch_changes_the_bev():
 
 
 # --------------------------------------------------------------------------------------- errors
-def test_batch_errors_name_the_key(nets):
-    net = nets["seq_deepipc"]
-    batch = make_batch(1, 2, *SMALL)
-    with pytest.raises(ValueError, match="batch lacks 'points'"):
-        run(net, {k: v for k, v in batch.items() if k != "points"})
-    with pytest.raises(ValueError, match=r"batch 'speed' must be B x S \[1, 1\], got \[1, 2\]"):
-        run(net, dict(batch, speed=torch.zeros(1, 2)))
-    with pytest.raises(ValueError, match="batch 'route_points' must be B x 2 x 2"):
-        run(net, dict(batch, route_points=torch.zeros(1, 4)))
-    with pytest.raises(ValueError, match="multiples of 32"):
-        run(net, make_batch(1, 1, 60, 128))
-    with pytest.raises(ValueError, match="B x K x 3 x H x W"):
-        run(net, dict(batch, rgb=batch["rgb"][:, 0]))
-    with pytest.raises(ValueError, match="command values must be in 0..2"):
-        run(net, dict(batch, command=torch.tensor([5])))
-    with pytest.raises(ValueError, match=r"BEV grid \(bev_rows x bev_cols = \[64, 128\]\) must equal"):
-        run(net, make_batch(1, 1, 128, 256))
+def _without(key):
+    return lambda b: {k: v for k, v in b.items() if k != key}
+
+
+def _with(**changes):
+    return lambda b: dict(b, **{k: v(b) if callable(v) else v for k, v in changes.items()})
+
+
+# net -> (the batch's B, K), then (what is wrong with it, the message that names it)
+BATCH_ERRORS = {
+    "seq_deepipc": (
+        (1, 2),
+        [
+            (_without("points"), "batch lacks 'points'"),
+            (_with(speed=torch.zeros(1, 2)), r"batch 'speed' must be B x S \[1, 1\], got \[1, 2\]"),
+            (_with(route_points=torch.zeros(1, 4)), "batch 'route_points' must be B x 2 x 2"),
+            (lambda b: make_batch(1, 1, 60, 128), "multiples of 32"),
+            (_with(rgb=lambda b: b["rgb"][:, 0]), "B x K x 3 x H x W"),
+            (_with(command=torch.tensor([5])), "command values must be in 0..2"),
+            (
+                lambda b: make_batch(1, 1, 128, 256),
+                r"BEV grid \(bev_rows x bev_cols = \[64, 128\]\) must equal",
+            ),
+        ],
+    ),
+    "blind": (
+        (2, 1),
+        [
+            (_without("speed"), "blind: batch lacks 'speed'"),
+            (
+                _with(command=torch.tensor([0, 1, 2])),
+                r"blind: batch 'command' must be B int64 \[2\], got \[3\]",
+            ),
+            (_with(command=torch.tensor([0, 3])), "command values must be in 0..2"),
+        ],
+    ),
+}
+
+
+@pytest.mark.parametrize("name", sorted(BATCH_ERRORS))
+def test_batch_errors_name_the_key(nets, name):
+    (b, k), cases = BATCH_ERRORS[name]
+    batch = make_batch(b, k, *SMALL)
+    for broken, message in cases:
+        with pytest.raises(ValueError, match=message):
+            run(nets[name], broken(batch))
+
+
+def test_blind_refuses_a_control_size_by_name():
+    with pytest.raises(ValueError, match=r"blind: control_dim must be 3 \(x, y, theta\) or 4"):
+        build_net("blind", control_dim=2)
 
 
 def test_aim_mt_needs_only_rgb_and_route_points(nets):
@@ -446,16 +480,3 @@ def test_blind_initial_state_is_an_mlp_of_route_points_speed_and_command(nets):
         torch.testing.assert_close(seen["h0"], net.initial_state(seen["mlp_in"]))
     turned = run(net, dict(batch, command=(batch["command"] + 1) % 3))  # the command moves h0 too
     assert not torch.allclose(turned["waypoints"], out["waypoints"])
-
-
-def test_blind_errors_name_the_key(nets):
-    net = nets["blind"]
-    batch = make_batch(2, 1, *SMALL)
-    with pytest.raises(ValueError, match="blind: batch lacks 'speed'"):
-        run(net, {k: v for k, v in batch.items() if k != "speed"})
-    with pytest.raises(ValueError, match=r"blind: batch 'command' must be B int64 \[2\], got \[3\]"):
-        run(net, dict(batch, command=torch.tensor([0, 1, 2])))
-    with pytest.raises(ValueError, match="command values must be in 0..2"):
-        run(net, dict(batch, command=torch.tensor([0, 3])))
-    with pytest.raises(ValueError, match="blind: control_dim must be 3"):
-        build_net("blind", control_dim=2)

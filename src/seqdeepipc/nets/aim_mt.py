@@ -21,12 +21,11 @@ from torch import Tensor, nn
 from seqdeepipc.labels import N_CLASSES
 from seqdeepipc.nets.base import DrivingNet
 from seqdeepipc.nets.blocks import (
-    RGB_ORDERS,
-    RGB_SCALES,
     RgbPreprocess,
     UNetDecoder,
     WaypointPlanner,
-    check_choice,
+    check_control_dim,
+    check_rgb_options,
     stack_frames,
     sum_frames,
     up2,
@@ -142,10 +141,8 @@ def aim_mt(
         depth_input, speed_input: read the depth frame (a 4th conv1 channel) and the speed (GRU input);
             both on = ``aim_mt_si``, the same-input baseline (``nets/aim_mt_si.py``).
     """
-    check_choice("aim_mt", "rgb_order", rgb_order, RGB_ORDERS)
-    check_choice("aim_mt", "rgb_scale", rgb_scale, RGB_SCALES)
-    if control_dim not in (3, 4):
-        raise ValueError(f"aim_mt: control_dim must be 3 or 4, got {control_dim}")
+    check_rgb_options("aim_mt", rgb_order, rgb_scale)
+    check_control_dim("aim_mt", control_dim)
     return AimMT(
         n_waypoints=int(n_waypoints),
         pretrained=pretrained,

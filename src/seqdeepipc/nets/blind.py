@@ -21,7 +21,7 @@ import torch
 from torch import Tensor, nn
 
 from seqdeepipc.nets.base import DrivingNet
-from seqdeepipc.nets.blocks import WaypointPlanner, check_choice, joystick_denorm
+from seqdeepipc.nets.blocks import WaypointPlanner, check_choice, check_control_dim, joystick_denorm
 from seqdeepipc.nets.deepipc import CONTROL_ACTIVATIONS, command_heads
 from seqdeepipc.nets.registry import register_model
 
@@ -117,10 +117,7 @@ def blind(
             "sigmoid" (never dead; same state dict).
     """
     check_choice("blind", "control_activation", control_activation, CONTROL_ACTIVATIONS)
-    if control_dim not in (3, 4):
-        raise ValueError(
-            f"blind: control_dim must be 3 (x, y, theta) or 4 (lx, ly, rx, ry), got {control_dim}"
-        )
+    check_control_dim("blind", control_dim)
     if n_commands < 1:
         raise ValueError(f"blind: n_commands must be >= 1, got {n_commands}")
     return Blind(

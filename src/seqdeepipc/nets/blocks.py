@@ -35,6 +35,20 @@ def check_choice(owner: str, field: str, value: object, choices: Sequence[object
         raise ValueError(f"{owner}: {field} must be one of {list(choices)}, got {value!r}")
 
 
+def check_rgb_options(owner: str, order: str, scale: str) -> None:
+    """A builder's ``rgb_order`` / ``rgb_scale`` (``RGB_ORDERS`` / ``RGB_SCALES``), refused by ``owner``'s name."""
+    check_choice(owner, "rgb_order", order, RGB_ORDERS)
+    check_choice(owner, "rgb_scale", scale, RGB_SCALES)
+
+
+def check_control_dim(owner: str, control_dim: object) -> None:
+    """The joystick nets' control sizes: 3 (x, y, theta) or 4 (lx, ly, rx, ry); anything else is refused."""
+    if control_dim not in (3, 4):
+        raise ValueError(
+            f"{owner}: control_dim must be 3 (x, y, theta) or 4 (lx, ly, rx, ry), got {control_dim}"
+        )
+
+
 def kaiming_init_(module: nn.Module) -> None:
     """The authors' init: kaiming-normal (ReLU gain, fan_in) on every Conv2d / Linear weight inside."""
     for m in module.modules():
@@ -71,8 +85,7 @@ class RgbPreprocess(nn.Module):
 
     def __init__(self, order: str = "rgb", scale: str = "imagenet") -> None:
         super().__init__()
-        check_choice("RgbPreprocess", "rgb_order", order, RGB_ORDERS)
-        check_choice("RgbPreprocess", "rgb_scale", scale, RGB_SCALES)
+        check_rgb_options("RgbPreprocess", order, scale)
         self.order = order
         self.scale = scale
         self.flip_to_bgr = order == "bgr"
@@ -284,8 +297,7 @@ class ControlDenorm(nn.Module):
 
 def joystick_denorm(control_dim: int) -> ControlDenorm:
     """rb15 / huang de-normalisation: ``u0*2-1, u1, u2*2-1`` (and ``u3*2-1``, the commented-out 4th line)."""
-    if control_dim not in (3, 4):
-        raise ValueError(f"control_dim must be 3 (x, y, theta) or 4 (lx, ly, rx, ry), got {control_dim}")
+    check_control_dim("joystick_denorm", control_dim)
     scale = [2.0, 1.0, 2.0, 2.0][:control_dim]
     offset = [-1.0, 0.0, -1.0, -1.0][:control_dim]
     return ControlDenorm(scale, offset)

@@ -18,7 +18,7 @@ read the final hidden state.
 from __future__ import annotations
 
 import math
-from typing import Dict, List, Mapping, Optional, Sequence
+from typing import Any, Dict, List, Optional, Sequence
 
 import torch
 from torch import Tensor, nn
@@ -27,14 +27,14 @@ from seqdeepipc.labels import N_CLASSES
 from seqdeepipc.nets.base import DrivingNet
 from seqdeepipc.nets.bev import BevProjector, ema_fuse
 from seqdeepipc.nets.blocks import (
-    RGB_ORDERS,
-    RGB_SCALES,
     CommandHeads,
     ControlDenorm,
     RgbPreprocess,
     UNetDecoder,
     WaypointPlanner,
     check_choice,
+    check_control_dim,
+    check_rgb_options,
     joystick_denorm,
     stack_frames,
     sum_frames,
@@ -57,7 +57,7 @@ class DeepIPC(DrivingNet):
     parameter indices point at the same tensors).
 
     Args:
-        name, tasks, input_keys, mgn_params: see ``DrivingNet``.
+        identity: ``DrivingNet``'s name, tasks, input_keys and mgn_params (keywords, passed on).
         rgb_variant, bev_variant: EfficientNet variants of the RGB and BEV encoders.
         seg_widths: output channels of the segmentation decoder's block3..block0.
         depth_widths: the same for the depth decoder, or None for no depth head.
@@ -84,10 +84,6 @@ class DeepIPC(DrivingNet):
     def __init__(
         self,
         *,
-        name: str,
-        tasks: Sequence[str],
-        input_keys: Sequence[str],
-        mgn_params: Mapping[str, str],
         rgb_variant: str,
         bev_variant: str,
         seg_widths: Sequence[int],
@@ -108,8 +104,10 @@ class DeepIPC(DrivingNet):
         ema_alpha: float,
         route_point_scale: float = 1.0,
         fusion_pool: str = "gap",
+        **identity: Any,
     ) -> None:
-        super().__init__(name, tasks, input_keys, mgn_params, speed_dim)
+        super().__init__(speed_dim=speed_dim, **identity)
+        name = self.name
         check_choice(name, "bev_grid", bev_grid, BEV_GRIDS)
         check_choice(name, "temporal_fusion", temporal_fusion, TEMPORAL_FUSIONS)
         check_choice(name, "fusion_pool", fusion_pool, FUSION_POOLS)
@@ -275,8 +273,7 @@ def deepipc(
         Others: see ``DeepIPC``.
     """
     check_choice("deepipc", "preset", preset, PRESETS)
-    check_choice("deepipc", "rgb_order", rgb_order, RGB_ORDERS)
-    check_choice("deepipc", "rgb_scale", rgb_scale, RGB_SCALES)
+    check_rgb_options("deepipc", rgb_order, rgb_scale)
     check_choice("deepipc", "control_activation", control_activation, CONTROL_ACTIVATIONS)
     xr14 = preset == "xr14"
     if xr14:
@@ -295,10 +292,7 @@ def deepipc(
         input_keys = ("rgb", "points", "route_points", "speed")
     else:
         control_dim = 3 if control_dim is None else control_dim
-        if control_dim not in (3, 4):
-            raise ValueError(
-                f"deepipc: control_dim must be 3 (x, y, theta) or 4 (lx, ly, rx, ry), got {control_dim}"
-            )
+        check_control_dim("deepipc", control_dim)
         n_commands = 3 if n_commands is None else n_commands
         n_waypoints = 5 if n_waypoints is None else n_waypoints
         bev_grid = "paper" if bev_grid is None else bev_grid

@@ -20,12 +20,11 @@ from torch import Tensor, nn
 from seqdeepipc.labels import N_CLASSES
 from seqdeepipc.nets.base import DrivingNet
 from seqdeepipc.nets.blocks import (
-    RGB_ORDERS,
-    RGB_SCALES,
     CommandHeads,
     RgbPreprocess,
     UNetDecoder,
-    check_choice,
+    check_control_dim,
+    check_rgb_options,
     joystick_denorm,
     stack_frames,
     sum_frames,
@@ -137,14 +136,10 @@ def huang(
         gnss_input: the command heads also read the route points and the speed (``huang_si``, the
             same-input baseline, ``nets/huang_si.py``).
     """
-    check_choice("huang", "rgb_order", rgb_order, RGB_ORDERS)
-    check_choice("huang", "rgb_scale", rgb_scale, RGB_SCALES)
+    check_rgb_options("huang", rgb_order, rgb_scale)
     if n_commands < 1:
         raise ValueError(f"huang: n_commands must be >= 1, got {n_commands}")
-    if control_dim not in (3, 4):
-        raise ValueError(
-            f"huang: control_dim must be 3 (x, y, theta) or 4 (lx, ly, rx, ry), got {control_dim}"
-        )
+    check_control_dim("huang", control_dim)
     return Huang(
         control_dim=int(control_dim),
         n_commands=int(n_commands),

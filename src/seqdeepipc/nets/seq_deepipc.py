@@ -10,7 +10,7 @@ de-normalisation ``u0*2-1, u1, u2*2-1`` (and ``u3*2-1`` for C = 4).
 
 from __future__ import annotations
 
-from seqdeepipc.nets.blocks import RGB_ORDERS, RGB_SCALES, check_choice, joystick_denorm
+from seqdeepipc.nets.blocks import check_choice, check_control_dim, check_rgb_options, joystick_denorm
 from seqdeepipc.nets.deepipc import CONTROL_ACTIVATIONS, DeepIPC, command_heads
 from seqdeepipc.nets.encoders import Pretrained
 from seqdeepipc.nets.registry import register_model
@@ -63,14 +63,10 @@ def seq_deepipc(
         route_point_scale: metres per GRU input unit of the route points (1 = as coded; see ``DeepIPC``).
         fusion_pool: "gap" (as coded) or "flatten" (keeps where things are; ``nets.deepipc.FUSION_POOLS``).
     """
-    check_choice("seq_deepipc", "rgb_order", rgb_order, RGB_ORDERS)
-    check_choice("seq_deepipc", "rgb_scale", rgb_scale, RGB_SCALES)
+    check_rgb_options("seq_deepipc", rgb_order, rgb_scale)
     check_choice("seq_deepipc", "control_activation", control_activation, CONTROL_ACTIVATIONS)
     check_choice("seq_deepipc", "mgn_bottleneck", mgn_bottleneck, MGN_BOTTLENECKS)
-    if control_dim not in (3, 4):
-        raise ValueError(
-            f"seq_deepipc: control_dim must be 3 (x, y, theta) or 4 (lx, ly, rx, ry), got {control_dim}"
-        )
+    check_control_dim("seq_deepipc", control_dim)
     if mgn_bottleneck == "as_coded":
         perception, driving = "rgb_encoder.features.8.1.weight", "fusion.3.weight"
     else:
