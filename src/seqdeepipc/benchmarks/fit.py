@@ -10,7 +10,10 @@ Beside it, ``fit_overhead``: the median loop iteration of the fit (batch end to 
 Lightning's hooks, logging and the step) over the median bare step, the same module's losses, weighted
 total, backward and AdamW step on batches loaded beforehand, outside the Trainer (the first bare step
 left out as warm-up): what the Lightning loop adds to the step. The warm-up batches (compilation with
-``compile=true``, the first touch of the data) are timed on their own (``fit_warmup``).
+``compile=true``, the first touch of the data) are timed on their own (``fit_warmup``). Before each fit
+the packed cache at the benchmark's size is read once (``warm_page_cache``), as a training's later
+epochs find it: a few timed batches would otherwise read their random windows from disk, and the loop
+would be charged for the disk, which the bare step (on batches loaded beforehand) never sees.
 """
 
 from __future__ import annotations
@@ -65,6 +68,20 @@ def _train_config(args: BenchArgs, root: Path, out: Path, model: str, k: int, pa
         f"trainer.accelerator={'gpu' if device == 'cuda' else 'cpu'}",
     ]
     return compose_train(overrides)
+
+
+def warm_page_cache(root: Path, hw: tuple[int, int], chunk: int = 1 << 24) -> int:
+    """Read every file of ``root``'s packed caches at ``hw`` once (the OS keeps them in its page cache);
+    the bytes read. A cache not packed yet is packed by the fit itself, cold."""
+    from seqdeepipc.data.packed import cache_root
+
+    read = 0
+    for folder in sorted((cache_root(root) / "packed").glob(f"{hw[0]}x{hw[1]}-*")):
+        for path in sorted(f for f in folder.rglob("*") if f.is_file()):
+            with path.open("rb") as f:
+                while block := f.read(chunk):
+                    read += len(block)
+    return read
 
 
 def _bare_steps(module, datamodule, device: str, n: int) -> list[float]:
@@ -138,6 +155,7 @@ def _bench_cell(args: BenchArgs, root: Path, tmp: Path, device: str, model: str,
     for round_ in range(args.train_repeats):
         for path in args.fit_paths:  # interleaved: a slow spell of a shared machine hits both paths
             cfg = _train_config(args, root, tmp / f"{path}-{round_}", model, k, path, device)
+            warm_page_cache(root, args.hw)
             loops, steps = _fit_once(cfg, device)
             timed = loops[args.warmup :]
             if not timed:
