@@ -32,8 +32,8 @@ from seqdeepipc.closed_loop import (
     scenario_from_world,
 )
 from seqdeepipc.closed_loop.infractions import check_penalties, class_name, collision_kind, penalty_factor
-from seqdeepipc.closed_loop.metrics import per_100m
 from seqdeepipc.closed_loop.scenario import dataclass_from_dict, with_camera_size
+from seqdeepipc.closed_loop.scoring import per_100m
 from seqdeepipc.data import layout
 from seqdeepipc.errors import InputError
 from seqdeepipc.synthetic import GroundStrip, SyntheticConfig, World, generate

@@ -24,8 +24,8 @@ from helpers.model_params import model_params
 from helpers.session_tmp import locked
 from seqdeepipc import export as ex
 from seqdeepipc.data.layout import CLASS_NAMES, PALETTE
-from seqdeepipc.export import artifact as ex_artifact
 from seqdeepipc.export import onnx as ex_onnx
+from seqdeepipc.export import writer as ex_writer
 from seqdeepipc.navigation import control
 from seqdeepipc.nets import (
     build_net,
@@ -333,7 +333,7 @@ def test_parity_failure_refuses_to_write(export_root, tmp_path, monkeypatch):
     broken = copy.deepcopy(e.net)
     with torch.no_grad():
         broken.planner.waypoint_head.weight.add_(1e-3)  # a subtly different network behind the same name
-    monkeypatch.setattr(ex_artifact, "script_net", lambda net: torch.jit.script(broken))
+    monkeypatch.setattr(ex_writer, "script_net", lambda net: torch.jit.script(broken))
     out = tmp_path / "refused"
     with pytest.raises(
         ex.ParityError, match=r"TorchScript file does not match the eager network: .*'waypoints'"

@@ -1,4 +1,4 @@
-"""The MLflow UI links (seqdeepipc.training.ui_links; python -m seqdeepipc.compare.ui_links prints them) and
+"""The MLflow UI links (seqdeepipc.compare.ui_links; python -m seqdeepipc.compare.ui_links prints them) and
 what the runs table shows (dataset inputs), on a SQLite store in a temporary folder. The browser check of
 the same links is tests/test_ui_browser.py (slow)."""
 
@@ -13,9 +13,10 @@ from omegaconf import OmegaConf
 
 from helpers import fake_data
 from seqdeepipc import cli
+from seqdeepipc.compare import ui_links
 from seqdeepipc.compare.parent_run import log_to_parent
 from seqdeepipc.data.datamodule import Go2DataModule
-from seqdeepipc.training import tracking, ui_links
+from seqdeepipc.training import tracking
 
 BASE = "http://127.0.0.1:5000"
 

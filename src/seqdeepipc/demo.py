@@ -23,9 +23,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import ClassVar
 
+from seqdeepipc.compare.ui_links import print_run_links
 from seqdeepipc.config import compose_train, hydra_main, with_defaults
 from seqdeepipc.training.tracking import RUN_KIND_ENV
-from seqdeepipc.training.ui_links import print_run_links
 
 DEFAULTS = ["seq=3", "profile=demo"]  # the model: train.yaml's default
 # docs/variants.md's fixes, for the models that have the switch, unless it is given: with the authors' ReLU

@@ -8,7 +8,7 @@
    whose tables ``seqdeepipc.compare`` builds and logs to the parent, and a ``kind=demo`` run. The runs
    are made with MLflow's client instead of by training (a smoke sweep takes many minutes on two cores);
    their metrics are made up and say so in the run names.
-2. Starts ``mlflow ui`` on a free loopback port and takes the links from :func:`seqdeepipc.training.ui_links.links`.
+2. Starts ``mlflow ui`` on a free loopback port and takes the links from :func:`seqdeepipc.compare.ui_links.links`.
 3. In a new, empty browser profile (so nothing remembered selects the mode): the runs-table link must
    show the runs table (the sweep's parent run, its children once expanded, the Dataset column), not
    the GenAI start page; the sweep link must show the parent run's ``comparison/comparison.md``; the demo
@@ -35,9 +35,10 @@ from pathlib import Path
 
 import numpy as np
 
+from seqdeepipc.compare import ui_links
 from seqdeepipc.config import hydra_main
 from seqdeepipc.nets.registry import get_spec, list_models, proposed_model
-from seqdeepipc.training import tracking, ui_links
+from seqdeepipc.training import tracking
 
 CHROMIUM = "/usr/bin/chromium"
 TIMEOUT_S = 240.0  # seconds each page may take

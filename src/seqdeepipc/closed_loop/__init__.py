@@ -6,7 +6,6 @@
 
 from seqdeepipc.closed_loop.episode import EpisodeConfig, EpisodeResult, episode_streams, run_episode
 from seqdeepipc.closed_loop.infractions import DEFAULT_PENALTIES, KINDS, Infraction
-from seqdeepipc.closed_loop.metrics import aggregate, episode_row, episode_score
 from seqdeepipc.closed_loop.policies import (
     Observation,
     OraclePolicy,
@@ -18,6 +17,7 @@ from seqdeepipc.closed_loop.policies import (
 )
 from seqdeepipc.closed_loop.run import ClosedLoopRun, closed_loop_steps_per_second, evaluate, log_to_mlflow
 from seqdeepipc.closed_loop.scenario import Scenario, dataset_scenarios, fresh_scenarios, scenario_from_world
+from seqdeepipc.closed_loop.scoring import aggregate, episode_row, episode_score
 
 __all__ = [
     "DEFAULT_PENALTIES",

@@ -27,8 +27,8 @@ def run_closed_loop(cfg: DictConfig, ckpt: str, out_dir: Path) -> dict[str, floa
 
     Runs in a subprocess: the closed loop is a Hydra app of its own and this job already holds Hydra.
     """
-    from seqdeepipc.export.artifact import export
     from seqdeepipc.export.source import source_from_checkpoint
+    from seqdeepipc.export.writer import export
 
     artifact_dir = out_dir / "export"
     export(source_from_checkpoint(ckpt), artifact_dir, formats=("torchscript",), log_to_mlflow=False)

@@ -18,10 +18,10 @@ from typing import Any
 
 from seqdeepipc.closed_loop.episode import EpisodeConfig, EpisodeResult, run_episode
 from seqdeepipc.closed_loop.infractions import DEFAULT_PENALTIES, check_penalties
-from seqdeepipc.closed_loop.metrics import aggregate, episode_row, mlflow_metrics, write_csv, write_json
 from seqdeepipc.closed_loop.policies import Policy, RuntimePolicy
 from seqdeepipc.closed_loop.render import draw_map, write_gif
 from seqdeepipc.closed_loop.scenario import Scenario
+from seqdeepipc.closed_loop.scoring import aggregate, episode_row, mlflow_metrics, write_csv, write_json
 from seqdeepipc.errors import InputError
 
 RESULT_FORMAT = "seqdeepipc-closed-loop"

@@ -56,7 +56,7 @@ def compare(cfg: DictConfig) -> list[Path]:
     print((out_dir / "models.md").read_text())
     print(f"tables written to {out_dir}{where}")
     if collected.parent_run and cfg.get("tracking_uri"):
-        from seqdeepipc.training.ui_links import print_run_links
+        from seqdeepipc.compare.ui_links import print_run_links
 
         print_run_links(str(cfg.tracking_uri), collected.parent_run)  # the UI, opened on comparison.md
     return paths

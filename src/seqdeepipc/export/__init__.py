@@ -20,11 +20,10 @@ of ``conf/export.yaml`` and whose variant is inferred from its switches.
 One job per module: :mod:`.source` (reading the checkpoint or net file), :mod:`.manifest` (the manifest
 the runtime reads), :mod:`.drive` (the drive head set and the optimisations), :mod:`.parity` (the check
 against the eager network), :mod:`.onnx` (the ONNX graph),
-:mod:`.artifact` (writing the files), :mod:`.publish` (logging them to MLflow) and :mod:`.command` (the
+:mod:`.writer` (writing the files), :mod:`.publish` (logging them to MLflow) and :mod:`.command` (the
 command and its Hydra entry point, run by ``__main__``).
 """
 
-from seqdeepipc.export.artifact import FORMATS, ExportResult, default_name, export, script_net
 from seqdeepipc.export.command import main, main_from_config, parse_formats
 from seqdeepipc.export.drive import (
     HEADS,
@@ -59,6 +58,7 @@ from seqdeepipc.export.source import (
     source_from_config,
     source_from_net_file,
 )
+from seqdeepipc.export.writer import FORMATS, ExportResult, default_name, export, script_net
 
 __all__ = [
     "CONTROL_CHANNELS", "DATA_DEFAULTS", "FORMATS", "HEADS", "ONNX_OPSET", "OPTIMIZATIONS", "PROTOCOL_KEYS",

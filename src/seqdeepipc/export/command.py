@@ -6,9 +6,9 @@ from __future__ import annotations
 from pathlib import Path
 
 from seqdeepipc.errors import InputError
-from seqdeepipc.export.artifact import ExportResult, default_name, export
 from seqdeepipc.export.drive import HEADS, check_optimize
 from seqdeepipc.export.source import source_from_config
+from seqdeepipc.export.writer import ExportResult, default_name, export
 
 
 def parse_formats(value) -> list[str]:
