@@ -21,9 +21,10 @@ import pytest
 from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
-from seqdeepipc import compare, sweep
+from seqdeepipc import compare
 from seqdeepipc.config import CONF_DIR
 from seqdeepipc.nets.registry import display_name, list_models
+from seqdeepipc.sweeping import callback
 
 REPO = Path(__file__).resolve().parents[1]
 MODELS = tuple(list_models(study_only=True))  # the registry's study: a new study model is swept with no edit
@@ -288,33 +289,33 @@ def test_ddp_inside_a_multirun_needs_slurm():
         r"trainer=ddp with devices=2, num_nodes=1 cannot run inside a multirun with BasicLauncher: Lightning"
     )
     with pytest.raises(SystemExit, match=refused):  # not an exception: Hydra would only warn about it
-        sweep.check_launcher(hydra_like(basic, strategy="ddp", devices=2, num_nodes=1))
-    sweep.check_launcher(hydra_like(slurm, strategy="ddp", devices=4, num_nodes=2))
+        callback.check_launcher(hydra_like(basic, strategy="ddp", devices=2, num_nodes=1))
+    callback.check_launcher(hydra_like(slurm, strategy="ddp", devices=4, num_nodes=2))
     one_rank = hydra_like(basic, strategy="ddp", devices=1, num_nodes=1)
-    sweep.check_launcher(one_rank)  # nothing to start
-    sweep.check_launcher(hydra_like(basic, devices=1))
+    callback.check_launcher(one_rank)  # nothing to start
+    callback.check_launcher(hydra_like(basic, devices=1))
 
 
 def test_sweep_ids_differ_between_processes_in_one_second(monkeypatch):
-    monkeypatch.setattr(sweep.time, "strftime", lambda fmt: "20260101-120000")
-    monkeypatch.setattr(sweep.os, "getpid", lambda: 111)
-    first = sweep.new_sweep_id()
-    monkeypatch.setattr(sweep.os, "getpid", lambda: 112)
-    assert (first, sweep.new_sweep_id()) == ("20260101-120000-111", "20260101-120000-112")
+    monkeypatch.setattr(callback.time, "strftime", lambda fmt: "20260101-120000")
+    monkeypatch.setattr(callback.os, "getpid", lambda: 111)
+    first = callback.new_sweep_id()
+    monkeypatch.setattr(callback.os, "getpid", lambda: 112)
+    assert (first, callback.new_sweep_id()) == ("20260101-120000-111", "20260101-120000-112")
 
 
 def test_callback_compare_options(tmp_path):
     with pytest.raises(
         ValueError, match=r"hydra.callbacks.sweep.compare: unknown option\(s\) \['n_bootstrap'\]"
     ):
-        sweep.SweepCallback(compare={"n_bootstrap": 5})
-    callback = sweep.SweepCallback(compare={"n_boot": 50, "reference": None})
-    assert callback.compare == {"n_boot": 50}  # None = conf/compare.yaml's value
-    record = sweep.SweepRecord(
-        tmp_path, "abc", "sqlite:///x.db", "seqdeepipc", str(tmp_path), callback.compare
+        callback.SweepCallback(compare={"n_bootstrap": 5})
+    made = callback.SweepCallback(compare={"n_boot": 50, "reference": None})
+    assert made.compare == {"n_boot": 50}  # None = conf/compare.yaml's value
+    record = callback.SweepRecord(
+        tmp_path, "abc", "sqlite:///x.db", "seqdeepipc", str(tmp_path), made.compare
     )
-    cfg = sweep.compare_config(record, record.compare_options)
+    cfg = callback.compare_config(record, record.compare_options)
     assert (cfg.n_boot, cfg.n_perm, cfg.reference) == (50, 10000, None)  # None: the proposed model at K = 3
     assert (cfg.sweep_dir, cfg.parent_run, cfg.out_dir) == (None, "abc", str(tmp_path))  # MLflow source
-    no_mlflow = sweep.SweepRecord(tmp_path, None, None, None, str(tmp_path), {})
-    assert sweep.compare_config(no_mlflow).sweep_dir == str(tmp_path)  # logger=none: the folder
+    no_mlflow = callback.SweepRecord(tmp_path, None, None, None, str(tmp_path), {})
+    assert callback.compare_config(no_mlflow).sweep_dir == str(tmp_path)  # logger=none: the folder

@@ -28,6 +28,7 @@ from omegaconf import open_dict
 from seqdeepipc import sweep
 from seqdeepipc.config import CONF_DIR
 from seqdeepipc.nets import list_models
+from seqdeepipc.sweeping import callback
 from seqdeepipc.sweeping import resume as sweep_resume
 from seqdeepipc.sweeping.resume import CellPlan, plan_resume
 from test_sweep import clean_env, run, tail  # the subprocess helpers of the sweep tests
@@ -240,13 +241,13 @@ def test_sweep_command_line_options(tmp_path):
 
 
 def test_one_process_per_sweep_folder(tmp_path):
-    fd = sweep.lock_sweep(tmp_path)
+    fd = callback.lock_sweep(tmp_path)
     try:
         with pytest.raises(SystemExit, match=rf"{tmp_path} is in use by pid {os.getpid()} on "):
-            sweep.lock_sweep(tmp_path)
+            callback.lock_sweep(tmp_path)
     finally:
         os.close(fd)
-    os.close(sweep.lock_sweep(tmp_path))  # free again once released
+    os.close(callback.lock_sweep(tmp_path))  # free again once released
 
 
 def make_dry(*args: str) -> list[str]:

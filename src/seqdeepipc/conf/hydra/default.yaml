@@ -11,7 +11,7 @@ job:
   chdir: false
 callbacks:
   sweep:
-    _target_: seqdeepipc.sweep.SweepCallback
+    _target_: seqdeepipc.sweeping.callback.SweepCallback
     # options of the tables built at the end; null = conf/compare.yaml's value.
     # e.g. hydra.callbacks.sweep.compare.n_boot=1000 hydra.callbacks.sweep.compare.reference=MODEL:K
     compare:
