@@ -416,14 +416,16 @@ def test_drive_target_from_the_per_round_ratios():
     assert not [c for c in evaluate_targets(SYNTHETIC) if c.target.startswith("drive artifact")]
 
 
-def test_the_page_cache_warm_up_reads_each_packed_file_at_the_size_once(tmp_path):
+def test_the_page_cache_warm_up_reads_the_training_split_at_the_size_once(tmp_path):
     from seqdeepipc.benchmarks.fit import warm_page_cache
 
     packed = tmp_path / ".seqdeepipc_cache" / "packed"
     (packed / "32x64-nan-f32-aa" / "train").mkdir(parents=True)
     (packed / "32x64-nan-f32-aa" / "train" / "r00.rgb.npy").write_bytes(b"x" * 1000)
     (packed / "32x64-nan-f32-aa" / "manifest.json").write_bytes(b"{}")
-    (packed / "64x128-nan-f32-bb").mkdir()
-    (packed / "64x128-nan-f32-bb" / "r00.rgb.npy").write_bytes(b"y" * 5000)  # another size: not read
-    assert warm_page_cache(tmp_path, (32, 64), chunk=64) == 1002
+    (packed / "32x64-nan-f32-aa" / "val").mkdir()
+    (packed / "32x64-nan-f32-aa" / "val" / "r00.rgb.npy").write_bytes(b"v" * 300)  # not what a fit reads
+    (packed / "64x128-nan-f32-bb" / "train").mkdir(parents=True)
+    (packed / "64x128-nan-f32-bb" / "train" / "r00.rgb.npy").write_bytes(b"y" * 5000)  # another size
+    assert warm_page_cache(tmp_path, (32, 64), chunk=64) == 1000
     assert warm_page_cache(tmp_path / "nothing packed", (32, 64)) == 0

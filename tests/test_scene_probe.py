@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from types import SimpleNamespace
 
 import numpy as np
@@ -134,7 +135,7 @@ def test_run_refuses_unknown_rungs_and_encoder_rungs_without_weights(rungs, enco
     from seqdeepipc.errors import InputError
     from seqdeepipc.study.scene_probe import run
 
-    with pytest.raises(InputError, match=message.replace("(", r"\(")):
+    with pytest.raises(InputError, match=re.escape(message)):
         run([], encoder, rungs)
 
 

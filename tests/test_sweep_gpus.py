@@ -69,7 +69,8 @@ def test_launcher_config_runs_gpus_times_jobs_per_gpu_workers(no_gpu):
     callback = OmegaConf.to_container(cfg.hydra.callbacks.gpus)
     assert callback == {"_target_": "seqdeepipc.sweeping.gpu_slots.GpuSlots", "jobs_per_gpu": 3, "gpus": 2,
                         "threads_per_job": None}  # fmt: skip
-    assert cfg.hydra.callbacks.sweep._target_ == "seqdeepipc.sweeping.callback.SweepCallback"  # beside the sweep's own
+    # beside the sweep's own callback
+    assert cfg.hydra.callbacks.sweep._target_ == "seqdeepipc.sweeping.callback.SweepCallback"
     with pytest.raises(Exception, match=r"jobs_per_gpu=0: expected a positive integer"):
         zero.hydra.launcher.n_jobs  # noqa: B018
 

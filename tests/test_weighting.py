@@ -212,3 +212,10 @@ def test_weights_survive_a_state_dict_round_trip():
     restored.load_state_dict(mgn.state_dict())
     assert torch.equal(restored.weights(), mgn.weights())
     assert torch.equal(restored.loss0, mgn.loss0)
+
+
+@pytest.mark.parametrize("cls", [MGNAsCoded, GradNorm])
+def test_the_adaptive_weightings_take_their_options_by_keyword_only(cls):
+    # a positional initial-weight list must not land in the subclass's own first option
+    with pytest.raises(TypeError, match="positional argument"):
+        cls(["seg", "waypoints"], [0.5, 3.0])

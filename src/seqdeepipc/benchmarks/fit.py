@@ -71,13 +71,14 @@ def _train_config(args: BenchArgs, root: Path, out: Path, model: str, k: int, pa
 
 
 def warm_page_cache(root: Path, hw: tuple[int, int], chunk: int = 1 << 24) -> int:
-    """Read every file of ``root``'s packed caches at ``hw`` once (the OS keeps them in its page cache);
-    the bytes read. A cache not packed yet is packed by the fit itself, cold."""
+    """Read the training split of ``root``'s packed caches at ``hw`` once (the OS keeps it in its page
+    cache; the benchmark's fits read nothing else); the bytes read. A cache not packed yet is packed by
+    the fit itself, cold."""
     from seqdeepipc.data.packed import cache_root
 
     read = 0
     for folder in sorted((cache_root(root) / "packed").glob(f"{hw[0]}x{hw[1]}-*")):
-        for path in sorted(f for f in folder.rglob("*") if f.is_file()):
+        for path in sorted(f for f in (folder / "train").rglob("*") if f.is_file()):
             with path.open("rb") as f:
                 while block := f.read(chunk):
                     read += len(block)

@@ -24,9 +24,9 @@ def render_size(cfg: DictConfig) -> tuple[int, int] | None:
     return w, h
 
 
-def scenarios_from_config(cfg: DictConfig) -> tuple[list, dict]:
-    """The routes to walk and a description of where they came from."""
-    size = render_size(cfg)
+def scenarios_from_config(cfg: DictConfig, size: tuple[int, int] | None) -> tuple[list, dict]:
+    """The routes to walk (the camera at ``size`` = (width, height), None: the dataset's) and a description
+    of where they came from."""
     fresh = cfg.get("fresh") or {}
     if fresh.get("seed") is not None:
         from seqdeepipc.synthetic import SyntheticConfig
@@ -60,7 +60,8 @@ def main_from_config(cfg: DictConfig) -> ClosedLoopRun:
         from seqdeepipc.runtime.artifact import read_manifest
 
         read_manifest(str(cfg.artifact))  # a missing or foreign artifact: refused before building worlds
-    scenarios, world = scenarios_from_config(cfg)
+    size = render_size(cfg)
+    scenarios, world = scenarios_from_config(cfg, size)
     period = 1.0 / float(scenarios[0].config.frame_rate_hz)
     policy = make_policy(str(cfg.policy), period, cfg.get("artifact"), str(cfg.speed_input))
     label = policy.name if cfg.policy == "artifact" else str(cfg.policy)
@@ -72,7 +73,7 @@ def main_from_config(cfg: DictConfig) -> ClosedLoopRun:
     episode_cfg = EpisodeConfig(**OmegaConf.to_container(cfg.episode, resolve=True))
     settings = {"policy": str(cfg.policy), "artifact": cfg.get("artifact"), "routes": str(cfg.routes),
                 "episodes": cfg.get("episodes"), "speed_input": str(cfg.speed_input), "world": world,
-                "render_size": None if render_size(cfg) is None else list(render_size(cfg))[::-1]}  # fmt: skip
+                "render_size": None if size is None else [size[1], size[0]]}  # H x W, as given  # fmt: skip
     pictures = cfg.pictures
     run = evaluate(
         scenarios,

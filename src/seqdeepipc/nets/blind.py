@@ -67,15 +67,8 @@ class Blind(DrivingNet):
         self, frames: List[Dict[str, Tensor]], route_points: Tensor, speed: Tensor, command: Tensor
     ) -> Dict[str, Tensor]:
         """Initial state from the route inputs, GRU rollout, the command's head; ``frames`` is not read."""
-        if route_points.dim() != 3 or route_points.shape[1] != 2 or route_points.shape[2] != 2:
-            raise ValueError(
-                self.name + ": route_points must be B x 2 x 2, got " + str(list(route_points.shape))
-            )
         b = route_points.shape[0]
-        if speed.dim() != 2 or speed.shape[0] != b or speed.shape[1] != self.speed_dim:
-            raise ValueError(
-                self.name + ": speed must be B x " + str(self.speed_dim) + ", got " + str(list(speed.shape))
-            )
+        self.check_route_inputs(route_points, speed, b)
         if command.dim() != 1 or command.shape[0] != b:
             raise ValueError(self.name + ": command must be a B = " + str(b) + " vector of ints")
         dtype = route_points.dtype

@@ -24,7 +24,7 @@ import torch
 from torch import Tensor, nn
 
 from seqdeepipc.labels import N_CLASSES
-from seqdeepipc.nets.base import DrivingNet
+from seqdeepipc.nets.base import INPUT_MULTIPLE, DrivingNet
 from seqdeepipc.nets.bev import BevProjector, ema_fuse
 from seqdeepipc.nets.blocks import (
     CommandHeads,
@@ -128,7 +128,7 @@ class DeepIPC(DrivingNet):
         fused_in = c[8] + self.bev_encoder.channels[8]
         cells = 1
         if fusion_pool == "flatten":
-            cells = (self.bev_projector.rows // 32) * (self.bev_projector.cols // 32)  # INPUT_MULTIPLE
+            cells = (self.bev_projector.rows // INPUT_MULTIPLE) * (self.bev_projector.cols // INPUT_MULTIPLE)
         # the same four indices either way (fusion.0 / fusion.3 are the MGN parameters' names)
         self.fusion = nn.Sequential(
             nn.Conv2d(fused_in, fusion_width, kernel_size=1),
@@ -189,14 +189,7 @@ class DeepIPC(DrivingNet):
                 + ") must equal the image H x W"
             )
         hidden = self.fusion(torch.cat([rgb_features, bev_features], dim=1))
-        if route_points.dim() != 3 or route_points.shape[1] != 2 or route_points.shape[2] != 2:
-            raise ValueError(
-                self.name + ": route_points must be B x 2 x 2, got " + str(list(route_points.shape))
-            )
-        if speed.dim() != 2 or speed.shape[1] != self.speed_dim:
-            raise ValueError(
-                self.name + ": speed must be B x " + str(self.speed_dim) + ", got " + str(list(speed.shape))
-            )
+        self.check_route_inputs(route_points, speed, hidden.shape[0])
         rp = route_points / self.route_point_scale
         context = torch.cat([rp[:, 0], rp[:, 1], speed.to(hidden.dtype)], dim=1)
         waypoints, hidden = self.planner(hidden, context)

@@ -68,6 +68,7 @@ RUNGS = {
     "scene": "+ the scene: lane and obstacles (truth)",
 }
 ENCODER_RUNGS = ("encoder", "encoder_cells", "encoder_lane")
+TRUTH_RUNGS = ("encoder_lane", "lane", "obstacles", "scene")  # the rungs that read the scene's truth
 RIDGE_ALPHAS = tuple(10.0**e for e in range(-1, 5))  # RidgeCV's choices (leave-one-out on the training rows)
 
 
@@ -205,7 +206,8 @@ def run(overrides: list[str], encoder: str = "", only: tuple[str, ...] = ()) -> 
     unknown = sorted(set(only) - set(RUNGS))
     if unknown:
         raise InputError(f"scene probe: rungs={','.join(unknown)}: expected some of {', '.join(RUNGS)}")
-    chosen = [r for r in RUNGS if (r in only if only else encoder or r not in ENCODER_RUNGS)]
+    default = [r for r in RUNGS if encoder or r not in ENCODER_RUNGS]
+    chosen = [r for r in RUNGS if r in only] if only else default
     if not encoder and any(r in ENCODER_RUNGS for r in chosen):
         raise InputError("scene probe: the encoder rungs need encoder=<a make-pretrain weights file>")
     model = [f"model.net.pretrained={encoder}"] if encoder else []
@@ -215,7 +217,8 @@ def run(overrides: list[str], encoder: str = "", only: tuple[str, ...] = ()) -> 
     loaders = {"train": dm.train_dataloader()}
     dm.setup("test")
     loaders["test"] = dm.test_dataloader()
-    scene = scene_table(cfg.data.root)
+    # rebuilding every route's scene takes minutes: only for the rungs that read its truth
+    scene = scene_table(cfg.data.root) if set(chosen) & set(TRUTH_RUNGS) else {}
     net = instantiate(cfg.model.net) if encoder else None
     images, windows = read_windows(loaders, ImageRungs(cfg.data.input_size, net))
 

@@ -20,7 +20,7 @@ from typing import TYPE_CHECKING
 
 from omegaconf import DictConfig, OmegaConf
 
-if TYPE_CHECKING:  # Lightning is imported by make_logger only: ui_links and the runtime stay light
+if TYPE_CHECKING:  # Lightning is imported by make_logger only: importing tracking stays light
     from lightning.pytorch.loggers import MLFlowLogger
 
 # The ``kind`` tag of a run started outside a sweep (``make demo`` sets ``demo``); ui_links finds the

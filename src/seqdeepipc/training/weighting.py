@@ -293,7 +293,7 @@ class MGNAsCoded(AdaptiveWeighting):
         second_order_into_model: ``L_grad.backward()`` into the model as coded (True) or not at all.
     """
 
-    def __init__(self, tasks: Sequence[str], second_order_into_model: bool = True, **options) -> None:
+    def __init__(self, tasks: Sequence[str], *, second_order_into_model: bool = True, **options) -> None:
         super().__init__(tasks, **options)
         self.second_order_into_model = bool(second_order_into_model)
 
@@ -356,6 +356,7 @@ class GradNorm(AdaptiveWeighting):
     def __init__(
         self,
         tasks: Sequence[str],
+        *,
         lr: float = 0.1,
         follow_model_lr: bool = False,
         initial_loss: str = "epoch",
