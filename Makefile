@@ -90,16 +90,24 @@ sweep: $(STAMP)  ## MODELS x K=SEQS x SEEDS (PROFILE=paper|quick, LAUNCHER=gpus,
 	@test -n "$(RESUME)" || test -f $(DATA)/dataset.yml || $(MAKE) --no-print-directory data
 	$(PY) -m seqdeepipc.sweep $(if $(RESUME),resume=$(RESUME),model=$(MODELS) seq=$(SEQS) seed=$(SEEDS) profile=$(PROFILE) $(DATA_ROOT)) $(SWEEP_LAUNCH) $(ARGS)
 
-# The study on the study data (docs/results.md): STUDY=cpu is the 2-core answer (the models with the
-# sigmoid-head fix, i.e. the DeepIPC family; K=1,3, 2 seeds, quick profile, the fix on); STUDY=gpu the full
-# 36 jobs (quick profile, GPUs).
+# The study on the study data (docs/results.md). STUDY=cpu is the 2-core answer: the DeepIPC family with the
+# blind net beside it (cheapest first, so a study stopped part way has whole models), K=1,3, 3 seeds, the
+# quick profile, two jobs at a time on one thread each, the fixes named in results.md (sigmoid heads, route
+# points in units of 10 m) and the encoders from the pretraining stage (made first if missing); STUDY=gpu the
+# full 36 jobs (quick profile, GPUs).
 STUDY ?= cpu
+STUDY_MODELS ?= blind,seq_deepipc,deepipc
+# MODELS= on the command line picks the study's models (MODELS always has the sweep's default otherwise)
+STUDY_PICK = $(if $(filter command line environment,$(origin MODELS)),$(MODELS),$(STUDY_MODELS))
+STUDY_FIXES  ?= model.net.control_activation=sigmoid model.net.route_point_scale=10 encoders=stage
 # a resume (RESUME=) takes the grid and overrides its sweep recorded; only the launcher is passed again
-STUDY_cpu = MODELS=$(or $(MODELS),$(shell $(PY) -m seqdeepipc.nets names=true study=true option=control_activation)) SEQS=1,3 SEEDS=0,1 PROFILE=quick ARGS="model.net.control_activation=sigmoid $(ARGS)"
+STUDY_cpu = MODELS=$(STUDY_PICK) SEQS=1,3 SEEDS=0,1,2 PROFILE=quick LAUNCHER=parallel ARGS="$(STUDY_FIXES) $(ARGS)"
 STUDY_gpu = PROFILE=quick LAUNCHER=gpus ARGS="$(ARGS)"
-study: $(STAMP)  ## the K study on data/study (make data-study first): STUDY=cpu (8 jobs, ~2.5 h on 2 cores) | STUDY=gpu (36 jobs); RESUME=<sweep dir>
+study: $(STAMP)  ## the K study on data/study (data and encoders made if missing): STUDY=cpu (18 jobs, two at a time) | STUDY=gpu (36 jobs); RESUME=<sweep dir>
 	@test -f $(STUDY_DATA)/dataset.yml || $(MAKE) --no-print-directory data-study
-	$(MAKE) --no-print-directory sweep DATA=$(STUDY_DATA) $(if $(RESUME),$(filter LAUNCHER=%,$(STUDY_$(STUDY))),$(STUDY_$(STUDY)))
+	@test "$(STUDY)" != cpu -o -n "$(RESUME)" || $(MAKE) --no-print-directory pretrain ARGS=pretrain.keep_existing=true \
+	  PRETRAIN_MODELS="$(filter $(PRETRAIN_MODELS),$(subst $(comma), ,$(STUDY_PICK)))"
+	OMP_NUM_THREADS=$(if $(filter cpu,$(STUDY)),1,$(OMP_NUM_THREADS)) $(MAKE) --no-print-directory sweep DATA=$(STUDY_DATA) $(if $(RESUME),$(filter LAUNCHER=%,$(STUDY_$(STUDY))),$(STUDY_$(STUDY)))
 
 # The evaluation ablation (docs/results.md): the study's test routes written again, clean and with one group
 # of sensor effects each (the same worlds and walks), and every finished cell of SWEEP tested on each, and on

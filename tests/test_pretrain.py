@@ -6,13 +6,15 @@ import json
 
 import pytest
 import torch
+from omegaconf import OmegaConf
 from torchvision import models
 
 from seqdeepipc.config import compose_app
+from seqdeepipc.errors import InputError
 from seqdeepipc.nets import build_net
 from seqdeepipc.nets.encoders import EfficientNetEncoder, ResNetEncoder
 from seqdeepipc.pretrain import pretrain
-from seqdeepipc.training.pretrain import PerceptionNet, rgb_encoder_of, torchvision_state
+from seqdeepipc.training.pretrain import PerceptionNet, apply_encoders, rgb_encoder_of, torchvision_state
 
 pytestmark = pytest.mark.usefixtures("one_thread")
 
@@ -44,6 +46,10 @@ def test_the_stage_writes_weights_that_pretrained_loads(synthetic_root, tmp_path
         assert torch.equal(value, state[key]), key
     fresh = EfficientNetEncoder("b0")
     assert not all(torch.equal(v, state[k]) for k, v in fresh.state_dict().items() if v.is_floating_point())
+    # keep_existing (make study): the file is kept and its record read back, nothing trained again
+    kept = pretrain(cfg_for(synthetic_root, tmp_path, "pretrain.keep_existing=true", "pretrain.steps=5"))
+    assert kept == result and torch.equal(torch.load(out, weights_only=True)["features.0.0.weight"],
+                                          state["features.0.0.weight"])  # fmt: skip
 
 
 @pytest.mark.slow
@@ -90,3 +96,45 @@ def test_the_registry_lists_the_models_make_pretrain_trains(capsys):
 
     main(NetsConfig(names=True, study=True, rgb_encoder=True))
     assert capsys.readouterr().out.strip().split(",") == ["aim_mt", "deepipc", "seq_deepipc"]
+
+
+def train_cfg(root, tmp_path, *overrides):
+    return compose_app(
+        "train", [f"data.root={root}", f"paths.root_dir={tmp_path}", "data.input_size=[32,64]", *overrides]
+    )
+
+
+def test_encoders_stage_names_the_stage_file_of_each_model_and_leaves_the_others(synthetic_root, tmp_path):
+    """``encoders=stage``: the model's RGB encoder starts from the file the stage writes for this dataset
+    and size; the blind net (no encoder) and Huang et al. (RGB-D, from scratch as the authors') keep theirs."""
+    weights = tmp_path / "weights" / "pretrained" / f"{synthetic_root.name}_efficientnet_b3_32x64.pt"
+    weights.parent.mkdir(parents=True)
+    torch.save(models.efficientnet_b3(weights=None).state_dict(), weights)
+    cfg = train_cfg(synthetic_root, tmp_path, "model=deepipc", "encoders=stage")
+    apply_encoders(cfg)
+    assert cfg.model.net.pretrained == str(weights)
+    for model in ("blind", "huang"):
+        cfg = train_cfg(synthetic_root, tmp_path, f"model={model}", "encoders=stage")
+        before = OmegaConf.to_container(cfg.model.net)
+        apply_encoders(cfg)
+        assert OmegaConf.to_container(cfg.model.net) == before
+    cfg = train_cfg(synthetic_root, tmp_path, "model=aim_mt", "encoders=imagenet")
+    apply_encoders(cfg)
+    assert cfg.model.net.pretrained is True
+    cfg = train_cfg(synthetic_root, tmp_path, "model=deepipc")  # null: the model's own setting
+    apply_encoders(cfg)
+    assert cfg.model.net.pretrained is False
+
+
+def test_encoders_stage_without_the_file_says_how_to_write_it(synthetic_root, tmp_path):
+    cfg = train_cfg(synthetic_root, tmp_path, "model=seq_deepipc", "encoders=stage")
+    expected = tmp_path / "weights" / "pretrained" / f"{synthetic_root.name}_efficientnet_b0_32x64.pt"
+    with pytest.raises(InputError) as err:
+        apply_encoders(cfg)
+    assert str(err.value) == (
+        f"encoders=stage: no pretraining-stage weights for seq_deepipc at {expected}; write them with "
+        f"python -m seqdeepipc.pretrain model=seq_deepipc data.root={synthetic_root} (or make pretrain)"
+    )
+    cfg = train_cfg(synthetic_root, tmp_path, "encoders=coco")
+    with pytest.raises(InputError, match="encoders must be null, stage or imagenet, got 'coco'"):
+        apply_encoders(cfg)

@@ -21,12 +21,17 @@ def inputs(k: int = 1, b: int = 2, hw=(32, 64)) -> dict:
     }
 
 
-@pytest.mark.parametrize("model", ["seq_deepipc", "deepipc"])
+SIZE = {"bev_rows": 32, "bev_cols": 64}
+
+
+@pytest.mark.parametrize("model", ["seq_deepipc", "deepipc", "blind"])
 def test_a_scaled_net_on_scaled_points_is_the_authors_net(model):
     """Dividing inside the net by s equals the authors' net fed points already divided by s: the same
-    state dict, the same outputs (float64, eval mode)."""
-    authors = build_net(model, bev_rows=32, bev_cols=64).double().eval()
-    scaled = build_net(model, bev_rows=32, bev_cols=64, route_point_scale=10.0).double().eval()
+    state dict, the same outputs (float64, eval mode). The blind net reads them alike, so a camera gain
+    compares nets that see the same route inputs."""
+    size = {} if model == "blind" else SIZE
+    authors = build_net(model, **size).double().eval()
+    scaled = build_net(model, **size, route_point_scale=10.0).double().eval()
     assert scaled.state_dict().keys() == authors.state_dict().keys()
     scaled.load_state_dict(authors.state_dict())
     batch = inputs()
@@ -49,7 +54,8 @@ def test_the_switch_survives_torchscript():
         torch.testing.assert_close(scripted(batch)["waypoints"], net(batch)["waypoints"])
 
 
-@pytest.mark.parametrize("bad", [0.0, -1.0, float("nan")])
-def test_a_scale_that_is_not_positive_is_refused(bad):
-    with pytest.raises(ValueError, match="route_point_scale must be a positive number"):
-        build_net("seq_deepipc", route_point_scale=bad)
+@pytest.mark.parametrize("model", ["seq_deepipc", "blind"])
+@pytest.mark.parametrize("bad", [0.0, -1.0, float("nan"), True])
+def test_a_scale_that_is_not_positive_is_refused(model, bad):
+    with pytest.raises(ValueError, match=f"{model}: route_point_scale must be a positive number, got {bad}"):
+        build_net(model, route_point_scale=bad)

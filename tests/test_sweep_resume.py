@@ -269,11 +269,25 @@ def test_make_sweep_resume_and_launcher():
     (argv,) = make_dry("sweep", "RESUME=logs/sweeps/x", "LAUNCHER=gpus")
     assert argv[3:] == ["resume=logs/sweeps/x", "hydra/launcher=gpus"]
     # the study's resume passes neither its grid (not even MODELS given) nor its overrides again (the resume
-    # refuses them), only the launcher of STUDY=gpu
+    # refuses them), only the launcher: two local jobs for STUDY=cpu, the GPU slots for STUDY=gpu
     (argv,) = make_dry("study", f"MODELS={study}", "RESUME=logs/sweeps/x")
-    assert argv[3:] == ["resume=logs/sweeps/x"]
+    assert argv[3:] == ["resume=logs/sweeps/x", "hydra/launcher=parallel"]
     (argv,) = make_dry("study", "STUDY=gpu", "RESUME=logs/sweeps/x")
     assert argv[3:] == ["resume=logs/sweeps/x", "hydra/launcher=gpus"]
+
+
+def test_make_study_cpu_is_the_family_and_its_blind_net_with_the_stage_encoders():
+    """STUDY=cpu: cheapest model first, K = 1 and 3, 3 seeds, two jobs at a time, the fixes and the stage's
+    encoders; MODELS= on the command line picks the models (and so the encoders pretrained first)."""
+    lines = subprocess.run(["make", "-n", "study"], cwd=REPO, capture_output=True, text=True, check=True)
+    (argv,) = make_dry("study")
+    assert argv[3:] == ["model=blind,seq_deepipc,deepipc", "seq=1,3", "seed=0,1,2", "profile=quick",
+                        f"data.root={REPO / 'data' / 'study'}", "hydra/launcher=parallel",
+                        "model.net.control_activation=sigmoid", "model.net.route_point_scale=10",
+                        "encoders=stage"]  # fmt: skip
+    assert 'PRETRAIN_MODELS="seq_deepipc deepipc"' in lines.stdout and "OMP_NUM_THREADS=1 " in lines.stdout
+    (argv,) = make_dry("study", "MODELS=deepipc")
+    assert argv[3] == "model=deepipc"
 
 
 @pytest.mark.slow  # a compare run on a built sweep; the plan logic is tested fast above

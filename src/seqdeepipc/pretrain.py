@@ -14,14 +14,20 @@ from hydra.utils import instantiate
 from omegaconf import DictConfig, open_dict
 
 from seqdeepipc.config import hydra_main
-from seqdeepipc.training.pretrain import PretrainResult, pretrain_encoder, rgb_encoder_of, weights_name
+from seqdeepipc.training.pretrain import (
+    PretrainResult,
+    pretrain_encoder,
+    read_record,
+    rgb_encoder_of,
+    stage_weights_file,
+    weights_name,
+)
 
 
 def weights_path(cfg: DictConfig, builder: str) -> Path:
     if cfg.pretrain.out:
         return Path(str(cfg.pretrain.out))
-    h, w = (int(v) for v in cfg.data.input_size)
-    return Path(str(cfg.pretrain.out_dir)) / f"{Path(str(cfg.data.root)).name}_{builder}_{h}x{w}.pt"
+    return stage_weights_file(cfg.pretrain.out_dir, cfg.data.root, cfg.data.input_size, builder)
 
 
 def pretrain(cfg: DictConfig) -> PretrainResult:
@@ -32,6 +38,9 @@ def pretrain(cfg: DictConfig) -> PretrainResult:
         cfg.data.clip_windows = 1
     net = instantiate(cfg.model.net)
     out = weights_path(cfg, weights_name(rgb_encoder_of(net)))
+    if cfg.pretrain.keep_existing and out.is_file():
+        print(f"{out}: kept (pretrain.keep_existing=true)")
+        return read_record(out)
     return pretrain_encoder(
         net,
         instantiate(cfg.data),

@@ -20,6 +20,7 @@ from seqdeepipc.info import git_state
 from seqdeepipc.nets.bundle import read_bundle
 from seqdeepipc.training import tracking
 from seqdeepipc.training.build import build_module, build_trainer
+from seqdeepipc.training.pretrain import apply_encoders
 
 INPUT_SPEC_KEYS = ("seq_len", "seq_gap", "wp_gap", "n_waypoints", "bearing_gap", "input_size", "control_dim")
 
@@ -99,6 +100,7 @@ def train(cfg: DictConfig) -> dict[str, float]:
         resume_run_id = resume.get("mlflow_run_id")
     L.seed_everything(int(cfg.seed), workers=True)  # after the refusals: their message is stderr's one line
 
+    apply_encoders(cfg)  # before config.yaml and the bundle record it: they name the weights file
     datamodule = instantiate(cfg.data)
     net = instantiate(cfg.model.net)
     module = build_module(cfg, net, out_dir)

@@ -21,6 +21,7 @@ pretrain:
   batch_size: 16
   lr: 1.0e-3        # AdamW, cosine-annealed to 0 over the steps
   # <out_dir>/<dataset folder>_<torchvision builder>_<H>x<W>.pt, plus its record <file>.json
-  out_dir: ${paths.root_dir}/weights/pretrained
+  out_dir: ${paths.pretrained_dir}
   out: null         # a file path instead of the name above
   progress: true
+  keep_existing: false  # true: a file already written is kept and its record printed (make study)

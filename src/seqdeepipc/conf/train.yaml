@@ -17,6 +17,9 @@ defaults:
 task_name: train
 seq: 3             # K, the number of input frames (1, 2 or 3); the last is the current frame
 seed: 0
+# null: each model's model.net.pretrained; stage: every RGB encoder the authors start from ImageNet starts from
+# the pretraining stage's file for data.root and data.input_size (make pretrain); imagenet: from ImageNet
+encoders: null
 control_dim: 3     # 3 = (x, y, theta) as the released code trains; 4 = (lx, ly, rx, ry), Table 2's counts
 train: true
 test: true

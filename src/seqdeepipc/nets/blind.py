@@ -6,7 +6,9 @@ Linear(192 -> C) + ReLU (or sigmoid) with the de-normalisation ``u0*2-1, u1, u2*
 starts from the fused RGB / BEV features; here it starts from a learnt function of what a blind policy
 has, ``h0 = initial_state(cat[rp1, rp2, speed, one_hot(command)])``: Linear(4 + S + 3 -> 192) -> ReLU ->
 Linear(192 -> 192), no activation at the end (as the fusion's last Linear). Two layers, not one: with one
-Linear, h0 would be affine in the inputs, and the command could only shift it.
+Linear, h0 would be affine in the inputs, and the command could only shift it. ``route_point_scale``
+divides the route points as Seq-DeepIPC's switch does, wherever they enter (h0 and the GRU), so a camera
+gain compares nets that read the route points alike.
 
 It reads no frame: ``encode_frame`` returns nothing and ``decide`` ignores the K frames (any K, none
 included), so ``seq=K`` trains it unchanged (the data still loads K frames a window; the net never
@@ -21,7 +23,13 @@ import torch
 from torch import Tensor, nn
 
 from seqdeepipc.nets.base import DrivingNet
-from seqdeepipc.nets.blocks import WaypointPlanner, check_choice, check_control_dim, joystick_denorm
+from seqdeepipc.nets.blocks import (
+    WaypointPlanner,
+    check_choice,
+    check_control_dim,
+    check_route_point_scale,
+    joystick_denorm,
+)
 from seqdeepipc.nets.deepipc import CONTROL_ACTIVATIONS, command_heads
 from seqdeepipc.nets.registry import register_model
 
@@ -36,10 +44,17 @@ class Blind(DrivingNet):
         n_commands: command heads, and the size of the command's one-hot.
         n_waypoints: GRU rollout steps.
         control_activation: the heads' output activation (``nets.deepipc.CONTROL_ACTIVATIONS``).
+        route_point_scale: metres per input unit of the route points (1 = none).
     """
 
     def __init__(
-        self, *, control_dim: int, n_commands: int, n_waypoints: int, control_activation: str
+        self,
+        *,
+        control_dim: int,
+        n_commands: int,
+        n_waypoints: int,
+        control_activation: str,
+        route_point_scale: float = 1.0,
     ) -> None:
         # the MGN parameter of both tasks: the first layer both pass through (as fusion.0 in Seq-DeepIPC)
         mgn = {"waypoints": "initial_state.0.weight", "control": "initial_state.0.weight"}
@@ -55,6 +70,7 @@ class Blind(DrivingNet):
         self.planner = WaypointPlanner(context_size=context, hidden_size=HIDDEN_SIZE, n_waypoints=n_waypoints)
         self.control_heads = command_heads(HIDDEN_SIZE, control_dim, self.n_commands, control_activation)
         self.control_denorm = joystick_denorm(control_dim)
+        self.route_point_scale = check_route_point_scale("blind", route_point_scale)
 
     @torch.jit.export
     def encode_frame(self, rgb: Tensor, points: Tensor, depth: Tensor) -> Dict[str, Tensor]:
@@ -72,7 +88,8 @@ class Blind(DrivingNet):
         if command.dim() != 1 or command.shape[0] != b:
             raise ValueError(self.name + ": command must be a B = " + str(b) + " vector of ints")
         dtype = route_points.dtype
-        context = torch.cat([route_points[:, 0], route_points[:, 1], speed.to(dtype)], dim=1)
+        rp = route_points / self.route_point_scale
+        context = torch.cat([rp[:, 0], rp[:, 1], speed.to(dtype)], dim=1)
         # a comparison, not F.one_hot: an out-of-range command gets zeros here and the heads' clear error
         codes = torch.arange(self.n_commands, device=command.device)
         one_hot = (command.view(-1, 1).to(torch.int64) == codes.view(1, -1)).to(dtype)
@@ -99,6 +116,7 @@ def blind(
     n_commands: int = 3,
     n_waypoints: int = 5,
     control_activation: str = "relu",
+    route_point_scale: float = 1.0,
 ) -> Blind:
     """Build the blind policy (156,683 parameters with control_dim 3; 157,262 with 4).
 
@@ -108,6 +126,7 @@ def blind(
         n_waypoints: GRU rollout steps.
         control_activation: "relu" (the authors' head: a unit that is off gives -1 and no gradient) or
             "sigmoid" (never dead; same state dict).
+        route_point_scale: metres per input unit of the route points (1 = none; 10 as Seq-DeepIPC's switch).
     """
     check_choice("blind", "control_activation", control_activation, CONTROL_ACTIVATIONS)
     check_control_dim("blind", control_dim)
@@ -118,4 +137,5 @@ def blind(
         n_commands=int(n_commands),
         n_waypoints=int(n_waypoints),
         control_activation=control_activation,
+        route_point_scale=route_point_scale,
     )

@@ -13,6 +13,7 @@ keys map onto ours by a prefix rename (``nets/checkpoints.py``):
 
 from __future__ import annotations
 
+import math
 from typing import Dict, List, Sequence, Tuple
 
 import torch
@@ -47,6 +48,18 @@ def check_control_dim(owner: str, control_dim: object) -> None:
         raise ValueError(
             f"{owner}: control_dim must be 3 (x, y, theta) or 4 (lx, ly, rx, ry), got {control_dim}"
         )
+
+
+def check_route_point_scale(owner: str, scale: object) -> float:
+    """Metres per GRU input unit of the route points: a positive finite number, returned as a float."""
+    if (
+        isinstance(scale, bool)
+        or not isinstance(scale, (int, float))
+        or not math.isfinite(scale)
+        or scale <= 0
+    ):
+        raise ValueError(f"{owner}: route_point_scale must be a positive number, got {scale}")
+    return float(scale)
 
 
 def kaiming_init_(module: nn.Module) -> None:

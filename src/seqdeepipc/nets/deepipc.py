@@ -17,7 +17,6 @@ read the final hidden state.
 
 from __future__ import annotations
 
-import math
 from typing import Any, Dict, List, Optional, Sequence
 
 import torch
@@ -35,6 +34,7 @@ from seqdeepipc.nets.blocks import (
     check_choice,
     check_control_dim,
     check_rgb_options,
+    check_route_point_scale,
     joystick_denorm,
     stack_frames,
     sum_frames,
@@ -113,8 +113,7 @@ class DeepIPC(DrivingNet):
         check_choice(name, "fusion_pool", fusion_pool, FUSION_POOLS)
         if not 0.0 < float(ema_alpha) <= 1.0:
             raise ValueError(f"{name}: ema_alpha must be in (0, 1], got {ema_alpha}")
-        if not math.isfinite(float(route_point_scale)) or float(route_point_scale) <= 0.0:
-            raise ValueError(f"{name}: route_point_scale must be a positive number, got {route_point_scale}")
+        scale = check_route_point_scale(name, route_point_scale)
         self.preprocess = RgbPreprocess(rgb_order, rgb_scale)
         self.rgb_encoder = EfficientNetEncoder(rgb_variant, in_channels=3, pretrained=pretrained)
         c = self.rgb_encoder.channels
@@ -143,7 +142,7 @@ class DeepIPC(DrivingNet):
         self.control_denorm = control_denorm
         self.sum_bev_features = temporal_fusion == "sum"
         self.ema_alpha = float(ema_alpha)
-        self.route_point_scale = float(route_point_scale)
+        self.route_point_scale = scale
 
     @torch.jit.export
     def encode_frame(self, rgb: Tensor, points: Tensor, depth: Tensor) -> Dict[str, Tensor]:

@@ -8,6 +8,10 @@ classifier state dict, the format ``pretrained=<file>`` loads (``nets.encoders``
 away, as ImageNet's classifier is: the model trains its own heads from scratch.
 
 Frames are drawn at random (K = 1 windows, never clips), so batch-norm statistics see varied scenes.
+
+``encoders=stage`` (training) starts every such encoder from this stage's file for the dataset and input
+size, ``encoders=imagenet`` from ImageNet (``apply_encoders``): one switch for a sweep over models whose
+files differ.
 """
 
 from __future__ import annotations
@@ -20,6 +24,8 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import torch
+from hydra.utils import instantiate
+from omegaconf import DictConfig, open_dict
 from torch import Tensor, nn
 from torch.utils.data import DataLoader
 
@@ -69,6 +75,49 @@ def rgb_encoder_of(net: nn.Module) -> nn.Module:
     return encoder
 
 
+ENCODER_STARTS = ("stage", "imagenet")
+
+
+def stage_weights_file(out_dir: str | Path, data_root: str | Path, input_size, builder: str) -> Path:
+    """Where the stage writes (and ``encoders=stage`` reads) ``builder``'s weights for a dataset and size:
+    ``<out_dir>/<dataset folder>_<builder>_<H>x<W>.pt``."""
+    h, w = (int(v) for v in input_size)
+    return Path(str(out_dir)) / f"{Path(str(data_root)).name}_{builder}_{h}x{w}.pt"
+
+
+def apply_encoders(cfg: DictConfig) -> None:
+    """``encoders=stage|imagenet``: set ``model.net.pretrained`` of a model whose authors start its RGB
+    encoder from ImageNet to the stage's file (refused by name when it is missing) or to ImageNet.
+
+    Models without that encoder keep their config (the blind net has none; Huang et al.'s RGB-D ResNet-50
+    starts from scratch in the authors' code), so one sweep can name every model. ``null`` changes nothing.
+    """
+    start = cfg.get("encoders")
+    if start is None:
+        return
+    if start not in ENCODER_STARTS:
+        raise InputError(f"encoders must be null, stage or imagenet, got {start!r}")
+    if "pretrained" not in cfg.model.net:
+        return
+    # the builder's name is the net's own: build it once without weights to read it
+    encoder = rgb_encoder(instantiate(cfg.model.net, pretrained=False))
+    if encoder is None:
+        return
+    weights: bool | str = True
+    if start == "stage":
+        path = stage_weights_file(
+            cfg.paths.pretrained_dir, cfg.data.root, cfg.data.input_size, weights_name(encoder)
+        )
+        if not path.is_file():
+            raise InputError(
+                f"encoders=stage: no pretraining-stage weights for {cfg.model.name} at {path}; write them with "
+                f"python -m seqdeepipc.pretrain model={cfg.model.name} data.root={cfg.data.root} (or make pretrain)"
+            )
+        weights = str(path)
+    with open_dict(cfg):
+        cfg.model.net.pretrained = weights
+
+
 class PerceptionNet(nn.Module):
     """A model's RGB preprocessing and encoder under a segmentation and a depth U-Net head."""
 
@@ -109,6 +158,17 @@ class PretrainResult:
     val_depth_mae_before: float
     val_depth_mae: float
     minutes: float
+
+
+def read_record(weights: Path) -> PretrainResult:
+    """The record the stage wrote beside ``weights`` (``<file>.json``), refused by name when unreadable."""
+    path = weights.with_suffix(weights.suffix + ".json")
+    try:
+        return PretrainResult(**json.loads(path.read_text()))
+    except (OSError, ValueError, TypeError) as err:
+        raise InputError(
+            f"{path}: not a pretraining record ({err}); delete {weights} to write both again"
+        ) from err
 
 
 def _endless(loader: DataLoader) -> Iterator[dict]:

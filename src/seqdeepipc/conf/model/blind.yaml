@@ -10,3 +10,4 @@ net:
   control_dim: ${control_dim}
   n_waypoints: ${data.n_waypoints}
   control_activation: relu  # the authors' head; sigmoid never dies (docs/variants.md, "Fixes off by default")
+  route_point_scale: 1.0  # 10 divides the route points as Seq-DeepIPC's switch does (docs/variants.md)
