@@ -5,7 +5,7 @@ DATA    ?= data/synthetic
 ROUTES  ?= 16,5,5
 STAMP   := .venv/.install-stamp
 
-.PHONY: help install test test-full test-oldest lint format data data-study pretrain demo learn sweep study study-closed-loop study-test-sets compare export runtime-check ui bench clean
+.PHONY: help install test test-full test-oldest lint format data data-study pretrain demo learn sweep study study-equal-frames study-closed-loop study-test-sets compare export runtime-check ui bench clean
 PROFILE ?= paper
 ARGS    ?=
 # the registry's study models (python -m seqdeepipc.nets lists them all; the same-input baselines are opt-in)
@@ -90,24 +90,38 @@ sweep: $(STAMP)  ## MODELS x K=SEQS x SEEDS (PROFILE=paper|quick, LAUNCHER=gpus,
 	@test -n "$(RESUME)" || test -f $(DATA)/dataset.yml || $(MAKE) --no-print-directory data
 	$(PY) -m seqdeepipc.sweep $(if $(RESUME),resume=$(RESUME),model=$(MODELS) seq=$(SEQS) seed=$(SEEDS) profile=$(PROFILE) $(DATA_ROOT)) $(SWEEP_LAUNCH) $(ARGS)
 
-# The study on the study data (docs/results.md). STUDY=cpu is the 2-core answer: the DeepIPC family with the
-# blind net beside it (cheapest first, so a study stopped part way has whole models), K=1,3, 3 seeds, the
-# quick profile, two jobs at a time on one thread each, the fixes named in results.md (sigmoid heads, route
-# points in units of 10 m) and the encoders from the pretraining stage (made first if missing); STUDY=gpu the
-# full 36 jobs (quick profile, GPUs).
+# The study on the study data (docs/results.md), every model beside the blind net (its camera gain), the
+# encoders from the pretraining stage (made first where missing; encoders=imagenet on a machine with
+# internet). STUDY=cpu is the 2-core answer: the DeepIPC family, cheapest model first (a study stopped part
+# way has whole models), K=1,3, 3 seeds, the quick profile, two jobs at a time on one thread each, the fixes
+# named in results.md (sigmoid heads, route points in units of 10 m). STUDY=gpu: the 4 study models and the
+# blind net, K=1,2,3, 3 seeds (45 jobs), the quick profile, the paper's nets, several jobs per GPU.
 STUDY ?= cpu
-STUDY_MODELS ?= blind,seq_deepipc,deepipc
+STUDY_MODELS_cpu = blind,seq_deepipc,deepipc
+STUDY_MODELS_gpu = blind,$(MODELS)
 # MODELS= on the command line picks the study's models (MODELS always has the sweep's default otherwise)
-STUDY_PICK = $(if $(filter command line environment,$(origin MODELS)),$(MODELS),$(STUDY_MODELS))
-STUDY_FIXES  ?= model.net.control_activation=sigmoid model.net.route_point_scale=10 encoders=stage
+STUDY_PICK = $(if $(filter command line environment,$(origin MODELS)),$(MODELS),$(STUDY_MODELS_$(STUDY)))
+STUDY_FIXES ?= model.net.control_activation=sigmoid model.net.route_point_scale=10
 # a resume (RESUME=) takes the grid and overrides its sweep recorded; only the launcher is passed again
-STUDY_cpu = MODELS=$(STUDY_PICK) SEQS=1,3 SEEDS=0,1,2 PROFILE=quick LAUNCHER=parallel ARGS="$(STUDY_FIXES) $(ARGS)"
-STUDY_gpu = PROFILE=quick LAUNCHER=gpus ARGS="$(ARGS)"
-study: $(STAMP)  ## the K study on data/study (data and encoders made if missing): STUDY=cpu (18 jobs, two at a time) | STUDY=gpu (36 jobs); RESUME=<sweep dir>
+STUDY_cpu = MODELS=$(STUDY_PICK) SEQS=1,3 SEEDS=0,1,2 PROFILE=quick LAUNCHER=parallel ARGS="$(STUDY_FIXES) encoders=stage $(ARGS)"
+STUDY_gpu = MODELS=$(STUDY_PICK) PROFILE=quick LAUNCHER=gpus ARGS="encoders=stage $(ARGS)"
+STUDY_PRETRAIN_cpu = pretrain.keep_existing=true
+STUDY_PRETRAIN_gpu = pretrain.keep_existing=true device=cuda
+study: $(STAMP)  ## the K study on data/study (data and encoders made if missing): STUDY=cpu (18 jobs, two at a time) | STUDY=gpu (45 jobs); RESUME=<sweep dir>
 	@test -f $(STUDY_DATA)/dataset.yml || $(MAKE) --no-print-directory data-study
-	@test "$(STUDY)" != cpu -o -n "$(RESUME)" || $(MAKE) --no-print-directory pretrain ARGS=pretrain.keep_existing=true \
+	@test -n "$(RESUME)" || $(MAKE) --no-print-directory pretrain ARGS="$(STUDY_PRETRAIN_$(STUDY))" \
 	  PRETRAIN_MODELS="$(filter $(PRETRAIN_MODELS),$(subst $(comma), ,$(STUDY_PICK)))"
-	OMP_NUM_THREADS=$(if $(filter cpu,$(STUDY)),1,$(OMP_NUM_THREADS)) $(MAKE) --no-print-directory sweep DATA=$(STUDY_DATA) $(if $(RESUME),$(filter LAUNCHER=%,$(STUDY_$(STUDY))),$(STUDY_$(STUDY)))
+	$(if $(filter cpu,$(STUDY)),OMP_NUM_THREADS=1 )$(MAKE) --no-print-directory sweep DATA=$(STUDY_DATA) $(if $(RESUME),$(filter LAUNCHER=%,$(STUDY_$(STUDY))),$(STUDY_$(STUDY)))
+
+# The equal-frames cells (docs/results.md): K = 1 trained until it has seen as many labelled frames as a K = 3
+# cell of STUDY=cpu. A K = 3 clip batch of 5 windows holds 5 + 2 distinct frames, so quick's 10 epochs of
+# K = 3 see what 14 epochs of K = 1 see; the difference of K = 3 from these cells is fusion, not budget.
+EQUAL_FRAMES_EPOCHS ?= 14
+EQUAL_FRAMES_MODELS ?= blind,seq_deepipc
+study-equal-frames: $(STAMP)  ## K = 1 at K = 3's labelled frames (EQUAL_FRAMES_MODELS, 3 seeds, STUDY=cpu's options); RESUME=<sweep dir>
+	$(if $(RESUME),,@test -f $(STUDY_DATA)/dataset.yml || $(MAKE) --no-print-directory data-study)
+	OMP_NUM_THREADS=1 $(MAKE) --no-print-directory sweep DATA=$(STUDY_DATA) $(if $(RESUME),LAUNCHER=parallel,MODELS=$(EQUAL_FRAMES_MODELS) \
+	  SEQS=1 SEEDS=0,1,2 PROFILE=quick LAUNCHER=parallel ARGS="$(STUDY_FIXES) encoders=stage trainer.max_epochs=$(EQUAL_FRAMES_EPOCHS) $(ARGS)")
 
 # The evaluation ablation (docs/results.md): the study's test routes written again, clean and with one group
 # of sensor effects each (the same worlds and walks), and every finished cell of SWEEP tested on each, and on

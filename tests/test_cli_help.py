@@ -42,6 +42,7 @@ MAIN_OPTIONS = {
     "seqdeepipc.nets.convert": ["src", "dst", "layout", "to_authors"],
     "seqdeepipc.study.test_sets": ["sweep_dir", "sets", "seq", "metrics", "reference", "n_perm"],
     "seqdeepipc.study.closed_loop_cells": ["sweep_dir", "redo", "closed-loop override"],
+    "seqdeepipc.study.trees_cells": ["sweep_dir", "n_boot", "route-bootstrap"],
     "seqdeepipc.compare.ui_links": ["tracking_uri", "ui", "port", "experiment"],
     "seqdeepipc.study.scene_probe": ["training override", "data.root"],
     "seqdeepipc.runtime.replay": ["ARTIFACT", "ROUTE_DIR", "out="],

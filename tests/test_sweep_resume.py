@@ -288,6 +288,21 @@ def test_make_study_cpu_is_the_family_and_its_blind_net_with_the_stage_encoders(
     assert 'PRETRAIN_MODELS="seq_deepipc deepipc"' in lines.stdout and "OMP_NUM_THREADS=1 " in lines.stdout
     (argv,) = make_dry("study", "MODELS=deepipc")
     assert argv[3] == "model=deepipc"
+    # STUDY=gpu: the 4 study models and the blind net at every K, the paper's nets, encoders pretrained on CUDA
+    study = ",".join(list_models(study_only=True))
+    lines = subprocess.run(["make", "-n", "study", "STUDY=gpu", f"MODELS=blind,{study}"], cwd=REPO,
+                           capture_output=True, text=True, check=True)  # fmt: skip
+    (argv,) = make_dry("study", "STUDY=gpu", f"MODELS=blind,{study}")
+    assert argv[3:] == [f"model=blind,{study}", "seq=1,2,3", "seed=0,1,2", "profile=quick",
+                        f"data.root={REPO / 'data' / 'study'}", "hydra/launcher=gpus", "encoders=stage"]  # fmt: skip
+    assert "pretrain.keep_existing=true device=cuda" in lines.stdout and "OMP_NUM_THREADS" not in lines.stdout
+    # the equal-frames cells: K = 1 for 10 x 7 / 5 epochs, the labelled frames of a K = 3 clip batch of 5
+    (argv,) = make_dry("study-equal-frames")
+    assert (
+        argv[3:6] == ["model=blind,seq_deepipc", "seq=1", "seed=0,1,2"]
+        and argv[-1] == "trainer.max_epochs=14"
+    )
+    assert "encoders=stage" in argv and "model.net.route_point_scale=10" in argv
 
 
 @pytest.mark.slow  # a compare run on a built sweep; the plan logic is tested fast above

@@ -36,6 +36,7 @@ COMMANDS = {
     "demo": "the main job: train Seq-DeepIPC K=3 quickly, test, compare, export (make demo)",
     "study.test_sets": "test a sweep's cells on other test sets and compare K on each",
     "study.closed_loop_cells": "the closed-loop score of every finished cell of a sweep",
+    "study.trees_cells": "the no-camera trees as rows of a sweep, and each camera cell's gain over them",
     "study.scene_probe": "no-camera trees with and without the scene's truth",
     "closed_loop": "walk an exported policy through the synthetic world and score it",
     "export": "TorchScript (+ ONNX) artifact of a checkpoint for the robot",

@@ -96,13 +96,19 @@ def camera_gains(
     return out
 
 
-def markdown_gains(gains: dict[tuple[str, int, str], Gain], metrics=GAIN_METRICS, level: float = 0.95) -> str:
-    """The camera-gain table (empty text when there is no blind run to compare with)."""
+def markdown_gains(
+    gains: dict[tuple[str, int, str], Gain],
+    metrics=GAIN_METRICS,
+    level: float = 0.95,
+    title: str = "Camera gain (no-camera error − model error",
+) -> str:
+    """The camera-gain table (empty text when there is no blind run to compare with); ``title`` names the
+    reference (the interval's level follows it)."""
     if not gains:
         return ""
     rows = sorted({(m, k) for m, k, _ in gains}, key=lambda c: (table_order(c[0]), c[1]))
     lines = [
-        f"\n## Camera gain (no-camera error − model error; {level:.0%} interval over test routes)\n",
+        f"\n## {title}; {level:.0%} interval over test routes)\n",
         "| Model | K | " + " | ".join(metrics) + " |",
         "|---|---:|" + "---:|" * len(metrics),
     ]
