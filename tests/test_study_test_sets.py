@@ -11,7 +11,7 @@ import pytest
 
 from seqdeepipc import cli
 from seqdeepipc.compare.collect import SUMMARY_ROUTES
-from seqdeepipc.study.test_sets import DEFAULT_METRICS, EvalSetsConfig, main, parse_sets
+from seqdeepipc.study.test_sets import DEFAULT_METRICS, EvalSetsConfig, main, parse_sets, read_frames
 
 # 8 routes of 5 frames: the paired test flips whole routes (8 allow p down to 2 / 2^8)
 FRAMES = [(f"r{k // 5:02d}", f"{k:06d}") for k in range(5, 45)]
@@ -95,3 +95,17 @@ def test_test_sets_are_named_roots_with_test_routes(tmp_path, capsys):
         assert cli.run("study.test_sets", [*argv, *bad]) == 2
         (line,) = capsys.readouterr().err.splitlines()
         assert line.startswith("seqdeepipc.study.test_sets: error: ") and message in line, line
+
+
+def test_a_metric_the_model_lacks_reads_as_nan_and_one_it_has_must_be_in_the_file(tmp_path):
+    """The blind net has no segmentation: its frames carry no seg_iou, which is no sign of an old file."""
+    path = tmp_path / "test_frames.csv"
+    with path.open("w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["route", "stem", "wp_mae", "ctrl_mae"])
+        w.writerow(["r00", "000005", 0.5, 0.1])
+    frames = read_frames(path, ("wp_mae", "seg_iou", "ctrl_mae"), has=("wp_mae", "ctrl_mae"))
+    (values,) = frames.values()
+    assert values[0] == 0.5 and np.isnan(values[1]) and values[2] == pytest.approx(0.1)
+    with pytest.raises(ValueError, match=r"no column\(s\) \['seg_iou'\]; test it again with this version"):
+        read_frames(path, ("wp_mae", "seg_iou"), has=("wp_mae", "seg_iou"))

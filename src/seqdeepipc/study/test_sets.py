@@ -98,15 +98,22 @@ def evaluate_cell(cell: Path, name: str, test_set: EvalSet) -> Path:
     return out
 
 
-def read_frames(path: Path, metrics: tuple[str, ...]) -> dict[tuple[str, str], np.ndarray]:
-    """(route, stem) -> the frame's ``metrics``, from a ``test_frames.csv`` (its summary rows left out)."""
+def read_frames(
+    path: Path, metrics: tuple[str, ...], has: tuple[str, ...] | None = None
+) -> dict[tuple[str, str], np.ndarray]:
+    """(route, stem) -> the frame's ``metrics``, from a ``test_frames.csv`` (its summary rows left out).
+
+    ``has``: the metrics the cell's model has (its own test's); one it lacks reads as NaN (the blind net
+    has no ``seg_iou``), one it has but the file lacks means a file of an older version and is refused.
+    """
     table = read_frame_csv(path)
-    missing = [m for m in metrics if m not in table.values]
+    missing = [m for m in metrics if m not in table.values and (has is None or m in has)]
     if missing:
         raise ValueError(
             f"{path}: no column(s) {missing}; test it again with this version (delete the folder)"
         )
-    columns = np.stack([table.values[m] for m in metrics], axis=1)
+    nan = np.full(len(table.keys), np.nan)
+    columns = np.stack([table.values.get(m, nan) for m in metrics], axis=1)
     return dict(zip(table.keys, columns))
 
 
@@ -124,7 +131,8 @@ def collect(sweep_dir: Path, names: list[str], metrics: tuple[str, ...]) -> dict
         for name in names:
             frames = cell / "test_sets" / name / FRAME_CSV
             if frames.is_file():
-                cells[(result["model"], int(result["seq"]), name)].append(read_frames(frames, metrics))
+                has = tuple(k.removeprefix("test/") for k in result.get("metrics", {}))
+                cells[(result["model"], int(result["seq"]), name)].append(read_frames(frames, metrics, has))
     return cells
 
 
