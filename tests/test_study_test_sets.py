@@ -11,7 +11,7 @@ import pytest
 
 from seqdeepipc import cli
 from seqdeepipc.compare.collect import SUMMARY_ROUTES
-from seqdeepipc.study.test_sets import DEFAULT_METRICS, EvalSetsConfig, main, parse_sets, read_frames
+from seqdeepipc.study.test_sets import DEFAULT_METRICS, EvalSetsConfig, main, paired, parse_sets, read_frames
 
 # 8 routes of 5 frames: the paired test flips whole routes (8 allow p down to 2 / 2^8)
 FRAMES = [(f"r{k // 5:02d}", f"{k:06d}") for k in range(5, 45)]
@@ -109,3 +109,6 @@ def test_a_metric_the_model_lacks_reads_as_nan_and_one_it_has_must_be_in_the_fil
     assert values[0] == 0.5 and np.isnan(values[1]) and values[2] == pytest.approx(0.1)
     with pytest.raises(ValueError, match=r"no column\(s\) \['seg_iou'\]; test it again with this version"):
         read_frames(path, ("wp_mae", "seg_iou"), has=("wp_mae", "seg_iou"))
+    # and the comparison gives that metric no row, the others theirs
+    rows = paired([frames], [frames], ("wp_mae", "seg_iou", "ctrl_mae"), n_perm=10)
+    assert [r["metric"] for r in rows] == ["wp_mae", "ctrl_mae"] and rows[0]["difference"] == 0.0

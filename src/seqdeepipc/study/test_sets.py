@@ -138,13 +138,16 @@ def collect(sweep_dir: Path, names: list[str], metrics: tuple[str, ...]) -> dict
 
 def paired(a_seeds: list[dict], b_seeds: list[dict], metrics: tuple[str, ...], n_perm: int) -> list[dict]:
     """Per metric: a's and b's means over the frames both have (seed means first), a - b and its p (a
-    sign-flip test over the routes of those frames)."""
+    sign-flip test over the routes of those frames). A metric neither side has a value of on any shared
+    frame (the blind net's ``seg_iou``) gets no row."""
     a, b = seed_mean(a_seeds), seed_mean(b_seeds)
     keys = sorted(set(a) & set(b))
     out = []
     for j, metric in enumerate(metrics):
         x = np.array([a[k][j] for k in keys])
         y = np.array([b[k][j] for k in keys])
+        if not np.isfinite(x - y).any():
+            continue
         test = stats.paired_test(x, y, n_perm, rng=np.random.default_rng(j), routes=[r for r, _ in keys])
         out.append({"metric": metric, "frames": len(keys), "routes": test.n_routes,
                     "a": float(np.nanmean(x)), "b": float(np.nanmean(y)), "difference": test.mean_diff,
