@@ -97,8 +97,10 @@ sweep: $(STAMP)  ## MODELS x K=SEQS x SEEDS (PROFILE=paper|quick, LAUNCHER=gpus,
 # named in results.md (sigmoid heads, route points in units of 10 m). STUDY=gpu: the 4 study models and the
 # blind net, K=1,2,3, 3 seeds (45 jobs), the quick profile, the paper's nets, several jobs per GPU.
 STUDY ?= cpu
-STUDY_MODELS_cpu = blind,seq_deepipc,deepipc
-STUDY_MODELS_gpu = blind,$(MODELS)
+# cpu: the models the fixes below apply to (the DeepIPC family and the blind net), cheapest first
+STUDY_MODELS_cpu = $(shell $(PY) -m seqdeepipc.nets names=true option=route_point_scale by_cost=true)
+NO_CAMERA_MODELS = $(shell $(PY) -m seqdeepipc.nets names=true camera=false)
+STUDY_MODELS_gpu = $(NO_CAMERA_MODELS),$(MODELS)
 # MODELS= on the command line picks the study's models (MODELS always has the sweep's default otherwise)
 STUDY_PICK = $(if $(filter command line environment,$(origin MODELS)),$(MODELS),$(STUDY_MODELS_$(STUDY)))
 STUDY_FIXES ?= model.net.control_activation=sigmoid model.net.route_point_scale=10
@@ -117,7 +119,7 @@ study: $(STAMP)  ## the K study on data/study (data and encoders made if missing
 # cell of STUDY=cpu. A K = 3 clip batch of 5 windows holds 5 + 2 distinct frames, so quick's 10 epochs of
 # K = 3 see what 14 epochs of K = 1 see; the difference of K = 3 from these cells is fusion, not budget.
 EQUAL_FRAMES_EPOCHS ?= 14
-EQUAL_FRAMES_MODELS ?= blind,seq_deepipc
+EQUAL_FRAMES_MODELS ?= $(NO_CAMERA_MODELS),$(shell $(PY) -m seqdeepipc.nets names=true proposed=true)
 study-equal-frames: $(STAMP)  ## K = 1 at K = 3's labelled frames (EQUAL_FRAMES_MODELS, 3 seeds, STUDY=cpu's options); RESUME=<sweep dir>
 	$(if $(RESUME),,@test -f $(STUDY_DATA)/dataset.yml || $(MAKE) --no-print-directory data-study)
 	OMP_NUM_THREADS=1 $(MAKE) --no-print-directory sweep DATA=$(STUDY_DATA) $(if $(RESUME),LAUNCHER=parallel,MODELS=$(EQUAL_FRAMES_MODELS) \

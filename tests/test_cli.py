@@ -65,6 +65,20 @@ def test_a_command_runs_in_process_with_its_arguments(capsys):
     assert len(err) == 1 and err[0].startswith("seqdeepipc.nets: error: ") and "names=maybe" in err[0]
 
 
+@pytest.mark.parametrize(
+    "args, expected",
+    [
+        (["option=route_point_scale", "by_cost=true"], "blind,seq_deepipc,deepipc"),  # make study's CPU grid
+        (["option=route_point_scale"], "blind,deepipc,seq_deepipc"),  # the registry's order
+        (["camera=false"], "blind"),
+        (["proposed=true"], "seq_deepipc"),
+    ],
+)
+def test_the_registry_picks_the_makefile_reads(capsys, args, expected):
+    assert cli.main(["nets", "names=true", *args]) == 0
+    assert capsys.readouterr().out.strip() == expected
+
+
 def test_no_argparse_outside_the_runtime():
     """The runtime's torch-only tools keep their own small parser; every other command is a hydra_main."""
     package = ROOT / "src" / "seqdeepipc"

@@ -4,6 +4,8 @@ python -m seqdeepipc.nets                          # a table: name, display name
 python -m seqdeepipc.nets names=true study=true    # comma-separated names (the Makefile's default MODELS)
 python -m seqdeepipc.nets names=true option=control_activation      # the models whose builder has that option
 python -m seqdeepipc.nets names=true study=true rgb_encoder=true    # the study models with an RGB encoder (make pretrain)
+python -m seqdeepipc.nets names=true option=route_point_scale by_cost=true   # make study's CPU models, cheapest first
+python -m seqdeepipc.nets names=true camera=false                   # the blind policies (the camera gain's reference)
 """
 
 from __future__ import annotations
@@ -22,6 +24,11 @@ class NetsConfig:
     study: bool = False  # only the default study's models (make sweep)
     option: str | None = None  # only the models whose builder takes this option (e.g. control_activation)
     rgb_encoder: bool = False  # only the models with a 3-channel RGB encoder, the ones ImageNet weights start
+    camera: bool | None = (
+        None  # only the models that read a camera (true) or none (false: the blind policies)
+    )
+    proposed: bool = False  # only the paper's own model
+    by_cost: bool = False  # cheapest to train first (the registry's cost), instead of the registry's order
 
 
 def table(names: list[str]) -> str:
@@ -39,13 +46,16 @@ def table(names: list[str]) -> str:
 
 
 def chosen(cfg: NetsConfig) -> list[str]:
-    """The registered models ``cfg`` picks, in the registry's order."""
-    return [
+    """The registered models ``cfg`` picks, in the registry's order (``by_cost``: cheapest first)."""
+    names = [
         n
         for n in list_models(study_only=cfg.study)
         if (cfg.option is None or cfg.option in get_spec(n).options)
+        and (cfg.camera is None or get_spec(n).camera == cfg.camera)
+        and (not cfg.proposed or get_spec(n).proposed)
         and (not cfg.rgb_encoder or rgb_encoder(build_net(n)) is not None)
     ]
+    return sorted(names, key=lambda n: get_spec(n).cost) if cfg.by_cost else names
 
 
 @hydra_main("nets", schema=NetsConfig)
