@@ -61,6 +61,16 @@ def route_interval(diffs: dict[tuple[str, str], float], level: float, n_boot: in
     return Gain(gain, ci.low, ci.high, n_routes, len(diffs))
 
 
+def frame_gain(
+    model: list[FrameTable], reference: list[FrameTable], metric: str, level: float, n_boot: int, seed: int
+) -> Gain | None:
+    """``reference - model`` per shared frame (each side averaged over its tables, i.e. seeds, first) with
+    the route bootstrap; None when no frame has a finite difference."""
+    a, b = seed_averaged(model, metric), seed_averaged(reference, metric)
+    diffs = {key: b[key] - a[key] for key in a if key in b and np.isfinite(b[key] - a[key])}
+    return route_interval(diffs, level, n_boot, seed) if diffs else None
+
+
 def camera_gains(
     results: list[dict],
     frames: dict[tuple[str, int, int], FrameTable] | None,
@@ -86,13 +96,8 @@ def camera_gains(
                     continue
                 mine = _tables(frames, model, k, by_seed, metric)
                 base = _tables(frames, ref, k, cells[(ref, k)], metric)
-                if mine and base:
-                    a, b = seed_averaged(mine, metric), seed_averaged(base, metric)
-                    diffs = {key: b[key] - a[key] for key in a if key in b and np.isfinite(b[key] - a[key])}
-                    if diffs:
-                        out[(model, k, metric)] = route_interval(diffs, level, n_boot, seed)
-                        continue
-                out[(model, k, metric)] = Gain(float(np.mean(theirs) - np.mean(ours)))
+                gain = frame_gain(mine, base, metric, level, n_boot, seed) if mine and base else None
+                out[(model, k, metric)] = gain or Gain(float(np.mean(theirs) - np.mean(ours)))
     return out
 
 
@@ -100,15 +105,15 @@ def markdown_gains(
     gains: dict[tuple[str, int, str], Gain],
     metrics=GAIN_METRICS,
     level: float = 0.95,
-    title: str = "Camera gain (no-camera error − model error",
+    reference: str = "no-camera error",
 ) -> str:
-    """The camera-gain table (empty text when there is no blind run to compare with); ``title`` names the
-    reference (the interval's level follows it)."""
+    """The camera-gain table (empty text when there is no blind run to compare with); ``reference`` names
+    what the model's error is taken from."""
     if not gains:
         return ""
     rows = sorted({(m, k) for m, k, _ in gains}, key=lambda c: (table_order(c[0]), c[1]))
     lines = [
-        f"\n## {title}; {level:.0%} interval over test routes)\n",
+        f"\n## Camera gain ({reference} − model error; {level:.0%} interval over test routes)\n",
         "| Model | K | " + " | ".join(metrics) + " |",
         "|---|---:|" + "---:|" * len(metrics),
     ]

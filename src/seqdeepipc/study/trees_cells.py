@@ -18,15 +18,12 @@ import json
 from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
-import torch
 from hydra.utils import instantiate
 from omegaconf import MISSING, OmegaConf
 from tqdm import tqdm
 
-from seqdeepipc.compare.analysis import seed_averaged
-from seqdeepipc.compare.camera_gain import GAIN_METRICS, Gain, markdown_gains, route_interval, write_gains_csv
-from seqdeepipc.compare.collect import FrameTable, load_frames, load_sweep, read_frame_csv
+from seqdeepipc.compare.camera_gain import GAIN_METRICS, Gain, frame_gain, markdown_gains, write_gains_csv
+from seqdeepipc.compare.collect import FrameTable, load_frames, read_frame_csv
 from seqdeepipc.config import hydra_main
 from seqdeepipc.errors import InputError
 from seqdeepipc.nets.registry import display_name, get_spec, list_models, table_order
@@ -70,14 +67,13 @@ def fit_and_score(config_yaml: Path, seed: int, progress: bool) -> tuple[dict[st
     trees.fit()
     datamodule.setup("test")
     rows: list[dict] = []
-    with torch.no_grad():
-        for batch in tqdm(datamodule.test_dataloader(), desc="trees: test", disable=not progress):
-            trees.update(batch)
-            frame = {k: v.tolist() for k, v in trees.metrics.frame_values.items()}
-            rows += [
-                {"route": m["route"], "stem": m["stem"], **{k: v[i] for k, v in frame.items()}}
-                for i, m in enumerate(batch["meta"])
-            ]
+    for batch in tqdm(datamodule.test_dataloader(), desc="trees: test", disable=not progress):
+        trees.update(batch)  # no_grad; the per-frame values stay in the metrics' frame_values
+        frame = {k: v.tolist() for k, v in trees.metrics.frame_values.items()}
+        rows += [
+            {"route": m["route"], "stem": m["stem"], **{k: v[i] for k, v in frame.items()}}
+            for i, m in enumerate(batch["meta"])
+        ]
     return trees.compute(), rows
 
 
@@ -98,24 +94,19 @@ def gains_over(
     n_boot: int,
     seed: int,
 ) -> dict[tuple[str, int, str], Gain]:
-    """``{(model, K, metric): Gain}``: trees − model per frame (the model's seeds averaged), route bootstrap."""
-    camera = {m for m in list_models() if get_spec(m).camera}
+    """``{(model, K, metric): Gain}``: trees − model per frame (``compare.camera_gain.frame_gain``)."""
     cells: dict[tuple[str, int], list[FrameTable]] = {}
     for (model, k, _), table in sorted(frames.items()):
-        if model in camera and k in trees:
+        if k in trees and model in list_models() and get_spec(model).camera:
             cells.setdefault((model, k), []).append(table)
     out = {}
     for (model, k), tables in cells.items():
         for metric in GAIN_METRICS:
             mine = [t for t in tables if metric in t.values]
-            if not mine or metric not in trees[k].values:
-                continue
-            ours, base = seed_averaged(mine, metric), dict(zip(trees[k].keys, trees[k].values[metric]))
-            diffs = {
-                key: base[key] - v for key, v in ours.items() if key in base and np.isfinite(base[key] - v)
-            }
-            if diffs:
-                out[(model, k, metric)] = route_interval(diffs, level, n_boot, seed)
+            if mine and metric in trees[k].values:
+                gain = frame_gain(mine, [trees[k]], metric, level, n_boot, seed)
+                if gain is not None:
+                    out[(model, k, metric)] = gain
     return out
 
 
@@ -141,7 +132,6 @@ def trees_report(
     for k, config_yaml in sorted(cell_configs(sweep_dir).items()):
         scores[k], rows = fit_and_score(config_yaml, seed, progress)
         tables[k] = read_frame_csv(write_rows(rows, sweep_dir / TREES_DIR / f"trees-K{k}.csv"))
-    load_sweep(sweep_dir)  # refuses a folder that is not a sweep's, by name
     gains = gains_over(tables, load_frames(sweep_dir), level, n_boot, seed)
     lines = ["## The no-camera trees (gradient-boosted trees on [rp1, rp2, speed, command])", "",
              "| K | test frames | wp_mae | ctrl_mae |", "|---:|---:|---:|---:|"]  # fmt: skip
@@ -149,11 +139,11 @@ def trees_report(
         lines.append(
             f"| {k} | {len(tables[k].keys)} | {scores[k]['test/wp_mae']:.4f} | {scores[k]['test/ctrl_mae']:.4f} |"
         )
-    title = "Camera gain over the trees (trees' error − model error"
+
     text = (
         "\n".join(lines)
         + "\n"
-        + markdown_gains(gains, level=level, title=title)
+        + markdown_gains(gains, level=level, reference="the trees' error")
         + "\n".join(relative_lines(gains, scores))
         + "\n"
     )
