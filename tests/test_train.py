@@ -69,6 +69,33 @@ def test_every_model_and_k_runs(synthetic_root, tmp_path, model, seq):
     assert frames[-2].startswith("avg,") and frames[-1].startswith("stddev,")
 
 
+def test_the_epoch_task_losses_are_the_windows_weighted_means_of_the_steps(synthetic_root, tmp_path):
+    from hydra.utils import instantiate
+
+    from seqdeepipc.training.build import build_module
+
+    cfg = make_cfg(synthetic_root, tmp_path / "run", "model=seq_deepipc", "seq=1", "logger=none",
+                   "callbacks=none", "trainer.max_epochs=1", "trainer.limit_train_batches=3",
+                   "trainer.limit_val_batches=0")  # fmt: skip
+    module = build_module(cfg, instantiate(cfg.model.net), tmp_path / "run")
+    steps = []
+    losses_of = module._losses
+
+    def recording(batch):
+        outputs, losses = losses_of(batch)
+        steps.append(({task: float(loss.detach()) for task, loss in losses.items()}, batch["rgb"].shape[0]))
+        return outputs, losses
+
+    module._losses = recording
+    trainer = build_trainer(cfg, None)
+    trainer.fit(module, datamodule=instantiate(cfg.data))
+    assert len(steps) == 3
+    windows = sum(bs for _, bs in steps)
+    for task in steps[0][0]:
+        expected = sum(losses[task] * bs for losses, bs in steps) / windows
+        assert float(trainer.callback_metrics[f"train/{task}"]) == pytest.approx(expected, rel=1e-6), task
+
+
 def test_mlflow_round_trip(synthetic_root, tmp_path):
     from mlflow.tracking import MlflowClient
 

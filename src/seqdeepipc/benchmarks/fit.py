@@ -6,14 +6,17 @@ use) runs a fit of ``warmup + fit_steps`` training batches of the quick profile 
 test, no logger), the paths interleaved over ``train_repeats`` rounds. A callback times the last
 ``fit_steps`` batches end to end (loading, step, Lightning's loop): ``windows_per_s``.
 
-Beside it, ``fit_overhead``: the median loop iteration of the fit (batch end to batch end: loading,
-Lightning's hooks, logging and the step) over the median bare step, the same module's losses, weighted
-total, backward and AdamW step on batches loaded beforehand, outside the Trainer (the first bare step
-left out as warm-up): what the Lightning loop adds to the step. The warm-up batches (compilation with
-``compile=true``, the first touch of the data) are timed on their own (``fit_warmup``). Before each fit
-the packed cache at the benchmark's size is read once (``warm_page_cache``), as a training's later
-epochs find it: a few timed batches would otherwise read their random windows from disk, and the loop
-would be charged for the disk, which the bare step (on batches loaded beforehand) never sees.
+Beside it, ``fit_overhead``: what the Lightning loop adds to the step. Right after each timed batch's
+loop iteration (batch end to batch end: loading, Lightning's hooks, logging and the step) the callback
+runs one bare step on the same batch, already loaded: the module's losses, weighted total, backward and
+AdamW step, outside the Trainer. The two alternate a second apart, so a slow spell of a shared machine
+hits both; the overhead is the median of the pairs' ratios (loop / bare). The loader's workers keep
+prefetching during a bare step, which the loop's next iteration does not get charged for: the ratio
+covers Lightning's loop and the loading left in it, not the workers' share of the cores. The warm-up
+batches (compilation with ``compile=true``, the first touch of the data) are timed on their own
+(``fit_warmup``). Before each fit the packed cache at the benchmark's size is read once
+(``warm_page_cache``), as a training's later epochs find it: a few timed batches would otherwise read
+their random windows from disk, which the bare step never sees.
 """
 
 from __future__ import annotations
@@ -31,17 +34,38 @@ from seqdeepipc.benchmarks.args import BenchArgs
 from seqdeepipc.benchmarks.common import record, synchronize
 
 
-class BatchClock(Callback):
-    """Lightning callback: when each training batch ends (a loop iteration is the time between two)."""
+class PairedClock(Callback):
+    """Lightning callback: each training batch's loop iteration (from the previous batch's end, or the
+    fit's start), and after each batch past the warm-up one bare step on that batch, timed apart."""
 
-    def __init__(self, device: str) -> None:
+    def __init__(self, device: str, warmup: int, start: float) -> None:
         super().__init__()
         self.device = device
-        self.ends: list[float] = []
+        self.warmup = warmup
+        self.resume = start
+        self.loops: list[float] = []
+        self.bare: list[float] = []
 
-    def on_train_batch_end(self, *args, **kwargs) -> None:
+    def on_train_batch_end(self, trainer, pl_module, outputs, batch, batch_idx: int) -> None:
         synchronize(self.device)
-        self.ends.append(time.perf_counter())
+        self.loops.append(time.perf_counter() - self.resume)
+        if batch_idx >= self.warmup:
+            self.bare.append(_bare_step(pl_module, batch, self.device))
+        self.resume = time.perf_counter()
+
+
+def _bare_step(module, batch: dict, device: str) -> float:
+    """Seconds of one optimisation step outside the Trainer: the training step's own path (losses,
+    weighted total, backward, AdamW) on a batch already on the device."""
+    optimizer = module.optimizers(use_pl_optimizer=False)
+    synchronize(device)
+    start = time.perf_counter()
+    _, losses = module._losses(batch)
+    optimizer.zero_grad()
+    module.weighting.total(losses).backward()
+    optimizer.step()
+    synchronize(device)
+    return time.perf_counter() - start
 
 
 def _train_config(args: BenchArgs, root: Path, out: Path, model: str, k: int, path: str, device: str):
@@ -85,32 +109,9 @@ def warm_page_cache(root: Path, hw: tuple[int, int], chunk: int = 1 << 24) -> in
     return read
 
 
-def _bare_steps(module, datamodule, device: str, n: int) -> list[float]:
-    """Seconds of ``n`` optimisation steps of the fitted module outside the Trainer: the training
-    step's own path (losses, weighted total, backward, AdamW) on batches loaded beforehand."""
-    optimizer = module.optimizers(use_pl_optimizer=False)
-    batches = []
-    for batch in datamodule.train_dataloader():
-        batches.append(module.transfer_batch_to_device(batch, torch.device(device), 0))
-        if len(batches) == n:
-            break
-    module.train()
-    seconds = []
-    for batch in batches:
-        synchronize(device)
-        start = time.perf_counter()
-        _, losses = module._losses(batch)
-        optimizer.zero_grad()
-        module.weighting.total(losses).backward()
-        optimizer.step()
-        synchronize(device)
-        seconds.append(time.perf_counter() - start)
-    return seconds
-
-
-def _fit_once(cfg, device: str) -> tuple[list[float], list[float]]:
-    """One fit: (each batch's loop iteration in seconds, the first from the fit's start; each bare
-    step's outside the Trainer, after it)."""
+def _fit_once(cfg, device: str, warmup: int) -> tuple[list[float], list[float]]:
+    """One fit: (each batch's loop iteration in seconds, the first from the fit's start; the bare step
+    after each batch past the warm-up)."""
     import lightning as L
     from hydra.utils import instantiate
 
@@ -120,13 +121,10 @@ def _fit_once(cfg, device: str) -> tuple[list[float], list[float]]:
     apply_backend_switches(cfg)  # the path's process-wide switches, as the train command sets them
     datamodule = instantiate(cfg.data)
     module = build_module(cfg, instantiate(cfg.model.net), Path(cfg.paths.output_dir))
-    clock = BatchClock(device)
+    clock = PairedClock(device, warmup, time.perf_counter())
     trainer = instantiate(cfg.trainer, callbacks=[clock], logger=False)
-    start = time.perf_counter()
     trainer.fit(module, datamodule=datamodule)
-    marks = [start, *clock.ends]
-    loops = [b - a for a, b in zip(marks, marks[1:])]
-    return loops, _bare_steps(module, datamodule, device, max(len(loops) - 1, 1))
+    return clock.loops, clock.bare
 
 
 def bench_fit(args: BenchArgs) -> list[dict[str, Any]]:
@@ -157,7 +155,7 @@ def _bench_cell(args: BenchArgs, root: Path, tmp: Path, device: str, model: str,
         for path in args.fit_paths:  # interleaved: a slow spell of a shared machine hits both paths
             cfg = _train_config(args, root, tmp / f"{path}-{round_}", model, k, path, device)
             warm_page_cache(root, args.hw)
-            loops, steps = _fit_once(cfg, device)
+            loops, bare = _fit_once(cfg, device, args.warmup)
             timed = loops[args.warmup :]
             if not timed:
                 raise RuntimeError(
@@ -168,7 +166,7 @@ def _bench_cell(args: BenchArgs, root: Path, tmp: Path, device: str, model: str,
             batch_windows[path] = windows
             rates[path].append(windows * len(timed) / sum(timed))
             warmups[path].append(sum(loops[: args.warmup]))
-            overhead[path].append(statistics.median(timed) / statistics.median(steps[1:] or steps))
+            overhead[path].append(statistics.median([a / b for a, b in zip(timed, bare)]))
     common = {
         "model": model,
         "device": device,

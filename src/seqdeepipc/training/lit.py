@@ -108,6 +108,7 @@ class NavModule(L.LightningModule):
         self.protocol = dict(protocol)
         self.loss_tasks = [t for t in LOSS_TASKS if t in net.tasks]
         self.weighting = weighting(tasks=self.loss_tasks)
+        self._reset_epoch_losses()
         self.val_metrics = MetricSet(net.tasks)
         # the test scores the PID (+ MLP) control too, stepped frame by frame (needs waypoints)
         blended = ["control_blended"] if "waypoints" in net.tasks else []
@@ -166,6 +167,11 @@ class NavModule(L.LightningModule):
 
     def on_train_epoch_start(self) -> None:
         self.weighting.on_epoch_start()
+        self._reset_epoch_losses()
+
+    def _reset_epoch_losses(self) -> None:
+        self._epoch_loss_sums: dict[str, Tensor] = {}
+        self._epoch_windows: dict[str, int] = {}
 
     def training_step(self, batch: dict, batch_idx: int) -> Tensor:
         optimizer = self.optimizers()
@@ -190,11 +196,16 @@ class NavModule(L.LightningModule):
         optimizer.step()
         bs = batch["rgb"].shape[0]
         self.log("train/total", total.detach(), on_step=True, on_epoch=True, prog_bar=True, batch_size=bs)
+        # The per-task epoch means are summed here and logged once an epoch (self.log costs about 2 ms
+        # a call on the CPU, a step's 4 to 6 tasks 1-2 % of a 64x128 step); the same windows-weighted mean.
         for task, loss in losses.items():
-            self.log(f"train/{task}", loss.detach(), on_epoch=True, batch_size=bs)
+            self._epoch_loss_sums[task] = self._epoch_loss_sums.get(task, 0.0) + loss.detach() * bs
+            self._epoch_windows[task] = self._epoch_windows.get(task, 0) + bs
         return total.detach()
 
     def on_train_epoch_end(self) -> None:
+        for task, loss_sum in self._epoch_loss_sums.items():
+            self.log(f"train/{task}", loss_sum / self._epoch_windows[task])
         # The weights in use this epoch are logged (authors' order), then renormalised for the next one.
         for name, w in zip(self.weighting.members, self.weighting.weights_at_epoch_start().tolist()):
             self.log(f"weight/{name}", w)
