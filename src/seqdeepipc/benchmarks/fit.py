@@ -38,11 +38,11 @@ class PairedClock(Callback):
     """Lightning callback: each training batch's loop iteration (from the previous batch's end, or the
     fit's start), and after each batch past the warm-up one bare step on that batch, timed apart."""
 
-    def __init__(self, device: str, warmup: int, start: float) -> None:
+    def __init__(self, device: str, warmup: int) -> None:
         super().__init__()
         self.device = device
         self.warmup = warmup
-        self.resume = start
+        self.resume = time.perf_counter()  # reset when the fit starts
         self.loops: list[float] = []
         self.bare: list[float] = []
 
@@ -121,8 +121,9 @@ def _fit_once(cfg, device: str, warmup: int) -> tuple[list[float], list[float]]:
     apply_backend_switches(cfg)  # the path's process-wide switches, as the train command sets them
     datamodule = instantiate(cfg.data)
     module = build_module(cfg, instantiate(cfg.model.net), Path(cfg.paths.output_dir))
-    clock = PairedClock(device, warmup, time.perf_counter())
+    clock = PairedClock(device, warmup)
     trainer = instantiate(cfg.trainer, callbacks=[clock], logger=False)
+    clock.resume = time.perf_counter()
     trainer.fit(module, datamodule=datamodule)
     return clock.loops, clock.bare
 
