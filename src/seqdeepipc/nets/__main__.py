@@ -24,9 +24,7 @@ class NetsConfig:
     study: bool = False  # only the default study's models (make sweep)
     option: str | None = None  # only the models whose builder takes this option (e.g. control_activation)
     rgb_encoder: bool = False  # only the models with a 3-channel RGB encoder, the ones ImageNet weights start
-    camera: bool | None = (
-        None  # only the models that read a camera (true) or none (false: the blind policies)
-    )
+    camera: bool | None = None  # only the models with a camera (true) or without (false: blind policies)
     proposed: bool = False  # only the paper's own model
     by_cost: bool = False  # cheapest to train first (the registry's cost), instead of the registry's order
 

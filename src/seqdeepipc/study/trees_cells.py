@@ -95,9 +95,10 @@ def gains_over(
     seed: int,
 ) -> dict[tuple[str, int, str], Gain]:
     """``{(model, K, metric): Gain}``: trees − model per frame (``compare.camera_gain.frame_gain``)."""
+    camera = {m for m in list_models() if get_spec(m).camera}
     cells: dict[tuple[str, int], list[FrameTable]] = {}
     for (model, k, _), table in sorted(frames.items()):
-        if k in trees and model in list_models() and get_spec(model).camera:
+        if model in camera and k in trees:
             cells.setdefault((model, k), []).append(table)
     out = {}
     for (model, k), tables in cells.items():
@@ -139,7 +140,6 @@ def trees_report(
         lines.append(
             f"| {k} | {len(tables[k].keys)} | {scores[k]['test/wp_mae']:.4f} | {scores[k]['test/ctrl_mae']:.4f} |"
         )
-
     text = (
         "\n".join(lines)
         + "\n"

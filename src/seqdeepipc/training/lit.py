@@ -171,7 +171,7 @@ class NavModule(L.LightningModule):
 
     def _reset_epoch_losses(self) -> None:
         self._epoch_loss_sums: dict[str, Tensor] = {}
-        self._epoch_windows: dict[str, int] = {}
+        self._epoch_windows = 0
 
     def training_step(self, batch: dict, batch_idx: int) -> Tensor:
         optimizer = self.optimizers()
@@ -200,12 +200,12 @@ class NavModule(L.LightningModule):
         # a call on the CPU, a step's 4 to 6 tasks 1-2 % of a 64x128 step); the same windows-weighted mean.
         for task, loss in losses.items():
             self._epoch_loss_sums[task] = self._epoch_loss_sums.get(task, 0.0) + loss.detach() * bs
-            self._epoch_windows[task] = self._epoch_windows.get(task, 0) + bs
+        self._epoch_windows += bs
         return total.detach()
 
     def on_train_epoch_end(self) -> None:
         for task, loss_sum in self._epoch_loss_sums.items():
-            self.log(f"train/{task}", loss_sum / self._epoch_windows[task])
+            self.log(f"train/{task}", loss_sum / self._epoch_windows)
         # The weights in use this epoch are logged (authors' order), then renormalised for the next one.
         for name, w in zip(self.weighting.members, self.weighting.weights_at_epoch_start().tolist()):
             self.log(f"weight/{name}", w)
