@@ -45,6 +45,7 @@ MAIN_OPTIONS = {
     "seqdeepipc.study.trees_cells": ["sweep_dir", "n_boot", "route-bootstrap"],
     "seqdeepipc.compare.ui_links": ["tracking_uri", "ui", "port", "experiment"],
     "seqdeepipc.study.scene_probe": ["training override", "data.root"],
+    "seqdeepipc.study.label_reader": ["view", "coords", "steps", "batch", "training override"],
     "seqdeepipc.runtime.replay": ["ARTIFACT", "ROUTE_DIR", "out="],
     "seqdeepipc.runtime.selfcheck": ["prepare", "record", "check"],
     "seqdeepipc.runtime.portability": ["ARTIFACT_DIR", "PYTHON"],

@@ -12,6 +12,9 @@ import torch.nn.functional as F
 
 from seqdeepipc.study.scene_probe import (
     BEV_CELLS,
+    EDGE_BANDS_M,
+    EDGE_CLASSES,
+    EDGE_IMAGE_ROWS,
     ENCODER_PCA,
     LANE_AHEAD_M,
     LANE_COLUMNS,
@@ -19,6 +22,7 @@ from seqdeepipc.study.scene_probe import (
     SEG_CELLS,
     SIGHT_M,
     ImageRungs,
+    edge_features,
     frame_features,
     lookup,
     reduce_encoder,
@@ -157,3 +161,35 @@ def test_decode_lane_fits_on_training_rows_and_scores_r2_on_the_test_rows():
     np.testing.assert_allclose(decoded[key], scene[key][LANE_COLUMNS], atol=0.05)
     noise = {k: rng.normal(size=30) for k in cells}  # features that hold no lane: R^2 near 0 or below
     assert decode_lane(noise, scene)[1] < 0.1
+
+
+def test_edge_features_give_where_a_class_starts_ends_and_lies_along_each_row():
+    occ = torch.zeros(1, 3, 11, dtype=torch.bool)
+    occ[0, 0, 2:5] = True  # columns 2..4 of 0..10: first 0.2, last 0.4, mean 0.3, extent 0.2
+    occ[0, 1, [0, 10]] = True  # both ends: mean 0.5, first 0, last 1
+    out = edge_features(occ)
+    assert out.shape == (1, 3, 4)
+    np.testing.assert_allclose(out[0, 0], [0.3, 0.2, 0.4, 0.2], atol=1e-12)
+    np.testing.assert_allclose(out[0, 1], [0.5, 0.0, 1.0, 1.0], atol=1e-12)
+    assert out[0, 2].tolist() == [-1.0] * 4  # an empty row
+
+
+def test_the_edge_rungs_read_the_labelled_walkway_in_the_image_and_in_its_bev():
+    h, w = 16, 32  # the paper grid at 16 x 32 cells: 1 m x 1 m
+    road, sidewalk = EDGE_CLASSES[:2]
+    seg = torch.full((1, h, w), road, dtype=torch.int64)
+    seg[:, :, 8:16] = sidewalk  # a sidewalk over image columns 8..15
+    points = torch.full((1, 2, h, w), float("nan"))
+    points[0, 0, -1, :], points[0, 1, -1, :] = 0.5, 3.5  # bottom row: every pixel 0.5 m right, 3.5 m ahead
+    out = ImageRungs((h, w))(_batch(seg, points))
+    image = out["seg_edges"].reshape(EDGE_IMAGE_ROWS, len(EDGE_CLASSES), 4)
+    cols = np.linspace(0.0, 1.0, w)
+    np.testing.assert_allclose(image[:, 1], [[cols[8:16].mean(), cols[8], cols[15], cols[15] - cols[8]]] * 8)
+    assert (image[:, 2:] == -1.0).all()  # no terrain, no person
+    bev = out["bev_edges"].reshape(len(EDGE_CLASSES), len(EDGE_BANDS_M), 4)
+    # every point lands in column floor((0.5 + 16) / 1) = 16 at 3.5 m: the (3, 4) m band, road and sidewalk
+    band = [i for i, (near, far) in enumerate(EDGE_BANDS_M) if near <= 3.5 < far]
+    assert band == [1]
+    for c in (0, 1):
+        np.testing.assert_allclose(bev[c, 1], [16 / 31, 16 / 31, 16 / 31, 0.0])
+        assert (bev[c, [0, 2, 3]] == -1.0).all()

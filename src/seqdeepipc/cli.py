@@ -38,6 +38,7 @@ COMMANDS = {
     "study.closed_loop_cells": "the closed-loop score of every finished cell of a sweep",
     "study.trees_cells": "the no-camera trees as rows of a sweep, and each camera cell's gain over them",
     "study.scene_probe": "no-camera trees with and without the scene's truth",
+    "study.label_reader": "what a net reading a perfect segmentation learns to drive at a budget",
     "closed_loop": "walk an exported policy through the synthetic world and score it",
     "export": "TorchScript (+ ONNX) artifact of a checkpoint for the robot",
     "export.selfcheck": "make runtime-check's inputs: a synthetic route and a fresh net file",

@@ -16,6 +16,10 @@ what a network has to learn to what a perfect perception would give:
   perfect segmenter, read coarsely);
 - its BEV: the labelled classes splatted by the models' BEV projector (the paper grid, H x W cells) and
   pooled to BEV_CELLS cells (the map Seq-DeepIPC's BEV encoder reads, from perfect segmentation);
+- the walkway's edges, in the image and in its BEV: for each EDGE_CLASSES class, where it starts, ends and
+  lies along EDGE_IMAGE_ROWS rows of the labelled image's ground part and along the EDGE_BANDS_M
+  distance bands of its BEV (``edge_features``), at full resolution: what an ideal reader of a perfect
+  segmentation could hand the heads, short of knowing the lane;
 - the lane ahead (truth, rebuilt from the synthetic dataset's ``dataset.yml``): the lane at 1, 2.5, 5
   and 8 m past the robot's place on it, in the robot frame (x right, y forward: lateral offset, heading
   error and the bend ahead);
@@ -39,6 +43,7 @@ from typing import ClassVar
 import numpy as np
 import torch
 import torch.nn.functional as F
+from torch import Tensor
 from tqdm import tqdm
 
 from seqdeepipc.config import hydra_main
@@ -53,6 +58,10 @@ LOW_M = 0.45  # what a Go2 cannot step over (the closed loop's collision height)
 SEG_CELLS = (4, 8)  # image cells (rows x cols) of the segmentation rung
 BEV_CELLS = (8, 16)  # BEV cells (forward x lateral) of the BEV rung: 2 m x 2 m on the paper grid
 ENCODER_PCA = 32
+EDGE_CLASSES = (1, 2, 10, 12)  # road, sidewalk (and the worn path), terrain, person (labels.CLASS_NAMES)
+EDGE_IMAGE_ROWS = 8  # image rows, evenly from GROUND_FROM of the height to the bottom
+GROUND_FROM = 0.55  # the horizon of the Go2's camera lies above this fraction of the image height
+EDGE_BANDS_M = ((1.5, 2.5), (3.0, 4.0), (5.0, 6.0), (7.0, 8.0))  # forward distance bands of the BEV
 LANE_COLUMNS = slice(0, 2 * len(LANE_AHEAD_M))  # frame_features' lane part; the obstacles follow
 OBSTACLE_COLUMNS = slice(2 * len(LANE_AHEAD_M), None)
 TREE_KEYS = ("route_points", "speed", "command", "waypoints", "control", "meta")
@@ -63,6 +72,9 @@ RUNGS = {
     "encoder_lane": "+ the lane ahead read linearly from the frozen encoder's f8 cells (ridge)",
     "seg": f"+ the segmentation ({SEG_CELLS[0]}x{SEG_CELLS[1]} image cells, labels)",
     "bev": f"+ its BEV ({BEV_CELLS[0]}x{BEV_CELLS[1]} cells, labels)",
+    "seg_edges": f"+ the walkway's edges along {EDGE_IMAGE_ROWS} image rows (labels)",
+    "bev_edges": f"+ the walkway's edges in {len(EDGE_BANDS_M)} BEV distance bands (labels)",
+    "edges": "+ both edge rungs (labels)",
     "lane": "+ the lane ahead (truth)",
     "obstacles": "+ the obstacles in view (truth)",
     "scene": "+ the scene: lane and obstacles (truth)",
@@ -122,6 +134,18 @@ def lookup(table, columns=slice(None)):
     return extra
 
 
+def edge_features(occupied: Tensor) -> Tensor:
+    """Where a class lies along each row of a B x R x C occupancy: its mean, first and last column and
+    its extent, as fractions of the row (0 = left, 1 = right), -1 where the row holds none (B x R x 4)."""
+    cols = torch.linspace(0.0, 1.0, occupied.shape[-1], dtype=torch.float64)
+    n = occupied.sum(-1)
+    mean = (occupied * cols).sum(-1) / n.clamp(min=1)
+    first = torch.where(occupied, cols, torch.full_like(cols, 2.0)).amin(-1)
+    last = torch.where(occupied, cols, torch.full_like(cols, -1.0)).amax(-1)
+    out = torch.stack([mean, first, last, last - first], -1)
+    return torch.where((n == 0)[..., None], torch.full_like(out, -1.0), out)
+
+
 def frame_keys(batch: dict) -> list[tuple[str, str, str]]:
     return [(m["split"], m["route"], m["stem"]) for m in batch["meta"]]
 
@@ -136,6 +160,9 @@ class ImageRungs:
 
         h, w = (int(v) for v in input_size)
         self.projector = BevProjector(grid="paper", n_classes=N_CLASSES, rows=h, cols=w)
+        self.image_rows = torch.linspace(GROUND_FROM * (h - 1), h - 1, EDGE_IMAGE_ROWS).round().long()
+        cell_m = self.projector.forward_m / h  # the BEV's row 0 is its farthest
+        self.bev_bands = [(h - int(far / cell_m), h - int(near / cell_m)) for near, far in EDGE_BANDS_M]
         self.encoder = None if encoder is None else encoder.eval()
 
     @torch.no_grad()
@@ -144,9 +171,15 @@ class ImageRungs:
 
         seg = one_hot_frames(batch["seg"][:, -1], N_CLASSES)
         bev = self.projector(seg, batch["points"][:, -1].float())
+        labels = batch["seg"][:, -1].long()
+        classes = list(EDGE_CLASSES)
+        image_edges = edge_features(labels[:, self.image_rows, None] == torch.tensor(classes)[:, None])
+        bands = torch.stack([bev[:, classes, a:b].amax(2) > 0 for a, b in self.bev_bands], 2)
         out = {
             "seg": F.adaptive_avg_pool2d(seg, SEG_CELLS).flatten(1).double().numpy(),
             "bev": F.adaptive_avg_pool2d(bev, BEV_CELLS).flatten(1).double().numpy(),
+            "seg_edges": image_edges.flatten(1).numpy(),
+            "bev_edges": edge_features(bands).flatten(1).numpy(),
         }
         if self.encoder is not None:
             f8 = self.encoder.rgb_encoder(self.encoder.preprocess(batch["rgb"][:, -1].float()))[8]
@@ -235,6 +268,11 @@ def run(overrides: list[str], encoder: str = "", only: tuple[str, ...] = ()) -> 
         "encoder_lane": lambda: lookup(decoded_lane(images["encoder_cells"], scene)),
         "seg": lambda: lookup(images["seg"]),
         "bev": lambda: lookup(images["bev"]),
+        "seg_edges": lambda: lookup(images["seg_edges"]),
+        "bev_edges": lambda: lookup(images["bev_edges"]),
+        "edges": lambda: lookup(
+            {k: np.concatenate([v, images["bev_edges"][k]]) for k, v in images["seg_edges"].items()}
+        ),
         "lane": lambda: lookup(scene, LANE_COLUMNS),
         "obstacles": lambda: lookup(scene, OBSTACLE_COLUMNS),
         "scene": lambda: lookup(scene),
