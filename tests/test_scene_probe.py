@@ -18,6 +18,8 @@ from seqdeepipc.study.scene_probe import (
     ENCODER_PCA,
     LANE_AHEAD_M,
     LANE_COLUMNS,
+    LANE_FAR_COLUMNS,
+    LANE_NEAR_COLUMNS,
     OBSTACLE_COLUMNS,
     SEG_CELLS,
     SIGHT_M,
@@ -100,6 +102,10 @@ def test_lookup_takes_the_current_frames_row_and_columns():
     batch = {"meta": [{"split": "test", "route": "r01", "stem": "000002"}]}
     np.testing.assert_array_equal(lookup(table, LANE_COLUMNS)(batch), -np.arange(8.0)[None])
     np.testing.assert_array_equal(lookup(table, OBSTACLE_COLUMNS)(batch), -np.arange(8.0, 12.0)[None])
+    # the lane at LANE_AHEAD_M[0] is (x, y) columns 0, 1; at LANE_AHEAD_M[2:], columns 4..7
+    assert LANE_AHEAD_M[0] == 1.0 and LANE_AHEAD_M[2:] == (5.0, 8.0)
+    np.testing.assert_array_equal(lookup(table, LANE_NEAR_COLUMNS)(batch), [[-0.0, -1.0]])
+    np.testing.assert_array_equal(lookup(table, LANE_FAR_COLUMNS)(batch), -np.arange(4.0, 8.0)[None])
 
 
 def test_the_encoder_rungs_pool_the_f8_map_and_keep_every_cell():

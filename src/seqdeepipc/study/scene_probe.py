@@ -22,7 +22,8 @@ what a network has to learn to what a perfect perception would give:
   segmentation could hand the heads, short of knowing the lane;
 - the lane ahead (truth, rebuilt from the synthetic dataset's ``dataset.yml``): the lane at 1, 2.5, 5
   and 8 m past the robot's place on it, in the robot frame (x right, y forward: lateral offset, heading
-  error and the bend ahead);
+  error and the bend ahead); and apart, the lane at 1 m only (the cross-track offset) and at 5 and 8 m
+  only (the bend ahead);
 - the obstacles in view (truth): robot-frame (x, y) of the two nearest obstacles below the robot's
   height inside the camera's field of view and 10 m (people included, where they are at that frame);
 - the scene: both truths.
@@ -63,6 +64,8 @@ EDGE_IMAGE_ROWS = 8  # image rows, evenly from GROUND_FROM of the height to the 
 GROUND_FROM = 0.55  # the horizon of the Go2's camera lies above this fraction of the image height
 EDGE_BANDS_M = ((1.5, 2.5), (3.0, 4.0), (5.0, 6.0), (7.0, 8.0))  # forward distance bands of the BEV
 LANE_COLUMNS = slice(0, 2 * len(LANE_AHEAD_M))  # frame_features' lane part; the obstacles follow
+LANE_NEAR_COLUMNS = slice(0, 2)  # the lane at LANE_AHEAD_M[0]
+LANE_FAR_COLUMNS = slice(4, 2 * len(LANE_AHEAD_M))  # the lane at LANE_AHEAD_M[2:]
 OBSTACLE_COLUMNS = slice(2 * len(LANE_AHEAD_M), None)
 TREE_KEYS = ("route_points", "speed", "command", "waypoints", "control", "meta")
 # rung key -> its row title (the no-camera trees are the first row of every ladder)
@@ -76,11 +79,20 @@ RUNGS = {
     "bev_edges": f"+ the walkway's edges in {len(EDGE_BANDS_M)} BEV distance bands (labels)",
     "edges": "+ both edge rungs (labels)",
     "lane": "+ the lane ahead (truth)",
+    "lane_near": f"+ the lane at {LANE_AHEAD_M[0]:g} m only (truth: the cross-track offset)",
+    "lane_far": f"+ the lane at {' and '.join(f'{d:g}' for d in LANE_AHEAD_M[2:])} m only (truth: the bend ahead)",
     "obstacles": "+ the obstacles in view (truth)",
     "scene": "+ the scene: lane and obstacles (truth)",
 }
 ENCODER_RUNGS = ("encoder", "encoder_cells", "encoder_lane")
-TRUTH_RUNGS = ("encoder_lane", "lane", "obstacles", "scene")  # the rungs that read the scene's truth
+TRUTH_RUNGS = (
+    "encoder_lane",
+    "lane",
+    "lane_near",
+    "lane_far",
+    "obstacles",
+    "scene",
+)  # the rungs that read the scene's truth
 RIDGE_ALPHAS = tuple(10.0**e for e in range(-1, 5))  # RidgeCV's choices (leave-one-out on the training rows)
 
 
@@ -274,6 +286,8 @@ def run(overrides: list[str], encoder: str = "", only: tuple[str, ...] = ()) -> 
             {k: np.concatenate([v, images["bev_edges"][k]]) for k, v in images["seg_edges"].items()}
         ),
         "lane": lambda: lookup(scene, LANE_COLUMNS),
+        "lane_near": lambda: lookup(scene, LANE_NEAR_COLUMNS),
+        "lane_far": lambda: lookup(scene, LANE_FAR_COLUMNS),
         "obstacles": lambda: lookup(scene, OBSTACLE_COLUMNS),
         "scene": lambda: lookup(scene),
     }
