@@ -61,11 +61,11 @@ BEV_CELLS = (8, 16)  # BEV cells (forward x lateral) of the BEV rung: 2 m x 2 m 
 ENCODER_PCA = 32
 EDGE_CLASSES = (1, 2, 10, 12)  # road, sidewalk (and the worn path), terrain, person (labels.CLASS_NAMES)
 EDGE_IMAGE_ROWS = 8  # image rows, evenly from GROUND_FROM of the height to the bottom
-GROUND_FROM = 0.55  # the horizon of the Go2's camera lies above this fraction of the image height
+GROUND_FROM = 0.55  # the synthetic camera's horizon lies near 0.44 of the image height: below it, ground
 EDGE_BANDS_M = ((1.5, 2.5), (3.0, 4.0), (5.0, 6.0), (7.0, 8.0))  # forward distance bands of the BEV
 LANE_COLUMNS = slice(0, 2 * len(LANE_AHEAD_M))  # frame_features' lane part; the obstacles follow
 LANE_NEAR_COLUMNS = slice(0, 2)  # the lane at LANE_AHEAD_M[0]
-LANE_FAR_COLUMNS = slice(4, 2 * len(LANE_AHEAD_M))  # the lane at LANE_AHEAD_M[2:]
+LANE_FAR_COLUMNS = slice(2 * 2, 2 * len(LANE_AHEAD_M))  # the lane at LANE_AHEAD_M[2:]
 OBSTACLE_COLUMNS = slice(2 * len(LANE_AHEAD_M), None)
 TREE_KEYS = ("route_points", "speed", "command", "waypoints", "control", "meta")
 # rung key -> its row title (the no-camera trees are the first row of every ladder)
@@ -85,14 +85,8 @@ RUNGS = {
     "scene": "+ the scene: lane and obstacles (truth)",
 }
 ENCODER_RUNGS = ("encoder", "encoder_cells", "encoder_lane")
-TRUTH_RUNGS = (
-    "encoder_lane",
-    "lane",
-    "lane_near",
-    "lane_far",
-    "obstacles",
-    "scene",
-)  # the rungs that read the scene's truth
+# the rungs that read the scene's truth
+TRUTH_RUNGS = ("encoder_lane", "lane", "lane_near", "lane_far", "obstacles", "scene")
 RIDGE_ALPHAS = tuple(10.0**e for e in range(-1, 5))  # RidgeCV's choices (leave-one-out on the training rows)
 
 
