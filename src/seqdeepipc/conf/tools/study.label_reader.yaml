@@ -11,7 +11,7 @@ hydra:
     header: |-
       ${hydra.help.app_name}: what a network that reads a perfect segmentation learns to drive at a budget.
       A small conv reader trained from scratch on the current frame's labelled classes (view=image, or
-      view=bev: splatted into the models' BEV; view=none: no map, a blind network) with the route inputs,
+      view=bev: splatted into the models' BEV; view=none: no map, no camera) with the route inputs,
       steps x batch random training windows, scored on the test windows with the networks' metrics.
       Every other key=value argument is a training override (after seq=1 profile=quick; e.g.
       data.root=data/study; python -m seqdeepipc.train --help lists them).
