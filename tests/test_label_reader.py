@@ -102,9 +102,9 @@ def test_a_short_training_learns_a_signal_that_only_the_map_shows():
         "waypoints": (cols.float() / (w - 1) * 2 - 1).view(n, 1, 1).expand(n, 1, 2).clone(),
         "control": torch.zeros(n, 3),
     }
-    seen = score(train_reader(data, coords=True, steps=300, batch=16, lr=3e-3, seed=0), data)
+    seen = score(train_reader(data, coords=True, steps=120, batch=16, lr=3e-3, seed=0), data)
     blind_data = {**data, "maps": torch.zeros(n, 0, 1, 1, dtype=torch.uint8)}
-    blind = score(train_reader(blind_data, coords=True, steps=300, batch=16, lr=3e-3, seed=0), blind_data)
+    blind = score(train_reader(blind_data, coords=True, steps=120, batch=16, lr=3e-3, seed=0), blind_data)
     assert blind["test/wp_mae"] > 0.4  # the mean of a uniform [-1, 1] target misses it by 0.5
     assert seen["test/wp_mae"] < 0.5 * blind["test/wp_mae"]
 
