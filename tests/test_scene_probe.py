@@ -188,10 +188,10 @@ def test_the_edge_rungs_read_the_labelled_walkway_in_the_image_and_in_its_bev():
     points = torch.full((1, 2, h, w), float("nan"))
     points[0, 0, -1, :], points[0, 1, -1, :] = 0.5, 3.5  # bottom row: every pixel 0.5 m right, 3.5 m ahead
     out = ImageRungs((h, w))(_batch(seg, points))
-    image = out["seg_edges"].reshape(EDGE_IMAGE_ROWS, len(EDGE_CLASSES), 4)
+    image = out["seg_edges"].reshape(len(EDGE_CLASSES), EDGE_IMAGE_ROWS, 4)
     cols = np.linspace(0.0, 1.0, w)
-    np.testing.assert_allclose(image[:, 1], [[cols[8:16].mean(), cols[8], cols[15], cols[15] - cols[8]]] * 8)
-    assert (image[:, 2:] == -1.0).all()  # no terrain, no person
+    np.testing.assert_allclose(image[1], [[cols[8:16].mean(), cols[8], cols[15], cols[15] - cols[8]]] * 8)
+    assert (image[2:] == -1.0).all()  # no terrain, no person
     bev = out["bev_edges"].reshape(len(EDGE_CLASSES), len(EDGE_BANDS_M), 4)
     # every point lands in column floor((0.5 + 16) / 1) = 16 at 3.5 m: the (3, 4) m band, road and sidewalk
     band = [i for i, (near, far) in enumerate(EDGE_BANDS_M) if near <= 3.5 < far]

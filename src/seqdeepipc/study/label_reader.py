@@ -28,21 +28,35 @@ from tqdm import tqdm
 
 from seqdeepipc.config import hydra_main
 from seqdeepipc.errors import InputError
-from seqdeepipc.labels import N_CLASSES
+from seqdeepipc.labels import CLASS_NAMES, N_CLASSES
+from seqdeepipc.training.baselines import BLIND_TASKS, N_COMMANDS
 
-# channel -> the classes it marks (labels.CLASS_NAMES ids): the walkway kinds, what stands on it, the rest
-GROUPS = {
-    "road": (1,),
-    "sidewalk": (2,),  # the worn path across grass is labelled sidewalk
-    "terrain": (10,),
-    "obstacle": (0, 5, 6, 12, 13, 14, 15, 16, 17, 18, 19),  # 0: a walkway bin (no Cityscapes class)
-    "scenery": (3, 4, 7, 8, 9, 11),
+# channel -> the classes it marks: the walkway kinds (the worn path across grass is labelled sidewalk),
+# what stands on it ("none" is a walkway bin, which has no Cityscapes class), the rest
+_GROUP_NAMES = {
+    "road": ("road",),
+    "sidewalk": ("sidewalk",),
+    "terrain": ("terrain",),
+    "obstacle": (
+        "none",
+        "fence",
+        "pole",
+        "person",
+        "rider",
+        "car",
+        "truck",
+        "bus",
+        "train",
+        "motorcycle",
+        "bicycle",
+    ),
+    "scenery": ("building", "wall", "traffic light", "traffic sign", "vegetation", "sky"),
 }
+GROUPS = {g: tuple(CLASS_NAMES.index(n) for n in names) for g, names in _GROUP_NAMES.items()}
 VIEWS = ("bev", "image", "none")
 WIDTHS = (32, 32, 64, 64, 64)  # one stride-2 3x3 conv per width: H / 32 x W / 32 at the end
 HIDDEN = 256
-ROUTE_POINT_SCALE = 10.0  # metres per input unit (the nets' route_point_scale fix)
-N_COMMANDS = 3
+ROUTE_POINT_SCALE = 10.0  # metres per input unit (the nets' route_point_scale fix, docs/variants.md)
 
 
 class LabelReader(nn.Module):
@@ -146,7 +160,6 @@ def train_reader(
 @torch.no_grad()
 def score(net: LabelReader, data: dict[str, Tensor], chunk: int = 256) -> dict[str, float]:
     """Test wp_mae / ctrl_mae of ``net`` on ``data`` with the networks' metrics."""
-    from seqdeepipc.training.baselines import BLIND_TASKS
     from seqdeepipc.training.metrics import MetricSet
 
     metrics = MetricSet(BLIND_TASKS)

@@ -49,7 +49,7 @@ from tqdm import tqdm
 
 from seqdeepipc.config import hydra_main
 from seqdeepipc.errors import InputError
-from seqdeepipc.labels import N_CLASSES
+from seqdeepipc.labels import CLASS_NAMES, N_CLASSES
 from seqdeepipc.navigation import geo
 
 LANE_AHEAD_M = (1.0, 2.5, 5.0, 8.0)
@@ -59,13 +59,15 @@ LOW_M = 0.45  # what a Go2 cannot step over (the closed loop's collision height)
 SEG_CELLS = (4, 8)  # image cells (rows x cols) of the segmentation rung
 BEV_CELLS = (8, 16)  # BEV cells (forward x lateral) of the BEV rung: 2 m x 2 m on the paper grid
 ENCODER_PCA = 32
-EDGE_CLASSES = (1, 2, 10, 12)  # road, sidewalk (and the worn path), terrain, person (labels.CLASS_NAMES)
+# the classes whose edges the edge rungs read (the worn path across grass is labelled sidewalk)
+EDGE_CLASSES = tuple(CLASS_NAMES.index(n) for n in ("road", "sidewalk", "terrain", "person"))
 EDGE_IMAGE_ROWS = 8  # image rows, evenly from GROUND_FROM of the height to the bottom
 GROUND_FROM = 0.55  # the synthetic camera's horizon lies near 0.44 of the image height: below it, ground
 EDGE_BANDS_M = ((1.5, 2.5), (3.0, 4.0), (5.0, 6.0), (7.0, 8.0))  # forward distance bands of the BEV
 LANE_COLUMNS = slice(0, 2 * len(LANE_AHEAD_M))  # frame_features' lane part; the obstacles follow
+LANE_FAR_FROM = 2  # the lane_far rung reads LANE_AHEAD_M[LANE_FAR_FROM:]
 LANE_NEAR_COLUMNS = slice(0, 2)  # the lane at LANE_AHEAD_M[0]
-LANE_FAR_COLUMNS = slice(2 * 2, 2 * len(LANE_AHEAD_M))  # the lane at LANE_AHEAD_M[2:]
+LANE_FAR_COLUMNS = slice(2 * LANE_FAR_FROM, 2 * len(LANE_AHEAD_M))
 OBSTACLE_COLUMNS = slice(2 * len(LANE_AHEAD_M), None)
 TREE_KEYS = ("route_points", "speed", "command", "waypoints", "control", "meta")
 # rung key -> its row title (the no-camera trees are the first row of every ladder)
@@ -80,7 +82,7 @@ RUNGS = {
     "edges": "+ both edge rungs (labels)",
     "lane": "+ the lane ahead (truth)",
     "lane_near": f"+ the lane at {LANE_AHEAD_M[0]:g} m only (truth: the cross-track offset)",
-    "lane_far": f"+ the lane at {' and '.join(f'{d:g}' for d in LANE_AHEAD_M[2:])} m only (truth: the bend ahead)",
+    "lane_far": f"+ the lane at {' and '.join(f'{d:g}' for d in LANE_AHEAD_M[LANE_FAR_FROM:])} m only (truth: the bend ahead)",
     "obstacles": "+ the obstacles in view (truth)",
     "scene": "+ the scene: lane and obstacles (truth)",
 }
@@ -177,9 +179,9 @@ class ImageRungs:
 
         seg = one_hot_frames(batch["seg"][:, -1], N_CLASSES)
         bev = self.projector(seg, batch["points"][:, -1].float())
-        labels = batch["seg"][:, -1].long()
         classes = list(EDGE_CLASSES)
-        image_edges = edge_features(labels[:, self.image_rows, None] == torch.tensor(classes)[:, None])
+        # B x classes x rows (image rows / BEV distance bands) x columns, class-major in both
+        image_edges = edge_features(seg[:, classes][:, :, self.image_rows] > 0)
         bands = torch.stack([bev[:, classes, a:b].amax(2) > 0 for a, b in self.bev_bands], 2)
         out = {
             "seg": F.adaptive_avg_pool2d(seg, SEG_CELLS).flatten(1).double().numpy(),
